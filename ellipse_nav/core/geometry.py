@@ -1,0 +1,102 @@
+"""Planar geometry shared by the core: angle wrapping and frame changes."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
+    """Wrap angles to [-pi, pi).
+
+    Parameters
+    ----------
+    angle : array_like, shape (...)
+        Angles [rad].
+
+    Returns
+    -------
+    numpy.ndarray, shape (...)
+        The same angles in [-pi, pi) [rad].
+    """
+    return np.mod(np.asarray(angle, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
+
+
+def rotation_matrix(angle: np.ndarray | float) -> np.ndarray:
+    """Return 2-D rotation matrices.
+
+    Parameters
+    ----------
+    angle : array_like, shape (...)
+        Rotation angles [rad], counter-clockwise positive.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 2, 2)
+        ``[[cos, -sin], [sin, cos]]`` for each angle.
+    """
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def to_frame(points: np.ndarray, origin: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
+    """Express world points in a frame at ``origin`` rotated by ``angle``.
+
+    This is the inverse homogeneous transform of eq 15 of the paper.
+
+    Parameters
+    ----------
+    points : array_like, shape (..., 2)
+        Points in the world frame [m].
+    origin : array_like, shape (..., 2)
+        Origin of the frame in the world frame [m].
+    angle : array_like, shape (...)
+        Yaw of the frame's x axis in the world frame [rad].
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 2)
+        The points in the frame [m].
+    """
+    d = np.asarray(points, dtype=float) - np.asarray(origin, dtype=float)
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+
+
+def from_frame(points: np.ndarray, origin: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
+    """Inverse of :func:`to_frame`: frame coordinates back to the world frame.
+
+    Parameters
+    ----------
+    points : array_like, shape (..., 2)
+        Points in the frame [m].
+    origin : array_like, shape (..., 2)
+        Origin of the frame in the world frame [m].
+    angle : array_like, shape (...)
+        Yaw of the frame's x axis [rad].
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 2)
+        The points in the world frame [m].
+    """
+    p = np.asarray(points, dtype=float)
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], -1) \
+        + np.asarray(origin, dtype=float)
+
+
+def rotate_vectors(vectors: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
+    """Rotate free vectors (no translation) by ``angle``.
+
+    Parameters
+    ----------
+    vectors : array_like, shape (..., 2)
+    angle : array_like, shape (...)
+        [rad], counter-clockwise positive.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 2)
+    """
+    v = np.asarray(vectors, dtype=float)
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], -1)
