@@ -1,0 +1,372 @@
+"""Message <-> array conversions: the only module that does them.
+
+Arrays follow docs/design.md: a pose is ``(x, y, theta)``, an ellipse is
+``(h, k, A, B, omega)``. An obstacle ellipse travels as a CYLINDER marker
+(interfaces.md): ``pose.position`` = centre, ``pose.orientation`` = yaw of
+the major axis, ``scale.x`` = 2A, ``scale.y`` = 2B, ``scale.z`` = height.
+Every ``*_from_msg`` function rejects non-finite content with ``ValueError``
+so that nothing downstream ever sees NaN from the wire.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion, Twist
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Range
+from std_msgs.msg import ColorRGBA, Float64, Header, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+DEFAULT_HEIGHT = 0.1
+"""Default cylinder height [m] of obstacle markers."""
+
+
+# --------------------------------------------------------------------------
+# Angles and time
+# --------------------------------------------------------------------------
+
+def yaw_to_quaternion(yaw: float) -> Quaternion:
+    """Return the quaternion of a rotation by ``yaw`` [rad] about +z."""
+    half = 0.5 * float(yaw)
+    return Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))
+
+
+def quaternion_to_yaw(q: Quaternion) -> float:
+    """Return the yaw [rad] in [-pi, pi] of a quaternion (roll, pitch ignored)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def stamp_to_seconds(stamp: Time) -> float:
+    """Return a ``builtin_interfaces/Time`` as seconds [s]."""
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def header(frame_id: str, stamp: Time) -> Header:
+    """Return a ``std_msgs/Header`` for ``frame_id`` at ``stamp``."""
+    return Header(frame_id=frame_id, stamp=stamp)
+
+
+def _check_finite(values: Sequence[float], what: str) -> None:
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f'{what} has a non-finite value: {tuple(values)}')
+
+
+# --------------------------------------------------------------------------
+# Poses
+# --------------------------------------------------------------------------
+
+def pose_to_array(pose: Pose) -> np.ndarray:
+    """Return ``(x, y, theta)`` of a ``geometry_msgs/Pose``, shape (3,) [m, m, rad].
+
+    Raises
+    ------
+    ValueError
+        If any component is not finite.
+    """
+    values = (pose.position.x, pose.position.y, quaternion_to_yaw(pose.orientation))
+    _check_finite(values, 'pose')
+    return np.array(values, dtype=float)
+
+
+def pose_stamped_to_array(msg: PoseStamped) -> np.ndarray:
+    """Return ``(x, y, theta)`` of a ``geometry_msgs/PoseStamped``, shape (3,)."""
+    return pose_to_array(msg.pose)
+
+
+def array_to_pose(xytheta: Sequence[float], z: float = 0.0) -> Pose:
+    """Return a ``geometry_msgs/Pose`` from ``(x, y, theta)`` [m, m, rad]."""
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = float(xytheta[0]), float(xytheta[1]), z
+    pose.orientation = yaw_to_quaternion(float(xytheta[2]))
+    return pose
+
+
+def array_to_pose_stamped(xytheta: Sequence[float], frame_id: str, stamp: Time) -> PoseStamped:
+    """Return a ``geometry_msgs/PoseStamped`` from ``(x, y, theta)``."""
+    return PoseStamped(header=header(frame_id, stamp), pose=array_to_pose(xytheta))
+
+
+def pose_array_to_array(msg: PoseArray) -> np.ndarray:
+    """Return the poses of a ``geometry_msgs/PoseArray`` as shape (M, 3).
+
+    Non-finite poses are dropped (a detector's garbage must not poison the rest).
+    """
+    rows = []
+    for pose in msg.poses:
+        try:
+            rows.append(pose_to_array(pose))
+        except ValueError:
+            continue
+    return np.array(rows, dtype=float).reshape(-1, 3)
+
+
+def array_to_pose_array(poses: np.ndarray, frame_id: str, stamp: Time) -> PoseArray:
+    """Return a ``geometry_msgs/PoseArray`` from poses of shape (M, 3)."""
+    msg = PoseArray(header=header(frame_id, stamp))
+    msg.poses = [array_to_pose(p) for p in np.asarray(poses, dtype=float).reshape(-1, 3)]
+    return msg
+
+
+# --------------------------------------------------------------------------
+# Velocity commands and odometry
+# --------------------------------------------------------------------------
+
+def twist_to_array(msg: Twist) -> np.ndarray:
+    """Return ``(v, w)`` = ``(linear.x, angular.z)`` of a Twist [m/s, rad/s], shape (2,).
+
+    The value is returned as received (possibly non-finite): whoever acts on
+    it decides, so that a refusal can be logged.
+    """
+    return np.array([msg.linear.x, msg.angular.z], dtype=float)
+
+
+def array_to_twist(vw: Sequence[float]) -> Twist:
+    """Return a ``geometry_msgs/Twist`` with ``linear.x = v``, ``angular.z = w``.
+
+    Raises
+    ------
+    ValueError
+        If ``v`` or ``w`` is not finite: never put NaN on ``cmd_vel``.
+    """
+    v, w = float(vw[0]), float(vw[1])
+    _check_finite((v, w), 'twist')
+    msg = Twist()
+    msg.linear.x, msg.angular.z = v, w
+    return msg
+
+
+def make_odometry(xytheta: Sequence[float], vw: Sequence[float], stamp: Time,
+                  pose_variance: Sequence[float] = (1e-4, 1e-4, 1e-3),
+                  twist_variance: Sequence[float] = (1e-4, 1e-3),
+                  frame_id: str = 'odom', child_frame_id: str = 'base_link') -> Odometry:
+    """Return a ``nav_msgs/Odometry`` for a planar robot.
+
+    Parameters
+    ----------
+    xytheta : sequence of 3 floats
+        Pose of ``child_frame_id`` in ``frame_id`` [m, m, rad].
+    vw : sequence of 2 floats
+        Body velocities (v forward [m/s], w yaw rate [rad/s]).
+    stamp : builtin_interfaces.msg.Time
+    pose_variance : (var_x, var_y, var_yaw) [m^2, m^2, rad^2]
+    twist_variance : (var_v, var_w) [m^2/s^2, rad^2/s^2]
+    frame_id, child_frame_id : str
+
+    Returns
+    -------
+    nav_msgs.msg.Odometry
+        Unobserved dimensions (z, roll, pitch) get a large variance (1e6).
+    """
+    msg = Odometry(header=header(frame_id, stamp), child_frame_id=child_frame_id)
+    msg.pose.pose = array_to_pose(xytheta)
+    msg.twist.twist.linear.x = float(vw[0])
+    msg.twist.twist.angular.z = float(vw[1])
+    big = 1e6
+    pose_cov = [0.0] * 36
+    twist_cov = [0.0] * 36
+    for i, var in zip((0, 7, 14, 21, 28, 35),
+                      (pose_variance[0], pose_variance[1], big, big, big, pose_variance[2])):
+        pose_cov[i] = float(var)
+    for i, var in zip((0, 7, 14, 21, 28, 35),
+                      (twist_variance[0], big, big, big, big, twist_variance[1])):
+        twist_cov[i] = float(var)
+    msg.pose.covariance = pose_cov
+    msg.twist.covariance = twist_cov
+    return msg
+
+
+def odometry_to_arrays(msg: Odometry) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``((x, y, theta), (v, w))`` of a ``nav_msgs/Odometry``, shapes (3,), (2,)."""
+    vw = np.array([msg.twist.twist.linear.x, msg.twist.twist.angular.z], dtype=float)
+    _check_finite(tuple(vw), 'odometry twist')
+    return pose_to_array(msg.pose.pose), vw
+
+
+# --------------------------------------------------------------------------
+# Range sensors
+# --------------------------------------------------------------------------
+
+def make_range(distance: float, frame_id: str, stamp: Time, *, min_range: float,
+               max_range: float, field_of_view: float,
+               radiation_type: int = Range.INFRARED) -> Range:
+    """Return a ``sensor_msgs/Range``; nothing seen is ``+inf`` (REP-117).
+
+    Parameters
+    ----------
+    distance : float
+        Measured range [m]; ``inf`` when nothing is in range. Values below
+        ``min_range`` are reported as ``-inf`` (too close to measure), per
+        REP-117. NaN is refused.
+    frame_id : str
+        The sensor's frame, e.g. ``ir_front_left``.
+    min_range, max_range : float
+        Valid interval [m].
+    field_of_view : float
+        Cone angle [rad].
+    """
+    d = float(distance)
+    if math.isnan(d):
+        raise ValueError('range is NaN: report +inf (nothing seen) or -inf (too close)')
+    if math.isfinite(d) and d > max_range:
+        d = math.inf
+    elif math.isfinite(d) and d < min_range:
+        d = -math.inf
+    return Range(header=header(frame_id, stamp), radiation_type=radiation_type,
+                 field_of_view=float(field_of_view), min_range=float(min_range),
+                 max_range=float(max_range), range=d)
+
+
+def range_to_distance(msg: Range) -> float:
+    """Return the range [m] of a ``sensor_msgs/Range`` (``inf`` = nothing seen).
+
+    ``-inf`` (too close) is returned as ``min_range``: an obstacle is there.
+    NaN is returned as ``inf``: no information.
+    """
+    d = float(msg.range)
+    if math.isnan(d):
+        return math.inf
+    if d == -math.inf:
+        return float(msg.min_range)
+    return d
+
+
+# --------------------------------------------------------------------------
+# Obstacle ellipses as CYLINDER markers
+# --------------------------------------------------------------------------
+
+_COLOURS = {
+    'ir': ColorRGBA(r=0.9, g=0.4, b=0.1, a=0.6),
+    'camera': ColorRGBA(r=0.1, g=0.5, b=0.9, a=0.6),
+    'map': ColorRGBA(r=0.4, g=0.4, b=0.4, a=0.6),
+    'sim': ColorRGBA(r=0.2, g=0.2, b=0.2, a=0.8),
+    'influence': ColorRGBA(r=0.9, g=0.1, b=0.1, a=0.25),
+    'limit_cycle': ColorRGBA(r=0.1, g=0.8, b=0.2, a=0.9),
+}
+
+
+def ellipse_to_marker(ellipse: Sequence[float], marker_id: int, ns: str, frame_id: str,
+                      stamp: Time, height: float = DEFAULT_HEIGHT) -> Marker:
+    """Return a CYLINDER ``visualization_msgs/Marker`` for ``(h, k, A, B, omega)``.
+
+    Raises
+    ------
+    ValueError
+        If the ellipse has a non-finite value or a non-positive semi-axis.
+    """
+    h, k, a, b, omega = (float(v) for v in ellipse[:5])
+    _check_finite((h, k, a, b, omega), f'ellipse {marker_id}')
+    if not (a > 0.0 and b > 0.0):
+        raise ValueError(f'ellipse {marker_id} has a non-positive semi-axis: A={a}, B={b}')
+    if b > a:  # keep A >= B on the wire: swap and turn the major axis
+        a, b, omega = b, a, omega + 0.5 * math.pi
+    m = Marker(header=header(frame_id, stamp), ns=ns, id=int(marker_id),
+               type=Marker.CYLINDER, action=Marker.ADD)
+    m.pose = array_to_pose((h, k, omega), z=0.5 * height)
+    m.scale.x, m.scale.y, m.scale.z = 2.0 * a, 2.0 * b, float(height)
+    m.color = _COLOURS.get(ns, _COLOURS['map'])
+    return m
+
+
+def marker_to_ellipse(marker: Marker) -> np.ndarray:
+    """Return ``(h, k, A, B, omega)`` of a CYLINDER marker, shape (5,).
+
+    Raises
+    ------
+    ValueError
+        If the marker is not a CYLINDER, or has non-finite or non-positive sizes.
+    """
+    if marker.type != Marker.CYLINDER:
+        raise ValueError(f'marker {marker.ns}/{marker.id} is type {marker.type}, not CYLINDER')
+    x, y, yaw = pose_to_array(marker.pose)
+    a, b = 0.5 * float(marker.scale.x), 0.5 * float(marker.scale.y)
+    _check_finite((a, b), f'marker {marker.ns}/{marker.id} scale')
+    if not (a > 0.0 and b > 0.0):
+        raise ValueError(f'marker {marker.ns}/{marker.id} has a non-positive scale')
+    if b > a:
+        a, b, yaw = b, a, yaw + 0.5 * math.pi
+    return np.array([x, y, a, b, math.atan2(math.sin(yaw), math.cos(yaw))], dtype=float)
+
+
+def ellipses_to_marker_array(ellipses: np.ndarray, ids: Sequence[int], ns: str, frame_id: str,
+                             stamp: Time, height: float = DEFAULT_HEIGHT,
+                             delete_first: bool = True) -> MarkerArray:
+    """Return a MarkerArray of CYLINDER markers for ellipses of shape (M, 5).
+
+    Parameters
+    ----------
+    ellipses : array_like, shape (M, 5)
+    ids : sequence of M ints
+        Stable ids of the tracked obstacles.
+    ns : str
+        Source of the obstacles: ``ir``, ``camera``, ``map`` (or ``sim``).
+    delete_first : bool
+        Start with a DELETEALL marker for ``ns`` so that forgotten obstacles
+        disappear from subscribers (RViz) and from the consumers' state.
+    """
+    ellipses = np.asarray(ellipses, dtype=float).reshape(-1, 5)
+    if len(ids) != len(ellipses):
+        raise ValueError(f'{len(ids)} ids for {len(ellipses)} ellipses')
+    msg = MarkerArray()
+    if delete_first:
+        msg.markers.append(Marker(header=header(frame_id, stamp), ns=ns, action=Marker.DELETEALL))
+    msg.markers.extend(ellipse_to_marker(e, i, ns, frame_id, stamp, height)
+                       for e, i in zip(ellipses, ids))
+    return msg
+
+
+def marker_array_to_ellipses(msg: MarkerArray) -> tuple[np.ndarray, list[tuple[str, int]]]:
+    """Return the ellipses of a MarkerArray, shape (M, 5), and their ``(ns, id)`` keys.
+
+    DELETE/DELETEALL entries and invalid markers are skipped (invalid content
+    is not an obstacle we can avoid; the publisher is responsible for it).
+    """
+    rows, keys = [], []
+    for marker in msg.markers:
+        if marker.action != Marker.ADD:
+            continue
+        try:
+            rows.append(marker_to_ellipse(marker))
+        except ValueError:
+            continue
+        keys.append((marker.ns, int(marker.id)))
+    return np.array(rows, dtype=float).reshape(-1, 5), keys
+
+
+def delete_marker(ns: str, marker_id: int, frame_id: str, stamp: Time) -> Marker:
+    """Return a DELETE marker for ``ns/marker_id`` (e.g. no active obstacle)."""
+    return Marker(header=header(frame_id, stamp), ns=ns, id=int(marker_id), action=Marker.DELETE)
+
+
+def ellipse_outline_marker(ellipse: Sequence[float], marker_id: int, ns: str, frame_id: str,
+                           stamp: Time, n_points: int = 64, line_width: float = 0.01) -> Marker:
+    """Return a LINE_STRIP marker tracing an ellipse (the limit cycle followed)."""
+    h, k, a, b, omega = (float(v) for v in ellipse[:5])
+    _check_finite((h, k, a, b, omega), 'limit cycle')
+    t = np.linspace(0.0, 2.0 * np.pi, n_points + 1)
+    c, s = math.cos(omega), math.sin(omega)
+    xs = h + a * np.cos(t) * c - b * np.sin(t) * s
+    ys = k + a * np.cos(t) * s + b * np.sin(t) * c
+    m = Marker(header=header(frame_id, stamp), ns=ns, id=int(marker_id),
+               type=Marker.LINE_STRIP, action=Marker.ADD)
+    m.pose.orientation.w = 1.0
+    m.scale.x = float(line_width)
+    m.color = _COLOURS['limit_cycle']
+    m.points = [Point(x=float(x), y=float(y), z=0.0) for x, y in zip(xs, ys)]
+    return m
+
+
+# --------------------------------------------------------------------------
+# Scalars
+# --------------------------------------------------------------------------
+
+def make_float64(value: float) -> Float64:
+    """Return a ``std_msgs/Float64``."""
+    return Float64(data=float(value))
+
+
+def make_string(value: str) -> String:
+    """Return a ``std_msgs/String``."""
+    return String(data=str(value))
