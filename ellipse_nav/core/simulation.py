@@ -1,0 +1,546 @@
+"""Batched headless simulator: W worlds stepped together as arrays.
+
+Each step: obstacles move (constant velocity, bouncing off the arena walls),
+the method perceives them (the true ellipses with fresh zero-mean Gaussian
+noise, or the IR pipeline: ray-cast readings -> tracker -> weighted
+least-squares fits), commands ``(v, w)``, the robots move along exact arcs
+(eq 2), and the outcome of every world still running is checked against the
+TRUE obstacles with the Eberly distance. Every world ends with exactly one
+outcome: ``reached``, ``collision``, ``left_arena``, ``stuck`` or
+``timeout``; a world that has ended stops moving (its mask is cleared) while
+the others go on.
+
+In ``perception='ellipse'`` mode the per-step path has no Python loop over
+worlds or obstacles; the IR mode loops over worlds for the trackers.
+"""
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol, Sequence
+
+import numpy as np
+
+from ellipse_nav.core import ellipse as _ellipse
+from ellipse_nav.core import ir as _ir
+from ellipse_nav.core import kinematics as _kin
+from ellipse_nav.core.geometry import wrap_angle
+from ellipse_nav.core.world import PAD_ELLIPSE, StackedWorlds, World, stack_worlds
+
+__all__ = [
+    'OUTCOMES', 'REACHED', 'COLLISION', 'LEFT_ARENA', 'STUCK', 'TIMEOUT', 'RUNNING',
+    'MODE_ATTRACTION', 'MODE_AVOIDANCE', 'MODE_REACHED',
+    'MethodOutput', 'Method', 'EllipticMethod', 'CircularMethod', 'Trace', 'SimResult',
+    'SimulationError', 'simulate', 'obstacles_at',
+]
+
+#: Outcome codes (index into :data:`OUTCOMES`); -1 while running.
+RUNNING, REACHED, COLLISION, LEFT_ARENA, STUCK, TIMEOUT = -1, 0, 1, 2, 3, 4
+OUTCOMES = ('reached', 'collision', 'left_arena', 'stuck', 'timeout')
+
+# Same values as navigator.MODE_* (docs/design.md); repeated so that the
+# simulator and the baselines do not need the navigator to import.
+MODE_ATTRACTION, MODE_AVOIDANCE, MODE_REACHED = 0, 1, 2
+
+_V_FLOOR = 0.01  # [m/s] speed floor of the curvature integral (turning on the spot)
+
+
+class SimulationError(ValueError):
+    """Invalid simulator arguments."""
+
+
+@dataclass
+class MethodOutput:
+    """What a method returns for a batch of W worlds (all arrays of shape (W,)).
+
+    Attributes
+    ----------
+    v, w : numpy.ndarray
+        Commanded forward speed [m/s] and yaw rate [rad/s], already saturated.
+    mode : numpy.ndarray of int
+        ``MODE_*``; baselines report ``MODE_ATTRACTION``.
+    active : numpy.ndarray of int
+        Index of the obstacle being avoided, -1 if none.
+    v1, v2 : numpy.ndarray
+        Lyapunov values V1 = d^2/2 and V2 = theta_e^2/2 (NaN where undefined).
+    direction : numpy.ndarray of int, optional
+        Avoidance direction (+1 clockwise, -1 counter-clockwise, 0 none).
+    """
+
+    v: np.ndarray
+    w: np.ndarray
+    mode: np.ndarray
+    active: np.ndarray
+    v1: np.ndarray
+    v2: np.ndarray
+    direction: np.ndarray | None = None
+
+
+class Method(Protocol):
+    """A navigation method for a batch of worlds (docs/design.md)."""
+
+    name: str
+
+    def reset(self, n_worlds: int) -> None:
+        """Forget all memory and prepare for ``n_worlds`` worlds."""
+
+    def step(self, pose: np.ndarray, target: np.ndarray, obstacles: np.ndarray,
+             valid: np.ndarray, dt: float) -> MethodOutput:
+        """One control step: pose (W,3), target (W,2), obstacles (W,N,5), valid (W,N)."""
+
+
+class EllipticMethod:
+    """The paper's method: ``navigator.navigation_step`` on the perceived ellipses.
+
+    Parameters
+    ----------
+    gains : control.NavGains, optional
+        Defaults to ``NavGains()``.
+    """
+
+    name = 'elliptic'
+
+    def __init__(self, gains=None):
+        from ellipse_nav.core import control
+        self.gains = control.NavGains() if gains is None else gains
+        self.memory = None
+
+    def reset(self, n_worlds: int) -> None:
+        from ellipse_nav.core import navigator
+        self.memory = navigator.NavMemory.empty(n_worlds)
+        self.last = None
+
+    def _perceive(self, obstacles: np.ndarray) -> np.ndarray:
+        return obstacles
+
+    def step(self, pose, target, obstacles, valid, dt) -> MethodOutput:
+        from ellipse_nav.core import navigator
+        if self.memory is None or self.memory.direction.shape[0] != pose.shape[0]:
+            self.reset(pose.shape[0])
+        out = navigator.navigation_step(pose, target, self._perceive(obstacles), valid,
+                                        self.gains, self.memory)
+        self.last = out
+        return MethodOutput(v=out.v, w=out.w, mode=out.mode, active=out.active,
+                            v1=out.v1, v2=out.v2, direction=out.direction)
+
+
+class CircularMethod(EllipticMethod):
+    """The same architecture with every obstacle replaced by its bounding circle.
+
+    This is the earlier circular limit-cycle work the paper improves on.
+    """
+
+    name = 'circular'
+
+    def _perceive(self, obstacles: np.ndarray) -> np.ndarray:
+        return _ellipse.bounding_circle(obstacles)
+
+
+@dataclass
+class Trace:
+    """Per-step recording (``record=True``), T steps (row 0 = initial state).
+
+    Attributes
+    ----------
+    t : numpy.ndarray, shape (T,)
+        Time [s].
+    pose : numpy.ndarray, shape (T, W, 3)
+    v, w : numpy.ndarray, shape (T, W)
+        Commands applied after the pose of the same row (NaN once ended and in the last row).
+    mode, active, direction : numpy.ndarray of int, shape (T, W)
+        -1 once the world has ended (mode) / no data.
+    v1, v2 : numpy.ndarray, shape (T, W)
+    obstacles : numpy.ndarray, shape (T, W, N, 5) or None
+        True obstacles per step (only recorded when some obstacle moves).
+    running : numpy.ndarray of bool, shape (T, W)
+        The world was still running at that row.
+    """
+
+    t: np.ndarray
+    pose: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    mode: np.ndarray
+    active: np.ndarray
+    direction: np.ndarray
+    v1: np.ndarray
+    v2: np.ndarray
+    obstacles: np.ndarray | None
+    running: np.ndarray
+
+    def path(self, i: int) -> np.ndarray:
+        """Poses of world ``i`` while it was running (and its final pose), shape (T_i, 3)."""
+        rows = np.flatnonzero(self.running[:, i])
+        last = min(rows[-1] + 1, len(self.t) - 1) if rows.size else 0
+        return self.pose[:last + 1, i]
+
+
+@dataclass
+class SimResult:
+    """Outcome and metrics of every world (arrays of shape (W,)).
+
+    Attributes
+    ----------
+    names : list of str
+    method : str
+    outcome_code : numpy.ndarray of int
+        Index into :data:`OUTCOMES`.
+    time : numpy.ndarray
+        Time of the outcome [s].
+    path_length : numpy.ndarray
+        [m]
+    min_clearance : numpy.ndarray
+        Minimum over steps of (true distance to the nearest obstacle - R_R) [m];
+        +inf in a world without obstacles.
+    curvature_integral : numpy.ndarray
+        Integral of squared curvature along the path, sum of w^2 / max(|v|, 0.01) dt [1/m].
+    angular_acceleration_integral : numpy.ndarray
+        Integral of squared angular acceleration, sum of (dw/dt)^2 dt [rad^2/s^3].
+    compute_time : numpy.ndarray
+        Mean method time per control step, amortised per world [s].
+    steps : numpy.ndarray of int
+        Control steps taken.
+    final_pose : numpy.ndarray, shape (W, 3)
+    trace : Trace or None
+    """
+
+    names: list
+    method: str
+    outcome_code: np.ndarray
+    time: np.ndarray
+    path_length: np.ndarray
+    min_clearance: np.ndarray
+    curvature_integral: np.ndarray
+    angular_acceleration_integral: np.ndarray
+    compute_time: np.ndarray
+    steps: np.ndarray
+    final_pose: np.ndarray
+    trace: Trace | None = None
+    perception: str = 'ellipse'
+
+    @property
+    def outcome(self) -> list:
+        """Outcome names, one per world."""
+        return [OUTCOMES[c] for c in self.outcome_code]
+
+    def counts(self) -> dict:
+        """Number of worlds per outcome (all outcomes present, zeros included)."""
+        return {name: int(np.sum(self.outcome_code == i)) for i, name in enumerate(OUTCOMES)}
+
+    def metrics(self, i: int) -> dict:
+        """JSON-ready metrics of world ``i``."""
+        def num(x):
+            x = float(x)
+            return x if np.isfinite(x) else None
+        return {
+            'world': self.names[i], 'method': self.method, 'perception': self.perception,
+            'outcome': OUTCOMES[self.outcome_code[i]], 'time': num(self.time[i]),
+            'path_length': num(self.path_length[i]), 'min_clearance': num(self.min_clearance[i]),
+            'curvature_integral': num(self.curvature_integral[i]),
+            'angular_acceleration_integral': num(self.angular_acceleration_integral[i]),
+            'compute_time_per_step': num(self.compute_time[i]), 'steps': int(self.steps[i]),
+        }
+
+
+def _half_extents(obstacles: np.ndarray) -> np.ndarray:
+    """Axis-aligned half extents of ellipses, shape (..., 2)."""
+    a, b, om = obstacles[..., 2], obstacles[..., 3], obstacles[..., 4]
+    c, s = np.cos(om), np.sin(om)
+    return np.stack([np.hypot(a * c, b * s), np.hypot(a * s, b * c)], -1)
+
+
+def _advance_obstacles(obstacles, velocities, arena, dt):
+    """Move obstacles by ``velocities * dt`` and bounce them off the arena walls (in place)."""
+    obstacles[..., :2] += velocities * dt
+    half = _half_extents(obstacles)
+    lo = arena[:, None, [0, 2]] + half
+    hi = arena[:, None, [1, 3]] - half
+    moving = velocities != 0.0
+    below = moving & (obstacles[..., :2] < lo) & (velocities < 0)
+    above = moving & (obstacles[..., :2] > hi) & (velocities > 0)
+    flip = below | above
+    velocities[flip] *= -1.0
+    obstacles[..., :2] = np.where(below, 2 * lo - obstacles[..., :2],
+                                  np.where(above, 2 * hi - obstacles[..., :2], obstacles[..., :2]))
+
+
+def obstacles_at(stacked: StackedWorlds, t: float, dt: float = 0.02) -> np.ndarray:
+    """True obstacles of stacked worlds at time ``t`` (same stepping as :func:`simulate`).
+
+    Returns
+    -------
+    numpy.ndarray, shape (W, N, 5)
+    """
+    obs = stacked.obstacles.copy()
+    vel = stacked.velocities.copy()
+    for _ in range(int(round(t / dt))):
+        _advance_obstacles(obs, vel, stacked.arena, dt)
+    return obs
+
+
+def _noisy(obstacles, valid, sigma_pos, sigma_omega, rng):
+    """Perceived ellipses: true + zero-mean Gaussian noise, kept valid (A >= B > 0)."""
+    if sigma_pos == 0 and sigma_omega == 0:
+        return obstacles.copy()
+    noise = rng.standard_normal(obstacles.shape)
+    out = obstacles + noise * np.array([sigma_pos, sigma_pos, sigma_pos, sigma_pos, sigma_omega])
+    out[..., 2:4] = np.maximum(out[..., 2:4], 1e-3)
+    swap = out[..., 3] > out[..., 2]
+    a = np.where(swap, out[..., 3], out[..., 2])
+    b = np.where(swap, out[..., 2], out[..., 3])
+    out[..., 2], out[..., 3] = a, b
+    out[..., 4] = wrap_angle(out[..., 4] + np.where(swap, np.pi / 2, 0.0))
+    return np.where(valid[..., None], out, obstacles)
+
+
+class _IRPerception:
+    """IR perception for W worlds: scans, one tracker per world, padded fits."""
+
+    def __init__(self, n_worlds, *, period, noise, max_tracks, rng, tracker_options):
+        from ellipse_nav.core.tracking import ObstacleTracker
+        self.trackers = [ObstacleTracker(**tracker_options) for _ in range(n_worlds)]
+        self.period = period
+        self.noise = noise
+        self.max_tracks = max_tracks
+        self.rng = rng
+        self.next_time = 0.0
+        self.obstacles = np.tile(PAD_ELLIPSE, (n_worlds, max_tracks, 1))
+        self.valid = np.zeros((n_worlds, max_tracks), dtype=bool)
+
+    def __call__(self, t, pose, true_obstacles, true_valid, running):
+        if t + 1e-9 < self.next_time:
+            return self.obstacles, self.valid
+        self.next_time = t + self.period
+        sc = _ir.scan(pose, true_obstacles, true_valid, noise=self.noise, rng=self.rng)
+        pts = _ir.range_points(sc.sensor_xy, sc.sensor_heading, sc.ranges)
+        for i in np.flatnonzero(running):
+            ok = np.isfinite(pts[i, :, 0])
+            _ids, ell = self.trackers[i].update(t, pts[i][ok], sc.sensor_xy[i][ok])
+            m = min(len(ell), self.max_tracks)
+            self.obstacles[i] = PAD_ELLIPSE
+            self.valid[i] = False
+            if m:
+                order = np.argsort(np.hypot(ell[:, 0] - pose[i, 0], ell[:, 1] - pose[i, 1]))[:m]
+                self.obstacles[i, :m] = ell[order]
+                self.valid[i, :m] = True
+        return self.obstacles, self.valid
+
+
+def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: float = 0.02,
+             t_max: float = 200.0, perception: str = 'ellipse',
+             noise: tuple[float, float] = (0.01, 0.05), seed: int | None = 0,
+             record: bool = False, stuck_time: float = 30.0, stuck_progress: float = 0.02,
+             ir_noise: float = 0.05, ir_period: float = 0.1, max_tracks: int = 16,
+             tracker_options: dict | None = None,
+             progress: Callable[[float, int, int], None] | None = None,
+             progress_every: float = 5.0) -> SimResult:
+    """Run ``method`` in every world until each has an outcome.
+
+    Parameters
+    ----------
+    worlds : sequence of World, or StackedWorlds
+        W worlds (padded with :func:`~ellipse_nav.core.world.stack_worlds`).
+    method : Method
+        Reset to W worlds here.
+    dt : float
+        Control period [s], > 0.
+    t_max : float
+        Time limit [s]; worlds still running then end with ``timeout``.
+    perception : {'ellipse', 'ir'}
+        ``'ellipse'``: the true ellipses with per-step Gaussian noise;
+        ``'ir'``: simulated IR scans fitted by a tracker per world.
+    noise : (float, float)
+        Standard deviations of the ellipse-perception noise: position and
+        semi-axes [m], omega [rad]. ``(0, 0)`` for perfect perception.
+    seed : int or None
+        Seed of the noise generator (the run is deterministic for a seed).
+    record : bool
+        Keep the per-step :class:`Trace` (memory grows as T x W).
+    stuck_time : float
+        [s] A world whose best distance to the target has not improved by
+        ``stuck_progress`` [m] for this long ends ``stuck``.
+    stuck_progress : float
+        [m]
+    ir_noise : float
+        Relative reading noise of the IR mode (see :func:`ir.scan`).
+    ir_period : float
+        [s] IR scan and tracker period in the IR mode.
+    max_tracks : int
+        Tracks passed to the method per world in the IR mode (nearest first).
+    tracker_options : dict, optional
+        Keyword arguments of :class:`~ellipse_nav.core.tracking.ObstacleTracker`.
+    progress : callable(t, n_running, n_worlds), optional
+        Called about every ``progress_every`` simulated seconds and at the end.
+    progress_every : float
+        [s] of simulated time.
+
+    Returns
+    -------
+    SimResult
+
+    Raises
+    ------
+    SimulationError
+        On a bad ``dt``, ``t_max``, ``perception``, ``noise`` or stuck setting.
+    """
+    if not (np.isfinite(dt) and dt > 0):
+        raise SimulationError(f'dt must be > 0, got {dt}')
+    if not (np.isfinite(t_max) and t_max > 0):
+        raise SimulationError(f't_max must be > 0, got {t_max}')
+    if perception not in ('ellipse', 'ir'):
+        raise SimulationError(f"perception must be 'ellipse' or 'ir', got {perception!r}")
+    sigma_pos, sigma_om = (float(x) for x in noise)
+    if sigma_pos < 0 or sigma_om < 0 or not np.isfinite(sigma_pos + sigma_om):
+        raise SimulationError(f'noise must be two finite values >= 0, got {noise}')
+    if not (stuck_time > 0 and stuck_progress >= 0):
+        raise SimulationError(f'stuck_time must be > 0 and stuck_progress >= 0, got '
+                              f'{stuck_time}, {stuck_progress}')
+    sw = worlds if isinstance(worlds, StackedWorlds) else stack_worlds(list(worlds))
+    n_w = sw.n_worlds
+    rng = np.random.default_rng(seed)
+    obstacles = sw.obstacles.copy()
+    velocities = sw.velocities.copy()
+    valid = sw.valid
+    any_moving = bool(np.any(velocities != 0.0))
+    arena, target, r_robot, r_target = sw.arena, sw.target, sw.robot_radius, sw.target_radius
+    pose = sw.robot.copy()
+    pose[:, 2] = wrap_angle(pose[:, 2])
+    method.reset(n_w)
+    ir_perception = None
+    if perception == 'ir':
+        ir_perception = _IRPerception(n_w, period=ir_period, noise=ir_noise, max_tracks=max_tracks,
+                                      rng=rng, tracker_options=tracker_options or {})
+
+    outcome = np.full(n_w, RUNNING)
+    t_end = np.full(n_w, np.nan)
+    path_length = np.zeros(n_w)
+    min_clear = np.full(n_w, np.inf)
+    curv = np.zeros(n_w)
+    ang_acc = np.zeros(n_w)
+    compute = np.zeros(n_w)
+    steps = np.zeros(n_w, dtype=int)
+    w_prev = np.full(n_w, np.nan)
+    best_dist = np.hypot(*(pose[:, :2] - target).T)
+    best_time = np.zeros(n_w)
+    n_steps = int(np.ceil(t_max / dt - 1e-9))
+    rec = _Recorder(n_w, any_moving) if record else None
+
+    def check(t, running):
+        """Outcome checks at time t for the running worlds; returns the new running mask."""
+        idx = np.flatnonzero(running)
+        if idx.size == 0:
+            return running
+        p = pose[idx, :2]
+        if valid.shape[1]:
+            d = _ellipse.distance_only(obstacles[idx], p[:, None, :])
+            d = np.where(valid[idx], d, np.inf).min(axis=1)
+        else:
+            d = np.full(idx.size, np.inf)
+        clear = d - r_robot[idx]
+        min_clear[idx] = np.minimum(min_clear[idx], clear)
+        dist = np.hypot(p[:, 0] - target[idx, 0], p[:, 1] - target[idx, 1])
+        improved = dist < best_dist[idx] - stuck_progress
+        best_dist[idx] = np.where(improved, dist, best_dist[idx])
+        best_time[idx] = np.where(improved, t, best_time[idx])
+        out_arena = ((p[:, 0] < arena[idx, 0]) | (p[:, 0] > arena[idx, 1])
+                     | (p[:, 1] < arena[idx, 2]) | (p[:, 1] > arena[idx, 3]))
+        code = np.full(idx.size, RUNNING)
+        code = np.where((code == RUNNING) & (t >= t_max - 1e-9), TIMEOUT, code)
+        code = np.where(t - best_time[idx] >= stuck_time, STUCK, code)
+        code = np.where(dist <= r_target[idx], REACHED, code)
+        code = np.where(out_arena, LEFT_ARENA, code)
+        code = np.where(clear < 0.0, COLLISION, code)
+        ended = code != RUNNING
+        outcome[idx[ended]] = code[ended]
+        t_end[idx[ended]] = t
+        new_running = running.copy()
+        new_running[idx[ended]] = False
+        return new_running
+
+    running = check(0.0, np.ones(n_w, dtype=bool))
+    next_progress = progress_every
+    t = 0.0
+    for k in range(n_steps):
+        if not running.any():
+            break
+        t = k * dt
+        if ir_perception is None:
+            perceived = _noisy(obstacles, valid, sigma_pos, sigma_om, rng)
+            pvalid = valid
+        else:
+            perceived, pvalid = ir_perception(t, pose, obstacles, valid, running)
+        tic = _time.perf_counter()
+        out = method.step(pose, target, perceived, pvalid, dt)
+        elapsed = _time.perf_counter() - tic
+        v = np.nan_to_num(np.asarray(out.v, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+        w = np.nan_to_num(np.asarray(out.w, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+        v = np.where(running, v, 0.0)
+        w = np.where(running, w, 0.0)
+        compute[running] += elapsed / n_w
+        if rec is not None:
+            rec.add(t, pose, v, w, out, running, obstacles)
+        new_pose = _kin.integrate(pose, v, w, dt)
+        ds = np.hypot(new_pose[:, 0] - pose[:, 0], new_pose[:, 1] - pose[:, 1])
+        path_length += np.where(running, ds, 0.0)
+        curv += np.where(running, w * w / np.maximum(np.abs(v), _V_FLOOR) * dt, 0.0)
+        dw = np.where(np.isnan(w_prev), 0.0, w - w_prev)
+        ang_acc += np.where(running, dw * dw / dt, 0.0)
+        w_prev = np.where(running, w, w_prev)
+        steps += running
+        pose = np.where(running[:, None], new_pose, pose)
+        if any_moving:
+            _advance_obstacles(obstacles, velocities, arena, dt)
+        t = (k + 1) * dt
+        running = check(t, running)
+        if progress is not None and t >= next_progress:
+            progress(t, int(running.sum()), n_w)
+            next_progress += progress_every
+    if running.any():  # only when t_max is not a multiple of dt
+        outcome[running] = TIMEOUT
+        t_end[running] = t
+    if rec is not None:
+        rec.add(t, pose, np.full(n_w, np.nan), np.full(n_w, np.nan), None, running, obstacles)
+    if progress is not None:
+        progress(t, 0, n_w)
+    compute = np.where(steps > 0, compute / np.maximum(steps, 1), 0.0)
+    return SimResult(names=list(sw.names), method=getattr(method, 'name', type(method).__name__),
+                     outcome_code=outcome, time=t_end, path_length=path_length,
+                     min_clearance=min_clear, curvature_integral=curv,
+                     angular_acceleration_integral=ang_acc, compute_time=compute, steps=steps,
+                     final_pose=pose, trace=rec.finish() if rec is not None else None,
+                     perception=perception)
+
+
+class _Recorder:
+    def __init__(self, n_w, any_moving):
+        self.n_w = n_w
+        self.any_moving = any_moving
+        self.rows = {k: [] for k in ('t', 'pose', 'v', 'w', 'mode', 'active', 'direction',
+                                     'v1', 'v2', 'running', 'obstacles')}
+
+    def add(self, t, pose, v, w, out, running, obstacles):
+        r = self.rows
+        nan = np.full(self.n_w, np.nan)
+        none = np.full(self.n_w, -1)
+        r['t'].append(t)
+        r['pose'].append(pose.copy())
+        r['v'].append(np.where(running, v, np.nan))
+        r['w'].append(np.where(running, w, np.nan))
+        if out is None:
+            r['mode'].append(none), r['active'].append(none), r['direction'].append(np.zeros(self.n_w, int))
+            r['v1'].append(nan), r['v2'].append(nan)
+        else:
+            r['mode'].append(np.where(running, np.asarray(out.mode, dtype=int), -1))
+            r['active'].append(np.where(running, np.asarray(out.active, dtype=int), -1))
+            d = out.direction if out.direction is not None else np.zeros(self.n_w, int)
+            r['direction'].append(np.where(running, np.asarray(d, dtype=int), 0))
+            r['v1'].append(np.where(running, np.asarray(out.v1, dtype=float), np.nan))
+            r['v2'].append(np.where(running, np.asarray(out.v2, dtype=float), np.nan))
+        r['running'].append(running.copy())
+        if self.any_moving:
+            r['obstacles'].append(obstacles.copy())
+
+    def finish(self) -> Trace:
+        r = {k: np.array(v) for k, v in self.rows.items() if k != 'obstacles'}
+        obs = np.array(self.rows['obstacles']) if self.any_moving else None
+        return Trace(obstacles=obs, **r)

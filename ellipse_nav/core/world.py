@@ -1,0 +1,668 @@
+"""World files (docs ``benchmark.md`` format): load, validate, save, batch.
+
+A world is an arena, a robot (pose and radius), a circular target and
+elliptic obstacles ``(h, k, A, B, omega)`` with optional constant
+velocities. The core may import only numpy and the standard library, so the
+YAML subset used by world files (block mappings and sequences, flow
+``{...}`` / ``[...]`` collections, plain or quoted scalars, ``#`` comments)
+is parsed here by :func:`parse_yaml_subset`; anything outside that subset is
+refused with the file, the line and the reason, never guessed.
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from ellipse_nav.core import ellipse as _ellipse
+
+__all__ = [
+    'WorldError', 'World', 'StackedWorlds', 'load_world', 'world_from_dict',
+    'world_to_dict', 'dump_world', 'save_world', 'stack_worlds', 'parse_yaml_subset',
+    'PAD_ELLIPSE',
+]
+
+#: Placeholder row for padded obstacle slots (always masked by ``valid``).
+PAD_ELLIPSE = np.array([1.0e6, 1.0e6, 1.0, 1.0, 0.0])
+
+_TOP_KEYS = {'name', 'arena', 'robot', 'target', 'obstacles'}
+_ROBOT_KEYS = {'x', 'y', 'theta', 'radius'}
+_TARGET_KEYS = {'x', 'y', 'radius'}
+_OBSTACLE_KEYS = {'x', 'y', 'A', 'B', 'omega', 'vx', 'vy'}
+_OBSTACLE_OPTIONAL = {'vx': 0.0, 'vy': 0.0}
+
+
+class WorldError(ValueError):
+    """A world file or world dictionary is invalid.
+
+    The message names the source (file path or ``<dict>``), the field (for
+    example ``obstacles[3].B``) and the reason.
+
+    Attributes
+    ----------
+    source : str
+        File path or ``'<dict>'``.
+    field : str
+        Dotted/indexed field name, ``''`` for the whole document.
+    reason : str
+        What is wrong.
+    """
+
+    def __init__(self, source: str, field_name: str, reason: str):
+        self.source = source
+        self.field = field_name
+        self.reason = reason
+        where = f'{source}: {field_name}' if field_name else source
+        super().__init__(f'{where}: {reason}')
+
+
+# --------------------------------------------------------------------------
+# The world
+# --------------------------------------------------------------------------
+
+@dataclass
+class World:
+    """One world (benchmark.md).
+
+    Attributes
+    ----------
+    name : str
+    arena : numpy.ndarray, shape (4,)
+        ``xmin, xmax, ymin, ymax`` [m].
+    robot : numpy.ndarray, shape (3,)
+        Start pose ``x, y, theta`` [m, m, rad].
+    robot_radius : float
+        Enclosing radius R_R [m].
+    target : numpy.ndarray, shape (2,)
+        Target centre [m].
+    target_radius : float
+        R_T [m].
+    obstacles : numpy.ndarray, shape (N, 5)
+        ``h, k, A, B, omega`` at t = 0 [m, m, m, m, rad].
+    velocities : numpy.ndarray, shape (N, 2)
+        Constant obstacle velocities ``vx, vy`` [m/s] (zero for static ones).
+    """
+
+    name: str
+    arena: np.ndarray
+    robot: np.ndarray
+    robot_radius: float
+    target: np.ndarray
+    target_radius: float
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+    velocities: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    @property
+    def n_obstacles(self) -> int:
+        """Number of obstacles N."""
+        return int(self.obstacles.shape[0])
+
+    @property
+    def moving(self) -> bool:
+        """True if any obstacle has a non-zero velocity."""
+        return bool(np.any(self.velocities != 0.0))
+
+
+@dataclass
+class StackedWorlds:
+    """W worlds as padded arrays for batched simulation.
+
+    Attributes
+    ----------
+    names : list of str, length W
+    arena : numpy.ndarray, shape (W, 4)
+    robot : numpy.ndarray, shape (W, 3)
+    robot_radius : numpy.ndarray, shape (W,)
+    target : numpy.ndarray, shape (W, 2)
+    target_radius : numpy.ndarray, shape (W,)
+    obstacles : numpy.ndarray, shape (W, N, 5)
+        Padded slots hold :data:`PAD_ELLIPSE`.
+    valid : numpy.ndarray of bool, shape (W, N)
+    velocities : numpy.ndarray, shape (W, N, 2)
+        Zero in padded slots.
+    """
+
+    names: list
+    arena: np.ndarray
+    robot: np.ndarray
+    robot_radius: np.ndarray
+    target: np.ndarray
+    target_radius: np.ndarray
+    obstacles: np.ndarray
+    valid: np.ndarray
+    velocities: np.ndarray
+
+    @property
+    def n_worlds(self) -> int:
+        """Number of worlds W."""
+        return int(self.arena.shape[0])
+
+
+def stack_worlds(worlds: Sequence[World], n_obstacles: int | None = None) -> StackedWorlds:
+    """Stack worlds into padded arrays (pure, no copies of the inputs kept).
+
+    Parameters
+    ----------
+    worlds : sequence of World, length W >= 1
+    n_obstacles : int, optional
+        Pad to this many obstacle slots (default: the largest N).
+
+    Returns
+    -------
+    StackedWorlds
+
+    Raises
+    ------
+    ValueError
+        If ``worlds`` is empty or ``n_obstacles`` is smaller than some N.
+    """
+    worlds = list(worlds)
+    if not worlds:
+        raise ValueError('stack_worlds: need at least one world')
+    n_max = max(w.n_obstacles for w in worlds)
+    n = n_max if n_obstacles is None else int(n_obstacles)
+    if n < n_max:
+        raise ValueError(f'stack_worlds: n_obstacles={n} < largest obstacle count {n_max}')
+    w_count = len(worlds)
+    obstacles = np.tile(PAD_ELLIPSE, (w_count, n, 1))
+    valid = np.zeros((w_count, n), dtype=bool)
+    velocities = np.zeros((w_count, n, 2))
+    for i, w in enumerate(worlds):
+        m = w.n_obstacles
+        obstacles[i, :m] = w.obstacles
+        valid[i, :m] = True
+        velocities[i, :m] = w.velocities
+    return StackedWorlds(
+        names=[w.name for w in worlds],
+        arena=np.array([w.arena for w in worlds], dtype=float),
+        robot=np.array([w.robot for w in worlds], dtype=float),
+        robot_radius=np.array([w.robot_radius for w in worlds], dtype=float),
+        target=np.array([w.target for w in worlds], dtype=float),
+        target_radius=np.array([w.target_radius for w in worlds], dtype=float),
+        obstacles=obstacles, valid=valid, velocities=velocities)
+
+
+# --------------------------------------------------------------------------
+# Validation
+# --------------------------------------------------------------------------
+
+def _number(src: str, name: str, value: Any, *, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise WorldError(src, name, f'must be a number, got {value!r}')
+    x = float(value)
+    if not math.isfinite(x):
+        raise WorldError(src, name, f'must be finite, got {x}')
+    if positive and x <= 0.0:
+        raise WorldError(src, name, f'must be > 0, got {x}')
+    return x
+
+
+def _mapping(src: str, name: str, value: Any, keys: set, optional: dict | None = None) -> dict:
+    optional = optional or {}
+    if not isinstance(value, dict):
+        raise WorldError(src, name, f'must be a mapping with keys {sorted(keys)}, got {value!r}')
+    for key in value:
+        if key not in keys:
+            raise WorldError(src, f'{name}.{key}', f'unknown key (allowed: {", ".join(sorted(keys))})')
+    out = {}
+    for key in sorted(keys):
+        if key in value:
+            out[key] = value[key]
+        elif key in optional:
+            out[key] = optional[key]
+        else:
+            raise WorldError(src, f'{name}.{key}', 'missing field')
+    return out
+
+
+def world_from_dict(data: Any, source: str = '<dict>') -> World:
+    """Build and validate a :class:`World` from a parsed world document.
+
+    Parameters
+    ----------
+    data : dict
+        Keys ``name``, ``arena``, ``robot``, ``target``, ``obstacles``
+        (benchmark.md).
+    source : str
+        Name used in error messages (the file path).
+
+    Returns
+    -------
+    World
+
+    Raises
+    ------
+    WorldError
+        On unknown or missing keys, non-numbers, NaN/inf, non-positive sizes,
+        ``B > A``, an empty arena, a start or target outside the arena, the
+        robot disc overlapping an obstacle at the start, or the target centre
+        inside an obstacle. The message names source, field and reason.
+    """
+    src = source
+    if not isinstance(data, dict):
+        raise WorldError(src, '', f'a world must be a mapping, got {type(data).__name__}')
+    for key in data:
+        if key not in _TOP_KEYS:
+            raise WorldError(src, str(key), f'unknown key (allowed: {", ".join(sorted(_TOP_KEYS))})')
+    for key in ('arena', 'robot', 'target'):
+        if key not in data:
+            raise WorldError(src, key, 'missing field')
+    name = data.get('name', Path(source).stem if source != '<dict>' else 'world')
+    if not isinstance(name, (str, int, float)) or isinstance(name, bool):
+        raise WorldError(src, 'name', f'must be a string, got {name!r}')
+    name = str(name)
+
+    arena_raw = data['arena']
+    if not isinstance(arena_raw, (list, tuple)) or len(arena_raw) != 4:
+        raise WorldError(src, 'arena', f'must be [xmin, xmax, ymin, ymax], got {arena_raw!r}')
+    arena = np.array([_number(src, f'arena[{i}]', v) for i, v in enumerate(arena_raw)])
+    if not (arena[0] < arena[1] and arena[2] < arena[3]):
+        raise WorldError(src, 'arena', f'needs xmin < xmax and ymin < ymax, got {arena.tolist()}')
+
+    rob = _mapping(src, 'robot', data['robot'], _ROBOT_KEYS)
+    robot = np.array([_number(src, f'robot.{k}', rob[k]) for k in ('x', 'y', 'theta')])
+    robot_radius = _number(src, 'robot.radius', rob['radius'], positive=True)
+    tgt = _mapping(src, 'target', data['target'], _TARGET_KEYS)
+    target = np.array([_number(src, f'target.{k}', tgt[k]) for k in ('x', 'y')])
+    target_radius = _number(src, 'target.radius', tgt['radius'], positive=True)
+    for label, xy in (('robot', robot[:2]), ('target', target)):
+        if not (arena[0] < xy[0] < arena[1] and arena[2] < xy[1] < arena[3]):
+            raise WorldError(src, label, f'position {xy.tolist()} is outside the arena {arena.tolist()}')
+
+    obs_raw = data.get('obstacles', [])
+    if obs_raw is None:
+        obs_raw = []
+    if not isinstance(obs_raw, list):
+        raise WorldError(src, 'obstacles', f'must be a list, got {obs_raw!r}')
+    rows, vels = [], []
+    for i, item in enumerate(obs_raw):
+        fname = f'obstacles[{i}]'
+        ob = _mapping(src, fname, item, _OBSTACLE_KEYS, _OBSTACLE_OPTIONAL)
+        h = _number(src, f'{fname}.x', ob['x'])
+        k = _number(src, f'{fname}.y', ob['y'])
+        a = _number(src, f'{fname}.A', ob['A'], positive=True)
+        b = _number(src, f'{fname}.B', ob['B'], positive=True)
+        om = _number(src, f'{fname}.omega', ob['omega'])
+        if b > a:
+            raise WorldError(src, f'{fname}.B', f'B = {b} > A = {a}; A is the major semi-axis (swap them and add pi/2 to omega)')
+        rows.append([h, k, a, b, om])
+        vels.append([_number(src, f'{fname}.vx', ob['vx']), _number(src, f'{fname}.vy', ob['vy'])])
+    obstacles = np.array(rows, dtype=float).reshape(-1, 5)
+    velocities = np.array(vels, dtype=float).reshape(-1, 2)
+
+    if len(obstacles):
+        d_start, _ = _ellipse.distance(obstacles, robot[None, :2])
+        d_target, _ = _ellipse.distance(obstacles, target[None, :])
+        for i in range(len(obstacles)):
+            if d_start[i] < robot_radius:
+                raise WorldError(src, f'obstacles[{i}]', (
+                    f'the robot disc at the start (radius {robot_radius}) overlaps this obstacle '
+                    f'(distance from the start to its boundary {d_start[i]:.4f} m)'))
+            if d_target[i] <= 0.0:
+                raise WorldError(src, f'obstacles[{i}]', 'the target centre is inside this obstacle')
+    return World(name=name, arena=arena, robot=robot, robot_radius=robot_radius, target=target,
+                 target_radius=target_radius, obstacles=obstacles, velocities=velocities)
+
+
+def load_world(path: str | Path) -> World:
+    """Read and validate a world file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+
+    Returns
+    -------
+    World
+
+    Raises
+    ------
+    WorldError
+        If the file cannot be read, is not valid world YAML, or fails
+        :func:`world_from_dict`; the message names the file.
+    """
+    src = str(path)
+    try:
+        text = Path(path).read_text(encoding='utf-8')
+    except OSError as exc:
+        raise WorldError(src, '', f'cannot read the file: {exc.strerror or exc}') from exc
+    data = parse_yaml_subset(text, src)
+    if data is None:
+        raise WorldError(src, '', 'the file is empty')
+    return world_from_dict(data, src)
+
+
+def _fmt(x: float) -> str:
+    return repr(float(x)) if x != int(x) or abs(x) >= 1e15 else f'{float(x):.1f}'
+
+
+def world_to_dict(world: World) -> dict:
+    """Return the world as a plain dictionary (the world-file schema)."""
+    obstacles = []
+    for row, vel in zip(world.obstacles, world.velocities):
+        item = {'x': float(row[0]), 'y': float(row[1]), 'A': float(row[2]),
+                'B': float(row[3]), 'omega': float(row[4])}
+        if vel[0] != 0.0 or vel[1] != 0.0:
+            item['vx'], item['vy'] = float(vel[0]), float(vel[1])
+        obstacles.append(item)
+    return {
+        'name': world.name,
+        'arena': [float(v) for v in world.arena],
+        'robot': {'x': float(world.robot[0]), 'y': float(world.robot[1]),
+                  'theta': float(world.robot[2]), 'radius': float(world.robot_radius)},
+        'target': {'x': float(world.target[0]), 'y': float(world.target[1]),
+                   'radius': float(world.target_radius)},
+        'obstacles': obstacles,
+    }
+
+
+def _flow(d: dict) -> str:
+    return '{' + ', '.join(f'{k}: {_fmt(v)}' for k, v in d.items()) + '}'
+
+
+def dump_world(world: World) -> str:
+    """Serialise a world to world-file YAML text (round-trips exactly)."""
+    d = world_to_dict(world)
+    name = d['name']
+    quoted = '"' + name.replace('\\', '\\\\').replace('"', '\\"') + '"'
+    lines = [f'name: {quoted}',
+             'arena: [' + ', '.join(_fmt(v) for v in d['arena']) + ']',
+             f'robot: {_flow(d["robot"])}',
+             f'target: {_flow(d["target"])}']
+    if d['obstacles']:
+        lines.append('obstacles:')
+        lines += [f'  - {_flow(o)}' for o in d['obstacles']]
+    else:
+        lines.append('obstacles: []')
+    return '\n'.join(lines) + '\n'
+
+
+def save_world(world: World, path: str | Path) -> Path:
+    """Write ``world`` to ``path`` (parent directories created).
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(dump_world(world), encoding='utf-8')
+    return p
+
+
+# --------------------------------------------------------------------------
+# A strict YAML subset (stdlib only)
+# --------------------------------------------------------------------------
+
+_INT_RE = re.compile(r'^[-+]?[0-9]+$')
+_FLOAT_RE = re.compile(r'^[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?$')
+_SPECIAL = {'.inf': math.inf, '+.inf': math.inf, '-.inf': -math.inf, '.nan': math.nan,
+            'inf': math.inf, '+inf': math.inf, '-inf': -math.inf, 'nan': math.nan}
+
+
+class _Src:
+    def __init__(self, name: str):
+        self.name = name
+
+    def fail(self, line: int, reason: str):
+        raise WorldError(self.name, f'line {line}', reason)
+
+
+def _strip_comment(line: str) -> str:
+    quote = None
+    for i, ch in enumerate(line):
+        if quote:
+            if ch == quote:
+                quote = None
+        elif ch in '"\'':
+            quote = ch
+        elif ch == '#' and (i == 0 or line[i - 1] in ' \t'):
+            return line[:i].rstrip()
+    return line.rstrip()
+
+
+def _scalar(text: str, src: _Src, line: int) -> Any:
+    t = text.strip()
+    if t == '' or t in ('~', 'null', 'Null', 'NULL'):
+        return None
+    if t[0] in '"\'':
+        if len(t) < 2 or t[-1] != t[0]:
+            src.fail(line, f'unterminated quoted string {t!r}')
+        body = t[1:-1]
+        if t[0] == '"':
+            body = body.replace('\\"', '"').replace('\\\\', '\\')
+        else:
+            body = body.replace("''", "'")
+        return body
+    if t in ('true', 'True', 'TRUE'):
+        return True
+    if t in ('false', 'False', 'FALSE'):
+        return False
+    if _INT_RE.match(t):
+        return int(t)
+    if _FLOAT_RE.match(t):
+        return float(t)
+    if t.lower() in _SPECIAL:
+        return _SPECIAL[t.lower()]
+    if t[0] in '&*!|>%@`':
+        src.fail(line, f'YAML feature not supported in world files: {t!r}')
+    return t
+
+
+def _parse_flow(text: str, src: _Src, line: int) -> Any:
+    pos = 0
+
+    def skip():
+        nonlocal pos
+        while pos < len(text) and text[pos] in ' \t':
+            pos += 1
+
+    def value():
+        nonlocal pos
+        skip()
+        if pos >= len(text):
+            src.fail(line, 'unexpected end of a flow collection')
+        ch = text[pos]
+        if ch == '{':
+            pos += 1
+            out = {}
+            skip()
+            if pos < len(text) and text[pos] == '}':
+                pos += 1
+                return out
+            while True:
+                key = atom(':')
+                skip()
+                if pos >= len(text) or text[pos] != ':':
+                    src.fail(line, f'expected ":" after key {key!r} in {text!r}')
+                pos += 1
+                if key in out:
+                    src.fail(line, f'duplicate key {key!r}')
+                out[key] = value()
+                skip()
+                if pos < len(text) and text[pos] == ',':
+                    pos += 1
+                    continue
+                if pos < len(text) and text[pos] == '}':
+                    pos += 1
+                    return out
+                src.fail(line, f'expected "," or "}}" in {text!r}')
+        if ch == '[':
+            pos += 1
+            out = []
+            skip()
+            if pos < len(text) and text[pos] == ']':
+                pos += 1
+                return out
+            while True:
+                out.append(value())
+                skip()
+                if pos < len(text) and text[pos] == ',':
+                    pos += 1
+                    continue
+                if pos < len(text) and text[pos] == ']':
+                    pos += 1
+                    return out
+                src.fail(line, f'expected "," or "]" in {text!r}')
+        return atom(',]}')
+
+    def atom(stops):
+        nonlocal pos
+        skip()
+        start = pos
+        if pos < len(text) and text[pos] in '"\'':
+            q = text[pos]
+            pos += 1
+            while pos < len(text) and text[pos] != q:
+                pos += 2 if text[pos] == '\\' and q == '"' else 1
+            pos += 1
+            return _scalar(text[start:pos], src, line)
+        while pos < len(text) and text[pos] not in stops and not (
+                text[pos] == ':' and (pos + 1 >= len(text) or text[pos + 1] in ' \t,}]')):
+            pos += 1
+        return _scalar(text[start:pos], src, line)
+
+    result = value()
+    skip()
+    if pos != len(text):
+        src.fail(line, f'unexpected text after a flow collection: {text[pos:]!r}')
+    return result
+
+
+def _inline(text: str, src: _Src, line: int) -> Any:
+    t = text.strip()
+    if t.startswith(('{', '[')):
+        return _parse_flow(t, src, line)
+    return _scalar(t, src, line)
+
+
+def _split_key(text: str, src: _Src, line: int):
+    """Split ``key: rest`` (rest may be empty); return None if not a mapping line."""
+    if text[:1] in '"\'':
+        q = text[0]
+        end = text.find(q, 1)
+        if end < 0:
+            src.fail(line, 'unterminated quoted key')
+        key, rest = text[1:end], text[end + 1:]
+        if not rest.startswith(':'):
+            return None
+        return key, rest[1:]
+    m = re.match(r'^([^:{}\[\],#]+?):(\s|$)(.*)$', text)
+    if not m:
+        return None
+    return m.group(1).strip(), m.group(3)
+
+
+def parse_yaml_subset(text: str, source: str = '<text>') -> Any:
+    """Parse the YAML subset used by world files.
+
+    Supported: block mappings and block sequences nested by indentation
+    (spaces only), flow mappings ``{a: 1}`` and sequences ``[1, 2]`` on one
+    line, plain / single- / double-quoted scalars, ints, floats (also
+    ``.inf``/``nan`` so that validation can refuse them by field), booleans,
+    null, ``#`` comments and a leading ``---``.
+
+    Parameters
+    ----------
+    text : str
+    source : str
+        Name for error messages.
+
+    Returns
+    -------
+    object
+        dict / list / scalar, or None for an empty document.
+
+    Raises
+    ------
+    WorldError
+        On tabs, bad indentation, duplicate keys, or unsupported YAML, with
+        the line number.
+    """
+    src = _Src(source)
+    lines = []
+    for n, raw in enumerate(text.splitlines(), start=1):
+        if '\t' in raw[:len(raw) - len(raw.lstrip())]:
+            src.fail(n, 'tab in indentation; use spaces')
+        s = _strip_comment(raw)
+        if not s.strip() or (not lines and s.strip() == '---'):
+            continue
+        if s.strip() in ('---', '...'):
+            src.fail(n, 'one world per file: multiple YAML documents are not supported')
+        lines.append((n, len(s) - len(s.lstrip(' ')), s.strip()))
+    if not lines:
+        return None
+    value, idx = _block(lines, 0, lines[0][1], src)
+    if idx != len(lines):
+        src.fail(lines[idx][0], 'unexpected indentation')
+    return value
+
+
+def _block(lines, idx, indent, src):
+    n, ind, text = lines[idx]
+    if ind != indent:
+        src.fail(n, 'unexpected indentation')
+    if text == '-' or text.startswith('- '):
+        out = []
+        while idx < len(lines) and lines[idx][1] == indent and (
+                lines[idx][2] == '-' or lines[idx][2].startswith('- ')):
+            n, _, text = lines[idx]
+            rest = text[1:].strip()
+            idx += 1
+            if not rest:
+                if idx < len(lines) and lines[idx][1] > indent:
+                    item, idx = _block(lines, idx, lines[idx][1], src)
+                else:
+                    item = None
+            elif _split_key(rest, src, n) is not None and not rest.startswith(('{', '[')):
+                # "- key: value" starts a mapping indented at the dash + 2
+                sub = [(n, indent + 2, rest)]
+                j = idx
+                while j < len(lines) and lines[j][1] > indent:
+                    sub.append(lines[j])
+                    j += 1
+                item, used = _block(sub, 0, indent + 2, src)
+                if used != len(sub):
+                    src.fail(sub[used][0], 'unexpected indentation')
+                idx = j
+            else:
+                item = _inline(rest, src, n)
+            out.append(item)
+        if idx < len(lines) and lines[idx][1] >= indent:
+            if lines[idx][1] > indent:
+                src.fail(lines[idx][0], 'unexpected indentation')
+        return out, idx
+    if _split_key(text, src, n) is None:
+        if idx + 1 < len(lines) and lines[idx + 1][1] >= indent:
+            src.fail(lines[idx + 1][0], 'unexpected content after a scalar')
+        return _inline(text, src, n), idx + 1
+    out = {}
+    while idx < len(lines) and lines[idx][1] == indent:
+        n, _, text = lines[idx]
+        kv = _split_key(text, src, n)
+        if kv is None:
+            src.fail(n, f'expected "key: value", got {text!r}')
+        key, rest = kv
+        if key in out:
+            src.fail(n, f'duplicate key {key!r}')
+        idx += 1
+        if rest.strip():
+            out[key] = _inline(rest, src, n)
+        elif idx < len(lines) and (lines[idx][1] > indent or (
+                lines[idx][1] == indent and lines[idx][2].startswith('-'))):
+            out[key], idx = _block(lines, idx, lines[idx][1], src)
+        else:
+            out[key] = None
+    if idx < len(lines) and lines[idx][1] > indent:
+        src.fail(lines[idx][0], 'unexpected indentation')
+    return out, idx
+
+
+def iter_world_files(directory: str | Path) -> Iterable[Path]:
+    """Yield the ``*.yaml`` files of ``directory`` in sorted order."""
+    return sorted(Path(directory).glob('*.yaml'))
