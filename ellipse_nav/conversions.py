@@ -370,3 +370,33 @@ def make_float64(value: float) -> Float64:
 def make_string(value: str) -> String:
     """Return a ``std_msgs/String``."""
     return String(data=str(value))
+
+
+# --------------------------------------------------------------------------
+# Diagnostics (appended by the Khepera driver work, issue #3)
+# --------------------------------------------------------------------------
+
+def make_diagnostic_status(name: str, hardware_id: str, level: int, message: str,
+                           values: dict) -> 'DiagnosticStatus':
+    """Return a ``diagnostic_msgs/DiagnosticStatus``; ``values`` become KeyValue strings.
+
+    Parameters
+    ----------
+    name, hardware_id, message : str
+    level : int
+        ``DiagnosticStatus.OK``, ``WARN``, ``ERROR`` or ``STALE``.
+    values : dict
+        Key -> value (any type; converted with ``str``).
+    """
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    level = bytes(level) if isinstance(level, (bytes, bytearray)) else bytes([int(level)])
+    return DiagnosticStatus(level=level, name=str(name), message=str(message),
+                            hardware_id=str(hardware_id),
+                            values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+
+
+def make_diagnostic_array(statuses: Sequence['DiagnosticStatus'], stamp: Time
+                          ) -> 'DiagnosticArray':
+    """Return a ``diagnostic_msgs/DiagnosticArray`` of ``statuses`` at ``stamp``."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    return DiagnosticArray(header=Header(stamp=stamp), status=list(statuses))

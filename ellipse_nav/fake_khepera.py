@@ -1,0 +1,438 @@
+"""fake_khepera: a simulated Khepera III that speaks the real serial protocol on a pty.
+
+The node creates a pseudo-terminal with ``os.openpty`` and links its slave
+device at ``device_path`` (default ``/tmp/fake_khepera``, or
+``/tmp/fake_khepera_<ns>`` in a namespace), so ``khepera_bridge`` opens it
+like the real robot's port. A serial thread answers the protocol with the
+firmware model of :mod:`ellipse_nav.core.khepera`, paced at the configured
+baud rate (10 bits a byte) plus a firmware reply delay. The executor runs the
+arena (world file of benchmark.md: pose, moving obstacles, collisions) and
+plays the overhead camera (``camera/robot_pose``, ``camera/obstacles``) with
+noise, latency and dropouts; ground truth goes out on ``sim/pose`` and
+``sim/obstacles``.
+
+Fault injection (all parameters): garbage bytes, dropped replies, extra
+latency, and a disconnect after N seconds (the pty closes, the link vanishes,
+a new pty appears after ``disconnect_duration``; the robot keeps its last
+wheel speeds meanwhile, as the real one does when its cable is pulled).
+
+``trace_file`` (optional) records every line received, with the wall time,
+so tests can check what reached the "wire".
+"""
+from __future__ import annotations
+
+import collections
+import math
+import os
+import select
+import threading
+import time
+import tty
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from geometry_msgs.msg import PoseArray, PoseStamped
+from visualization_msgs.msg import MarkerArray
+
+from ellipse_nav import conversions, qos
+from ellipse_nav.core import ellipse as ell
+from ellipse_nav.core import khepera as k3
+from ellipse_nav.core.world import World, load_world, world_from_dict
+from ellipse_nav.params import ParamSpec, declare
+
+DEFAULT_DEVICE = '/tmp/fake_khepera'
+
+SPECS = (
+    ParamSpec('world_file', '', 'world file (benchmark.md format); empty: an empty 3 m arena '
+              'with the robot at the origin', read_only=True),
+    ParamSpec('device_path', DEFAULT_DEVICE, 'symlink to the pty slave; the default gets '
+              '_<namespace> appended in a namespace', read_only=True),
+    ParamSpec('baud', 115200, 'simulated line rate (10 bits a byte)', 'bit/s', 1200, 4000000,
+              read_only=True),
+    ParamSpec('reply_delay', 0.0003, 'firmware processing delay before each reply', 's',
+              0.0, 1.0, read_only=True),
+    ParamSpec('firmware_version', 3, 'firmware major version (>= 3 selects the new units)',
+              '', 1, 9, read_only=True),
+    ParamSpec('firmware_revision', 0, 'firmware revision', '', 0, 255, read_only=True),
+    ParamSpec('strip_width_prefix', True, 'emulate the KoreBot 2 server: drop the first '
+              'character of every D/I/L argument', read_only=True),
+    ParamSpec('mm_per_pulse_legacy', k3.UNITS_LEGACY.mm_per_pulse, 'encoder, firmware < 3',
+              'mm', 1e-4, 1.0, read_only=True),
+    ParamSpec('speed_units_per_mm_s_legacy', k3.UNITS_LEGACY.speed_per_mm_s,
+              'speed units per mm/s, firmware < 3', '', 1.0, 1e4, read_only=True),
+    ParamSpec('mm_per_pulse', k3.UNITS_MODERN.mm_per_pulse, 'encoder, firmware >= 3', 'mm',
+              1e-4, 1.0, read_only=True),
+    ParamSpec('speed_units_per_mm_s', k3.UNITS_MODERN.speed_per_mm_s,
+              'speed units per mm/s, firmware >= 3', '', 1.0, 1e4, read_only=True),
+    ParamSpec('wheel_base', k3.WHEEL_BASE, 'true axle length', 'm', 0.05, 0.2, read_only=True),
+    ParamSpec('max_speed', k3.MAX_SPEED_UNITS, 'regulated speed limit', 'speed units',
+              1, 100000, read_only=True),
+    ParamSpec('open_loop_max', k3.OPEN_LOOP_MAX_UNITS, 'open-loop speed limit', 'speed units',
+              1, 100000, read_only=True),
+    ParamSpec('dead_band', k3.DEAD_BAND_UNITS, 'regulator dead band', 'speed units', 0, 20000,
+              read_only=True),
+    ParamSpec('time_constant', 0.05, 'first-order lag of the speed regulator', 's', 1e-3, 2.0,
+              read_only=True),
+    ParamSpec('ir_table_distances', list(k3.IR_TABLE_DISTANCES), 'IR calibration distances',
+              'm', read_only=True),
+    ParamSpec('ir_table_readings', list(k3.IR_TABLE_READINGS), 'IR calibration readings',
+              read_only=True),
+    ParamSpec('ir_headings_deg', list(k3.IR_HEADINGS_DEG), 'headings of the 9 body IR '
+              'sensors', 'deg', read_only=True),
+    ParamSpec('ir_sensor_radius', k3.IR_RADIUS, 'IR sensor distance from the centre', 'm',
+              0.0, 0.2, read_only=True),
+    ParamSpec('ir_cone', math.radians(20.0), 'IR cone width (rays spread over it)', 'rad',
+              0.0, 1.5, read_only=True),
+    ParamSpec('ir_rays', 3, 'rays cast per IR sensor (the nearest hit counts)', '', 1, 31,
+              read_only=True),
+    ParamSpec('ir_noise_relative', 0.02, 'IR reading noise, relative sigma', '', 0.0, 1.0),
+    ParamSpec('ir_noise_absolute', 1.0, 'IR reading noise, absolute sigma', 'reading',
+              0.0, 500.0),
+    ParamSpec('sim_rate_hz', 100.0, 'arena integration and sim/pose rate', 'Hz', 1.0, 1000.0,
+              read_only=True),
+    ParamSpec('camera_rate_hz', 30.0, 'overhead camera rate', 'Hz', 0.1, 200.0,
+              read_only=True),
+    ParamSpec('camera_noise_xy', 0.002, 'camera position noise sigma', 'm', 0.0, 1.0),
+    ParamSpec('camera_noise_yaw', 0.01, 'camera yaw noise sigma', 'rad', 0.0, 3.2),
+    ParamSpec('camera_latency', 0.04, 'camera latency (age of a detection)', 's', 0.0, 2.0),
+    ParamSpec('camera_dropout', 0.02, 'probability a camera frame is lost', '', 0.0, 1.0),
+    ParamSpec('camera_frame', 'camera', 'frame_id of camera detections', read_only=True),
+    ParamSpec('world_frame', 'world', 'frame_id of the ground truth', read_only=True),
+    ParamSpec('garbage_probability', 0.0, 'probability of random bytes before a reply', '',
+              0.0, 1.0),
+    ParamSpec('drop_probability', 0.0, 'probability a reply is never sent', '', 0.0, 1.0),
+    ParamSpec('extra_latency', 0.0, 'extra delay before every reply', 's', 0.0, 5.0),
+    ParamSpec('disconnect_after', 0.0, 'close the pty this long after start (0: never)', 's',
+              0.0, 1e6, read_only=True),
+    ParamSpec('disconnect_duration', 1.0, 'how long the port stays away', 's', 0.0, 1e3,
+              read_only=True),
+    ParamSpec('seed', 0, 'seed of the noise and fault generators', '', 0, 2 ** 31 - 1,
+              read_only=True),
+    ParamSpec('trace_file', '', 'if set, append every received line here (wall time, line)',
+              read_only=True),
+)
+
+_EMPTY_WORLD = {'name': 'empty', 'arena': [-1.5, 1.5, -1.5, 1.5],
+                'robot': {'x': 0.0, 'y': 0.0, 'theta': 0.0, 'radius': 0.065},
+                'target': {'x': 1.0, 'y': 1.0, 'radius': 0.05}, 'obstacles': []}
+
+
+@dataclass
+class _Faults:
+    garbage: float
+    drop: float
+    extra_latency: float
+
+
+class Arena:
+    """True state: robot pose, obstacles (moving, bouncing off the walls), collisions.
+
+    Not thread-safe by itself: the node serialises access with a lock.
+    """
+
+    def __init__(self, world: World, model: k3.FirmwareModel, wheel_base: float, t0: float):
+        self.world = world
+        self.model = model
+        self.wheel_base = wheel_base
+        self.pose = np.array(world.robot, dtype=float)
+        self.obstacles = np.array(world.obstacles, dtype=float).reshape(-1, 5)
+        self.velocities = np.array(world.velocities, dtype=float).reshape(-1, 2)
+        self.collisions = 0
+        self.in_collision = False
+        self._t = t0
+
+    def advance(self, t: float) -> None:
+        """Integrate wheels, pose and obstacles up to time ``t`` [s]."""
+        dt = max(0.0, t - self._t)
+        self._t = max(self._t, t)
+        d_left, d_right = self.model.advance(t)
+        if dt > 0.0 and len(self.obstacles):
+            self._move_obstacles(dt)
+        candidate = k3.integrate_odometry(self.pose, d_left, d_right, self.wheel_base)
+        if self._collides(candidate[:2]) and not self._collides(self.pose[:2]):
+            # blocked: the disc cannot enter the obstacle; turning on the spot is free and
+            # the wheels slip, so the encoders still count (as on the real robot)
+            if not self.in_collision:
+                self.collisions += 1
+            self.in_collision = True
+            self.pose[2] = candidate[2]
+            return
+        self.in_collision = False
+        self.pose = candidate
+
+    def _move_obstacles(self, dt: float) -> None:
+        xmin, xmax, ymin, ymax = self.world.arena
+        self.obstacles[:, :2] += self.velocities * dt
+        for axis, (low, high) in enumerate(((xmin, xmax), (ymin, ymax))):
+            out = (self.obstacles[:, axis] < low) | (self.obstacles[:, axis] > high)
+            self.velocities[out, axis] *= -1.0
+            self.obstacles[:, axis] = np.clip(self.obstacles[:, axis], low, high)
+
+    def _collides(self, xy: np.ndarray) -> bool:
+        if not len(self.obstacles):
+            return False
+        d, _ = ell.distance(self.obstacles, np.broadcast_to(xy, (len(self.obstacles), 2)))
+        return bool(np.any(d < self.world.robot_radius))
+
+    def ray_distances(self, headings: np.ndarray, radius: float, cone: float, rays: int
+                      ) -> np.ndarray:
+        """Nearest obstacle distance along each body sensor's cone, shape (S,) [m]."""
+        x, y, th = self.pose
+        angles = th + headings
+        origins = np.stack([x + radius * np.cos(angles), y + radius * np.sin(angles)], -1)
+        if not len(self.obstacles):
+            return np.full(len(headings), np.inf)
+        spread = np.linspace(-0.5 * cone, 0.5 * cone, rays) if rays > 1 else np.zeros(1)
+        ray_angles = angles[:, None] + spread[None, :]                       # (S, R)
+        dirs = np.stack([np.cos(ray_angles), np.sin(ray_angles)], -1)        # (S, R, 2)
+        org = np.broadcast_to(origins[:, None, None, :], dirs.shape[:2] + (len(self.obstacles), 2))
+        dist = ell.ray_intersect(self.obstacles[None, None, :, :], org, dirs[:, :, None, :])
+        return dist.min(axis=(1, 2))
+
+
+class FakeKheperaNode(Node):
+    """Simulated Khepera III on a pty plus arena, camera and ground truth."""
+
+    def __init__(self):
+        super().__init__('fake_khepera')
+        p = declare(self, SPECS)
+        self._p = p
+        self.add_on_set_parameters_callback(self._on_set)
+        self._rng = np.random.default_rng(p['seed'])
+        legacy = k3.Units(p['mm_per_pulse_legacy'], p['speed_units_per_mm_s_legacy'])
+        modern = k3.Units(p['mm_per_pulse'], p['speed_units_per_mm_s'])
+        units = k3.units_for_firmware(p['firmware_version'], p['firmware_revision'],
+                                      legacy=legacy, modern=modern)
+        config = k3.FirmwareConfig(
+            version=p['firmware_version'], revision=p['firmware_revision'], units=units,
+            max_speed=p['max_speed'], open_loop_max=p['open_loop_max'],
+            dead_band=p['dead_band'], time_constant=p['time_constant'],
+            strip_prefix=p['strip_width_prefix'])
+        self._calibration = k3.IrCalibration(p['ir_table_distances'], p['ir_table_readings'])
+        self._headings = np.radians(np.asarray(p['ir_headings_deg'], dtype=float))
+        if self._headings.shape != (9,):
+            raise ValueError(f'ir_headings_deg needs 9 values, got {len(self._headings)}')
+        world = load_world(p['world_file']) if p['world_file'] \
+            else world_from_dict(_EMPTY_WORLD, '<empty world>')
+        t0 = time.monotonic()
+        self._lock = threading.Lock()
+        self._model = k3.FirmwareModel(config, t0)
+        self._arena = Arena(world, self._model, p['wheel_base'], t0)
+        self._faults = _Faults(p['garbage_probability'], p['drop_probability'],
+                               p['extra_latency'])
+        self._device = self._device_path(p['device_path'])
+        self._byte_time = 10.0 / p['baud']
+        self._trace = open(p['trace_file'], 'a', buffering=1) if p['trace_file'] else None
+        self._history = collections.deque(maxlen=max(2, int(p['camera_rate_hz'] * 4) + 8))
+        self._pub_truth = self.create_publisher(PoseStamped, 'sim/pose', qos.SENSOR)
+        self._pub_truth_obs = self.create_publisher(MarkerArray, 'sim/obstacles',
+                                                    qos.LATCHED)
+        self._pub_cam = self.create_publisher(PoseStamped, 'camera/robot_pose',
+                                              qos.SENSOR)
+        self._pub_cam_obs = self.create_publisher(PoseArray, 'camera/obstacles',
+                                                  qos.SENSOR)
+        self._running = True
+        self._fds: tuple[int, int] | None = None
+        self._open_pty()
+        self._thread = threading.Thread(target=self._serial_loop, name='fake_khepera_serial',
+                                        daemon=True)
+        self._thread.start()
+        self.create_timer(1.0 / p['sim_rate_hz'], self._on_sim)
+        self.create_timer(1.0 / p['camera_rate_hz'], self._on_camera)
+        self._obstacle_tick = 0
+        self.get_logger().info(
+            f'fake Khepera III (firmware {config.version}.{config.revision}, '
+            f'{units.mm_per_pulse} mm/pulse, {units.speed_per_mm_s} units per mm/s) on '
+            f'{self._device} at {p["baud"]} baud, world "{world.name}" with '
+            f'{world.n_obstacles} obstacles')
+
+    # ---------------------------------------------------------------- parameters
+    def _on_set(self, params):
+        specs = {s.name: s for s in SPECS}
+        for param in params:
+            spec = specs.get(param.name)
+            reason = spec.check(param.value) if spec else None
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        for param in params:
+            self._p[param.name] = param.value
+        self._faults = _Faults(self._p['garbage_probability'], self._p['drop_probability'],
+                               self._p['extra_latency'])
+        return SetParametersResult(successful=True)
+
+    def _device_path(self, path: str) -> str:
+        ns = self.get_namespace().strip('/')
+        if path == DEFAULT_DEVICE and ns:
+            path = f'{DEFAULT_DEVICE}_{ns.replace("/", "_")}'
+        return path
+
+    # ---------------------------------------------------------------- pty
+    def _open_pty(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)          # no echo, no CR/NL translation: a plain byte pipe
+        link = Path(self._device)
+        tmp = link.with_name(link.name + '.tmp')
+        tmp.unlink(missing_ok=True)
+        tmp.symlink_to(os.ttyname(slave))
+        tmp.replace(link)          # atomic: the path is always either old or new
+        self._fds = (master, slave)
+
+    def _close_pty(self) -> None:
+        if self._fds is None:
+            return
+        try:
+            if Path(self._device).is_symlink():
+                Path(self._device).unlink()
+        except OSError:
+            pass
+        for fd in self._fds:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._fds = None
+
+    # ---------------------------------------------------------------- serial thread
+    def _serial_loop(self) -> None:
+        framer = k3.LineFramer()
+        start = time.monotonic()
+        disconnect_at = start + self._p['disconnect_after'] if self._p['disconnect_after'] > 0 \
+            else math.inf
+        rx_clock = tx_clock = 0.0
+        while self._running:
+            if time.monotonic() >= disconnect_at:
+                disconnect_at = math.inf
+                self.get_logger().warn(
+                    f'fault injection: disconnecting {self._device} for '
+                    f'{self._p["disconnect_duration"]:.2f} s')
+                self._close_pty()
+                framer.clear()
+                time.sleep(self._p['disconnect_duration'])
+                if not self._running:
+                    return
+                self._open_pty()
+                self.get_logger().info(f'fault injection: {self._device} is back')
+            master = self._fds[0]
+            try:
+                ready, _, _ = select.select([master], [], [], 0.05)
+                if not ready:
+                    continue
+                data = os.read(master, 4096)
+            except OSError:
+                continue
+            now = time.monotonic()
+            rx_clock = max(rx_clock, now)
+            for line in framer.feed(data):
+                rx_clock += (len(line) + 1) * self._byte_time
+                tx_clock = self._answer(master, line, rx_clock, tx_clock)
+
+    def _answer(self, master: int, line: bytes, rx_done: float, tx_clock: float) -> float:
+        if self._trace is not None:
+            self._trace.write(f'{time.time():.6f} {line.decode("ascii", "replace")}\n')
+        faults = self._faults
+        _sleep_until(rx_done + self._p['reply_delay'] + faults.extra_latency)
+        now = time.monotonic()
+        with self._lock:
+            self._arena.advance(now)
+            reply = self._model.handle(line, now, self._proximity)
+        if self._rng.random() < faults.drop:
+            return tx_clock
+        if self._rng.random() < faults.garbage:
+            reply = self._rng.integers(0, 256, int(self._rng.integers(1, 12)),
+                                       dtype=np.uint8).tobytes() + reply
+        tx_clock = max(tx_clock, now) + len(reply) * self._byte_time
+        _sleep_until(tx_clock)
+        try:
+            os.write(master, reply)
+        except OSError:
+            pass
+        return tx_clock
+
+    def _proximity(self) -> np.ndarray:
+        """The 11 IR readings now (called with the lock held)."""
+        p = self._p
+        d = self._arena.ray_distances(self._headings, p['ir_sensor_radius'], p['ir_cone'],
+                                      p['ir_rays'])
+        clean = self._calibration.reading(d)
+        noisy = clean * (1.0 + p['ir_noise_relative'] * self._rng.standard_normal(9)) \
+            + p['ir_noise_absolute'] * self._rng.standard_normal(9)
+        return np.concatenate([np.clip(noisy, 0.0, None), np.zeros(2)])
+
+    # ---------------------------------------------------------------- executor side
+    def _on_sim(self) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self._arena.advance(now)
+            pose = self._arena.pose.copy()
+            obstacles = self._arena.obstacles.copy()
+        self._history.append((now, pose, obstacles))
+        stamp = self.get_clock().now().to_msg()
+        frame = self._p['world_frame']
+        self._pub_truth.publish(conversions.array_to_pose_stamped(pose, frame, stamp))
+        self._obstacle_tick += 1
+        moving = bool(np.any(self._arena.velocities != 0.0))
+        if self._obstacle_tick == 1 or (moving and self._obstacle_tick % 10 == 0):
+            self._pub_truth_obs.publish(conversions.ellipses_to_marker_array(
+                obstacles, list(range(len(obstacles))), 'map', frame, stamp))
+
+    def _on_camera(self) -> None:
+        p = self._p
+        if not self._history or self._rng.random() < p['camera_dropout']:
+            return
+        wanted = time.monotonic() - p['camera_latency']
+        sample = next((s for s in reversed(self._history) if s[0] <= wanted), self._history[0])
+        t, pose, obstacles = sample
+        noise = self._rng.standard_normal(3) * [p['camera_noise_xy'], p['camera_noise_xy'],
+                                                p['camera_noise_yaw']]
+        age = rclpy.duration.Duration(seconds=max(0.0, time.monotonic() - t))
+        stamp = (self.get_clock().now() - age).to_msg()
+        frame = p['camera_frame']
+        self._pub_cam.publish(conversions.array_to_pose_stamped(pose + noise, frame, stamp))
+        obs = np.zeros((len(obstacles), 3))
+        if len(obstacles):
+            obs[:, :2] = obstacles[:, :2] + p['camera_noise_xy'] * \
+                self._rng.standard_normal((len(obstacles), 2))
+            obs[:, 2] = obstacles[:, 4] + p['camera_noise_yaw'] * \
+                self._rng.standard_normal(len(obstacles))
+        self._pub_cam_obs.publish(conversions.array_to_pose_array(obs, frame, stamp))
+
+    def destroy_node(self):
+        """Stop the serial thread, remove the device link, close the pty."""
+        self._running = False
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        self._close_pty()
+        if self._trace is not None:
+            self._trace.close()
+        return super().destroy_node()
+
+
+def _sleep_until(deadline: float) -> None:
+    remaining = deadline - time.monotonic()
+    if remaining > 0:
+        time.sleep(remaining)
+
+
+def main(args=None):
+    """Run the fake Khepera III until Ctrl-C / SIGTERM."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = FakeKheperaNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
