@@ -1,0 +1,15 @@
+# action_selector: Algorithm 1 (hierarchical action selection): nav/mode and nav/active_obstacle.
+# Defaults equal the code (test/test_nodes_config.py checks it).
+action_selector:
+  ros__parameters:
+    margin: 0.06  # Margin of the ellipse of influence (A_lc = A + R_R + Margin) [m], range [0.0, 1.0]
+    robot_radius: 0.065  # R_R, radius of the robot enclosing circle [m], range [0.001, 1.0]
+    target_radius: 0.05  # R_T, radius of the target circle [m], range [0.001, 10.0]
+    use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
+    goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]
+    goal_y: 2.7  # target centre y in frame_id [m], range [-1000.0, 1000.0]
+    pose_timeout: 0.3  # pose older than this: stop (mode stopped) [s], range [0.01, 10.0]
+    obstacles_timeout: 1.0  # obstacles older than this: stop (mode stopped) [s], range [0.01, 60.0]
+    frame_id: "world"  # fixed frame of pose, obstacles and goal, read-only
+    rate: 20.0  # selection rate [Hz], range [1.0, 200.0], read-only
+    heartbeat_period: 1.0  # nav/mode is re-published at least this often [s], range [0.05, 60.0]

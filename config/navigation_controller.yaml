@@ -1,0 +1,23 @@
+# navigation_controller: Algorithm 2 and the control laws -> cmd_vel. Every gain can be changed live.
+# Defaults equal the code (test/test_nodes_config.py checks it).
+navigation_controller:
+  ros__parameters:
+    mu: 1.0  # limit-cycle convergence rate mu (eqs 6-7) [1/s], range [0.001, 100.0]
+    margin: 0.06  # Margin of the ellipse of influence (A_lc = A + R_R + Margin) [m], range [0.0, 1.0]
+    xi: 0.01  # xi: orbit shrink/grow in the attractive/repulsive phase (Algorithm 2), must be < margin + robot_radius [m], range [0.0, 1.0]
+    k_att: 1.0  # attraction gain K (eq 4) [1/s], range [0.001, 100.0]
+    kp: 5.0  # orientation gain Kp (eq 12) [1/s], range [0.001, 100.0]
+    l1: 0.04  # abscissa l1 of the controlled point P_t (eq 3), <= target_radius [m], range [0.0001, 1.0]
+    v_nominal: 0.2  # nominal forward speed (constant in avoidance), <= max_wheel_speed [m/s], range [0.001, 1.0]
+    robot_radius: 0.065  # R_R, radius of the robot enclosing circle [m], range [0.001, 1.0]
+    target_radius: 0.05  # R_T, radius of the target circle [m], range [0.001, 10.0]
+    max_wheel_speed: 0.298  # largest wheel ground speed (Khepera III regulated limit 0.298) [m/s], range [0.001, 1.0]
+    wheel_base: 0.0885  # axle length between the wheels [m], range [0.01, 1.0]
+    use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
+    goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]
+    goal_y: 2.7  # target centre y in frame_id [m], range [-1000.0, 1000.0]
+    pose_timeout: 0.3  # pose older than this: stop (mode stopped) [s], range [0.01, 10.0]
+    obstacles_timeout: 1.0  # obstacles older than this: stop (mode stopped) [s], range [0.01, 60.0]
+    frame_id: "world"  # fixed frame of pose, obstacles and goal, read-only
+    control_rate: 50.0  # control rate (a step also runs on every pose) [Hz], range [1.0, 500.0], read-only
+    limit_cycle_period: 0.2  # nav/limit_cycle is re-published at most this often [s], range [0.0, 10.0]

@@ -1,0 +1,169 @@
+"""action_selector: Algorithm 1 of the paper (hierarchical action selection).
+
+Subscribes ``pose``, ``obstacles`` and ``goal``; at ``rate`` it runs
+:func:`ellipse_nav.core.selection.select` (the same function the controller's
+navigator runs on the same inputs) and publishes
+
+- ``nav/mode`` (String, latched): ``idle`` (no goal), ``attraction``,
+  ``avoidance``, ``reached`` (axle centre within R_T of the target) or
+  ``stopped`` (pose or obstacles missing or older than their timeout);
+  published on every change and once a second;
+- ``nav/active_obstacle`` (Marker, latched): the closest constrained
+  obstacle's ellipse of influence (``ns`` ``influence``, ``id`` = the
+  obstacle's id), DELETE when there is none.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_msgs.msg import String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ellipse_nav import conversions, qos
+from ellipse_nav.core import ellipse as ell
+from ellipse_nav.core import selection
+from ellipse_nav.core.control import NavGains
+from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_NAMES, GAIN_SPECS, GOAL_SPECS,
+                                    NavInputs, build_settings)
+from ellipse_nav.params import LiveSettings, ParamSpec
+
+SELECTOR_GAIN_NAMES = ('margin', 'robot_radius', 'target_radius')
+"""The only gains Algorithm 1 needs; they must equal the controller's (bringup sets both)."""
+
+SPECS = tuple(s for s in GAIN_SPECS if s.name in SELECTOR_GAIN_NAMES) + GOAL_SPECS \
+    + FRESHNESS_SPECS + (
+    ParamSpec('rate', 20.0, 'selection rate', 'Hz', 1.0, 200.0, read_only=True),
+    ParamSpec('heartbeat_period', 1.0, 'nav/mode is re-published at least this often', 's',
+              0.05, 60.0),
+)
+
+
+class ActionSelectorNode(Node):
+    """Algorithm 1 on the latest pose, obstacles and goal."""
+
+    def __init__(self) -> None:
+        super().__init__('action_selector')
+        self._live = LiveSettings(self, SPECS, self._build, self._on_settings)
+        self._inputs = NavInputs()
+        self._mode = ''
+        self._mode_time = -np.inf
+        self._active_key: tuple[str, int] | None = None
+        self._active_ellipse = None
+        self._pub_mode = self.create_publisher(String, 'nav/mode', qos.LATCHED)
+        self._pub_active = self.create_publisher(Marker, 'nav/active_obstacle', qos.LATCHED)
+        self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
+        self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, qos.LATCHED)
+        self.create_subscription(PoseStamped, 'goal', self._on_goal, qos.COMMAND)
+        self.create_timer(1.0 / self.get_parameter('rate').value, self._step)
+
+    @staticmethod
+    def _build(values: dict):
+        defaults = NavGains()
+        full = dict(values)
+        for name in GAIN_NAMES:
+            if name not in SELECTOR_GAIN_NAMES:
+                full[name] = getattr(defaults, name)
+        # Gains the selector does not use must not make its own values invalid.
+        full['l1'] = min(defaults.l1, float(values['target_radius']))
+        full['xi'] = min(defaults.xi, 0.5 * (float(values['margin'])
+                                             + float(values['robot_radius'])))
+        return (build_settings(full), float(values['heartbeat_period']))
+
+    def _on_settings(self, new) -> None:
+        old_goal = getattr(self, '_last_goal_params', None)
+        if old_goal is not None and old_goal != new[0].goal:
+            self._inputs.goal_msg = None  # a new goal parameter is the latest command
+        self._last_goal_params = new[0].goal
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        if not self._inputs.set_pose(msg, time.monotonic()):
+            self.get_logger().warn('non-finite pose ignored', throttle_duration_sec=2.0)
+
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        self._inputs.set_obstacles(msg, time.monotonic())
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        settings = self._live.current[0]
+        if msg.header.frame_id not in ('', settings.frame_id):
+            self.get_logger().error(
+                f'goal in frame "{msg.header.frame_id}" ignored: expected "{settings.frame_id}"')
+            return
+        if self._inputs.set_goal(msg):
+            self.get_logger().info(f'new goal ({self._inputs.goal_msg[0]:.3f}, '
+                                   f'{self._inputs.goal_msg[1]:.3f})')
+
+    def decide(self, now: float) -> tuple[str, int]:
+        """Return ``(mode, active index)`` for the current inputs (-1: none)."""
+        settings = self._live.current[0]
+        inputs = self._inputs
+        if inputs.goal(settings) is None:
+            return 'idle', -1
+        if inputs.stale_reason(settings, now) is not None:
+            return 'stopped', -1
+        target = np.asarray(inputs.goal(settings), dtype=float)
+        robot = inputs.pose[:2]
+        if np.hypot(*(robot - target)) <= settings.gains.target_radius:
+            return 'reached', -1
+        obstacles = inputs.obstacles
+        sel = selection.select(robot[None], target[None], obstacles[None],
+                               np.ones((1, len(obstacles)), dtype=bool),
+                               settings.gains.influence_growth)
+        active = int(sel.active[0])
+        return ('avoidance' if active >= 0 else 'attraction'), active
+
+    def _step(self) -> None:
+        now = time.monotonic()
+        settings, heartbeat = self._live.current
+        mode, active = self.decide(now)
+        if mode != self._mode or now - self._mode_time >= heartbeat:
+            if mode != self._mode:
+                reason = self._inputs.stale_reason(settings, now) if mode == 'stopped' else ''
+                self.get_logger().info(f'mode {self._mode or "-"} -> {mode}'
+                                       + (f' ({reason})' if reason else ''))
+            self._pub_mode.publish(conversions.make_string(mode))
+            self._mode, self._mode_time = mode, now
+        self._publish_active(active, settings)
+
+    def _publish_active(self, active: int, settings) -> None:
+        stamp = self.get_clock().now().to_msg()
+        if active < 0:
+            if self._active_key is not None:
+                ns, marker_id = self._active_key
+                self._pub_active.publish(conversions.delete_marker(
+                    'influence', marker_id, settings.frame_id, stamp))
+                self._active_key = None
+            return
+        key = self._inputs.obstacle_keys[active]
+        influence = ell.inflate(self._inputs.obstacles[active], settings.gains.influence_growth)
+        if key == self._active_key and np.allclose(influence, self._active_ellipse, atol=1e-3):
+            return
+        if self._active_key is not None and self._active_key[1] != key[1]:
+            self._pub_active.publish(conversions.delete_marker(
+                'influence', self._active_key[1], settings.frame_id, stamp))
+        self._pub_active.publish(conversions.ellipse_to_marker(
+            influence, key[1], 'influence', settings.frame_id, stamp))
+        self._active_key, self._active_ellipse = key, influence
+
+
+def main(args=None):
+    """Run the action selector until Ctrl-C / SIGTERM."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ActionSelectorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,232 @@
+"""``bringup``: start, watch and stop the whole ellipse_nav graph (no launch files).
+
+Examples
+--------
+Simulated Khepera III on the default world, to the target, with plots::
+
+    bringup --sim --until-goal --timeout 120 --record /tmp/run1
+
+The real robot on a serial port, the camera tracker running elsewhere::
+
+    bringup --robot --port /dev/ttyUSB0
+
+Two robots on one graph::
+
+    bringup --sim --ns k3_1 --world config/worlds/default.yaml &
+    bringup --sim --ns k3_2 --world config/worlds/wall.yaml &
+
+Every child is ``<executable> --ros-args --params-file <config> [-r __ns:=NS]``
+in its own process group; its output is prefixed ``[name]``. When a child
+dies, the others are stopped in order (controller, bridge: wheels to zero,
+..., simulated robot last) and bringup exits non-zero naming it. SIGINT or
+SIGTERM stops everything within 5 s.
+
+Exit codes: 0 success (target reached with ``--until-goal``, or a clean
+stop), 1 a node died, 2 bad arguments or start-up failure, 3 collision,
+4 timeout.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from ellipse_nav.bringup_support import ChildSpec, Supervisor, describe_exit, normalise_ns
+from ellipse_nav.resources import config_path
+
+EXIT_OK, EXIT_NODE_DIED, EXIT_USAGE, EXIT_COLLISION, EXIT_TIMEOUT = 0, 1, 2, 3, 4
+
+STOP_ORDER = ('navigation_controller', 'khepera_bridge', 'action_selector',
+              'ellipse_estimator', 'camera_pose_adapter', 'fake_khepera')
+"""Controller first (no new command), then the bridge (wheels to zero), the simulated robot last."""
+
+FAKE_DEVICE_PARAM = 'device_path'
+FAKE_WORLD_PARAM = 'world_file'
+BRIDGE_PORT_PARAM = 'port'
+
+
+def fake_device_path(ns: str) -> str:
+    """Return the pseudo-terminal path of the fake robot for namespace ``ns``."""
+    ns = normalise_ns(ns).strip('/').replace('/', '_')
+    return '/tmp/fake_khepera' + (f'_{ns}' if ns else '')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the command-line parser."""
+    p = argparse.ArgumentParser(
+        prog='bringup', description='Start the ellipse_nav node graph (simulated or real Khepera III).')
+    mode = p.add_mutually_exclusive_group(required=True)
+    mode.add_argument('--sim', action='store_true', help='simulated robot (fake_khepera on a pty)')
+    mode.add_argument('--robot', action='store_true', help='real robot on --port, real camera')
+    p.add_argument('--world', type=Path, default=None,
+                   help='world file for --sim (default: config/worlds/default.yaml)')
+    p.add_argument('--port', default='/dev/ttyUSB0', help='serial port of the real robot')
+    p.add_argument('--ns', default='', help='namespace of this robot, e.g. k3_1')
+    p.add_argument('--goal', nargs=2, type=float, metavar=('X', 'Y'), default=None,
+                   help='target centre [m] (default: the world target with --sim)')
+    p.add_argument('--until-goal', action='store_true',
+                   help='exit when the target is reached (0), on collision, timeout or node death')
+    p.add_argument('--timeout', type=float, default=300.0, help='[s] limit for --until-goal')
+    p.add_argument('--record', type=Path, default=None,
+                   help='directory for trajectory/modes/Lyapunov CSV and plots')
+    p.add_argument('--param', action='append', default=[], metavar='NODE:NAME=VALUE',
+                   help='override one parameter, e.g. navigation_controller:mu=2.0 (repeatable)')
+    return p
+
+
+def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
+    """Parse ``NODE:NAME=VALUE`` items (VALUE read as YAML) into ``{node: {name: value}}``."""
+    import yaml
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        try:
+            node, rest = item.split(':', 1)
+            name, text = rest.split('=', 1)
+        except ValueError:
+            raise ValueError(f'--param {item!r}: expected NODE:NAME=VALUE') from None
+        out.setdefault(node.strip(), {})[name.strip()] = yaml.safe_load(text)
+    return out
+
+
+def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
+    """Return the children in start order for the parsed arguments."""
+    goal: dict[str, Any] = {}
+    robot: dict[str, Any] = {}
+    if args.goal is not None:
+        goal = {'goal_x': float(args.goal[0]), 'goal_y': float(args.goal[1])}
+    elif world is not None:
+        goal = {'goal_x': float(world.target[0]), 'goal_y': float(world.target[1]),
+                'target_radius': float(world.target_radius)}
+    if world is not None:
+        robot = {'robot_radius': float(world.robot_radius)}
+    specs: list[ChildSpec] = []
+    if args.sim:
+        device = fake_device_path(args.ns)
+        specs.append(ChildSpec('fake_khepera', 'fake_khepera',
+                               {FAKE_WORLD_PARAM: str(args.world), FAKE_DEVICE_PARAM: device},
+                               ready=lambda: os.path.exists(device), ready_timeout=15.0))
+        port = device
+    else:
+        port = args.port
+    specs += [
+        ChildSpec('khepera_bridge', 'khepera_bridge', {BRIDGE_PORT_PARAM: port}),
+        ChildSpec('camera_pose_adapter', 'camera_pose_adapter', {}),
+        ChildSpec('ellipse_estimator', 'ellipse_estimator', dict(robot)),
+        ChildSpec('action_selector', 'action_selector', {**goal, **robot}),
+        ChildSpec('navigation_controller', 'navigation_controller', {**goal, **robot}),
+    ]
+    overrides = parse_overrides(args.param)
+    names = {s.name for s in specs}
+    for node in overrides:
+        if node not in names:
+            raise ValueError(f'--param for unknown node {node!r} (nodes: {", ".join(sorted(names))})')
+    for spec in specs:
+        spec.params.update(overrides.get(spec.name, {}))
+    return specs
+
+
+class _Stop:
+    """Set by SIGINT/SIGTERM: the supervision loop then stops everything."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __call__(self, signum, _frame) -> None:
+        self.signum = signum
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+
+def run(argv: list[str] | None = None) -> int:
+    """Run bringup; return the process exit code."""
+    args = build_parser().parse_args(argv)
+    world = None
+    try:
+        if args.sim:
+            from ellipse_nav.core.world import load_world
+            if args.world is None:
+                args.world = config_path('worlds', 'default.yaml')
+            args.world = args.world.resolve()
+            world = load_world(args.world)
+        elif args.until_goal and args.goal is None:
+            raise ValueError('--robot --until-goal needs --goal X Y')
+        specs = child_specs(args, world)
+    except (ValueError, OSError) as exc:
+        print(f'[bringup] error: {exc}', file=sys.stderr)
+        return EXIT_USAGE
+
+    stop = _Stop()
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    sup = Supervisor(args.ns, STOP_ORDER)
+    monitor = None
+    code = EXIT_OK
+    try:
+        if args.until_goal or args.record:
+            from ellipse_nav.bringup_monitor import MissionMonitor
+            monitor = MissionMonitor(args.ns, world, sim=args.sim,
+                                     goal=tuple(args.goal) if args.goal else None)
+            monitor.start()
+        try:
+            for spec in specs:
+                sup.start(spec, should_abort=lambda: bool(stop))
+        except (RuntimeError, FileNotFoundError) as exc:
+            sup.log(f'start-up failed: {exc}')
+            return EXIT_NODE_DIED if sup.culprit else EXIT_USAGE
+        sup.log(f'all {len(specs)} nodes started in namespace {sup.ns}')
+        code = supervise(sup, stop, monitor, args)
+    finally:
+        sup.stop()
+        if monitor is not None:
+            monitor.shutdown()
+            if args.record:
+                monitor.record(args.record, sup.log)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return code
+
+
+def supervise(sup: Supervisor, stop: _Stop, monitor: Any, args: argparse.Namespace) -> int:
+    """Watch the children until a stop request, a death, or the mission's end."""
+    start = time.monotonic()
+    while True:
+        dead = sup.first_dead()
+        if dead is not None:
+            name, rc = dead
+            sup.log(f'{name} died ({describe_exit(rc)}): stopping the others')
+            if monitor is not None and args.until_goal:
+                monitor.print_summary('node_died', culprit=name)
+            return EXIT_NODE_DIED
+        if stop:
+            sup.log(f'{signal.Signals(stop.signum).name} received: stopping')
+            if monitor is not None and args.until_goal:
+                monitor.print_summary('interrupted')
+            return EXIT_OK
+        if monitor is not None and args.until_goal:
+            outcome = monitor.outcome
+            if outcome == 'reached':
+                monitor.print_summary('reached')
+                return EXIT_OK
+            if outcome == 'collision':
+                monitor.print_summary('collision')
+                return EXIT_COLLISION
+            if time.monotonic() - start > args.timeout:
+                monitor.print_summary('timeout')
+                return EXIT_TIMEOUT
+        sup.wait_any(0.05)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Console entry point."""
+    sys.exit(run(args if args is not None else sys.argv[1:]))
+
+
+if __name__ == '__main__':
+    main()

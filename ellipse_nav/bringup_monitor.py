@@ -1,0 +1,264 @@
+"""The mission monitor of ``bringup --until-goal`` / ``--record``.
+
+A small rclpy node, spun in a thread of the ``bringup`` process with its own
+context (no signal handlers: bringup owns SIGINT/SIGTERM). It listens to
+``nav/mode`` (the navigator's own verdict: ``reached``), and in simulation to
+the ground truth ``sim/pose`` and ``sim/obstacles`` of ``fake_khepera`` to
+measure path length and clearance and to detect collisions (robot disc
+touching a true obstacle, Eberly distance). With ``--record`` it writes
+``trajectory.csv`` and the plots.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped, Twist
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64, String
+from visualization_msgs.msg import MarkerArray
+
+from ellipse_nav import conversions, qos
+from ellipse_nav.core import ellipse as ell
+
+CSV_FIELDS = ('t', 'x', 'y', 'theta', 'est_x', 'est_y', 'est_theta', 'mode',
+              'v_cmd', 'w_cmd', 'v1', 'v2', 'clearance')
+
+
+def _best_effort(depth: int = 10) -> QoSProfile:
+    # Compatible with reliable and best-effort publishers alike.
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+class MonitorNode(Node):
+    """Collects the mission's truth and telemetry."""
+
+    def __init__(self, ns: str, context: rclpy.Context, world: Any, sim: bool) -> None:
+        super().__init__('bringup_monitor', namespace=ns, context=context)
+        self.lock = threading.Lock()
+        self.sim = sim
+        self.robot_radius = float(world.robot_radius) if world is not None else 0.065
+        self.obstacles = np.asarray(world.obstacles, dtype=float).reshape(-1, 5) \
+            if world is not None else np.zeros((0, 5))
+        self.velocities = np.asarray(world.velocities, dtype=float).reshape(-1, 2) \
+            if world is not None else np.zeros((0, 2))
+        self.have_sim_obstacles = False
+        self.mode = 'idle'
+        self.modes_seen: list[tuple[float, str]] = []
+        self.estimate = np.full(3, np.nan)
+        self.cmd = np.zeros(2)
+        self.v1 = math.nan
+        self.v2 = math.nan
+        self.rows: list[tuple] = []
+        self.path_length = 0.0
+        self.min_clearance = math.inf
+        self.last_truth: np.ndarray | None = None
+        self.t0 = time.monotonic()
+        self.moving_since: float | None = None
+        self.reached_at: float | None = None
+        self.collided_at: float | None = None
+        mode_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(String, 'nav/mode', self._on_mode, mode_qos)
+        self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
+        self.create_subscription(Twist, 'cmd_vel', self._on_cmd, _best_effort())
+        self.create_subscription(Float64, 'nav/lyapunov/attraction', self._on_v1, _best_effort())
+        self.create_subscription(Float64, 'nav/lyapunov/avoidance', self._on_v2, _best_effort())
+        if sim:
+            self.create_subscription(PoseStamped, 'sim/pose', self._on_truth, qos.SENSOR)
+            self.create_subscription(MarkerArray, 'sim/obstacles', self._on_sim_obstacles,
+                                     qos.LATCHED)
+
+    def now(self) -> float:
+        """Seconds since the monitor started [s]."""
+        return time.monotonic() - self.t0
+
+    def _on_mode(self, msg: String) -> None:
+        with self.lock:
+            if msg.data != self.mode:
+                self.modes_seen.append((self.now(), msg.data))
+            self.mode = msg.data
+            if msg.data in ('attraction', 'avoidance') and self.moving_since is None:
+                self.moving_since = self.now()
+            if msg.data == 'reached' and self.reached_at is None and self.moving_since is not None:
+                self.reached_at = self.now()
+            if not self.sim:
+                self._sample(self.estimate)
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        try:
+            pose = conversions.pose_stamped_to_array(msg)
+        except ValueError:
+            return
+        with self.lock:
+            self.estimate = pose
+            if not self.sim:
+                self._sample(pose)
+
+    def _on_cmd(self, msg: Twist) -> None:
+        with self.lock:
+            self.cmd = conversions.twist_to_array(msg)
+
+    def _on_v1(self, msg: Float64) -> None:
+        self.v1 = float(msg.data)
+
+    def _on_v2(self, msg: Float64) -> None:
+        self.v2 = float(msg.data)
+
+    def _on_sim_obstacles(self, msg: MarkerArray) -> None:
+        ellipses, _ = conversions.marker_array_to_ellipses(msg)
+        with self.lock:
+            self.obstacles = ellipses
+            self.velocities = np.zeros((len(ellipses), 2))
+            self.have_sim_obstacles = True
+
+    def _on_truth(self, msg: PoseStamped) -> None:
+        try:
+            pose = conversions.pose_stamped_to_array(msg)
+        except ValueError:
+            return
+        with self.lock:
+            self._sample(pose)
+
+    def _sample(self, pose: np.ndarray) -> None:
+        if not np.all(np.isfinite(pose)):
+            return
+        t = self.now()
+        if self.last_truth is not None:
+            self.path_length += float(np.hypot(*(pose[:2] - self.last_truth[:2])))
+        self.last_truth = pose
+        clearance = math.nan
+        if self.sim and len(self.obstacles):
+            d = ell.distance_only(self.obstacles, pose[None, :2])
+            clearance = float(np.min(d)) - self.robot_radius
+            self.min_clearance = min(self.min_clearance, clearance)
+            if clearance < 0.0 and self.collided_at is None:
+                self.collided_at = t
+        self.rows.append((t, *pose, *self.estimate, self.mode, *self.cmd,
+                          self.v1, self.v2, clearance))
+
+
+class MissionMonitor:
+    """Runs :class:`MonitorNode` in a thread and reports the mission's outcome.
+
+    Parameters
+    ----------
+    ns : str
+        Namespace of the robot.
+    world : ellipse_nav.core.world.World or None
+        The simulated world (truth for clearance), None on the real robot.
+    sim : bool
+        Use ``sim/pose`` / ``sim/obstacles`` as the truth.
+    goal : (x, y) or None
+        Target override; the world target otherwise.
+    """
+
+    def __init__(self, ns: str, world: Any, sim: bool, goal: tuple[float, float] | None) -> None:
+        self.world = world
+        self.goal = np.asarray(goal if goal is not None else
+                               (world.target if world is not None else (math.nan, math.nan)),
+                               dtype=float)
+        self.context = rclpy.Context()
+        rclpy.init(args=[], context=self.context,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = MonitorNode(ns, self.context, world, sim)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._summary_printed = False
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except (ExternalShutdownException, rclpy.executors.ShutdownException):
+            pass
+        except Exception as exc:  # noqa: BLE001 - report, never kill bringup
+            print(f'[bringup] monitor stopped: {exc}', file=sys.stderr)
+
+    def start(self) -> None:
+        """Start spinning."""
+        self._thread.start()
+
+    @property
+    def outcome(self) -> str | None:
+        """``collision``, ``reached`` or None (still running)."""
+        with self.node.lock:
+            if self.node.collided_at is not None:
+                return 'collision'
+            if self.node.reached_at is not None:
+                return 'reached'
+        return None
+
+    def summary(self, outcome: str, culprit: str | None = None) -> dict[str, Any]:
+        """Return the one-line JSON report as a dict."""
+        n = self.node
+        with n.lock:
+            end = n.collided_at if outcome == 'collision' else n.reached_at
+            if end is None:
+                end = n.now()
+            start = n.moving_since if n.moving_since is not None else end
+            final = n.last_truth
+            out = {
+                'outcome': outcome,
+                'time': round(end - start, 3),
+                'path_length': round(n.path_length, 4),
+                'min_clearance': round(n.min_clearance, 4) if math.isfinite(n.min_clearance)
+                else None,
+                'final_distance': round(float(np.hypot(*(final[:2] - self.goal))), 4)
+                if final is not None and np.all(np.isfinite(self.goal)) else None,
+                'world': getattr(self.world, 'name', None),
+            }
+        if culprit is not None:
+            out['culprit'] = culprit
+        return out
+
+    def print_summary(self, outcome: str, culprit: str | None = None) -> None:
+        """Print the JSON line once (stdout, flushed)."""
+        if self._summary_printed:
+            return
+        self._summary_printed = True
+        sys.stdout.write(json.dumps(self.summary(outcome, culprit)) + '\n')
+        sys.stdout.flush()
+
+    def shutdown(self) -> None:
+        """Stop spinning and release the context."""
+        self.executor.shutdown(timeout_sec=1.0)
+        try:
+            self.node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=self.context)
+        self._thread.join(2.0)
+
+    def record(self, directory: Path, log: Callable[[str], None]) -> None:
+        """Write ``trajectory.csv``, ``modes.csv`` and the plots into ``directory``."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        n = self.node
+        with open(directory / 'trajectory.csv', 'w', newline='', encoding='utf-8') as stream:
+            writer = csv.writer(stream)
+            writer.writerow(CSV_FIELDS)
+            writer.writerows(n.rows)
+        with open(directory / 'modes.csv', 'w', newline='', encoding='utf-8') as stream:
+            writer = csv.writer(stream)
+            writer.writerow(('t', 'mode'))
+            writer.writerows(n.modes_seen)
+        log(f'recorded {len(n.rows)} samples in {directory / "trajectory.csv"}')
+        try:
+            self._plot(directory)
+        except Exception as exc:  # noqa: BLE001 - a plot must not lose the CSV
+            log(f'plots not written: {exc}')
+
+    def _plot(self, directory: Path) -> None:
+        from ellipse_nav.bringup_plots import write_plots
+        for path in write_plots(directory, self.node.rows, self.world, self.goal):
+            print(f'[bringup] wrote {path}', flush=True)

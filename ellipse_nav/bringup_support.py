@@ -1,0 +1,295 @@
+"""Process supervision for ``bringup``: children, prefixed output, ordered stop.
+
+``bringup`` is a plain script, not a ROS node: it starts every node of the
+graph as a child process (its own process group, so a signal reaches the
+node and anything it forks), prefixes each child's output with its name,
+watches them, and stops them in a fixed order (controller first, then the
+bridge, which zeroes the wheels, the simulated robot last), with SIGTERM and
+then SIGKILL after a grace period.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence, TextIO
+
+import yaml
+
+from ellipse_nav.resources import config_path
+
+
+def load_config(node_name: str) -> dict[str, Any]:
+    """Return the ``ros__parameters`` of ``config/<node_name>.yaml``.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the file is missing.
+    ValueError
+        If the file does not map ``<node_name>: ros__parameters:``.
+    """
+    path = config_path(f'{node_name}.yaml')
+    with open(path, encoding='utf-8') as stream:
+        data = yaml.safe_load(stream) or {}
+    try:
+        params = data[node_name]['ros__parameters']
+    except (KeyError, TypeError):
+        raise ValueError(f'{path}: expected "{node_name}: ros__parameters:" at the top') from None
+    return dict(params or {})
+
+
+def qualified_name(ns: str, node_name: str) -> str:
+    """Return the fully qualified node name, e.g. ``/k3_1/navigation_controller``."""
+    ns = normalise_ns(ns)
+    return f'{ns}/{node_name}' if ns != '/' else f'/{node_name}'
+
+
+def normalise_ns(ns: str | None) -> str:
+    """Return ``ns`` as an absolute ROS namespace (``''`` -> ``'/'``, ``k3`` -> ``'/k3'``)."""
+    ns = (ns or '').strip().strip('/')
+    return '/' + ns if ns else '/'
+
+
+def write_params_file(directory: Path, ns: str, node_name: str,
+                      overrides: dict[str, Any]) -> Path:
+    """Write the parameters of one child, keyed by its fully qualified name.
+
+    A params file keyed ``navigation_controller:`` only matches the node in
+    the root namespace, so ``bringup`` rewrites config/<node>.yaml under the
+    node's fully qualified name, with the command-line overrides applied.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
+    params = load_config(node_name)
+    params.update(overrides)
+    path = Path(directory) / f'{node_name}.yaml'
+    with open(path, 'w', encoding='utf-8') as stream:
+        yaml.safe_dump({qualified_name(ns, node_name): {'ros__parameters': params}}, stream)
+    return path
+
+
+@dataclass
+class ChildSpec:
+    """One child process of the graph.
+
+    Attributes
+    ----------
+    name : str
+        Node name, also the output prefix.
+    executable : str
+        Console script (found next to the running Python, then on PATH).
+    params : dict
+        Overrides of config/<name>.yaml.
+    ready : callable, optional
+        ``ready() -> bool``; bringup waits for it (with a deadline) before
+        starting the next child, e.g. for the fake robot's pseudo-terminal.
+    ready_timeout : float
+        [s] deadline of ``ready``.
+    """
+
+    name: str
+    executable: str
+    params: dict[str, Any] = field(default_factory=dict)
+    ready: Callable[[], bool] | None = None
+    ready_timeout: float = 10.0
+
+
+def find_executable(name: str) -> str:
+    """Return the path of a console script: the venv's bin first, then PATH."""
+    local = Path(sys.executable).parent / name
+    if local.is_file() and os.access(local, os.X_OK):
+        return str(local)
+    for directory in os.environ.get('PATH', '').split(os.pathsep):
+        candidate = Path(directory) / name
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return str(candidate)
+    raise FileNotFoundError(f'executable {name!r} not found next to {sys.executable} nor on PATH')
+
+
+class Child:
+    """A running child: its process, and threads copying its output with a prefix."""
+
+    def __init__(self, spec: ChildSpec, command: list[str], out: TextIO,
+                 lock: threading.Lock, prefix: str) -> None:
+        self.spec = spec
+        self.name = spec.name
+        self._out = out
+        self._lock = lock
+        self._prefix = prefix
+        self.process = subprocess.Popen(
+            command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, process_group=0, env=os.environ.copy())
+        self._threads = [threading.Thread(target=self._copy, args=(s,), daemon=True)
+                         for s in (self.process.stdout, self.process.stderr)]
+        for thread in self._threads:
+            thread.start()
+
+    @property
+    def pid(self) -> int:
+        """Process id (also the process group id)."""
+        return self.process.pid
+
+    def _copy(self, stream) -> None:
+        for raw in iter(stream.readline, b''):
+            line = raw.decode('utf-8', errors='replace').rstrip('\n')
+            with self._lock:
+                self._out.write(f'{self._prefix} {line}\n')
+                self._out.flush()
+        stream.close()
+
+    def poll(self) -> int | None:
+        """Return the exit code, or None while running."""
+        return self.process.poll()
+
+    def signal(self, signum: int) -> None:
+        """Send ``signum`` to the child's process group (ignored if gone)."""
+        try:
+            os.killpg(self.process.pid, signum)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s] for the exit; return True if it exited."""
+        try:
+            self.process.wait(timeout=max(0.0, timeout))
+            return True
+        except subprocess.TimeoutExpired:
+            return False
+
+    def join_output(self, timeout: float = 1.0) -> None:
+        """Wait for the output threads to drain (after the exit)."""
+        for thread in self._threads:
+            thread.join(timeout)
+
+
+def describe_exit(code: int) -> str:
+    """Return 'exit code 3' or 'signal SIGKILL' for a Popen return code."""
+    if code < 0:
+        try:
+            return f'signal {signal.Signals(-code).name}'
+        except ValueError:
+            return f'signal {-code}'
+    return f'exit code {code}'
+
+
+class Supervisor:
+    """Starts children in order, watches them, stops them in a given order.
+
+    Parameters
+    ----------
+    ns : str
+        Namespace of every child (``/`` for none).
+    stop_order : sequence of str
+        Node names in the order they are stopped; children not listed are
+        stopped after them, in reverse start order.
+    grace : float
+        [s] between SIGTERM and SIGKILL for one child.
+    total_budget : float
+        [s] the whole stop may take; past it the rest get SIGKILL at once.
+    out : text stream
+        Where the prefixed output goes.
+    """
+
+    def __init__(self, ns: str, stop_order: Sequence[str], grace: float = 1.5,
+                 total_budget: float = 4.0, out: TextIO | None = None) -> None:
+        self.ns = normalise_ns(ns)
+        self.stop_order = list(stop_order)
+        self.grace = grace
+        self.total_budget = total_budget
+        self.out = out if out is not None else sys.stdout
+        self.lock = threading.Lock()
+        self.children: list[Child] = []
+        self._tmp = tempfile.TemporaryDirectory(prefix='ellipse_nav_bringup_')
+        self.culprit: tuple[str, int] | None = None
+
+    def log(self, text: str) -> None:
+        """Print a line prefixed ``[bringup]``."""
+        with self.lock:
+            self.out.write(f'[bringup] {text}\n')
+            self.out.flush()
+
+    def command(self, spec: ChildSpec) -> list[str]:
+        """Return the command line of a child."""
+        params = write_params_file(Path(self._tmp.name), self.ns, spec.name, spec.params)
+        cmd = [find_executable(spec.executable), '--ros-args', '--params-file', str(params)]
+        if self.ns != '/':
+            cmd += ['-r', f'__ns:={self.ns}']
+        return cmd
+
+    def start(self, spec: ChildSpec, should_abort: Callable[[], bool]) -> Child:
+        """Start one child and wait until it is ready.
+
+        Raises
+        ------
+        RuntimeError
+            If a child exits while bringup waits, or ``ready`` times out.
+        """
+        prefix = f'[{spec.name}]' if self.ns == '/' else f'[{self.ns.strip("/")}/{spec.name}]'
+        child = Child(spec, self.command(spec), self.out, self.lock, prefix)
+        self.children.append(child)
+        self.log(f'started {spec.name} (pid {child.pid})')
+        if spec.ready is None:
+            return child
+        deadline = time.monotonic() + spec.ready_timeout
+        while not spec.ready():
+            dead = self.first_dead()
+            if dead is not None:
+                raise RuntimeError(f'{dead[0]} died during start-up ({describe_exit(dead[1])})')
+            if should_abort():
+                raise RuntimeError('interrupted during start-up')
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'{spec.name} not ready after {spec.ready_timeout:.1f} s')
+            child.wait(0.05)
+        return child
+
+    def first_dead(self) -> tuple[str, int] | None:
+        """Return ``(name, code)`` of the first child found exited, else None."""
+        for child in self.children:
+            code = child.poll()
+            if code is not None:
+                if self.culprit is None:
+                    self.culprit = (child.name, code)
+                return child.name, code
+        return None
+
+    def wait_any(self, timeout: float) -> None:
+        """Block up to ``timeout`` [s] on the first child's process state."""
+        if self.children:
+            self.children[0].wait(timeout)
+        else:
+            time.sleep(timeout)
+
+    def _ordered(self) -> list[Child]:
+        by_name = {c.name: c for c in self.children}
+        first = [by_name[n] for n in self.stop_order if n in by_name]
+        rest = [c for c in reversed(self.children) if c not in first]
+        return first + rest
+
+    def stop(self) -> None:
+        """Stop every child in order: SIGTERM, wait ``grace``, SIGKILL; then clean up."""
+        end = time.monotonic() + self.total_budget
+        for child in self._ordered():
+            if child.poll() is not None:
+                continue
+            child.signal(signal.SIGTERM)
+            remaining = end - time.monotonic()
+            if not child.wait(min(self.grace, max(0.0, remaining))):
+                self.log(f'{child.name} ignored SIGTERM: SIGKILL')
+                child.signal(signal.SIGKILL)
+                child.wait(1.0)
+            else:
+                self.log(f'stopped {child.name} ({describe_exit(child.poll())})')
+        for child in self.children:
+            child.signal(signal.SIGKILL)  # anything left in a child's process group
+            child.join_output()
+        self._tmp.cleanup()

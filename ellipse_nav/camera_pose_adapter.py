@@ -1,0 +1,308 @@
+"""camera_pose_adapter: overhead-camera detections -> robot ``pose`` in ``world``.
+
+- ``camera/robot_pose`` (PoseStamped, camera frame or pixels) goes through
+  the calibration: a planar rigid transform (``calibration: rigid``:
+  ``p_world = rigid_scale * R(rigid_yaw) p_camera + (rigid_x, rigid_y)``) or
+  a 3x3 homography (``calibration: homography``, row-major, pixels ->
+  metres; the heading is mapped through the homography's local Jacobian).
+- A detection that moved faster than ``max_speed`` (or turned faster than
+  ``max_yaw_rate``) since the last accepted one is rejected as a jump; if
+  detections keep disagreeing for ``relock_time``, the adapter re-locks on
+  them (the old lock was the wrong one). Repeated (same stamp) or too old
+  (``max_detection_age``) detections are ignored.
+- Each accepted detection is brought forward to now with wheel odometry
+  (``odom``), which also bridges camera dropouts: when the camera is silent
+  for ``camera_timeout`` the adapter publishes the dead-reckoned pose at
+  ``rate`` for at most ``dead_reckoning_timeout``; then it publishes nothing,
+  so the pose goes stale and the controller stops the robot.
+- ``camera/obstacles`` (PoseArray; detection ``i`` = row ``i`` of the table
+  ``obstacle_sizes`` = ``[A0, B0, A1, B1, ...]``, ``A <= 0`` or missing rows
+  use ``default_obstacle_size``) -> ``obstacles/camera`` (MarkerArray of
+  CYLINDER ellipses, ns ``camera``, id = detection index).
+"""
+from __future__ import annotations
+
+import collections
+import math
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray, PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from visualization_msgs.msg import MarkerArray
+
+from ellipse_nav import conversions, qos
+from ellipse_nav.core.geometry import from_frame, to_frame, wrap_angle
+from ellipse_nav.params import LiveSettings, ParamSpec
+
+SPECS = (
+    ParamSpec('calibration', 'rigid', 'camera -> world model: "rigid" or "homography"'),
+    ParamSpec('rigid_x', 0.0, 'rigid transform: x of the camera origin in world', 'm',
+              -1e3, 1e3),
+    ParamSpec('rigid_y', 0.0, 'rigid transform: y of the camera origin in world', 'm',
+              -1e3, 1e3),
+    ParamSpec('rigid_yaw', 0.0, 'rigid transform: yaw of the camera axes in world', 'rad',
+              -math.pi, math.pi),
+    ParamSpec('rigid_scale', 1.0, 'rigid transform: metres per camera unit', 'm/unit',
+              1e-6, 1e3),
+    ParamSpec('homography', [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+              'homography pixels -> world metres, 9 values row-major'),
+    ParamSpec('max_speed', 0.6, 'faster apparent motion is a jump (rejected)', 'm/s',
+              0.01, 100.0),
+    ParamSpec('max_yaw_rate', 12.0, 'faster apparent turn is a jump (rejected)', 'rad/s',
+              0.1, 1000.0),
+    ParamSpec('jump_tolerance', 0.03, 'position slack added to max_speed * dt', 'm', 0.0, 10.0),
+    ParamSpec('relock_time', 0.5, 'consistent rejected detections this long: re-lock on them',
+              's', 0.0, 60.0),
+    ParamSpec('max_detection_age', 0.5, 'older detections are ignored', 's', 0.01, 60.0),
+    ParamSpec('camera_timeout', 0.15, 'camera silent this long: dead-reckon with odometry',
+              's', 0.01, 10.0),
+    ParamSpec('use_odometry', True, 'bring detections forward and bridge dropouts with odom'),
+    ParamSpec('odom_timeout', 0.5, 'odometry older than this is not used', 's', 0.01, 10.0),
+    ParamSpec('dead_reckoning_timeout', 2.0, 'longest dropout bridged by odometry; then the '
+              'pose goes stale', 's', 0.0, 60.0),
+    ParamSpec('rate', 50.0, 'rate of dead-reckoned poses during a dropout', 'Hz', 1.0, 500.0,
+              read_only=True),
+    ParamSpec('frame_id', 'world', 'frame of the published pose and obstacles', read_only=True),
+    ParamSpec('obstacle_sizes', [0.0, 0.0], 'known obstacle semi-axes [A0, B0, A1, B1, ...] '
+              'by detection index; A <= 0: unknown', 'm'),
+    ParamSpec('default_obstacle_size', [0.1, 0.1], 'semi-axes [A, B] of an obstacle not in '
+              'the table', 'm'),
+    ParamSpec('obstacle_height', 0.1, 'marker height of camera obstacles', 'm', 0.0, 10.0),
+)
+
+
+class Calibration:
+    """Camera (or pixel) coordinates -> world, for points and headings.
+
+    Parameters
+    ----------
+    values : dict
+        The node's parameter values.
+
+    Raises
+    ------
+    ValueError
+        Unknown model, a homography that is not 9 finite values or is singular.
+    """
+
+    def __init__(self, values: dict) -> None:
+        self.model = str(values['calibration'])
+        if self.model == 'rigid':
+            self.origin = np.array([values['rigid_x'], values['rigid_y']], dtype=float)
+            self.yaw = float(values['rigid_yaw'])
+            self.scale = float(values['rigid_scale'])
+        elif self.model == 'homography':
+            h = np.asarray(values['homography'], dtype=float)
+            if h.shape != (9,) or not np.all(np.isfinite(h)):
+                raise ValueError(f'homography must be 9 finite numbers, got {list(h)}')
+            self.h = h.reshape(3, 3)
+            if abs(np.linalg.det(self.h)) < 1e-12:
+                raise ValueError('homography is singular')
+        else:
+            raise ValueError(f'calibration must be "rigid" or "homography", got "{self.model}"')
+
+    def points(self, p: np.ndarray) -> np.ndarray:
+        """Map points, shape (..., 2), to world [m]."""
+        p = np.asarray(p, dtype=float)
+        if self.model == 'rigid':
+            return from_frame(self.scale * p, self.origin, self.yaw)
+        q = np.concatenate([p, np.ones(p.shape[:-1] + (1,))], -1) @ self.h.T
+        return q[..., :2] / q[..., 2:3]
+
+    def poses(self, pose: np.ndarray) -> np.ndarray:
+        """Map poses ``(x, y, yaw)``, shape (..., 3), to world [m, m, rad]."""
+        pose = np.asarray(pose, dtype=float)
+        xy = self.points(pose[..., :2])
+        if self.model == 'rigid':
+            yaw = pose[..., 2] + self.yaw
+        else:  # heading through the local Jacobian (finite difference, 1 unit)
+            step = np.stack([np.cos(pose[..., 2]), np.sin(pose[..., 2])], -1)
+            ahead = self.points(pose[..., :2] + step) - xy
+            yaw = np.arctan2(ahead[..., 1], ahead[..., 0])
+        return np.concatenate([xy, wrap_angle(yaw)[..., None]], -1)
+
+
+def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pose composition ``a (+) b`` (b expressed in a's frame), shapes (3,)."""
+    xy = from_frame(b[:2], a[:2], a[2])
+    return np.array([xy[0], xy[1], float(wrap_angle(a[2] + b[2]))])
+
+
+def relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pose of ``b`` in the frame of ``a`` (``a (-) b``), shapes (3,)."""
+    xy = to_frame(b[:2], a[:2], a[2])
+    return np.array([xy[0], xy[1], float(wrap_angle(b[2] - a[2]))])
+
+
+class CameraPoseAdapterNode(Node):
+    """Calibrated, jump-filtered, odometry-bridged robot pose."""
+
+    def __init__(self) -> None:
+        super().__init__('camera_pose_adapter')
+        self._live = LiveSettings(self, SPECS, self._build)
+        self._fix: np.ndarray | None = None        # last accepted world pose
+        self._fix_time = -math.inf                  # monotonic time of it
+        self._fix_odom: np.ndarray | None = None    # odom pose at the fix
+        self._fix_stamp = -math.inf                 # header stamp [s] of the fix
+        self._reject_since: float | None = None
+        self._odom = collections.deque(maxlen=200)  # (stamp [s], monotonic, pose)
+        self._bridging_logged = False
+        self._stale_logged = False
+        self._pub_pose = self.create_publisher(PoseStamped, 'pose', qos.SENSOR)
+        self._pub_obstacles = self.create_publisher(MarkerArray, 'obstacles/camera', qos.LATCHED)
+        self.create_subscription(PoseStamped, 'camera/robot_pose', self._on_detection, qos.SENSOR)
+        self.create_subscription(PoseArray, 'camera/obstacles', self._on_obstacles, qos.SENSOR)
+        self.create_subscription(Odometry, 'odom', self._on_odom, qos.SENSOR)
+        self.create_timer(1.0 / float(self.get_parameter('rate').value), self._on_timer)
+
+    @staticmethod
+    def _build(values: dict) -> tuple[dict, Calibration]:
+        sizes = np.asarray(values['obstacle_sizes'], dtype=float)
+        if sizes.size % 2 or not np.all(np.isfinite(sizes)):
+            raise ValueError('obstacle_sizes must be finite pairs [A0, B0, A1, B1, ...]')
+        default = np.asarray(values['default_obstacle_size'], dtype=float)
+        if default.shape != (2,) or not np.all(default > 0) or not np.all(np.isfinite(default)):
+            raise ValueError('default_obstacle_size must be [A, B] with A, B > 0')
+        return dict(values), Calibration(values)
+
+    # ---------------------------------------------------------------- odometry
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            pose, _ = conversions.odometry_to_arrays(msg)
+        except ValueError:
+            return
+        self._odom.append((conversions.stamp_to_seconds(msg.header.stamp), time.monotonic(), pose))
+
+    def _odom_latest(self, values: dict) -> np.ndarray | None:
+        if not values['use_odometry'] or not self._odom:
+            return None
+        _, received, pose = self._odom[-1]
+        return pose if time.monotonic() - received <= values['odom_timeout'] else None
+
+    def _odom_at(self, stamp: float) -> np.ndarray | None:
+        if not self._odom:
+            return None
+        return min(self._odom, key=lambda s: abs(s[0] - stamp))[2]
+
+    def _predicted(self, values: dict) -> np.ndarray | None:
+        """The last fix brought forward by odometry (None if not possible)."""
+        latest = self._odom_latest(values)
+        if self._fix is None or latest is None or self._fix_odom is None:
+            return None
+        return compose(self._fix, relative(self._fix_odom, latest))
+
+    # ---------------------------------------------------------------- camera
+    def _on_detection(self, msg: PoseStamped) -> None:
+        values, calibration = self._live.current
+        now = time.monotonic()
+        stamp = conversions.stamp_to_seconds(msg.header.stamp)
+        clock_now = self.get_clock().now().nanoseconds * 1e-9
+        if stamp > 0.0:
+            if stamp <= self._fix_stamp:
+                return  # the same frame again (a frozen tracker)
+            if clock_now - stamp > values['max_detection_age']:
+                self.get_logger().warn(f'detection {clock_now - stamp:.2f} s old ignored',
+                                       throttle_duration_sec=2.0)
+                return
+        try:
+            pose = calibration.poses(conversions.pose_stamped_to_array(msg))
+        except ValueError:
+            self.get_logger().warn('non-finite detection ignored', throttle_duration_sec=2.0)
+            return
+        if not np.all(np.isfinite(pose)):
+            return
+        if not self._plausible(pose, values, now):
+            return
+        self._fix, self._fix_time, self._fix_stamp = pose, now, stamp
+        self._fix_odom = self._odom_at(stamp) if values['use_odometry'] else None
+        if self._bridging_logged or self._stale_logged:
+            self.get_logger().info('camera back')
+        self._bridging_logged = self._stale_logged = False
+        out = self._predicted(values)
+        self._publish(out if out is not None else pose, values)
+
+    def _plausible(self, pose: np.ndarray, values: dict, now: float) -> bool:
+        if self._fix is None:
+            return True
+        reference = self._predicted(values)
+        if reference is None:
+            reference = self._fix
+        dt = max(now - self._fix_time, 1e-3)
+        jump = float(np.hypot(*(pose[:2] - reference[:2])))
+        turn = abs(float(wrap_angle(pose[2] - reference[2])))
+        if jump <= values['max_speed'] * dt + values['jump_tolerance'] \
+                and turn <= values['max_yaw_rate'] * dt + 0.2:
+            self._reject_since = None
+            return True
+        if self._reject_since is None:
+            self._reject_since = now
+        if now - self._reject_since >= values['relock_time']:
+            self.get_logger().warn(f'camera detections disagree for {values["relock_time"]} s: '
+                                   f're-locking at ({pose[0]:.3f}, {pose[1]:.3f})')
+            self._reject_since = None
+            return True
+        self.get_logger().warn(f'detection jump of {jump:.3f} m / {turn:.2f} rad in '
+                               f'{dt:.3f} s rejected', throttle_duration_sec=1.0)
+        return False
+
+    def _on_timer(self) -> None:
+        values, _ = self._live.current
+        silent = time.monotonic() - self._fix_time
+        if self._fix is None or silent <= values['camera_timeout']:
+            return
+        predicted = self._predicted(values)
+        if predicted is not None and silent <= values['dead_reckoning_timeout']:
+            if not self._bridging_logged:
+                self.get_logger().warn(f'camera silent for {silent:.2f} s: dead-reckoning')
+                self._bridging_logged = True
+            self._publish(predicted, values)
+        elif not self._stale_logged:
+            self.get_logger().error(f'camera silent for {silent:.2f} s and no usable '
+                                    f'odometry bridge: pose is stale')
+            self._stale_logged = True
+
+    def _publish(self, pose: np.ndarray, values: dict) -> None:
+        self._pub_pose.publish(conversions.array_to_pose_stamped(
+            pose, values['frame_id'], self.get_clock().now().to_msg()))
+
+    # ---------------------------------------------------------------- obstacles
+    def _on_obstacles(self, msg: PoseArray) -> None:
+        values, calibration = self._live.current
+        ids, rows = [], []
+        table = np.asarray(values['obstacle_sizes'], dtype=float).reshape(-1, 2)
+        default = np.asarray(values['default_obstacle_size'], dtype=float)
+        for i, pose in enumerate(msg.poses):
+            try:
+                p = calibration.poses(conversions.pose_to_array(pose))
+            except ValueError:
+                continue
+            size = table[i] if i < len(table) and table[i, 0] > 0 and table[i, 1] > 0 \
+                else default
+            rows.append([p[0], p[1], size[0], size[1], p[2]])
+            ids.append(i)
+        self._pub_obstacles.publish(conversions.ellipses_to_marker_array(
+            np.array(rows, dtype=float).reshape(-1, 5), ids, 'camera', values['frame_id'],
+            self.get_clock().now().to_msg(), height=values['obstacle_height']))
+
+
+def main(args=None):
+    """Run the camera pose adapter until Ctrl-C / SIGTERM."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = CameraPoseAdapterNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

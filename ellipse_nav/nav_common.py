@@ -1,0 +1,144 @@
+"""What ``action_selector`` and ``navigation_controller`` share.
+
+Both nodes run the same core code on the same inputs (the controller calls
+:func:`ellipse_nav.core.navigator.navigation_step`, which runs Algorithm 1
+through :func:`ellipse_nav.core.selection.select`; the selector calls
+``select`` itself), so their modes agree. This module holds the parameter
+specs they share (so both declare the same names, ranges and defaults) and
+:class:`NavInputs`, the latest pose / obstacles / goal with their freshness.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from visualization_msgs.msg import MarkerArray
+
+from ellipse_nav import conversions
+from ellipse_nav.core.control import NavGains
+from ellipse_nav.params import ParamSpec
+
+_G = NavGains()
+
+GAIN_SPECS = (
+    ParamSpec('mu', _G.mu, 'limit-cycle convergence rate mu (eqs 6-7)', '1/s', 1e-3, 100.0),
+    ParamSpec('margin', _G.margin, 'Margin of the ellipse of influence (A_lc = A + R_R + Margin)',
+              'm', 0.0, 1.0),
+    ParamSpec('xi', _G.xi, 'xi: orbit shrink/grow in the attractive/repulsive phase '
+              '(Algorithm 2), must be < margin + robot_radius', 'm', 0.0, 1.0),
+    ParamSpec('k_att', _G.k_att, 'attraction gain K (eq 4)', '1/s', 1e-3, 100.0),
+    ParamSpec('kp', _G.kp, 'orientation gain Kp (eq 12)', '1/s', 1e-3, 100.0),
+    ParamSpec('l1', _G.l1, 'abscissa l1 of the controlled point P_t (eq 3), <= target_radius',
+              'm', 1e-4, 1.0),
+    ParamSpec('v_nominal', _G.v_nominal, 'nominal forward speed (constant in avoidance), '
+              '<= max_wheel_speed', 'm/s', 1e-3, 1.0),
+    ParamSpec('robot_radius', _G.robot_radius, 'R_R, radius of the robot enclosing circle',
+              'm', 1e-3, 1.0),
+    ParamSpec('target_radius', _G.target_radius, 'R_T, radius of the target circle', 'm',
+              1e-3, 10.0),
+    ParamSpec('max_wheel_speed', _G.max_wheel_speed, 'largest wheel ground speed (Khepera III '
+              'regulated limit 0.298)', 'm/s', 1e-3, 1.0),
+    ParamSpec('wheel_base', _G.wheel_base, 'axle length between the wheels', 'm', 0.01, 1.0),
+)
+"""Every number of :class:`NavGains`, as ROS parameters."""
+
+GOAL_SPECS = (
+    ParamSpec('use_goal_parameters', True, 'take the target from goal_x/goal_y until a goal '
+              'message arrives (false: wait for a goal on the goal topic)'),
+    ParamSpec('goal_x', 2.7, 'target centre x in frame_id', 'm', -1e3, 1e3),
+    ParamSpec('goal_y', 2.7, 'target centre y in frame_id', 'm', -1e3, 1e3),
+)
+
+FRESHNESS_SPECS = (
+    ParamSpec('pose_timeout', 0.3, 'pose older than this: stop (mode stopped)', 's', 0.01, 10.0),
+    ParamSpec('obstacles_timeout', 1.0, 'obstacles older than this: stop (mode stopped)', 's',
+              0.01, 60.0),
+    ParamSpec('frame_id', 'world', 'fixed frame of pose, obstacles and goal', read_only=True),
+)
+
+GAIN_NAMES = tuple(s.name for s in GAIN_SPECS)
+
+
+def build_gains(values: dict) -> NavGains:
+    """Return the NavGains of a parameter dict (raises ``GainsError`` with a reason)."""
+    return NavGains(**{name: float(values[name]) for name in GAIN_NAMES})
+
+
+@dataclass(frozen=True)
+class NavSettings:
+    """Gains plus the goal and timeouts of a navigation node (frozen)."""
+
+    gains: NavGains
+    use_goal_parameters: bool
+    goal: tuple[float, float]
+    pose_timeout: float
+    obstacles_timeout: float
+    frame_id: str
+
+
+def build_settings(values: dict) -> NavSettings:
+    """Return NavSettings from a parameter dict (raises ValueError with a reason)."""
+    return NavSettings(
+        gains=build_gains(values), use_goal_parameters=bool(values['use_goal_parameters']),
+        goal=(float(values['goal_x']), float(values['goal_y'])),
+        pose_timeout=float(values['pose_timeout']),
+        obstacles_timeout=float(values['obstacles_timeout']),
+        frame_id=str(values['frame_id']))
+
+
+class NavInputs:
+    """The latest pose, obstacles and goal, each with its arrival time [s, monotonic]."""
+
+    def __init__(self) -> None:
+        self.pose: np.ndarray | None = None
+        self.pose_time = -math.inf
+        self.obstacles = np.zeros((0, 5))
+        self.obstacle_keys: list[tuple[str, int]] = []
+        self.obstacles_time = -math.inf
+        self.goal_msg: tuple[float, float] | None = None
+
+    def set_pose(self, msg: PoseStamped, now: float) -> bool:
+        """Store a pose; return False (and keep the old one) if it is not finite."""
+        try:
+            self.pose = conversions.pose_stamped_to_array(msg)
+        except ValueError:
+            return False
+        self.pose_time = now
+        return True
+
+    def set_obstacles(self, msg: MarkerArray, now: float) -> None:
+        """Store the full obstacle set of a MarkerArray (invalid markers skipped)."""
+        self.obstacles, self.obstacle_keys = conversions.marker_array_to_ellipses(msg)
+        self.obstacles_time = now
+
+    def set_goal(self, msg: PoseStamped) -> bool:
+        """Store a goal message; return False if it is not finite."""
+        try:
+            xy = conversions.pose_stamped_to_array(msg)[:2]
+        except ValueError:
+            return False
+        self.goal_msg = (float(xy[0]), float(xy[1]))
+        return True
+
+    def goal(self, settings: NavSettings) -> tuple[float, float] | None:
+        """The target in force: the last goal message, else the parameters if allowed."""
+        if self.goal_msg is not None:
+            return self.goal_msg
+        return settings.goal if settings.use_goal_parameters else None
+
+    def stale_reason(self, settings: NavSettings, now: float) -> str | None:
+        """Why the node must stop now (missing or old input), or None if all is fresh."""
+        if self.pose is None:
+            return 'no pose yet'
+        if now - self.pose_time > settings.pose_timeout:
+            return f'pose is {now - self.pose_time:.2f} s old (> {settings.pose_timeout} s)'
+        if self.obstacles_time == -math.inf:
+            return 'no obstacles message yet'
+        if now - self.obstacles_time > settings.obstacles_timeout:
+            return (f'obstacles are {now - self.obstacles_time:.2f} s old '
+                    f'(> {settings.obstacles_timeout} s)')
+        if self.goal(settings) is None:
+            return 'no goal'
+        return None

@@ -1,0 +1,195 @@
+"""navigation_controller: Algorithm 2 and the two control laws -> ``cmd_vel``.
+
+Each step calls :func:`ellipse_nav.core.navigator.navigation_step` (the code
+the simulator and the benchmark run): Algorithm 1 (the same
+:func:`~ellipse_nav.core.selection.select` the ``action_selector`` runs on
+the same inputs, so both agree on the mode), Algorithm 2 with its direction
+memory, the attraction law (eqs 3-4) or the orientation law on the limit
+cycle (eqs 10-12), saturated so the curvature is kept.
+
+A step runs on every ``pose`` message (lowest latency) and, when no pose
+came for one control period, on a timer at ``control_rate`` with the latest
+pose. When the pose, the obstacles or the goal is missing or older than its
+timeout, the controller publishes zero velocity and ``nav/mode`` =
+``stopped``; it resumes by itself when fresh data returns.
+
+Publishes ``cmd_vel`` (Twist), ``nav/lyapunov/attraction`` (V1, every step),
+``nav/lyapunov/avoidance`` (V2, in avoidance), ``nav/limit_cycle`` (Marker,
+LINE_STRIP of the orbit followed, DELETE when none) and ``nav/mode`` only on
+its own transitions into and out of ``stopped``.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped, Twist
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_msgs.msg import Float64, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ellipse_nav import conversions, qos
+from ellipse_nav.core import navigator
+from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_SPECS, GOAL_SPECS, NavInputs,
+                                    NavSettings, build_settings)
+from ellipse_nav.params import LiveSettings, ParamSpec
+
+SPECS = GAIN_SPECS + GOAL_SPECS + FRESHNESS_SPECS + (
+    ParamSpec('control_rate', 50.0, 'control rate (a step also runs on every pose)', 'Hz',
+              1.0, 500.0, read_only=True),
+    ParamSpec('limit_cycle_period', 0.2, 'nav/limit_cycle is re-published at most this often',
+              's', 0.0, 10.0),
+)
+
+
+class NavigationControllerNode(Node):
+    """The limit-cycle navigator at control rate."""
+
+    def __init__(self) -> None:
+        super().__init__('navigation_controller')
+        self._live = LiveSettings(self, SPECS, self._build, self._on_settings)
+        self._last_goal_params = self._live.current[0].goal
+        self._inputs = NavInputs()
+        self._memory = navigator.NavMemory.empty(1)
+        self._period = 1.0 / float(self.get_parameter('control_rate').value)
+        self._last_step = -np.inf
+        self._stopped_reason: str | None = None
+        self._orbit_shown = False
+        self._orbit_time = -np.inf
+        self.step_times: list[float] = []
+        self._pub_cmd = self.create_publisher(Twist, 'cmd_vel', qos.COMMAND)
+        self._pub_v1 = self.create_publisher(Float64, 'nav/lyapunov/attraction', qos.TELEMETRY)
+        self._pub_v2 = self.create_publisher(Float64, 'nav/lyapunov/avoidance', qos.TELEMETRY)
+        self._pub_orbit = self.create_publisher(Marker, 'nav/limit_cycle', qos.LATCHED)
+        self._pub_mode = self.create_publisher(String, 'nav/mode', qos.LATCHED)
+        self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
+        self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, qos.LATCHED)
+        self.create_subscription(PoseStamped, 'goal', self._on_goal, qos.COMMAND)
+        self.create_timer(self._period, self._on_timer)
+
+    @staticmethod
+    def _build(values: dict):
+        return (build_settings(values), float(values['limit_cycle_period']))
+
+    def _on_settings(self, new) -> None:
+        settings: NavSettings = new[0]
+        if settings.goal != self._last_goal_params:
+            self._inputs.goal_msg = None  # a new goal parameter is the latest command
+            self._last_goal_params = settings.goal
+        self.get_logger().info('parameters changed: used from the next step on')
+
+    # ---------------------------------------------------------------- inputs
+    def _on_pose(self, msg: PoseStamped) -> None:
+        if not self._inputs.set_pose(msg, time.monotonic()):
+            self.get_logger().warn('non-finite pose ignored', throttle_duration_sec=2.0)
+            return
+        self.step()
+
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        self._inputs.set_obstacles(msg, time.monotonic())
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        settings = self._live.current[0]
+        if msg.header.frame_id not in ('', settings.frame_id):
+            self.get_logger().error(
+                f'goal in frame "{msg.header.frame_id}" ignored: expected "{settings.frame_id}"')
+            return
+        if self._inputs.set_goal(msg):
+            self._memory.reset()
+            self.get_logger().info(f'new goal ({self._inputs.goal_msg[0]:.3f}, '
+                                   f'{self._inputs.goal_msg[1]:.3f})')
+
+    def _on_timer(self) -> None:
+        if time.monotonic() - self._last_step >= 0.9 * self._period:
+            self.step()
+
+    # ---------------------------------------------------------------- the step
+    def step(self) -> None:
+        """One control step: navigator on the latest inputs, or zero if stale."""
+        start = time.perf_counter()
+        now = time.monotonic()
+        self._last_step = now
+        settings, orbit_period = self._live.current
+        reason = self._inputs.stale_reason(settings, now)
+        if reason is not None:
+            self._stop(reason, settings)
+            return
+        target = np.asarray(self._inputs.goal(settings), dtype=float)
+        obstacles = self._inputs.obstacles
+        out = navigator.navigation_step(
+            self._inputs.pose[None], target[None], obstacles[None],
+            np.ones((1, len(obstacles)), dtype=bool), settings.gains, self._memory)
+        v, w = float(out.v[0]), float(out.w[0])
+        if not (np.isfinite(v) and np.isfinite(w)):
+            self.get_logger().error(f'navigator gave a non-finite command ({v}, {w}): '
+                                    f'sending zero', throttle_duration_sec=1.0)
+            v = w = 0.0
+        self._pub_cmd.publish(conversions.array_to_twist((v, w)))
+        self.step_times.append(time.perf_counter() - start)
+        if len(self.step_times) > 10000:
+            del self.step_times[:5000]
+        if self._stopped_reason is not None:
+            self.get_logger().info(f'fresh data again: resuming ({self._stopped_reason} before)')
+            self._stopped_reason = None
+            self._pub_mode.publish(conversions.make_string(
+                navigator.MODE_NAMES[int(out.mode[0])]))
+        self._publish_telemetry(out, settings, orbit_period, now)
+
+    def _stop(self, reason: str, settings: NavSettings) -> None:
+        self._pub_cmd.publish(conversions.array_to_twist((0.0, 0.0)))
+        if self._stopped_reason is None:
+            self.get_logger().warn(f'stopping: {reason}')
+            self._pub_mode.publish(conversions.make_string('stopped'))
+            self._memory.reset()
+            self._hide_orbit(settings)
+        self._stopped_reason = reason
+
+    def _publish_telemetry(self, out, settings: NavSettings, orbit_period: float,
+                           now: float) -> None:
+        self._pub_v1.publish(conversions.make_float64(float(out.v1[0])))
+        if out.mode[0] == navigator.MODE_AVOIDANCE and np.isfinite(out.v2[0]):
+            self._pub_v2.publish(conversions.make_float64(float(out.v2[0])))
+        orbit = out.limit_cycle[0]
+        if np.all(np.isfinite(orbit)):
+            if now - self._orbit_time >= orbit_period:
+                self._pub_orbit.publish(conversions.ellipse_outline_marker(
+                    orbit, 0, 'limit_cycle', settings.frame_id,
+                    self.get_clock().now().to_msg()))
+                self._orbit_shown, self._orbit_time = True, now
+        else:
+            self._hide_orbit(settings)
+
+    def _hide_orbit(self, settings: NavSettings) -> None:
+        if self._orbit_shown:
+            self._pub_orbit.publish(conversions.delete_marker(
+                'limit_cycle', 0, settings.frame_id, self.get_clock().now().to_msg()))
+            self._orbit_shown = False
+
+    def destroy_node(self):
+        """Send a last zero command, then destroy the node."""
+        try:
+            self._pub_cmd.publish(conversions.array_to_twist((0.0, 0.0)))
+        except Exception:  # noqa: BLE001 - the context may already be shut down
+            pass
+        return super().destroy_node()
+
+
+def main(args=None):
+    """Run the navigation controller until Ctrl-C / SIGTERM."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = NavigationControllerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
