@@ -1,0 +1,215 @@
+"""The two elementary control laws of the paper and their Lyapunov functions.
+
+- Attraction to the target (eqs 3-5): position control of the body point
+  ``P_t = (l1, 0)``, ``(v, w) = -K M^-1 (e_x, e_y)``; ``V1 = d^2 / 2``.
+  (Eq 4 as printed puts dots on ``v`` and ``w``; that is a typo: the law
+  gives the velocities themselves.)
+- Orientation control (eqs 10-14): ``w = theta_d' + Kp theta_e`` at constant
+  ``v``; ``V2 = theta_e^2 / 2``.
+
+Both outputs go through :func:`saturate`, which scales ``v`` and ``w``
+together, so the commanded path curvature ``w / v`` is kept while the wheel
+speeds respect the Khepera III's limit.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from ellipse_nav.core.geometry import wrap_angle
+
+
+class GainsError(ValueError):
+    """A set of gains that the method cannot run with."""
+
+
+@dataclass(frozen=True)
+class NavGains:
+    """Every tunable number of the method (frozen: rebuild to change).
+
+    Attributes
+    ----------
+    mu : float
+        Limit-cycle convergence rate (eqs 6-7) [1/s], > 0.
+    margin : float
+        Safety margin of the ellipse of influence [m], >= 0.
+    xi : float
+        Shrink/grow of the orbit in the attractive/repulsive phase
+        (Algorithm 2) [m], 0 <= xi < margin + robot_radius.
+    k_att : float
+        Attraction gain K (eq 4) [1/s], > 0.
+    kp : float
+        Orientation gain Kp (eq 12) [1/s], > 0.
+    l1 : float
+        Abscissa of the controlled point P_t (eq 3) [m], 0 < l1 <= target_radius.
+    v_nominal : float
+        Constant forward speed in avoidance, and the speed cap in
+        attraction [m/s], > 0.
+    robot_radius : float
+        R_R, radius of the robot's enclosing circle [m], > 0.
+    target_radius : float
+        R_T, radius of the target circle [m], > 0.
+    max_wheel_speed : float
+        Largest wheel ground speed [m/s], > 0 (Khepera III: 0.298 regulated).
+    wheel_base : float
+        Distance between the wheels [m], > 0.
+    """
+
+    mu: float = 1.0
+    margin: float = 0.06
+    xi: float = 0.01
+    k_att: float = 1.0
+    kp: float = 5.0
+    l1: float = 0.04
+    v_nominal: float = 0.2
+    robot_radius: float = 0.065
+    target_radius: float = 0.05
+    max_wheel_speed: float = 0.298
+    wheel_base: float = 0.0885
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise GainsError(f'{f.name} must be a finite number, got {value!r}')
+        positive = ('mu', 'k_att', 'kp', 'l1', 'v_nominal', 'robot_radius',
+                    'target_radius', 'max_wheel_speed', 'wheel_base')
+        for name in positive:
+            if getattr(self, name) <= 0.0:
+                raise GainsError(f'{name} must be > 0, got {getattr(self, name)}')
+        if self.margin < 0.0:
+            raise GainsError(f'margin must be >= 0, got {self.margin}')
+        if self.xi < 0.0:
+            raise GainsError(f'xi must be >= 0, got {self.xi}')
+        if self.xi >= self.margin + self.robot_radius:
+            raise GainsError(f'xi={self.xi} must be < margin + robot_radius '
+                             f'({self.margin + self.robot_radius}): the attractive orbit '
+                             f'would cut into the obstacle')
+        if self.l1 > self.target_radius:
+            raise GainsError(f'l1={self.l1} must be <= target_radius={self.target_radius} '
+                             f'(eq 3: otherwise the axle centre may never enter the target)')
+        if self.v_nominal > self.max_wheel_speed:
+            raise GainsError(f'v_nominal={self.v_nominal} exceeds max_wheel_speed='
+                             f'{self.max_wheel_speed}')
+
+    @property
+    def influence_growth(self) -> float:
+        """``R_R + Margin``: how much the ellipse of influence adds to each semi-axis [m]."""
+        return self.robot_radius + self.margin
+
+
+def controlled_point(pose: np.ndarray, l1: float) -> np.ndarray:
+    """Position of ``P_t = (l1, 0)`` in the world frame.
+
+    Parameters
+    ----------
+    pose : array_like, shape (..., 3)
+    l1 : float [m]
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 2)
+    """
+    pose = np.asarray(pose, dtype=float)
+    theta = pose[..., 2]
+    return np.stack([pose[..., 0] + l1 * np.cos(theta), pose[..., 1] + l1 * np.sin(theta)], -1)
+
+
+def attraction(pose: np.ndarray, target_xy: np.ndarray,
+               gains: NavGains) -> tuple[np.ndarray, np.ndarray]:
+    """Attraction to the target, eq 4: ``(v, w) = -K M^-1 (e_x, e_y)``, unsaturated.
+
+    Parameters
+    ----------
+    pose : array_like, shape (..., 3)
+        Axle-centre poses [m, m, rad].
+    target_xy : array_like, shape (..., 2)
+        Target centres [m].
+    gains : NavGains
+
+    Returns
+    -------
+    (v, w) : tuple of numpy.ndarray, shape (...)
+        [m/s], [rad/s]. With it, ``P_t`` moves as ``-K e``: straight to the target.
+    """
+    pose = np.asarray(pose, dtype=float)
+    e = controlled_point(pose, gains.l1) - np.asarray(target_xy, dtype=float)
+    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    # M = [[c, -l1 s], [s, l1 c]], M^-1 = [[c, s], [-s / l1, c / l1]]
+    v = -gains.k_att * (c * e[..., 0] + s * e[..., 1])
+    w = -gains.k_att * (-s * e[..., 0] + c * e[..., 1]) / gains.l1
+    return v, w
+
+
+def orientation(pose: np.ndarray, theta_d: np.ndarray, theta_d_dot: np.ndarray,
+                gains: NavGains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Orientation control, eq 12: ``w = theta_d' + Kp theta_e`` at ``v = v_nominal``.
+
+    Parameters
+    ----------
+    pose : array_like, shape (..., 3)
+    theta_d : array_like, shape (...)
+        Desired heading [rad] (eq 10).
+    theta_d_dot : array_like, shape (...)
+        Its time derivative along the robot's motion at ``v_nominal`` [rad/s].
+    gains : NavGains
+
+    Returns
+    -------
+    (v, w, theta_e) : tuple of numpy.ndarray, shape (...)
+        Unsaturated command and the heading error (eq 11) wrapped to [-pi, pi).
+    """
+    theta = np.asarray(pose, dtype=float)[..., 2]
+    theta_e = wrap_angle(np.asarray(theta_d, dtype=float) - theta)
+    w = np.asarray(theta_d_dot, dtype=float) + gains.kp * theta_e
+    v = np.full_like(w, gains.v_nominal)
+    return v, w, theta_e
+
+
+def saturate(v: np.ndarray, w: np.ndarray, gains: NavGains,
+             v_cap: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Scale ``(v, w)`` together so that the wheels and ``|v|`` stay within limits.
+
+    The path curvature ``w / v`` is kept (the robot follows the same path,
+    only slower), so a law's convergence direction is not changed.
+
+    Parameters
+    ----------
+    v, w : array_like, shape (...)
+        [m/s], [rad/s]. Non-finite values become a stop (0, 0).
+    gains : NavGains
+        ``max_wheel_speed`` and ``wheel_base``.
+    v_cap : float, optional
+        Largest ``|v|`` allowed [m/s]; default ``gains.v_nominal``.
+
+    Returns
+    -------
+    (v, w, scale) : tuple of numpy.ndarray, shape (...)
+        Scaled command and the factor in (0, 1] that was applied.
+    """
+    v = np.asarray(v, dtype=float)
+    w = np.asarray(w, dtype=float)
+    finite = np.isfinite(v) & np.isfinite(w)
+    v = np.where(finite, v, 0.0)
+    w = np.where(finite, w, 0.0)
+    cap = gains.v_nominal if v_cap is None else v_cap
+    wheel = np.abs(v) + 0.5 * gains.wheel_base * np.abs(w)
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        s_wheel = np.where(wheel > gains.max_wheel_speed, gains.max_wheel_speed / wheel, 1.0)
+        s_v = np.where(np.abs(v) > cap, cap / np.abs(v), 1.0)
+    scale = np.minimum(s_wheel, s_v)
+    return v * scale, w * scale, scale
+
+
+def lyapunov_attraction(pose: np.ndarray, target_xy: np.ndarray, l1: float) -> np.ndarray:
+    """``V1 = d^2 / 2`` (eq 5), ``d`` the distance from ``P_t`` to the target [m^2]."""
+    e = controlled_point(pose, l1) - np.asarray(target_xy, dtype=float)
+    return 0.5 * np.sum(e * e, axis=-1)
+
+
+def lyapunov_avoidance(theta_e: np.ndarray) -> np.ndarray:
+    """``V2 = theta_e^2 / 2`` (eq 14) [rad^2]."""
+    theta_e = np.asarray(theta_e, dtype=float)
+    return 0.5 * theta_e * theta_e

@@ -1,0 +1,194 @@
+"""One control step of the method for a batch of robots.
+
+Algorithm 1 picks the controller and the obstacle, Algorithm 2 the orbit and
+its direction, then the attraction law (eqs 3-4) or the orientation law on
+the limit cycle (eqs 6-12) gives ``(v, w)``, saturated to the wheels while
+keeping curvature. The node ``navigation_controller`` and the simulator both
+call :func:`navigation_step`, so the robot and the benchmark run the same code.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ellipse_nav.core import control, limit_cycle, selection
+from ellipse_nav.core.control import NavGains
+from ellipse_nav.core.geometry import rotate_vectors, to_frame, wrap_angle
+
+MODE_ATTRACTION = 0
+MODE_AVOIDANCE = 1
+MODE_REACHED = 2
+MODE_NAMES = {MODE_ATTRACTION: 'attraction', MODE_AVOIDANCE: 'avoidance',
+              MODE_REACHED: 'reached'}
+
+
+@dataclass
+class NavMemory:
+    """What the method remembers between steps (Algorithm 2's direction memory).
+
+    Attributes
+    ----------
+    direction : numpy.ndarray of int8, shape (W,)
+        Direction of the orbit followed at the previous step, 0 if none.
+    avoiding : numpy.ndarray of bool, shape (W,)
+        Whether obstacle avoidance was active at the previous step.
+    """
+
+    direction: np.ndarray
+    avoiding: np.ndarray
+
+    @classmethod
+    def empty(cls, n_robots: int) -> 'NavMemory':
+        """Return the memory of ``n_robots`` robots that have not moved yet."""
+        return cls(np.zeros(n_robots, dtype=np.int8), np.zeros(n_robots, dtype=bool))
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the direction (all robots, or those where ``mask`` is True)."""
+        if mask is None:
+            mask = np.ones_like(self.avoiding)
+        self.direction[mask] = limit_cycle.NO_DIRECTION
+        self.avoiding[mask] = False
+
+
+@dataclass(frozen=True)
+class NavOutput:
+    """Command and telemetry of one step, arrays of shape (W,) unless noted.
+
+    Attributes
+    ----------
+    v, w : numpy.ndarray
+        Saturated command [m/s], [rad/s]; zero when reached.
+    mode : numpy.ndarray of int
+        ``MODE_ATTRACTION``, ``MODE_AVOIDANCE`` or ``MODE_REACHED``.
+    active : numpy.ndarray of int
+        Index of the closest constrained obstacle, -1 when none.
+    direction : numpy.ndarray of int8
+        Orbit direction (+1 clockwise, -1 counter-clockwise, 0 none).
+    repulsive : numpy.ndarray of bool
+        Algorithm 2's phase (meaningful in avoidance only).
+    v1 : numpy.ndarray
+        ``V1 = d^2 / 2`` of the attraction controller [m^2] (always defined).
+    v2 : numpy.ndarray
+        ``V2 = theta_e^2 / 2`` [rad^2]; NaN when not avoiding.
+    theta_d : numpy.ndarray
+        Desired heading on the limit cycle [rad]; NaN when not avoiding.
+    limit_cycle : numpy.ndarray, shape (W, 5)
+        The orbit followed ``(h, k, A'_lc, B'_lc, omega)``; NaN rows when none.
+    selection : selection.Selection
+        Algorithm 1's full result.
+    """
+
+    v: np.ndarray
+    w: np.ndarray
+    mode: np.ndarray
+    active: np.ndarray
+    direction: np.ndarray
+    repulsive: np.ndarray
+    v1: np.ndarray
+    v2: np.ndarray
+    theta_d: np.ndarray
+    limit_cycle: np.ndarray
+    selection: selection.Selection
+
+
+def _pick(obstacles: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Row ``active[w]`` of ``obstacles[w]`` (a harmless row where ``active < 0``)."""
+    if obstacles.shape[1] == 0:
+        return np.tile([0.0, 0.0, 1.0, 1.0, 0.0], (obstacles.shape[0], 1))
+    rows = obstacles[np.arange(obstacles.shape[0]), np.maximum(active, 0)]
+    return np.where((active >= 0)[:, None], rows, [0.0, 0.0, 1.0, 1.0, 0.0])
+
+
+def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndarray,
+                      gains: NavGains, memory: NavMemory
+                      ) -> tuple[np.ndarray, ...]:
+    """Algorithm 2 and the orientation law for each robot's avoided obstacle.
+
+    Parameters
+    ----------
+    pose : numpy.ndarray, shape (W, 3)
+    target_xy : numpy.ndarray, shape (W, 2)
+    obstacle : numpy.ndarray, shape (W, 5)
+        The obstacle each robot avoids (its true-size ellipse).
+    gains : NavGains
+    memory : NavMemory
+        Direction memory of the previous step (read only here).
+
+    Returns
+    -------
+    (v, w, theta_e, theta_d, direction, repulsive, orbit) : tuple
+        Unsaturated command, heading error and set point [rad], direction,
+        phase, and the orbit ``(W, 5)``.
+    """
+    influence = np.concatenate(
+        [obstacle[:, :2], obstacle[:, 2:4] + gains.influence_growth, obstacle[:, 4:]], axis=1)
+    a, b, direction, repulsive = limit_cycle.algorithm2(
+        pose[:, :2], target_xy, influence, gains.xi, memory.direction, memory.avoiding)
+    omega = obstacle[:, 4]
+    local = to_frame(pose[:, :2], obstacle[:, :2], omega)
+    heading = np.stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])], -1) * gains.v_nominal
+    local_vel = rotate_vectors(heading, -omega)
+    theta_local, theta_d_dot = limit_cycle.heading_and_rate(
+        local, local_vel, a, b, direction, gains.mu)
+    theta_d = wrap_angle(theta_local + omega)
+    v, w, theta_e = control.orientation(pose, theta_d, theta_d_dot, gains)
+    orbit = np.stack([obstacle[:, 0], obstacle[:, 1], a, b, omega], -1)
+    return v, w, theta_e, theta_d, direction, repulsive, orbit
+
+
+def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
+                    valid: np.ndarray, gains: NavGains, memory: NavMemory) -> NavOutput:
+    """Compute one control step of the method for ``W`` robots.
+
+    Parameters
+    ----------
+    pose : array_like, shape (W, 3)
+        Axle-centre poses ``(x, y, theta)`` [m, m, rad].
+    target_xy : array_like, shape (W, 2)
+        Target centres [m]; the target radius is ``gains.target_radius``.
+    obstacles : array_like, shape (W, N, 5)
+        Perceived obstacle ellipses (true size: the ellipse of influence is
+        made here).
+    valid : array_like of bool, shape (W, N)
+        Which obstacle rows are real.
+    gains : NavGains
+    memory : NavMemory
+        Updated in place with this step's direction and controller.
+
+    Returns
+    -------
+    NavOutput
+    """
+    pose = np.asarray(pose, dtype=float).reshape(-1, 3)
+    target_xy = np.broadcast_to(np.asarray(target_xy, dtype=float), (pose.shape[0], 2))
+    obstacles = np.asarray(obstacles, dtype=float).reshape(pose.shape[0], -1, 5)
+    valid = np.asarray(valid, dtype=bool).reshape(obstacles.shape[:2])
+
+    sel = selection.select(pose[:, :2], target_xy, obstacles, valid, gains.influence_growth)
+    avoiding = sel.avoiding
+    v_att, w_att = control.attraction(pose, target_xy, gains)
+    v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = avoidance_command(
+        pose, target_xy, _pick(obstacles, sel.active), gains, memory)
+
+    reached = np.hypot(*(pose[:, :2] - target_xy).T) <= gains.target_radius
+    v = np.where(avoiding, v_av, v_att)
+    w = np.where(avoiding, w_av, w_att)
+    v, w, _ = control.saturate(v, w, gains)
+    v = np.where(reached, 0.0, v)
+    w = np.where(reached, 0.0, w)
+    mode = np.where(reached, MODE_REACHED, np.where(avoiding, MODE_AVOIDANCE, MODE_ATTRACTION))
+
+    in_avoidance = avoiding & ~reached
+    direction = np.where(in_avoidance, direction, limit_cycle.NO_DIRECTION).astype(np.int8)
+    memory.direction[:] = direction
+    memory.avoiding[:] = in_avoidance
+    nan = np.full(pose.shape[0], np.nan)
+    return NavOutput(
+        v=v, w=w, mode=mode, active=np.where(reached, -1, sel.active), direction=direction,
+        repulsive=in_avoidance & repulsive,
+        v1=control.lyapunov_attraction(pose, target_xy, gains.l1),
+        v2=np.where(in_avoidance, control.lyapunov_avoidance(theta_e), nan),
+        theta_d=np.where(in_avoidance, theta_d, nan),
+        limit_cycle=np.where(in_avoidance[:, None], orbit, np.nan),
+        selection=sel)
