@@ -17,9 +17,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -29,7 +27,7 @@ from ellipse_nav.core import ellipse as ell
 from ellipse_nav.core import selection
 from ellipse_nav.core.control import NavGains
 from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_NAMES, GAIN_SPECS, GOAL_SPECS,
-                                    NavInputs, build_settings)
+                                    NavInputs, build_settings, run_node)
 from ellipse_nav.params import LiveSettings, ParamSpec
 
 SELECTOR_GAIN_NAMES = ('margin', 'robot_radius', 'target_radius')
@@ -152,17 +150,7 @@ class ActionSelectorNode(Node):
 
 def main(args=None):
     """Run the action selector until Ctrl-C / SIGTERM."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ActionSelectorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(ActionSelectorNode, args)
 
 
 if __name__ == '__main__':

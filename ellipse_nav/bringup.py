@@ -28,12 +28,9 @@ stop), 1 a node died, 2 bad arguments or start-up failure, 3 collision,
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import os
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any

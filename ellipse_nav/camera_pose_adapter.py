@@ -27,15 +27,14 @@ import math
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from visualization_msgs.msg import MarkerArray
 
 from ellipse_nav import conversions, qos
 from ellipse_nav.core.geometry import from_frame, to_frame, wrap_angle
+from ellipse_nav.nav_common import run_node
 from ellipse_nav.params import LiveSettings, ParamSpec
 
 SPECS = (
@@ -291,17 +290,7 @@ class CameraPoseAdapterNode(Node):
 
 def main(args=None):
     """Run the camera pose adapter until Ctrl-C / SIGTERM."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = CameraPoseAdapterNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(CameraPoseAdapterNode, args)
 
 
 if __name__ == '__main__':

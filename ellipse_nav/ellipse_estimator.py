@@ -22,9 +22,7 @@ import math
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Range
 from visualization_msgs.msg import MarkerArray
@@ -33,6 +31,7 @@ from ellipse_nav import conversions, qos
 from ellipse_nav.core import ellipse as ell
 from ellipse_nav.core import ir as core_ir
 from ellipse_nav.core.tracking import ObstacleTracker
+from ellipse_nav.nav_common import run_node
 from ellipse_nav.params import LiveSettings, ParamSpec
 
 MAP_ID_BASE = 100000
@@ -171,17 +170,7 @@ class EllipseEstimatorNode(Node):
 
 def main(args=None):
     """Run the ellipse estimator until Ctrl-C / SIGTERM."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = EllipseEstimatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(EllipseEstimatorNode, args)
 
 
 if __name__ == '__main__':

@@ -142,3 +142,29 @@ class NavInputs:
         if self.goal(settings) is None:
             return 'no goal'
         return None
+
+
+def run_node(factory, args=None) -> None:
+    """Jazzy main loop shared by the navigation nodes.
+
+    ``rclpy.init``, build the node, spin until Ctrl-C / SIGTERM, destroy it,
+    ``try_shutdown``. A publish that races with the signal handler's context
+    shutdown raises ``RCLError``; that is a normal end, not a crash.
+    """
+    import rclpy
+    from rclpy._rclpy_pybind11 import RCLError
+    from rclpy.executors import ExternalShutdownException
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

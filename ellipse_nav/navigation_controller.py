@@ -23,9 +23,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped, Twist
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -33,7 +31,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import navigator
 from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_SPECS, GOAL_SPECS, NavInputs,
-                                    NavSettings, build_settings)
+                                    NavSettings, build_settings, run_node)
 from ellipse_nav.params import LiveSettings, ParamSpec
 
 SPECS = GAIN_SPECS + GOAL_SPECS + FRESHNESS_SPECS + (
@@ -178,17 +176,7 @@ class NavigationControllerNode(Node):
 
 def main(args=None):
     """Run the navigation controller until Ctrl-C / SIGTERM."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = NavigationControllerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(NavigationControllerNode, args)
 
 
 if __name__ == '__main__':
