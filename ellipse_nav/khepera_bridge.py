@@ -171,7 +171,14 @@ class KheperaBridgeNode(Node):
 
     # ------------------------------------------------------------ callbacks
     def _log(self, level: str, message: str) -> None:
-        getattr(self.get_logger(), {'warn': 'warning'}.get(level, level))(message)
+        # one call site per severity: rclpy refuses a severity change at one site
+        logger = self.get_logger()
+        if level == 'error':
+            logger.error(message)
+        elif level == 'warn':
+            logger.warning(message)
+        else:
+            logger.info(message)
 
     def _on_settings(self, settings: BridgeSettings) -> None:
         self._link.set_drive(settings.drive)

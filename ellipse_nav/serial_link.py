@@ -192,6 +192,8 @@ class SerialLink:
                 self._drop_link(f'serial I/O failed: {exc}')
             except _LinkLost as exc:
                 self._drop_link(str(exc))
+            except Exception as exc:  # noqa: BLE001 - a driver thread must not die silently
+                self._drop_link(f'unexpected {type(exc).__name__}: {exc}')
         self._shutdown()
 
     def _connect(self) -> str | None:

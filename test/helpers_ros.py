@@ -1,0 +1,159 @@
+"""Shared helpers for tests that run real ROS processes.
+
+- :func:`ros_env`: environment for one test module (its own ROS_DOMAIN_ID,
+  discovery limited to localhost).
+- :class:`NodeProcess`: start an executable in its own process group with
+  its output in a log file; ``stop()`` sends SIGINT (or any signal), waits,
+  then kills the group; use it from a fixture finalizer.
+- :class:`Probe`: a node in a private rclpy Context spun in a background
+  thread, with ``wait_for(predicate, timeout)`` and ``wait_matched(endpoint)``
+  deadlines (never fixed sleeps for discovery).
+
+Typical use::
+
+    ENV = ros_env(21)
+
+    @pytest.fixture(scope='module')
+    def robot(tmp_path_factory):
+        proc = NodeProcess(['fake_khepera', '--ros-args', '-p', 'seed:=1'], ENV,
+                           tmp_path_factory.mktemp('logs'))
+        yield proc
+        proc.stop()
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+BIN = Path(sys.executable).parent
+
+
+def ros_env(domain_id: int, **extra: str) -> dict:
+    """Return ``os.environ`` with ``ROS_DOMAIN_ID`` = ``domain_id``, localhost discovery."""
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0')
+    env.update(extra)
+    return env
+
+
+class NodeProcess:
+    """A node executable running in its own process group.
+
+    Parameters
+    ----------
+    argv : sequence of str
+        Executable (looked up next to the interpreter, i.e. in the venv's bin)
+        and its arguments.
+    env : dict
+        From :func:`ros_env`.
+    log_dir : pathlib.Path
+        ``<executable>-<pid>.log`` is written here (stdout and stderr).
+    """
+
+    def __init__(self, argv: Sequence[str], env: dict, log_dir: Path):
+        exe = BIN / argv[0]
+        cmd = [str(exe) if exe.exists() else argv[0], *argv[1:]]
+        log_dir = Path(log_dir)
+        log_dir.mkdir(parents=True, exist_ok=True)
+        self.log_path = log_dir / f'{Path(argv[0]).name}-{time.monotonic_ns()}.log'
+        self._log = open(self.log_path, 'wb')
+        self.proc = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+
+    @property
+    def alive(self) -> bool:
+        """True while the process runs."""
+        return self.proc.poll() is None
+
+    def log(self) -> str:
+        """Everything the process printed so far."""
+        if not self._log.closed:
+            self._log.flush()
+        return self.log_path.read_text(errors='replace')
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 5.0) -> int | None:
+        """Signal the process group, wait ``timeout`` s, then SIGKILL it; return the exit code."""
+        if self.alive:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                pass
+        if self.alive:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.proc.wait(5.0)
+        self._log.close()
+        return self.proc.returncode
+
+
+def wait_until(predicate: Callable[[], bool], timeout: float, period: float = 0.02) -> bool:
+    """Poll ``predicate`` until it is true or ``timeout`` s pass; return its last value."""
+    deadline = time.monotonic() + timeout
+    while True:
+        if predicate():
+            return True
+        if time.monotonic() >= deadline:
+            return bool(predicate())
+        time.sleep(period)
+
+
+class Probe:
+    """A test node in a private Context, spun in a daemon thread.
+
+    Parameters
+    ----------
+    name : str
+        Node name.
+    domain_id : int
+        ROS_DOMAIN_ID for this context (must match the processes under test).
+    """
+
+    def __init__(self, name: str, domain_id: int):
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - context shut down under us
+                if not self.context.ok():
+                    return
+                raise
+
+    def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Wait until ``predicate()`` is true (callbacks run in the spin thread)."""
+        return wait_until(predicate, timeout)
+
+    def wait_matched(self, endpoint, timeout: float = 10.0) -> bool:
+        """Wait until a publisher has a subscriber, or a subscription a publisher."""
+        if hasattr(endpoint, 'get_subscription_count'):
+            return wait_until(lambda: endpoint.get_subscription_count() > 0, timeout)
+        return wait_until(lambda: self.node.count_publishers(endpoint.topic_name) > 0, timeout)
+
+    def close(self) -> None:
+        """Shut the context down and join the spin thread."""
+        self.context.try_shutdown()
+        self._thread.join(2.0)

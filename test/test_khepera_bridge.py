@@ -1,0 +1,275 @@
+"""khepera_bridge against fake_khepera, through a real pty and real rclpy processes.
+
+Two set-ups, each a fake robot process + a bridge process:
+- clean: a wall 5 cm ahead of the front IR sensors; odometry, IR, NaN refusal,
+  shutdown stop;
+- faulty: the bridge starts before the port exists, the fake injects garbage
+  bytes and dropped replies and disconnects for 1 s.
+What reaches the "wire" is read from the fake's trace file (every received line).
+"""
+import math
+import signal
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Range
+
+from ellipse_nav import conversions, qos
+from ellipse_nav.core import khepera as k3
+from helpers_ros import NodeProcess, Probe, ros_env, wait_until
+
+DOMAIN_CLEAN, DOMAIN_FAULTY = 14, 15
+SENSOR_RADIUS, FRONT_HEADING = 0.065, math.radians(13.0)
+# a flat wall (thin ellipse, major axis along y) whose near face is at x = WALL_X, so the
+# front sensors' axis rays (13 deg off forward, from 65 mm) meet it after exactly 0.05 m
+WALL_X = SENSOR_RADIUS * math.cos(FRONT_HEADING) + 0.05 * math.cos(FRONT_HEADING)
+WALL_B = 0.02
+CMD_TIMEOUT = 0.3
+
+
+def _world(path, obstacles):
+    lines = ['name: test', 'arena: [-1.5, 1.5, -1.5, 1.5]',
+             'robot: {x: 0.0, y: 0.0, theta: 0.0, radius: 0.065}',
+             'target: {x: 1.0, y: 1.0, radius: 0.05}', 'obstacles:' + ('' if obstacles else ' []')]
+    lines += [f'  - {{x: {x!r}, y: {y!r}, A: {a!r}, B: {b!r}, omega: {w!r}}}'
+              for x, y, a, b, w in obstacles]
+    path.write_text('\n'.join(lines) + '\n')
+    return path
+
+
+def _trace(path):
+    """[(wall time, line)] of everything the fake received."""
+    rows = []
+    for raw in path.read_text().splitlines():
+        stamp, _, line = raw.partition(' ')
+        rows.append((float(stamp), line))
+    return rows
+
+
+def _speeds(line):
+    return k3.parse_command(line.encode(), strip_prefix=True).args
+
+
+class Rig:
+    """A probe node that streams cmd_vel and records odom, ir/* and /diagnostics."""
+
+    def __init__(self, domain):
+        self.probe = Probe('bridge_test_probe', domain)
+        node = self.probe.node
+        self.cmd_pub = node.create_publisher(Twist, 'cmd_vel', qos.COMMAND)
+        self.odom: list[Odometry] = []
+        self.ranges: dict[str, Range] = {}
+        self.diagnostics: list[DiagnosticArray] = []
+        node.create_subscription(Odometry, 'odom', self.odom.append, qos.SENSOR)
+        node.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append,
+                                 qos.TELEMETRY)
+        for name in k3.IR_NAMES[:9]:
+            node.create_subscription(Range, f'ir/{name}',
+                                     lambda m, n=name: self.ranges.__setitem__(n, m), qos.SENSOR)
+        self.command = None
+        node.create_timer(0.05, self._stream)
+
+    def _stream(self):
+        if self.command is not None:
+            self.cmd_pub.publish(self.command)
+
+    def send(self, v, w):
+        """Publish at once, then keep streaming at 20 Hz."""
+        msg = Twist()
+        msg.linear.x, msg.angular.z = float(v), float(w)
+        self.command = msg
+        self.cmd_pub.publish(msg)
+
+    def silence(self):
+        """Stop publishing cmd_vel; return the wall time of the last publish (upper bound)."""
+        self.command = None
+        return time.time()
+
+    def pose(self):
+        return conversions.odometry_to_arrays(self.odom[-1])[0]
+
+    def diag_values(self):
+        status = self.diagnostics[-1].status[0]
+        return {kv.key: kv.value for kv in status.values}
+
+
+@pytest.fixture(scope='module')
+def clean(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('clean')
+    world = _world(tmp / 'wall.yaml', [(WALL_X + WALL_B, 0.0, 0.3, WALL_B, math.pi / 2)])
+    device, trace = str(tmp / 'k3'), tmp / 'trace.txt'
+    env = ros_env(DOMAIN_CLEAN)
+    fake = NodeProcess(['fake_khepera', '--ros-args', '-p', f'world_file:={world}',
+                        '-p', f'device_path:={device}', '-p', f'trace_file:={trace}',
+                        '-p', 'seed:=3'], env, tmp)
+    wait_until(lambda: (tmp / 'k3').exists(), 15.0)
+    bridge = NodeProcess(['khepera_bridge', '--ros-args', '-p', f'port:={device}',
+                          '-p', f'cmd_timeout:={CMD_TIMEOUT}'], env, tmp)
+    rig = Rig(DOMAIN_CLEAN)
+    try:
+        assert rig.probe.wait_matched(rig.cmd_pub, 20.0), bridge.log()
+        assert rig.probe.wait_for(lambda: len(rig.odom) > 5 and len(rig.ranges) == 9, 15.0), \
+            bridge.log() + fake.log()
+        yield rig, fake, bridge, trace
+    finally:
+        rig.probe.close()
+        bridge.stop()
+        fake.stop()
+
+
+def test_obstacle_5cm_ahead_reads_on_the_front_sensors_and_inf_behind(clean):
+    rig, *_ = clean
+    time.sleep(0.2)  # let a few fresh IR cycles arrive (data, not discovery)
+    front = [rig.ranges['front_left'].range, rig.ranges['front_right'].range]
+    print(f'front_left {front[0]:.4f} m, front_right {front[1]:.4f} m, '
+          f'back {rig.ranges["back"].range}')
+    assert front == pytest.approx([0.05, 0.05], abs=0.01)
+    assert rig.ranges['back'].range == math.inf
+    assert rig.ranges['front_left'].radiation_type == Range.INFRARED
+    assert rig.ranges['front_left'].header.frame_id == 'ir_front_left'
+
+
+def test_pure_rotation_gives_the_right_yaw(clean):
+    rig, *_ = clean
+    yaw0 = rig.pose()[2]
+    rig.send(0.0, math.pi / 4)
+    time.sleep(2.0)
+    rig.send(0.0, 0.0)
+    time.sleep(0.4)
+    pose = rig.pose()
+    turned = (pose[2] - yaw0 + math.pi) % (2 * math.pi) - math.pi
+    print(f'rotation: commanded pi/4 rad/s for 2 s, odom yaw {turned:.4f} rad '
+          f'(expected {math.pi / 2:.4f}), drift {math.hypot(*pose[:2]):.5f} m')
+    assert turned == pytest.approx(math.pi / 2, rel=0.05)
+    assert math.hypot(*pose[:2]) < 0.005
+
+
+def test_straight_0_1_m_s_for_2_s_gives_0_2_m(clean):
+    rig, *_ = clean
+    start = rig.pose()
+    rig.send(0.1, 0.0)
+    time.sleep(2.0)
+    rig.send(0.0, 0.0)
+    time.sleep(0.4)
+    end = rig.pose()
+    d = end[:2] - start[:2]
+    heading = np.array([math.cos(start[2]), math.sin(start[2])])
+    along, across = float(d @ heading), float(d[0] * heading[1] - d[1] * heading[0])
+    print(f'straight: 0.1 m/s for 2 s -> {along:.4f} m along the heading '
+          f'(lateral {across:.5f} m)')
+    assert along == pytest.approx(0.2, rel=0.05)
+    assert abs(across) < 0.01
+    assert rig.odom[-1].header.frame_id == 'odom' and rig.odom[-1].child_frame_id == 'base_link'
+    assert rig.odom[-1].pose.covariance[0] > 0
+
+
+def test_nan_inf_and_huge_cmd_vel_never_reach_the_port(clean):
+    rig, fake, bridge, trace = clean
+    rig.send(0.05, 0.0)
+    time.sleep(0.3)
+    t_bad = time.time()
+    for bad in [(math.nan, 0.0), (0.0, math.inf), (1e12, 0.0), (0.0, -math.inf)]:
+        rig.send(*bad)
+        time.sleep(0.15)
+    rig.send(0.0, 0.0)
+    time.sleep(0.2)
+    rows = _trace(trace)
+    speeds = [_speeds(line) for _, line in rows if line.startswith('D')]
+    assert not any('nan' in line.lower() or 'inf' in line.lower() for _, line in rows)
+    assert all(abs(s) <= k3.MAX_SPEED_UNITS for pair in speeds for s in pair)
+    # once refused, the wheels are stopped: every D after the first bad command + 1 cycle is 0
+    later = [_speeds(line) for t, line in rows if line.startswith('D') and t > t_bad + 0.1]
+    assert later and all(pair == (0, 0) for pair in later)
+    assert 'refused cmd_vel' in bridge.log()
+    assert rig.probe.wait_for(lambda: int(rig.diag_values()['refused_cmd_vel']) >= 4, 3.0)
+
+
+def test_no_cmd_vel_within_timeout_stops_the_wheels(clean):
+    rig, fake, bridge, trace = clean
+    rig.send(0.05, 0.0)
+    time.sleep(0.5)
+    t_last = rig.silence()
+    time.sleep(CMD_TIMEOUT + 0.4)
+    rows = [(t, _speeds(line)) for t, line in _trace(trace) if line.startswith('D')]
+    first_zero = next(t for t, s in rows if t > t_last and s == (0, 0))
+    print(f'cmd_timeout {CMD_TIMEOUT} s: wheels commanded to 0 after '
+          f'{first_zero - t_last:.3f} s of silence')
+    assert first_zero - t_last <= CMD_TIMEOUT + 0.1
+    assert all(s == (0, 0) for t, s in rows if t > first_zero)
+
+
+def test_sigterm_stops_the_wheels_before_the_port_closes(clean):
+    rig, fake, bridge, trace = clean
+    rig.send(0.05, 0.05)
+    time.sleep(0.4)
+    code = bridge.stop(signal.SIGTERM)
+    rig.command = None
+    rows = [line for _, line in _trace(trace) if line.startswith('D')]
+    print(f'after SIGTERM: exit code {code}, last command {rows[-1]!r}')
+    assert _speeds(rows[-2]) != (0, 0)          # it was moving ...
+    assert _speeds(rows[-1]) == (0, 0)          # ... and the last thing sent was a stop
+    assert 'wheels stopped, closing the port' in bridge.log()
+    assert code == 0
+
+
+@pytest.fixture(scope='module')
+def faulty(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('faulty')
+    device, trace = str(tmp / 'k3'), tmp / 'trace.txt'
+    env = ros_env(DOMAIN_FAULTY)
+    # the bridge first: the port does not exist yet
+    bridge = NodeProcess(['khepera_bridge', '--ros-args', '-p', f'port:={device}',
+                          '-p', f'cmd_timeout:={CMD_TIMEOUT}', '-p', 'reconnect_backoff_max:=0.5'],
+                         env, tmp)
+    rig = Rig(DOMAIN_FAULTY)
+    fake = None
+    try:
+        assert rig.probe.wait_matched(rig.cmd_pub, 20.0)
+        assert rig.probe.wait_for(lambda: 'cannot open' in bridge.log(), 10.0), bridge.log()
+        fake = NodeProcess(['fake_khepera', '--ros-args', '-p', f'device_path:={device}',
+                            '-p', f'trace_file:={trace}', '-p', 'garbage_probability:=0.05',
+                            '-p', 'drop_probability:=0.05', '-p', 'disconnect_after:=3.0',
+                            '-p', 'disconnect_duration:=1.0', '-p', 'seed:=5'], env, tmp)
+        assert rig.probe.wait_for(lambda: len(rig.odom) > 5, 20.0), bridge.log() + fake.log()
+        yield rig, fake, bridge, trace
+    finally:
+        rig.probe.close()
+        bridge.stop()
+        if fake is not None:
+            fake.stop()
+
+
+def test_bridge_survives_garbage_drops_and_a_disconnect(faulty):
+    rig, fake, bridge, trace = faulty
+    rig.send(0.05, 0.0)
+    reconnected = rig.probe.wait_for(lambda: 'reconnected to' in bridge.log(), 12.0)
+    assert reconnected, bridge.log()
+    n_odom = len(rig.odom)
+    assert rig.probe.wait_for(lambda: len(rig.odom) > n_odom + 10, 5.0)   # data flows again
+    time.sleep(1.0)
+    t_last = rig.silence()
+    time.sleep(CMD_TIMEOUT + 0.5)
+    assert bridge.alive and fake.alive
+    stats = rig.diag_values()
+    print('faulty link diagnostics:', {k: stats[k] for k in (
+        'connects', 'protocol_errors', 'timeouts', 'stale_replies', 'io_errors',
+        'round_trip_p50_ms', 'round_trip_p99_ms', 'cycle_rate_hz')})
+    assert int(stats['connects']) >= 2
+    assert int(stats['protocol_errors']) + int(stats['timeouts']) > 0
+    rows = _trace(trace)
+    # the first command after the disconnect gap is a stop
+    gaps = [i for i in range(1, len(rows)) if rows[i][0] - rows[i - 1][0] > 0.5]
+    assert gaps, 'no disconnect gap in the trace'
+    assert rows[gaps[0]][1] == 'D,l0,l0'
+    assert any(_speeds(line) != (0, 0) for t, line in rows[gaps[0]:] if line.startswith('D'))
+    # and the wheels are at zero within cmd_timeout of the last command
+    d_rows = [(t, _speeds(line)) for t, line in rows if line.startswith('D')]
+    first_zero = next(t for t, s in d_rows if t > t_last and s == (0, 0))
+    print(f'faulty link: wheels commanded to 0 {first_zero - t_last:.3f} s after the last '
+          f'cmd_vel (cmd_timeout {CMD_TIMEOUT} s)')
+    assert first_zero - t_last <= CMD_TIMEOUT + 0.1
+    assert all(s == (0, 0) for t, s in d_rows if t > first_zero)
