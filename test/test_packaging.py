@@ -1,0 +1,97 @@
+"""The package builds both ways: colcon (ros2 run layout) and plain pip.
+
+colcon-core, colcon-ros and ros-jazzy-ament-package come from the test extra
+(setup.py); on a robot PC with ROS 2 Jazzy they are the system's.
+"""
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+
+def _executables():
+    tree = ast.parse((ROOT / 'setup.py').read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], 'id', '') == 'EXECUTABLES':
+            return ast.literal_eval(node.value)
+    raise AssertionError('setup.py has no EXECUTABLES table')
+
+
+EXECUTABLES = _executables()
+CONFIGS = sorted(p.relative_to(ROOT) for p in (ROOT / 'config').rglob('*.yaml'))
+
+
+def test_every_executable_of_the_contract_is_declared():
+    contract = {'khepera_bridge', 'fake_khepera', 'camera_pose_adapter', 'ellipse_estimator',
+                'action_selector', 'navigation_controller', 'bringup', 'benchmark'}
+    assert contract <= set(EXECUTABLES)
+    for name, target in EXECUTABLES.items():
+        module, func = target.split(':')
+        path = ROOT / (module.replace('.', '/') + '.py')
+        assert path.is_file(), f'{name}: {path} missing'
+        tree = ast.parse(path.read_text())
+        assert any(isinstance(n, ast.FunctionDef) and n.name == func for n in tree.body), \
+            f'{name}: {module} has no {func}()'
+
+
+@pytest.fixture(scope='module')
+def colcon_install(tmp_path_factory):
+    colcon = BIN / 'colcon'
+    assert colcon.exists(), 'colcon is not installed: pip install -e .[test]'
+    work = tmp_path_factory.mktemp('colcon')
+    result = subprocess.run(
+        [str(colcon), '--log-base', str(work / 'log'), 'build', '--base-paths', str(ROOT),
+         '--build-base', str(work / 'build'), '--install-base', str(work / 'install')],
+        cwd=work, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return work / 'install' / 'ellipse_nav'
+
+
+def test_colcon_gives_the_ros2_run_layout(colcon_install):
+    lib = colcon_install / 'lib' / 'ellipse_nav'
+    for name in EXECUTABLES:
+        exe = lib / name
+        assert exe.is_file() and os.access(exe, os.X_OK), f'{exe} missing or not executable'
+    share = colcon_install / 'share' / 'ellipse_nav'
+    assert (share / 'package.xml').read_text() == (ROOT / 'package.xml').read_text()
+    for cfg in CONFIGS:
+        assert (share / cfg).is_file(), f'{cfg} not installed'
+    assert (colcon_install / 'share' / 'ament_index' / 'resource_index' / 'packages'
+            / 'ellipse_nav').is_file()
+
+
+def test_ament_index_resolves_the_colcon_install(colcon_install):
+    """What `ros2 run ellipse_nav <exe>` does: prefix from the ament index, then lib/<pkg>."""
+    code = ('from ament_index_python.packages import get_package_prefix as p;'
+            'from ellipse_nav.resources import share_dir as s;'
+            'print(p("ellipse_nav")); print(s())')
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(colcon_install))
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                         text=True, timeout=60, check=True).stdout.split()
+    assert Path(out[0]) == colcon_install
+    assert Path(out[1]) == colcon_install / 'share' / 'ellipse_nav'
+
+
+def test_plain_pip_install_layout(tmp_path):
+    prefix = tmp_path / 'prefix'
+    result = subprocess.run(
+        [sys.executable, '-m', 'pip', 'install', '-q', '--no-deps',
+         '--prefix', str(prefix), str(ROOT)], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    for name in EXECUTABLES:
+        assert (prefix / 'bin' / name).is_file(), f'bin/{name} missing'
+    for cfg in CONFIGS:
+        assert (prefix / 'share' / 'ellipse_nav' / cfg).is_file(), f'{cfg} not installed'
+    site = next(prefix.glob('lib/python*/site-packages'))
+    assert (site / 'ellipse_nav' / 'core' / 'navigator.py').is_file()
+    env = dict(os.environ, PYTHONPATH=str(site))
+    where = subprocess.run([sys.executable, '-c', 'import ellipse_nav; print(ellipse_nav.__file__)'],
+                           env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60,
+                           check=True)
+    assert Path(where.stdout.strip()).is_relative_to(site)
