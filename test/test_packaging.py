@@ -79,19 +79,29 @@ def test_ament_index_resolves_the_colcon_install(colcon_install):
 
 
 def test_plain_pip_install_layout(tmp_path):
-    prefix = tmp_path / 'prefix'
-    result = subprocess.run(
-        [sys.executable, '-m', 'pip', 'install', '-q', '--no-deps',
-         '--prefix', str(prefix), str(ROOT)], capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stderr[-3000:]
+    """A wheel installed by pip into a fresh venv: bin/<exe>, share/ellipse_nav/config.
+
+    A throwaway venv, because pip uninstalls the package from the running
+    environment before installing it anywhere else (even with --prefix).
+    """
+    wheels = tmp_path / 'wheels'
+    subprocess.run([sys.executable, '-m', 'pip', 'wheel', '-q', '--no-deps', '-w', str(wheels),
+                    str(ROOT)], capture_output=True, text=True, timeout=300, check=True)
+    wheel = next(wheels.glob('ellipse_nav-*.whl'))
+    venv = tmp_path / 'venv'
+    subprocess.run([sys.executable, '-m', 'venv', '--without-pip', str(venv)], check=True,
+                   timeout=120)
+    subprocess.run([sys.executable, '-m', 'pip', '--python', str(venv / 'bin' / 'python'),
+                    'install', '-q', '--no-deps', str(wheel)],
+                   capture_output=True, text=True, timeout=300, check=True)
     for name in EXECUTABLES:
-        assert (prefix / 'bin' / name).is_file(), f'bin/{name} missing'
+        assert (venv / 'bin' / name).is_file(), f'bin/{name} missing'
     for cfg in CONFIGS:
-        assert (prefix / 'share' / 'ellipse_nav' / cfg).is_file(), f'{cfg} not installed'
-    site = next(prefix.glob('lib/python*/site-packages'))
+        assert (venv / 'share' / 'ellipse_nav' / cfg).is_file(), f'{cfg} not installed'
+    site = next(venv.glob('lib/python*/site-packages'))
     assert (site / 'ellipse_nav' / 'core' / 'navigator.py').is_file()
-    env = dict(os.environ, PYTHONPATH=str(site))
-    where = subprocess.run([sys.executable, '-c', 'import ellipse_nav; print(ellipse_nav.__file__)'],
-                           env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60,
-                           check=True)
-    assert Path(where.stdout.strip()).is_relative_to(site)
+    # resources.share_dir() finds <prefix>/share/ellipse_nav in that layout
+    code = 'from ellipse_nav.resources import share_dir; print(share_dir())'
+    out = subprocess.run([str(venv / 'bin' / 'python'), '-c', code], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=60, check=True).stdout
+    assert Path(out.strip()) == venv / 'share' / 'ellipse_nav'
