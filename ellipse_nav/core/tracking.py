@@ -1,0 +1,326 @@
+"""IR hit points over time -> clustered tracks -> fitted ellipses with stable ids.
+
+Each update takes the world-frame points measured since the last one (and
+the positions of the sensors that measured them). A point joins the track
+whose fitted ellipse or stored points lie within ``gap`` of it; a point
+within ``gap`` of two tracks merges them (the older id survives); the
+remaining points are clustered by single linkage with the same gap and start
+new tracks. Every track keeps a bounded memory of its latest points and is
+refitted by weighted least squares (:func:`fitting.fit_ellipse`, weights
+from :func:`fitting.distance_weights`: far readings count less, as in
+Adouane et al. 2011) once it holds ``min_points`` points. A fit that would
+put a sensor that saw the obstacle inside the obstacle is refused (the
+previous fit is kept). Tracks not seen for ``timeout`` seconds are dropped.
+
+Deterministic: the same inputs give the same ids and ellipses.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ellipse_nav.core import ellipse as _ellipse
+from ellipse_nav.core import fitting as _fitting
+
+__all__ = ['TrackerError', 'Track', 'ObstacleTracker', 'cluster_points']
+
+
+class TrackerError(ValueError):
+    """Invalid tracker settings or inputs."""
+
+
+@dataclass
+class Track:
+    """One tracked obstacle.
+
+    Attributes
+    ----------
+    id : int
+        Stable identifier (never reused by a tracker).
+    points : collections.deque of (x, y, sensor_x, sensor_y)
+        Latest points [m], bounded by the tracker's ``memory``.
+    first_seen, last_seen : float
+        [s]
+    ellipse : numpy.ndarray, shape (5,), or None
+        Latest accepted fit.
+    residual : float
+        Weighted RMS orthogonal distance of that fit [m] (NaN before a fit).
+    dirty : bool
+        New points since the last fit.
+    """
+
+    id: int
+    points: deque
+    first_seen: float
+    last_seen: float
+    ellipse: np.ndarray | None = None
+    residual: float = float('nan')
+    dirty: bool = True
+    fit_count: int = field(default=0)
+    fit_time: float = float('-inf')
+
+    def xy(self) -> np.ndarray:
+        """Stored points, shape (M, 2) [m]."""
+        return np.array(self.points, dtype=float).reshape(-1, 4)[:, :2]
+
+    def sensors(self) -> np.ndarray:
+        """Sensor positions of the stored points, shape (M, 2) [m]."""
+        return np.array(self.points, dtype=float).reshape(-1, 4)[:, 2:]
+
+
+def cluster_points(points: np.ndarray, gap: float) -> np.ndarray:
+    """Single-linkage clusters: points closer than ``gap`` (transitively) share a label.
+
+    Parameters
+    ----------
+    points : array_like, shape (M, 2)
+    gap : float
+        [m]
+
+    Returns
+    -------
+    numpy.ndarray of int, shape (M,)
+        Labels 0..K-1 in order of first appearance.
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    m = len(p)
+    labels = np.full(m, -1)
+    if m == 0:
+        return labels
+    near = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1]) <= gap
+    k = 0
+    for i in range(m):
+        if labels[i] >= 0:
+            continue
+        stack = [i]
+        labels[i] = k
+        while stack:
+            j = stack.pop()
+            for n in np.flatnonzero(near[j] & (labels < 0)):
+                labels[n] = k
+                stack.append(n)
+        k += 1
+    return labels
+
+
+class ObstacleTracker:
+    """Cluster IR hit points over time into obstacles and fit ellipses.
+
+    Parameters
+    ----------
+    gap : float
+        Association / clustering distance [m], > 0.
+    memory : int
+        Points kept per track (the latest), >= min_points.
+    timeout : float
+        Drop a track not seen for this long [s], > 0.
+    min_points : int
+        Points needed before a track is fitted and reported (>= 5, the WLS fit's minimum).
+    weight_scale : float
+        Sensor-point distance at which a point's weight halves [m] (:func:`fitting.distance_weights`).
+    min_spacing : float
+        A new point closer than this to a stored point of its track only
+        refreshes the track (keeps the memory from filling with one spot) [m].
+    min_axis, max_axis : float
+        Bounds on the fitted semi-axes [m].
+    extent_slack : float
+        Bounded support: a fit may not reach farther than this beyond the
+        stored points along its major axis [m]; a longer fit (a wall seen
+        from one side leaves its length free) is shortened and recentred on
+        the points.
+    refit_period : float
+        A track is refitted at most this often [s] (its first fit is immediate).
+    fit_points : int
+        At most this many stored points (evenly spaced in memory order) enter
+        a fit, which bounds its cost (>= min_points).
+    """
+
+    def __init__(self, *, gap: float = 0.06, memory: int = 120, timeout: float = 10.0,
+                 min_points: int = 5, weight_scale: float = 0.1, min_spacing: float = 0.004,
+                 min_axis: float = 0.01, max_axis: float = 2.0, extent_slack: float = 0.03,
+                 refit_period: float = 0.5, fit_points: int = 120):
+        if not (gap > 0 and timeout > 0 and weight_scale > 0 and min_spacing >= 0):
+            raise TrackerError('gap, timeout and weight_scale must be > 0, min_spacing >= 0; got '
+                               f'gap={gap}, timeout={timeout}, weight_scale={weight_scale}, '
+                               f'min_spacing={min_spacing}')
+        if int(min_points) < 5:
+            raise TrackerError(f'min_points must be >= 5 (the ellipse fit needs 5), got {min_points}')
+        if int(memory) < int(min_points):
+            raise TrackerError(f'memory ({memory}) must be >= min_points ({min_points})')
+        if not (0 < min_axis <= max_axis):
+            raise TrackerError(f'need 0 < min_axis <= max_axis, got {min_axis}, {max_axis}')
+        self.gap = float(gap)
+        self.memory = int(memory)
+        self.timeout = float(timeout)
+        self.min_points = int(min_points)
+        self.weight_scale = float(weight_scale)
+        self.min_spacing = float(min_spacing)
+        self.min_axis = float(min_axis)
+        self.max_axis = float(max_axis)
+        if not (extent_slack >= 0 and refit_period >= 0):
+            raise TrackerError(f'extent_slack and refit_period must be >= 0, got {extent_slack}, '
+                               f'{refit_period}')
+        self.extent_slack = float(extent_slack)
+        self.refit_period = float(refit_period)
+        if int(fit_points) < self.min_points:
+            raise TrackerError(f'fit_points ({fit_points}) must be >= min_points ({self.min_points})')
+        self.fit_points = int(fit_points)
+        self.tracks: dict[int, Track] = {}
+        self._next_id = 0
+        self._time = -np.inf
+
+    def reset(self) -> None:
+        """Forget every track (ids keep increasing)."""
+        self.tracks.clear()
+
+    # -- association -------------------------------------------------------------------------
+    def _distances(self, pts: np.ndarray) -> tuple[list, np.ndarray]:
+        """Distance of each point to each track (nearest stored point or fitted outline)."""
+        ids = sorted(self.tracks)
+        d = np.full((len(pts), len(ids)), np.inf)
+        for j, tid in enumerate(ids):
+            tr = self.tracks[tid]
+            xy = tr.xy()
+            if len(xy):
+                d[:, j] = np.min(np.hypot(pts[:, None, 0] - xy[None, :, 0],
+                                          pts[:, None, 1] - xy[None, :, 1]), axis=1)
+            if tr.ellipse is not None:
+                de = np.abs(_ellipse.distance_only(tr.ellipse, pts))
+                d[:, j] = np.minimum(d[:, j], de)
+        return ids, d
+
+    def _merge(self, keep: int, other: int) -> None:
+        a, b = self.tracks[keep], self.tracks.pop(other)
+        merged = list(b.points) + list(a.points)
+        a.points = deque(merged[-self.memory:], maxlen=self.memory)
+        a.first_seen = min(a.first_seen, b.first_seen)
+        a.last_seen = max(a.last_seen, b.last_seen)
+        a.ellipse = None
+        a.dirty = True
+
+    def _add(self, tr: Track, p: np.ndarray, s: np.ndarray, t: float) -> None:
+        tr.last_seen = t
+        xy = tr.xy()
+        if len(xy) and np.min(np.hypot(xy[:, 0] - p[0], xy[:, 1] - p[1])) < self.min_spacing:
+            return
+        tr.points.append((float(p[0]), float(p[1]), float(s[0]), float(s[1])))
+        tr.dirty = True
+
+    def _new_track(self, t: float) -> Track:
+        tr = Track(id=self._next_id, points=deque(maxlen=self.memory), first_seen=t, last_seen=t)
+        self.tracks[tr.id] = tr
+        self._next_id += 1
+        return tr
+
+    # -- fitting -----------------------------------------------------------------------------
+    def _clip_extent(self, e: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        u = np.array([np.cos(e[4]), np.sin(e[4])])
+        s = (xy - e[:2]) @ u
+        lo, hi = float(s.min()), float(s.max())
+        half = 0.5 * (hi - lo) + self.extent_slack
+        if e[2] <= half:
+            return e
+        out = e.copy()
+        out[:2] = e[:2] + u * 0.5 * (lo + hi)
+        out[2] = max(half, out[3])
+        return out
+
+    def _fit(self, tr: Track, t: float) -> None:
+        tr.dirty = False
+        tr.fit_time = t
+        xy, sensors = tr.xy(), tr.sensors()
+        if len(xy) < self.min_points:
+            return
+        if len(xy) > self.fit_points:
+            pick = np.round(np.linspace(0, len(xy) - 1, self.fit_points)).astype(int)
+            xy, sensors = xy[pick], sensors[pick]
+        try:
+            w = _fitting.distance_weights(xy, sensors, scale=self.weight_scale)
+            fit = _fitting.fit_ellipse(xy, w, min_axis=self.min_axis, max_axis=self.max_axis)
+        except _fitting.FitError:
+            return
+        e = np.asarray(fit.params, dtype=float)
+        if not np.all(np.isfinite(e)):
+            return
+        e = self._clip_extent(e, xy)
+        # the sensors saw the obstacle from outside: a fit swallowing one is wrong
+        if np.any(_ellipse.implicit(e, sensors) < 1.0):
+            return
+        tr.ellipse = e
+        tr.residual = float(fit.residual)
+        tr.fit_count += 1
+
+    # -- public ------------------------------------------------------------------------------
+    def update(self, t: float, points, sensors=None) -> tuple[np.ndarray, np.ndarray]:
+        """Add the points measured at time ``t`` and return the current obstacles.
+
+        Parameters
+        ----------
+        t : float
+            Time [s]; must not decrease between calls.
+        points : array_like, shape (M, 2)
+            World-frame hit points [m]; rows with NaN are ignored. M may be 0.
+        sensors : array_like, shape (M, 2) or (2,), optional
+            Position of the sensor (or robot) that measured each point [m],
+            used for the distance weights and the fit sanity check. Default:
+            the point itself (all weights 1, no check).
+
+        Returns
+        -------
+        ids : numpy.ndarray of int, shape (K,)
+            Stable ids of the fitted tracks, ascending.
+        ellipses : numpy.ndarray, shape (K, 5)
+            Their ellipses ``h, k, A, B, omega``.
+
+        Raises
+        ------
+        TrackerError
+            If the shapes do not match or ``t`` goes backwards.
+        """
+        t = float(t)
+        if t < self._time:
+            raise TrackerError(f'time went backwards: {t} < {self._time}')
+        self._time = t
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        if sensors is None:
+            sen = pts.copy()
+        else:
+            sen = np.asarray(sensors, dtype=float)
+            sen = np.broadcast_to(sen, pts.shape) if sen.shape == (2,) else sen.reshape(-1, 2)
+            if sen.shape != pts.shape:
+                raise TrackerError(f'sensors must have shape (2,) or {pts.shape}, got {sen.shape}')
+        ok = np.all(np.isfinite(pts), axis=1) & np.all(np.isfinite(sen), axis=1)
+        pts, sen = pts[ok], sen[ok]
+
+        for tid in [i for i, tr in self.tracks.items() if t - tr.last_seen > self.timeout]:
+            del self.tracks[tid]
+
+        if len(pts):
+            fresh = np.ones(len(pts), dtype=bool)
+            if self.tracks:
+                ids, d = self._distances(pts)
+                for i in range(len(pts)):
+                    close = [ids[j] for j in np.flatnonzero(d[i] <= self.gap) if ids[j] in self.tracks]
+                    if not close:
+                        continue
+                    keep = min(close)
+                    for other in close:
+                        if other != keep and other in self.tracks:
+                            self._merge(keep, other)
+                    self._add(self.tracks[keep], pts[i], sen[i], t)
+                    fresh[i] = False
+            labels = cluster_points(pts[fresh], self.gap)
+            new_pts, new_sen = pts[fresh], sen[fresh]
+            for k in range(labels.max() + 1 if labels.size else 0):
+                tr = self._new_track(t)
+                for i in np.flatnonzero(labels == k):
+                    self._add(tr, new_pts[i], new_sen[i], t)
+
+        for tr in self.tracks.values():
+            if tr.dirty and (tr.ellipse is None or t - tr.fit_time >= self.refit_period):
+                self._fit(tr, t)
+        fitted = [tid for tid in sorted(self.tracks) if self.tracks[tid].ellipse is not None]
+        ellipses = np.array([self.tracks[i].ellipse for i in fitted], dtype=float).reshape(-1, 5)
+        return np.array(fitted, dtype=int), ellipses
