@@ -44,8 +44,8 @@ SPECS = tuple(s for s in GAIN_SPECS if s.name in SELECTOR_GAIN_NAMES) + GOAL_SPE
 class ActionSelectorNode(Node):
     """Algorithm 1 on the latest pose, obstacles and goal."""
 
-    def __init__(self) -> None:
-        super().__init__('action_selector')
+    def __init__(self, **kwargs) -> None:
+        super().__init__('action_selector', **kwargs)
         self._live = LiveSettings(self, SPECS, self._build, self._on_settings)
         self._inputs = NavInputs()
         self._mode = ''

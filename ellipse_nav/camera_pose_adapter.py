@@ -140,8 +140,8 @@ def relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class CameraPoseAdapterNode(Node):
     """Calibrated, jump-filtered, odometry-bridged robot pose."""
 
-    def __init__(self) -> None:
-        super().__init__('camera_pose_adapter')
+    def __init__(self, **kwargs) -> None:
+        super().__init__('camera_pose_adapter', **kwargs)
         self._live = LiveSettings(self, SPECS, self._build)
         self._fix: np.ndarray | None = None        # last accepted world pose
         self._fix_time = -math.inf                  # monotonic time of it

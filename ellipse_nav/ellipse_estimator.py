@@ -67,8 +67,8 @@ SPECS = (
 class EllipseEstimatorNode(Node):
     """IR tracking + camera + map -> one obstacle list."""
 
-    def __init__(self) -> None:
-        super().__init__('ellipse_estimator')
+    def __init__(self, **kwargs) -> None:
+        super().__init__('ellipse_estimator', **kwargs)
         self._live = LiveSettings(self, SPECS, self._build)
         values = self._live.current
         self._names = list(values['ir_sensors'])

@@ -7,9 +7,10 @@ the same inputs, so both agree on the mode), Algorithm 2 with its direction
 memory, the attraction law (eqs 3-4) or the orientation law on the limit
 cycle (eqs 10-12), saturated so the curvature is kept.
 
-A step runs on every ``pose`` message (lowest latency) and, when no pose
-came for one control period, on a timer at ``control_rate`` with the latest
-pose. When the pose, the obstacles or the goal is missing or older than its
+A step runs on every ``pose`` message (lowest latency) and on a timer at
+``control_rate`` that is restarted by each pose-driven step, so the robot
+gets a command at least every control period whatever the camera rate, and
+no redundant step when poses come faster. When the pose, the obstacles or the goal is missing or older than its
 timeout, the controller publishes zero velocity and ``nav/mode`` =
 ``stopped``; it resumes by itself when fresh data returns.
 
@@ -45,14 +46,13 @@ SPECS = GAIN_SPECS + GOAL_SPECS + FRESHNESS_SPECS + (
 class NavigationControllerNode(Node):
     """The limit-cycle navigator at control rate."""
 
-    def __init__(self) -> None:
-        super().__init__('navigation_controller')
+    def __init__(self, **kwargs) -> None:
+        super().__init__('navigation_controller', **kwargs)
         self._live = LiveSettings(self, SPECS, self._build, self._on_settings)
         self._last_goal_params = self._live.current[0].goal
         self._inputs = NavInputs()
         self._memory = navigator.NavMemory.empty(1)
         self._period = 1.0 / float(self.get_parameter('control_rate').value)
-        self._last_step = -np.inf
         self._stopped_reason: str | None = None
         self._orbit_shown = False
         self._orbit_time = -np.inf
@@ -65,7 +65,7 @@ class NavigationControllerNode(Node):
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
         self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, qos.LATCHED)
         self.create_subscription(PoseStamped, 'goal', self._on_goal, qos.COMMAND)
-        self.create_timer(self._period, self._on_timer)
+        self._timer = self.create_timer(self._period, self.step)
 
     @staticmethod
     def _build(values: dict):
@@ -83,6 +83,7 @@ class NavigationControllerNode(Node):
         if not self._inputs.set_pose(msg, time.monotonic()):
             self.get_logger().warn('non-finite pose ignored', throttle_duration_sec=2.0)
             return
+        self._timer.reset()   # next timer step one full period after this one
         self.step()
 
     def _on_obstacles(self, msg: MarkerArray) -> None:
@@ -99,16 +100,13 @@ class NavigationControllerNode(Node):
             self.get_logger().info(f'new goal ({self._inputs.goal_msg[0]:.3f}, '
                                    f'{self._inputs.goal_msg[1]:.3f})')
 
-    def _on_timer(self) -> None:
-        if time.monotonic() - self._last_step >= 0.9 * self._period:
-            self.step()
-
     # ---------------------------------------------------------------- the step
     def step(self) -> None:
         """One control step: navigator on the latest inputs, or zero if stale."""
+        if not self.context.ok():
+            return
         start = time.perf_counter()
         now = time.monotonic()
-        self._last_step = now
         settings, orbit_period = self._live.current
         reason = self._inputs.stale_reason(settings, now)
         if reason is not None:

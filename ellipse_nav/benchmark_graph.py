@@ -1,0 +1,227 @@
+"""Performance of the navigation graph: step time, pose -> cmd_vel latency, control rate.
+
+Run::
+
+    python -m ellipse_nav.benchmark_graph [--obstacles 10 40 160] [--samples 400]
+
+Prints, for each obstacle count,
+
+- ``step``: the controller node's own step (inputs -> navigator ->
+  ``cmd_vel`` and telemetry published), measured in this process on a
+  ``NavigationControllerNode`` with ``perf_counter``;
+- ``latency``: from publishing a ``pose`` here to receiving the ``cmd_vel``
+  it causes from a ``navigation_controller`` running as its own process
+  (ping-pong: one pose, wait for its command, next pose; both ends rclpy,
+  so this is the real end-to-end DDS + Python cost);
+- ``rate``: with poses at 30 Hz (the camera) the gaps between consecutive
+  ``cmd_vel``: the controller must command at least every control period
+  (50 Hz); a gap above 1.5 periods counts as a miss.
+
+Use a ROS_DOMAIN_ID nobody else uses (``--domain``).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+START = np.array([0.3, 0.3, 0.785])
+
+
+def random_obstacles(n: int, seed: int = 0) -> np.ndarray:
+    """``n`` random ellipses in a 3 m x 3 m arena, none within 0.35 m of the start."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    while len(rows) < n:
+        a = rng.uniform(0.05, 0.2)
+        e = [rng.uniform(0, 3), rng.uniform(0, 3), a, rng.uniform(0.03, a), rng.uniform(-np.pi, np.pi)]
+        if np.hypot(e[0] - START[0], e[1] - START[1]) > a + 0.35 \
+                and np.hypot(e[0] - 2.7, e[1] - 2.7) > a + 0.2:
+            rows.append(e)
+    return np.array(rows).reshape(-1, 5)
+
+
+def percentiles(samples: list[float]) -> str:
+    """'p50 .. p99 .. max ..' in milliseconds."""
+    s = np.asarray(samples) * 1e3
+    return (f'p50 {np.percentile(s, 50):.3f} ms  p99 {np.percentile(s, 99):.3f} ms  '
+            f'max {s.max():.3f} ms  (n={len(s)})')
+
+
+def step_times(n_obstacles: int, samples: int, domain: int) -> list[float]:
+    """Time of ``NavigationControllerNode.step`` with ``n_obstacles`` obstacles [s]."""
+    import rclpy
+    from ellipse_nav.navigation_controller import NavigationControllerNode
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain, args=[])
+    node = NavigationControllerNode(context=ctx)
+    try:
+        obstacles = random_obstacles(n_obstacles)
+        node._inputs.obstacles = obstacles
+        node._inputs.obstacle_keys = [('map', i) for i in range(len(obstacles))]
+        out = []
+        for i in range(samples + 20):
+            now = time.monotonic()
+            node._inputs.pose = START + [0.001 * (i % 50), 0.0, 0.0]
+            node._inputs.pose_time = now
+            node._inputs.obstacles_time = now
+            t0 = time.perf_counter()
+            node.step()
+            out.append(time.perf_counter() - t0)
+        return out[20:]
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+class _Client:
+    """The benchmark's own node: publishes poses/obstacles, times cmd_vel."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from geometry_msgs.msg import PoseStamped, Twist
+        from rclpy.executors import SingleThreadedExecutor
+        from visualization_msgs.msg import MarkerArray
+        from ellipse_nav import qos
+        self.rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain, args=[])
+        self.node = rclpy.create_node('benchmark_graph_client', context=self.ctx)
+        self.pose_pub = self.node.create_publisher(PoseStamped, 'pose', qos.SENSOR)
+        self.obs_pub = self.node.create_publisher(MarkerArray, 'obstacles', qos.LATCHED)
+        self.arrivals: list[float] = []
+        self.event = threading.Event()
+        self.node.create_subscription(Twist, 'cmd_vel', self._on_cmd, qos.COMMAND)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while self.ctx.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shut down under us
+                return
+
+    def _on_cmd(self, _msg) -> None:
+        self.arrivals.append(time.perf_counter())
+        self.event.set()
+
+    def publish_pose(self, pose) -> float:
+        from ellipse_nav import conversions
+        msg = conversions.array_to_pose_stamped(pose, 'world', self.node.get_clock().now().to_msg())
+        t = time.perf_counter()
+        self.pose_pub.publish(msg)
+        return t
+
+    def publish_obstacles(self, obstacles: np.ndarray) -> None:
+        from ellipse_nav import conversions
+        self.obs_pub.publish(conversions.ellipses_to_marker_array(
+            obstacles, list(range(len(obstacles))), 'map', 'world',
+            self.node.get_clock().now().to_msg()))
+
+    def close(self) -> None:
+        self.ctx.try_shutdown()
+        self.thread.join(2.0)
+
+
+def _wait(predicate, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return predicate()
+
+
+def latency_and_rate(client: _Client, n_obstacles: int, samples: int
+                     ) -> tuple[list[float], list[float], int]:
+    """Ping-pong latencies [s]; then cmd_vel gaps [s] with 30 Hz poses, and lost pings."""
+    obstacles = random_obstacles(n_obstacles)
+    client.publish_obstacles(obstacles)
+    # Warm up: the controller must be commanding (fresh pose and obstacles).
+    n0, end = len(client.arrivals), time.monotonic() + 10.0
+    while len(client.arrivals) < n0 + 5 and time.monotonic() < end:
+        client.publish_pose(START)
+        time.sleep(0.01)
+    latencies, lost = [], 0
+    for i in range(samples):
+        if i % 20 == 0:
+            client.publish_obstacles(obstacles)   # keep them fresh (obstacles_timeout)
+            time.sleep(0.005)
+        client.event.clear()
+        n_before = len(client.arrivals)
+        t0 = client.publish_pose(START + [0.001 * (i % 50), 0.0, 0.0])
+        if client.event.wait(0.5) and len(client.arrivals) > n_before:
+            latencies.append(client.arrivals[n_before] - t0)
+        else:
+            lost += 1
+        time.sleep(0.004)
+    # Control rate with 30 Hz poses for 3 s.
+    time.sleep(0.05)
+    start = len(client.arrivals)
+    end = time.monotonic() + 3.0
+    k = 0
+    while time.monotonic() < end:
+        if k % 15 == 0:
+            client.publish_obstacles(obstacles)
+        client.publish_pose(START + [0.001 * (k % 50), 0.0, 0.0])
+        k += 1
+        time.sleep(1.0 / 30.0)
+    gaps = list(np.diff(client.arrivals[start:]))
+    return latencies, gaps, lost
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print the numbers."""
+    p = argparse.ArgumentParser(prog='benchmark_graph', description=__doc__.split('\n')[0])
+    p.add_argument('--obstacles', type=int, nargs='+', default=[10, 40, 160])
+    p.add_argument('--samples', type=int, default=400)
+    p.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '57')))
+    args = p.parse_args(argv)
+    os.environ['ROS_DOMAIN_ID'] = str(args.domain)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    print(f'benchmark_graph: ROS_DOMAIN_ID={args.domain}, {os.cpu_count()} CPUs, '
+          f'{args.samples} samples per case', flush=True)
+    for n in args.obstacles:
+        print(f'step     {n:4d} obstacles: {percentiles(step_times(n, args.samples, args.domain))}',
+              flush=True)
+    exe = Path(sys.executable).parent / 'navigation_controller'
+    log = open(os.devnull, 'wb')
+    proc = subprocess.Popen([str(exe)], stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True, env=dict(os.environ))
+    client = _Client(args.domain)
+    try:
+        if not _wait(lambda: client.pose_pub.get_subscription_count() > 0, 20.0):
+            print('navigation_controller did not subscribe to pose in 20 s', file=sys.stderr)
+            return 1
+        for n in args.obstacles:
+            lat, gaps, lost = latency_and_rate(client, n, args.samples)
+            period = 1.0 / 50.0
+            misses = int(np.sum(np.asarray(gaps) > 1.5 * period))
+            print(f'latency  {n:4d} obstacles: {percentiles(lat)}  lost {lost}', flush=True)
+            print(f'rate     {n:4d} obstacles: poses at 30 Hz -> cmd_vel at '
+                  f'{len(gaps) / max(sum(gaps), 1e-9):.1f} Hz, largest gap '
+                  f'{max(gaps) * 1e3:.1f} ms, {misses} gaps > {1.5 * period * 1e3:.0f} ms '
+                  f'of {len(gaps)}', flush=True)
+    finally:
+        client.close()
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(5.0)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
