@@ -161,12 +161,20 @@ def plot_trajectory(world: World, result: SimResult, path, *, index: int = 0,
     draw_world(ax, world, influence=influence, obstacles=final_obs, circular=circular)
     draw_path(ax, xy, mode)
     ax.plot(*xy[-1], 'o', color='k', ms=4, zorder=6)
+    perceived_drawn = False
+    if tr.perceived is not None:
+        for e in tr.perceived[len(xy) - 1, index]:
+            if np.all(np.isfinite(e)):
+                ax.add_patch(_ellipse_patch(e, fill=False, edgecolor='#9467bd', lw=1.2, zorder=4))
+                perceived_drawn = True
     handles = [Line2D([], [], color=MODE_COLOURS[k], lw=2, label=_MODE_LABELS[k])
                for k in (MODE_ATTRACTION, MODE_AVOIDANCE)]
     handles += [Patch(facecolor='0.55', edgecolor='0.2', label='obstacle'),
                 Line2D([], [], color='0.35', ls='--', lw=0.8,
                        label='circle of influence' if circular else 'ellipse of influence'),
                 Patch(facecolor='#2ca02c', alpha=0.35, label='target')]
+    if perceived_drawn:
+        handles.append(Line2D([], [], color='#9467bd', lw=1.2, label='perceived (IR fit, final)'))
     ax.legend(handles=handles, loc='upper left', fontsize=8, framealpha=0.85)
     m = result.metrics(index)
     clear = m['min_clearance']

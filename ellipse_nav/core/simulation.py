@@ -154,6 +154,8 @@ class Trace:
         True obstacles per step (only recorded when some obstacle moves).
     running : numpy.ndarray of bool, shape (T, W)
         The world was still running at that row.
+    perceived : numpy.ndarray, shape (T, W, M, 5) or None
+        What the method was given, NaN rows where not valid (IR mode only).
     """
 
     t: np.ndarray
@@ -167,6 +169,7 @@ class Trace:
     v2: np.ndarray
     obstacles: np.ndarray | None
     running: np.ndarray
+    perceived: np.ndarray | None = None
 
     def path(self, i: int) -> np.ndarray:
         """Poses of world ``i`` while it was running (and its final pose), shape (T_i, 3)."""
@@ -423,7 +426,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     best_dist = np.hypot(*(pose[:, :2] - target).T)
     best_time = np.zeros(n_w)
     n_steps = int(np.ceil(t_max / dt - 1e-9))
-    rec = _Recorder(n_w, any_moving) if record else None
+    rec = _Recorder(n_w, any_moving, perception == 'ir') if record else None
 
     def check(t, running):
         """Outcome checks at time t for the running worlds; returns the new running mask."""
@@ -478,7 +481,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         w = np.where(running, w, 0.0)
         compute[running] += elapsed / n_w
         if rec is not None:
-            rec.add(t, pose, v, w, out, running, obstacles)
+            rec.add(t, pose, v, w, out, running, obstacles,
+                    np.where(pvalid[..., None], perceived, np.nan))
         new_pose = _kin.integrate(pose, v, w, dt)
         ds = np.hypot(new_pose[:, 0] - pose[:, 0], new_pose[:, 1] - pose[:, 1])
         path_length += np.where(running, ds, 0.0)
@@ -499,7 +503,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         outcome[running] = TIMEOUT
         t_end[running] = t
     if rec is not None:
-        rec.add(t, pose, np.full(n_w, np.nan), np.full(n_w, np.nan), None, running, obstacles)
+        rec.add(t, pose, np.full(n_w, np.nan), np.full(n_w, np.nan), None, running, obstacles,
+                rec.last_perceived)
     if progress is not None:
         progress(t, 0, n_w)
     compute = np.where(steps > 0, compute / np.maximum(steps, 1), 0.0)
@@ -512,13 +517,15 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
 
 
 class _Recorder:
-    def __init__(self, n_w, any_moving):
+    def __init__(self, n_w, any_moving, keep_perceived):
         self.n_w = n_w
         self.any_moving = any_moving
+        self.keep_perceived = keep_perceived
+        self.last_perceived = None
         self.rows = {k: [] for k in ('t', 'pose', 'v', 'w', 'mode', 'active', 'direction',
-                                     'v1', 'v2', 'running', 'obstacles')}
+                                     'v1', 'v2', 'running', 'obstacles', 'perceived')}
 
-    def add(self, t, pose, v, w, out, running, obstacles):
+    def add(self, t, pose, v, w, out, running, obstacles, perceived):
         r = self.rows
         nan = np.full(self.n_w, np.nan)
         none = np.full(self.n_w, -1)
@@ -539,8 +546,12 @@ class _Recorder:
         r['running'].append(running.copy())
         if self.any_moving:
             r['obstacles'].append(obstacles.copy())
+        if self.keep_perceived:
+            self.last_perceived = np.array(perceived, dtype=float)
+            r['perceived'].append(self.last_perceived)
 
     def finish(self) -> Trace:
-        r = {k: np.array(v) for k, v in self.rows.items() if k != 'obstacles'}
+        r = {k: np.array(v) for k, v in self.rows.items() if k not in ('obstacles', 'perceived')}
         obs = np.array(self.rows['obstacles']) if self.any_moving else None
-        return Trace(obstacles=obs, **r)
+        per = np.array(self.rows['perceived']) if self.keep_perceived else None
+        return Trace(obstacles=obs, perceived=per, **r)

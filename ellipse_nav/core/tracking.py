@@ -197,7 +197,9 @@ class ObstacleTracker:
         a.points = deque(merged[-self.memory:], maxlen=self.memory)
         a.first_seen = min(a.first_seen, b.first_seen)
         a.last_seen = max(a.last_seen, b.last_seen)
-        a.ellipse = None
+        if a.ellipse is None:
+            a.ellipse, a.residual = b.ellipse, b.residual
+        a.fit_time = -np.inf  # refit now; the old fit stays until a new one is accepted
         a.dirty = True
 
     def _add(self, tr: Track, p: np.ndarray, s: np.ndarray, t: float) -> None:
@@ -319,7 +321,7 @@ class ObstacleTracker:
                     self._add(tr, new_pts[i], new_sen[i], t)
 
         for tr in self.tracks.values():
-            if tr.dirty and (tr.ellipse is None or t - tr.fit_time >= self.refit_period):
+            if tr.dirty and t - tr.fit_time >= self.refit_period:
                 self._fit(tr, t)
         fitted = [tid for tid in sorted(self.tracks) if self.tracks[tid].ellipse is not None]
         ellipses = np.array([self.tracks[i].ellipse for i in fitted], dtype=float).reshape(-1, 5)
