@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
@@ -55,7 +56,7 @@ SPECS = (
               '_<namespace> appended in a namespace', read_only=True),
     ParamSpec('baud', 115200, 'simulated line rate (10 bits a byte)', 'bit/s', 1200, 4000000,
               read_only=True),
-    ParamSpec('reply_delay', 0.0003, 'firmware processing delay before each reply', 's',
+    ParamSpec('reply_delay', 0.0001, 'firmware processing delay before each reply', 's',
               0.0, 1.0, read_only=True),
     ParamSpec('firmware_version', 3, 'firmware major version (>= 3 selects the new units)',
               '', 1, 9, read_only=True),
@@ -333,20 +334,23 @@ class FakeKheperaNode(Node):
                 tx_clock = self._answer(master, line, rx_clock, tx_clock)
 
     def _answer(self, master: int, line: bytes, rx_done: float, tx_clock: float) -> float:
+        """Answer one request: the firmware sees it when its last byte has arrived
+        (``rx_done``) plus the reply delay; the reply's last byte leaves after its bytes'
+        time on the line. One sleep per request, to the moment the reply is complete."""
         if self._trace is not None:
             self._trace.write(f'{time.time():.6f} {line.decode("ascii", "replace")}\n')
         faults = self._faults
-        _sleep_until(rx_done + self._p['reply_delay'] + faults.extra_latency)
-        now = time.monotonic()
+        t_firmware = max(rx_done, time.monotonic()) + self._p['reply_delay'] \
+            + faults.extra_latency
         with self._lock:
-            self._arena.advance(now)
-            reply = self._model.handle(line, now, self._proximity)
+            self._arena.advance(t_firmware)
+            reply = self._model.handle(line, t_firmware, self._proximity)
         if self._rng.random() < faults.drop:
             return tx_clock
         if self._rng.random() < faults.garbage:
             reply = self._rng.integers(0, 256, int(self._rng.integers(1, 12)),
                                        dtype=np.uint8).tobytes() + reply
-        tx_clock = max(tx_clock, now) + len(reply) * self._byte_time
+        tx_clock = max(tx_clock, t_firmware) + len(reply) * self._byte_time
         _sleep_until(tx_clock)
         try:
             os.write(master, reply)
@@ -428,6 +432,9 @@ def main(args=None):
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        if rclpy.ok():   # a publish racing the signal handler's shutdown is a normal end
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -84,9 +84,13 @@ class LinkStats:
     io_errors: int = 0
     cycles: int = 0
     stops_sent: int = 0
+    bytes_sent: int = 0
+    bytes_received: int = 0
     last_error: str = ''
-    latencies: list = field(default_factory=list)   # s, recent round trips
-    cycle_rate: float = 0.0                           # Hz, recent
+    latencies: list = field(default_factory=list)   # s, recent round trips (one request)
+    cycle_durations: list = field(default_factory=list)  # s, recent D + R + N exchanges
+    cycle_rate: float = 0.0                           # Hz, over the last 100 cycles
+    cycle_stamps: list = field(default_factory=list)  # monotonic ends of recent cycles
 
 
 class SerialLink:
@@ -111,8 +115,9 @@ class SerialLink:
         self._twist = (0.0, 0.0)
         self._twist_time = -math.inf
         self._stats = LinkStats()
-        self._latencies = deque(maxlen=500)
-        self._cycle_times = deque(maxlen=100)
+        self._latencies = deque(maxlen=3000)
+        self._cycle_times = deque(maxlen=2000)
+        self._cycle_durations = deque(maxlen=2000)
         self._stop = threading.Event()
         self._serial: serial.Serial | None = None
         self._framer = k3.LineFramer()
@@ -147,7 +152,10 @@ class SerialLink:
         with self._lock:
             s = LinkStats(**{k: v for k, v in vars(self._stats).items()})
             s.latencies = list(self._latencies)
+            s.cycle_durations = list(self._cycle_durations)
             times = list(self._cycle_times)
+        s.cycle_stamps = times
+        times = times[-100:]
         if len(times) > 1 and times[-1] > times[0]:
             s.cycle_rate = (len(times) - 1) / (times[-1] - times[0])
         return s
@@ -280,6 +288,7 @@ class SerialLink:
                 return
         self._next_cycle = max(self._next_cycle + period, time.monotonic() - period)
         left, right = self._wheels()
+        t_start = time.monotonic()
         self._exchange(k3.encode_set_speed(left, right), 'd')
         reply = self._exchange(k3.encode_command('R'), 'r')
         if reply is not None:
@@ -291,6 +300,7 @@ class SerialLink:
         with self._lock:
             self._stats.cycles += 1
             self._cycle_times.append(time.monotonic())
+            self._cycle_durations.append(self._cycle_times[-1] - t_start)
 
     def _push(self, sample: Sample) -> None:
         try:
@@ -329,10 +339,15 @@ class SerialLink:
         self._discard_pending()
         t0 = time.monotonic()
         ser.write(request)
+        with self._lock:
+            self._stats.bytes_sent += len(request)
         deadline = t0 + self.config.request_timeout
         while True:
             chunk = ser.read(max(1, ser.in_waiting))
             now = time.monotonic()
+            if chunk:
+                with self._lock:
+                    self._stats.bytes_received += len(chunk)
             if not chunk and ser.in_waiting == 0 and now >= deadline:
                 self._count('timeouts', f'no reply to {request.strip()!r} within '
                                         f'{self.config.request_timeout * 1e3:.0f} ms')

@@ -35,6 +35,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
 BIN = Path(sys.executable).parent
+REPO = Path(__file__).resolve().parents[1]
 
 
 def ros_env(domain_id: int, **extra: str) -> dict:
@@ -53,7 +54,8 @@ class NodeProcess:
     ----------
     argv : sequence of str
         Executable (looked up next to the interpreter, i.e. in the venv's bin)
-        and its arguments.
+        and its arguments. If the console script is not installed there,
+        ``python -m ellipse_nav.<executable>`` runs instead (from the source tree).
     env : dict
         From :func:`ros_env`.
     log_dir : pathlib.Path
@@ -62,13 +64,16 @@ class NodeProcess:
 
     def __init__(self, argv: Sequence[str], env: dict, log_dir: Path):
         exe = BIN / argv[0]
-        cmd = [str(exe) if exe.exists() else argv[0], *argv[1:]]
+        if exe.exists():
+            cmd = [str(exe), *argv[1:]]
+        else:
+            cmd = [sys.executable, '-m', f'ellipse_nav.{argv[0]}', *argv[1:]]
         log_dir = Path(log_dir)
         log_dir.mkdir(parents=True, exist_ok=True)
         self.log_path = log_dir / f'{Path(argv[0]).name}-{time.monotonic_ns()}.log'
         self._log = open(self.log_path, 'wb')
         self.proc = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT,
-                                     start_new_session=True)
+                                     start_new_session=True, cwd=REPO)
 
     @property
     def alive(self) -> bool:

@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Range
 
@@ -50,6 +50,13 @@ def _trace(path):
     return rows
 
 
+def _commanded_interval(trace, since):
+    """Seconds between the first non-zero D after ``since`` and the next D,l0,l0 (the wire)."""
+    rows = [(t, _speeds(line)) for t, line in _trace(trace) if line.startswith('D') and t > since]
+    start = next(t for t, s in rows if s != (0, 0))
+    return next(t for t, s in rows if t > start and s == (0, 0)) - start
+
+
 def _speeds(line):
     return k3.parse_command(line.encode(), strip_prefix=True).args
 
@@ -64,6 +71,8 @@ class Rig:
         self.odom: list[Odometry] = []
         self.ranges: dict[str, Range] = {}
         self.diagnostics: list[DiagnosticArray] = []
+        self.truth: list[PoseStamped] = []
+        node.create_subscription(PoseStamped, 'sim/pose', self.truth.append, qos.SENSOR)
         node.create_subscription(Odometry, 'odom', self.odom.append, qos.SENSOR)
         node.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append,
                                  qos.TELEMETRY)
@@ -92,6 +101,9 @@ class Rig:
     def pose(self):
         return conversions.odometry_to_arrays(self.odom[-1])[0]
 
+    def true_pose(self):
+        return conversions.pose_stamped_to_array(self.truth[-1])
+
     def diag_values(self):
         status = self.diagnostics[-1].status[0]
         return {kv.key: kv.value for kv in status.values}
@@ -112,7 +124,8 @@ def clean(tmp_path_factory):
     rig = Rig(DOMAIN_CLEAN)
     try:
         assert rig.probe.wait_matched(rig.cmd_pub, 20.0), bridge.log()
-        assert rig.probe.wait_for(lambda: len(rig.odom) > 5 and len(rig.ranges) == 9, 15.0), \
+        assert rig.probe.wait_for(lambda: len(rig.odom) > 5 and len(rig.ranges) == 9
+                                  and len(rig.truth) > 5, 15.0), \
             bridge.log() + fake.log()
         yield rig, fake, bridge, trace
     finally:
@@ -134,34 +147,44 @@ def test_obstacle_5cm_ahead_reads_on_the_front_sensors_and_inf_behind(clean):
 
 
 def test_pure_rotation_gives_the_right_yaw(clean):
-    rig, *_ = clean
-    yaw0 = rig.pose()[2]
+    rig, fake, bridge, trace = clean
+    yaw0, true0, t0 = rig.pose()[2], rig.true_pose(), time.time()
     rig.send(0.0, math.pi / 4)
     time.sleep(2.0)
     rig.send(0.0, 0.0)
     time.sleep(0.4)
-    pose = rig.pose()
+    pose, true1 = rig.pose(), rig.true_pose()
     turned = (pose[2] - yaw0 + math.pi) % (2 * math.pi) - math.pi
-    print(f'rotation: commanded pi/4 rad/s for 2 s, odom yaw {turned:.4f} rad '
-          f'(expected {math.pi / 2:.4f}), drift {math.hypot(*pose[:2]):.5f} m')
-    assert turned == pytest.approx(math.pi / 2, rel=0.05)
+    true_turn = (true1[2] - true0[2] + math.pi) % (2 * math.pi) - math.pi
+    wire = _commanded_interval(trace, t0)
+    print(f'rotation: pi/4 rad/s commanded for {wire:.3f} s on the wire (2 s asked) -> odom '
+          f'yaw {turned:.4f} rad, expected {math.pi / 4 * wire:.4f}, true {true_turn:.4f}; '
+          f'drift {math.hypot(*pose[:2]):.5f} m')
+    assert wire == pytest.approx(2.0, abs=0.25)
+    assert turned == pytest.approx(math.pi / 4 * wire, rel=0.05)
+    assert turned == pytest.approx(true_turn, abs=0.01)
     assert math.hypot(*pose[:2]) < 0.005
 
 
 def test_straight_0_1_m_s_for_2_s_gives_0_2_m(clean):
-    rig, *_ = clean
-    start = rig.pose()
+    rig, fake, bridge, trace = clean
+    start, true0, t0 = rig.pose(), rig.true_pose(), time.time()
     rig.send(0.1, 0.0)
     time.sleep(2.0)
     rig.send(0.0, 0.0)
     time.sleep(0.4)
-    end = rig.pose()
+    end, true1 = rig.pose(), rig.true_pose()
     d = end[:2] - start[:2]
     heading = np.array([math.cos(start[2]), math.sin(start[2])])
     along, across = float(d @ heading), float(d[0] * heading[1] - d[1] * heading[0])
-    print(f'straight: 0.1 m/s for 2 s -> {along:.4f} m along the heading '
+    true_along = float(np.hypot(*(true1[:2] - true0[:2])))
+    wire = _commanded_interval(trace, t0)
+    print(f'straight: 0.1 m/s commanded for {wire:.3f} s on the wire (2 s asked) -> odom '
+          f'{along:.4f} m along the heading, expected {0.1 * wire:.4f}, true {true_along:.4f} '
           f'(lateral {across:.5f} m)')
-    assert along == pytest.approx(0.2, rel=0.05)
+    assert wire == pytest.approx(2.0, abs=0.25)
+    assert along == pytest.approx(0.1 * wire, rel=0.05)
+    assert along == pytest.approx(true_along, abs=0.002)
     assert abs(across) < 0.01
     assert rig.odom[-1].header.frame_id == 'odom' and rig.odom[-1].child_frame_id == 'base_link'
     assert rig.odom[-1].pose.covariance[0] > 0
@@ -213,7 +236,7 @@ def test_sigterm_stops_the_wheels_before_the_port_closes(clean):
     assert _speeds(rows[-2]) != (0, 0)          # it was moving ...
     assert _speeds(rows[-1]) == (0, 0)          # ... and the last thing sent was a stop
     assert 'wheels stopped, closing the port' in bridge.log()
-    assert code == 0
+    assert code == 0, bridge.log()
 
 
 @pytest.fixture(scope='module')
