@@ -117,6 +117,7 @@ def reading_to_range(reading, calibration: Calibration = DEFAULT_CALIBRATION) ->
     ok = np.isfinite(lx) & (r >= calibration.readings[-1])
     # np.interp needs increasing x: reverse the (decreasing) readings.
     out = np.exp(np.interp(np.where(ok, lx, lr[-1]), lr[::-1], ld[::-1]))
+    out = np.where(r >= calibration.readings[0], calibration.distances[0], out)  # saturated
     return np.where(ok, out, np.inf)
 
 
@@ -141,6 +142,7 @@ def range_to_reading(distance, calibration: Calibration = DEFAULT_CALIBRATION) -
     inside = np.isfinite(d) & (d <= calibration.max_range)
     dd = np.clip(np.where(inside, d, calibration.max_range), calibration.min_range, calibration.max_range)
     out = np.exp(np.interp(np.log(dd), ld, lr))
+    out = np.where(dd <= calibration.min_range, calibration.readings[0], out)  # saturated
     return np.where(inside, out, 0.0)
 
 
