@@ -1,0 +1,140 @@
+"""Obstacle tracker: IR points over time -> one track per obstacle, stable ids, fits near truth."""
+import numpy as np
+import pytest
+
+from ellipse_nav.core import ir
+from ellipse_nav.core.tracking import ObstacleTracker, TrackerError, cluster_points
+
+CIRCLE = np.array([1.0, 0.25, 0.10, 0.10, 0.0])
+WALL = np.array([2.0, 0.20, 0.50, 0.03, 0.0])
+
+
+def _drive_past(tracker, obstacles, n=150, step=0.02, dt=0.1, seed=0, noise=0.05):
+    """A robot drives along y = 0 at 0.2 m/s past the obstacles; returns the id history."""
+    rng = np.random.default_rng(seed)
+    history = []
+    for k in range(n):
+        pose = np.array([[0.2 + k * step, 0.0, 0.0]])
+        sc = ir.scan(pose, obstacles[None], noise=noise, rng=rng)
+        pts = ir.range_points(sc.sensor_xy, sc.sensor_heading, sc.ranges)[0]
+        ok = np.isfinite(pts[:, 0])
+        ids, ell = tracker.update(k * dt, pts[ok], sc.sensor_xy[0][ok])
+        history.append((k * dt, ids.copy(), ell.copy()))
+    return history
+
+
+def _nearest(ell, truth):
+    return int(np.argmin(np.hypot(ell[:, 0] - truth[0], ell[:, 1] - truth[1])))
+
+
+@pytest.fixture(scope='module')
+def circle_and_wall():
+    tracker = ObstacleTracker(timeout=30.0)
+    return tracker, _drive_past(tracker, np.array([CIRCLE, WALL]))
+
+
+def test_one_track_per_obstacle(circle_and_wall):
+    _, history = circle_and_wall
+    _, ids, ell = history[-1]
+    assert len(ids) == 2 and ell.shape == (2, 5)
+    assert len(set(ids.tolist())) == 2
+    # no track ever appears in empty space: every reported ellipse is near a true obstacle
+    for _, _, e in history:
+        for row in e:
+            d = min(np.hypot(*(row[:2] - CIRCLE[:2])), np.hypot(*(row[:2] - WALL[:2])))
+            assert d < 0.6
+
+
+def test_ids_are_stable(circle_and_wall):
+    _, history = circle_and_wall
+    for truth in (CIRCLE, WALL):
+        seen = [ids[_nearest(ell, truth)] for _, ids, ell in history
+                if len(ids) and np.hypot(*(ell[_nearest(ell, truth), :2] - truth[:2])) < 0.2]
+        assert len(seen) > 10
+        assert len(set(seen)) == 1, f'id of the obstacle at {truth[:2]} changed: {sorted(set(seen))}'
+
+
+def test_fits_are_close_to_truth(circle_and_wall):
+    _, history = circle_and_wall
+    _, ids, ell = history[-1]
+    c = ell[_nearest(ell, CIRCLE)]
+    w = ell[_nearest(ell, WALL)]
+    # circle seen on one side only, with 5 % reading noise and the cone's angular blur
+    assert np.hypot(*(c[:2] - CIRCLE[:2])) < 0.05
+    assert abs(c[2] - 0.1) < 0.05 and abs(c[3] - 0.1) < 0.05
+    # wall: the fit sits on the seen face (B is unobservable from one side)
+    assert np.hypot(*(w[:2] - WALL[:2])) < 0.06
+    assert abs(w[2] - 0.5) < 0.08
+    assert w[3] < 0.06
+    assert abs(np.angle(np.exp(2j * (w[4] - WALL[4])))) / 2 < 0.1   # axis direction mod pi
+
+
+def test_deterministic():
+    a = _drive_past(ObstacleTracker(), np.array([CIRCLE]), n=40)
+    b = _drive_past(ObstacleTracker(), np.array([CIRCLE]), n=40)
+    for (_, ia, ea), (_, ib, eb) in zip(a, b):
+        np.testing.assert_array_equal(ia, ib)
+        np.testing.assert_array_equal(ea, eb)
+
+
+def test_forgets_after_timeout_and_never_reuses_ids():
+    tr = ObstacleTracker(timeout=1.0)
+    pts = CIRCLE[:2] + 0.1 * np.stack([np.cos(np.linspace(3.5, 5.5, 8)), np.sin(np.linspace(3.5, 5.5, 8))], 1)
+    robot = np.array([1.0, 0.0])
+    ids, ell = tr.update(0.0, pts, robot)
+    assert len(ids) == 1
+    old = int(ids[0])
+    ids, _ = tr.update(0.9, np.zeros((0, 2)))
+    assert ids.tolist() == [old]                       # still remembered
+    ids, _ = tr.update(1.2, np.zeros((0, 2)))
+    assert ids.tolist() == []                          # forgotten
+    ids, _ = tr.update(1.3, pts, robot)
+    assert len(ids) == 1 and int(ids[0]) != old
+
+
+def test_fewer_than_five_points_give_no_ellipse_yet():
+    tr = ObstacleTracker()
+    pts = np.array([[0.0, 0.0], [0.01, 0.0], [0.02, 0.001], [0.03, 0.003]])
+    ids, ell = tr.update(0.0, pts, np.array([0.0, -0.2]))
+    assert ids.size == 0 and ell.shape == (0, 5)
+    assert len(tr.tracks) == 1
+
+
+def test_far_apart_points_make_separate_tracks_and_nan_rows_are_ignored():
+    tr = ObstacleTracker(gap=0.05)
+    a = np.stack([np.linspace(0, 0.1, 6), np.zeros(6)], 1)
+    b = a + [1.0, 0.0]
+    pts = np.vstack([a, b, [[np.nan, np.nan]]])
+    tr.update(0.0, pts, np.array([0.05, -0.3]))
+    assert len(tr.tracks) == 2
+
+
+def test_bridging_points_merge_tracks_keeping_the_older_id():
+    tr = ObstacleTracker(gap=0.05)
+    tr.update(0.0, [[0.0, 0.0], [0.03, 0.0]])
+    tr.update(0.1, [[0.12, 0.0], [0.15, 0.0]])
+    assert sorted(tr.tracks) == [0, 1]
+    tr.update(0.2, [[0.075, 0.0]])                     # within the gap of both
+    assert sorted(tr.tracks) == [0]
+    assert len(tr.tracks[0].points) == 5
+
+
+def test_cluster_points():
+    labels = cluster_points(np.array([[0, 0], [0.04, 0], [0.08, 0], [1, 1], [1.03, 1]]), 0.05)
+    assert labels.tolist() == [0, 0, 0, 1, 1]
+    assert cluster_points(np.zeros((0, 2)), 0.05).shape == (0,)
+
+
+def test_bad_settings_and_inputs():
+    with pytest.raises(TrackerError):
+        ObstacleTracker(min_points=4)
+    with pytest.raises(TrackerError):
+        ObstacleTracker(gap=0.0)
+    with pytest.raises(TrackerError):
+        ObstacleTracker(memory=3)
+    tr = ObstacleTracker()
+    tr.update(1.0, np.zeros((0, 2)))
+    with pytest.raises(TrackerError, match='backwards'):
+        tr.update(0.5, np.zeros((0, 2)))
+    with pytest.raises(TrackerError, match='sensors'):
+        tr.update(2.0, np.zeros((3, 2)), np.zeros((2, 2)))
