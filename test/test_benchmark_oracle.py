@@ -1,0 +1,189 @@
+"""The no-path oracle on hand-made worlds, its grid planner and its distance."""
+import heapq
+import math
+
+import numpy as np
+import pytest
+
+from ellipse_nav.benchmark import oracle
+from ellipse_nav.benchmark.worlds import SurveyConfig, random_world, survey_worlds
+from ellipse_nav.core import ellipse as core_ellipse
+from ellipse_nav.core.world import World
+
+R_R = 0.065
+
+
+def make_world(obstacles, name='hand', start=(0.5, 0.5), target=(4.5, 4.5)):
+    obstacles = np.array(obstacles, dtype=float).reshape(-1, 5)
+    return World(name=name, arena=np.array([0.0, 5.0, 0.0, 5.0]),
+                 robot=np.array([*start, 0.0]), robot_radius=R_R,
+                 target=np.array(target, dtype=float), target_radius=0.05,
+                 obstacles=obstacles, velocities=np.zeros((len(obstacles), 2)))
+
+
+def sampled_distance(e, p, n=100_001):
+    """Unsigned distance by dense sampling of the boundary (reference)."""
+    h, k, a, b, om = e
+    t = np.linspace(0.0, 2 * np.pi, n)
+    x, y = a * np.cos(t), b * np.sin(t)
+    c, s = np.cos(om), np.sin(om)
+    return np.hypot(h + c * x - s * y - p[0], k + s * x + c * y - p[1]).min()
+
+
+def test_point_ellipse_distance_matches_sampling_inside_and_outside():
+    rng = np.random.default_rng(7)
+    n = 120
+    a = rng.uniform(0.05, 0.5, n)
+    b = a * np.concatenate([[1.0, 1.0], rng.uniform(0.01, 1.0, n - 2)])  # a = b included
+    e = np.stack([rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), a, b, rng.uniform(-4, 4, n)], -1)
+    p = e[:, :2] + rng.uniform(-0.7, 0.7, (n, 2))
+    p[:5] = e[:5, :2]                                 # centres: deepest inside
+    d, q = oracle.point_ellipse_distance(e, p)
+    ref = np.array([sampled_distance(e[i], p[i]) for i in range(n)])
+    assert np.max(np.abs(np.abs(d) - ref)) < 2e-5
+    inside = core_ellipse.implicit(e, p) < 1.0
+    assert np.all((d < 0) == inside)
+    assert np.allclose(core_ellipse.implicit(e, q), 1.0, atol=1e-6)   # q on the boundary
+    d_core = core_ellipse.distance_only(e, p)
+    assert np.max(np.abs(d - d_core)) < 2e-5
+
+
+def test_clearance_field_is_the_true_distance_not_the_grown_ellipse():
+    # benchmark.md: A = 0.5, B = 0.05 grown by r = 0.065 passes within 0.044 m
+    # of the obstacle; the field must report the true distance there.
+    e = np.array([[2.5, 2.5, 0.5, 0.05, 0.0]])
+    field = oracle.clearance_field(e[None], np.ones((1, 1), bool), np.array([0., 5., 0., 5.]),
+                                   0.02, 0.3)[0]
+    ys, xs = np.mgrid[0:250, 0:250]
+    cx, cy = (xs + 0.5) * 0.02, (ys + 0.5) * 0.02
+    grown = core_ellipse.implicit(core_ellipse.inflate(e[0], R_R), np.stack([cx, cy], -1)) <= 1.0
+    outside = field > 0
+    gap = field[grown & outside]
+    assert gap.min() < 0.05           # cells the grown ellipse calls "blocked" are this close
+    for j, i in [(125, 150), (128, 149), (131, 100), (140, 125), (125, 162)]:
+        ref = sampled_distance(e[0], (cx[j, i], cy[j, i]))
+        assert abs(field[j, i] - min(ref, 0.3)) < 1e-4 or field[j, i] == -1.0
+
+
+def dijkstra(free, src, h):
+    ny, nx = free.shape
+    moves = [(dj, di, h * math.hypot(dj, di)) for dj in range(-2, 3) for di in range(-2, 3)
+             if (dj, di) != (0, 0) and math.gcd(abs(dj), abs(di)) == 1]
+    dist = np.full(free.shape, np.inf)
+    dist[src] = 0.0
+    heap = [(0.0, src)]
+    while heap:
+        d, (j, i) = heapq.heappop(heap)
+        if d > dist[j, i]:
+            continue
+        for dj, di, c in moves:
+            a, b = j + dj, i + di
+            if 0 <= a < ny and 0 <= b < nx and free[a, b] and d + c < dist[a, b]:
+                dist[a, b] = d + c
+                heapq.heappush(heap, (d + c, (a, b)))
+    return dist
+
+
+@pytest.mark.parametrize('density', [0.0, 0.3, 0.45])
+def test_grid_distances_equal_dijkstra_with_16_connectivity(density):
+    rng = np.random.default_rng(11)
+    free = rng.random((3, 31, 29)) >= density
+    src = np.array([[0, 0], [15, 14], [30, 28]])
+    free[np.arange(3), src[:, 0], src[:, 1]] = True
+    got = oracle.grid_distances(free, src, 0.1)
+    for w in range(3):
+        ref = dijkstra(free[w], tuple(src[w]), 0.1)
+        assert np.array_equal(np.isfinite(ref), np.isfinite(got[w]))
+        fin = np.isfinite(ref)
+        assert np.allclose(got[w][fin], ref[fin], atol=1e-9)
+
+
+def test_open_world_is_solvable_with_the_straight_line_length():
+    (res,) = oracle.solve([make_world([])])
+    straight = math.hypot(4.0, 4.0) - 0.05
+    assert res.status == 'path' and res.solvable is True
+    assert res.straight == pytest.approx(straight)
+    assert straight - 1e-9 <= res.shortest < straight + 0.03
+
+
+def test_detour_around_one_obstacle_is_longer_than_the_line():
+    (res,) = oracle.solve([make_world([[2.5, 2.5, 0.6, 0.2, -np.pi / 4]])])
+    assert res.status == 'path'
+    # The tangent detour: from the start to the major-axis tip with R_R
+    # clearance and on: at least the two-leg path through the tip point.
+    tip = np.array([2.5, 2.5]) + (0.6 + R_R) * np.array([np.cos(-np.pi / 4), np.sin(-np.pi / 4)])
+    two_leg = np.linalg.norm(tip - [0.5, 0.5]) + np.linalg.norm([4.5, 4.5] - tip) - 0.05
+    assert res.shortest > res.straight + 0.05
+    assert res.shortest >= two_leg - 0.02
+    assert res.shortest < two_leg * 1.03
+
+
+def test_ring_of_overlapping_ellipses_seals_the_target():
+    centre = np.array([4.1, 4.1])
+    ring = []
+    for ang in np.linspace(0, 2 * np.pi, 12, endpoint=False):
+        c = centre + 0.5 * np.array([np.cos(ang), np.sin(ang)])
+        ring.append([*c, 0.2, 0.06, ang + np.pi / 2])   # tangent to the ring, overlapping
+    res, = oracle.solve([make_world(ring, target=tuple(centre))])
+    assert res.status == 'no_path' and res.solvable is False
+    assert math.isnan(res.shortest)
+
+
+def wall_with_gap(gap):
+    """A vertical wall x = 2.5 across the arena with one gap of ``gap`` metres at y = 2.5."""
+    a = 1.4
+    lower = [2.5, 2.5 - gap / 2 - a, a, 0.1, np.pi / 2]
+    upper = [2.5, 2.5 + gap / 2 + a, a, 0.1, np.pi / 2]
+    return make_world([lower, upper])
+
+
+# The default grid (h = 0.02 m, refined to 0.005 m) decides every gap more
+# than about 16 mm from 2 R_R (cell-centre offset + pessimistic margin);
+# closer ones may be reported "marginal", never wrong (next test).
+@pytest.mark.parametrize('gap, expected', [(2 * R_R - 0.03, 'no_path'), (2 * R_R - 0.02, 'no_path'),
+                                           (2 * R_R + 0.02, 'path'), (2 * R_R + 0.03, 'path')])
+def test_gap_narrower_than_the_robot_is_closed_and_wider_is_open(gap, expected):
+    res, = oracle.solve([wall_with_gap(gap)])
+    assert res.status == expected
+    if expected == 'path':
+        assert res.shortest == pytest.approx(math.hypot(4, 4) - 0.05, abs=0.03)
+        # a gap below 2 (R_R + margin) is too tight for the navigator's margin
+        assert res.margin_status == 'no_path'
+
+
+def test_moving_world_is_not_decided():
+    w = make_world([[2.5, 2.5, 0.2, 0.1, 0.0]])
+    w.velocities[:] = [0.02, 0.0]
+    res, = oracle.solve([w])
+    assert res.status == 'moving' and res.solvable is None
+
+
+def test_batch_equals_one_by_one_on_survey_worlds():
+    worlds = list(survey_worlds(4, seed=3, config=SurveyConfig(n_obstacles=40)))
+    batch = oracle.solve(worlds)
+    single = [oracle.solve([w])[0] for w in worlds]
+    assert [r.status for r in batch] == [r.status for r in single]
+    for a, b in zip(batch, single):
+        assert a.shortest == pytest.approx(b.shortest, nan_ok=True)
+
+
+def test_survey_world_respects_the_spec():
+    cfg = SurveyConfig()
+    w = random_world(5, 0, cfg)
+    assert w.obstacles.shape == (40, 5)
+    assert np.all((w.obstacles[:, 2] >= 0.10) & (w.obstacles[:, 2] <= 0.40))
+    assert np.all((w.obstacles[:, 3] >= 0.05) & (w.obstacles[:, 3] <= w.obstacles[:, 2]))
+    for p in (w.robot[:2], w.target):
+        d = core_ellipse.distance_only(w.obstacles, p[None, :])
+        assert d.min() >= cfg.robot_radius + cfg.margin
+    again = random_world(5, 0, cfg)
+    assert np.array_equal(w.obstacles, again.obstacles) and w.robot[2] == again.robot[2]
+    assert not np.array_equal(w.obstacles, random_world(6, 0, cfg).obstacles)
+
+
+def test_gap_within_the_resolution_is_never_misjudged():
+    # 3 mm either side of 2 R_R: the verdict may be 'marginal', never wrong.
+    narrow, = oracle.solve([wall_with_gap(2 * R_R - 0.003)])
+    wide, = oracle.solve([wall_with_gap(2 * R_R + 0.003)])
+    assert narrow.status in ('no_path', 'marginal')
+    assert wide.status in ('path', 'marginal')
