@@ -1,0 +1,206 @@
+"""fake_khepera as a robot: the protocol on its pty, timing, physics, camera, ground truth.
+
+Talks to the pty with pyserial (what the bridge does) and listens to the
+ROS topics with a probe node; the fake runs as a real process.
+"""
+import math
+import os
+import time
+
+import numpy as np
+import pytest
+import serial
+from geometry_msgs.msg import PoseArray, PoseStamped
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ellipse_nav import conversions, qos
+from ellipse_nav.core import ellipse as ell
+from ellipse_nav.core import khepera as k3
+from helpers_ros import NodeProcess, Probe, ros_env, wait_until
+
+DOMAIN = 16
+BYTE_TIME = 10.0 / 115200
+WALL = (0.40, 0.0, 0.30, 0.05, math.pi / 2)        # 0.35 m ahead of the robot centre
+MOVER = (-0.8, 0.8, 0.10, 0.05, 0.0, 0.05, 0.0)    # ... + vx, vy
+CAMERA_SIGMA = 0.01
+CAMERA_LATENCY = 0.1
+
+
+@pytest.fixture(scope='module')
+def fake(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('fake')
+    world = tmp / 'world.yaml'
+    world.write_text('\n'.join([
+        'name: fake-test', 'arena: [-1.5, 1.5, -1.5, 1.5]',
+        'robot: {x: 0.0, y: 0.0, theta: 0.0, radius: 0.065}',
+        'target: {x: 1.0, y: -1.0, radius: 0.05}', 'obstacles:',
+        '  - {x: %r, y: %r, A: %r, B: %r, omega: %r}' % WALL,
+        '  - {x: %r, y: %r, A: %r, B: %r, omega: %r, vx: %r, vy: %r}' % MOVER]) + '\n')
+    namespace = f'k3_t{os.getpid()}'
+    device = f'/tmp/fake_khepera_{namespace}'
+    proc = NodeProcess(['fake_khepera', '--ros-args', '-r', f'__ns:=/{namespace}',
+                        '-p', f'world_file:={world}', '-p', 'seed:=11',
+                        '-p', f'camera_noise_xy:={CAMERA_SIGMA}',
+                        '-p', f'camera_latency:={CAMERA_LATENCY}',
+                        '-p', 'camera_dropout:=0.2', '-p', 'camera_rate_hz:=30.0'],
+                       ros_env(DOMAIN), tmp)
+    probe = Probe('fake_test_probe', DOMAIN)
+    got = {'cam': [], 'cam_obs': [], 'truth': [], 'truth_obs': []}
+    ns = f'/{namespace}/'
+
+    def keep(key):
+        def callback(msg):
+            got[key].append((time.time(), msg))
+        return callback
+
+    probe.node.create_subscription(PoseStamped, ns + 'camera/robot_pose', keep('cam'), qos.SENSOR)
+    probe.node.create_subscription(PoseArray, ns + 'camera/obstacles', keep('cam_obs'), qos.SENSOR)
+    probe.node.create_subscription(PoseStamped, ns + 'sim/pose', keep('truth'), qos.SENSOR)
+    probe.node.create_subscription(MarkerArray, ns + 'sim/obstacles', keep('truth_obs'),
+                                   qos.LATCHED)
+    port = None
+    try:
+        assert wait_until(lambda: os.path.islink(device), 20.0), proc.log()
+        port = serial.Serial(device, 115200, timeout=0.5)
+        assert probe.wait_for(lambda: all(len(v) > 2 for v in got.values()), 20.0), proc.log()
+        yield {'proc': proc, 'port': port, 'device': device, 'got': got, 'probe': probe}
+    finally:
+        if port is not None:
+            port.close()
+        probe.close()
+        proc.stop()
+    assert not os.path.lexists(device), 'the device link must go with the node'
+
+
+def ask(port, line: bytes) -> tuple[bytes, float]:
+    port.reset_input_buffer()
+    t0 = time.perf_counter()
+    port.write(line)
+    reply = port.readline()
+    return reply, time.perf_counter() - t0
+
+
+def test_device_is_a_pty_linked_at_the_namespaced_path(fake):
+    assert os.path.realpath(fake['device']).startswith('/dev/pts/')
+
+
+def test_protocol_replies_and_quirks(fake):
+    port = fake['port']
+    assert ask(port, b'B\n')[0] == b'b,3,0\r\n'
+    assert ask(port, b'Q,1\n')[0] == b'$\r\n'
+    assert ask(port, b'D,l1,l2,l3\n')[0] == b'$\r\n'
+    assert ask(port, b'D,25,25\r')[0] == b'd\r\n'       # accepted as 5, 5: the prefix is eaten
+    reply = k3.parse_reply(ask(port, b'N\n')[0])
+    assert reply.letter == 'n' and len(reply.values) == 12
+    ask(port, b'D,l0,l0\n')
+
+
+def test_replies_are_paced_at_the_baud_rate(fake):
+    port = fake['port']
+    times = []
+    for _ in range(20):
+        reply, dt = ask(port, b'N\n')
+        times.append((dt, len(reply)))
+    floor = min(dt - (2 + n) * BYTE_TIME for dt, n in times)
+    print(f'N round trip p50 {1e3 * np.median([t for t, _ in times]):.2f} ms; the bytes alone '
+          f'take {1e3 * (2 + times[0][1]) * BYTE_TIME:.2f} ms')
+    assert floor >= 0.0          # never faster than the line allows
+
+
+def test_speed_regulation_and_dead_band(fake):
+    port = fake['port']
+    assert ask(port, b'D,l21872,l-21872\n')[0] == b'd\r\n'
+    time.sleep(0.4)                                     # 8 time constants of 0.05 s
+    left, right = k3.parse_reply(ask(port, b'E\n')[0]).values
+    assert left == pytest.approx(21872, abs=20) and right == pytest.approx(-21872, abs=20)
+    ask(port, b'D,l1500,l1500\n')                       # inside the dead band: no motion
+    time.sleep(0.4)
+    assert k3.parse_reply(ask(port, b'E\n')[0]).values == (0, 0)
+    ask(port, b'D,l0,l0\n')
+
+
+def test_collision_blocks_the_disc_at_the_true_ellipse(fake):
+    port, got = fake['port'], fake['got']
+    truth = lambda: conversions.pose_stamped_to_array(got['truth'][-1][1])  # noqa: E731
+    yaw = truth()[2]                                    # face the wall again
+    ask(port, b'D,l-8000,l8000\n' if yaw < 0 else b'D,l8000,l-8000\n')
+    assert wait_until(lambda: abs(truth()[2]) < 0.05, 10.0)
+    ask(port, b'D,l0,l0\n')
+    time.sleep(0.2)
+    r0 = k3.parse_reply(ask(port, b'R\n')[0]).values
+    ask(port, b'D,l43000,l43000\n')                     # 0.2 m/s into the wall, 0.35 m away
+    time.sleep(2.5)
+    p1 = truth()
+    time.sleep(0.3)
+    p2 = truth()
+    r1 = k3.parse_reply(ask(port, b'R\n')[0]).values
+    ask(port, b'D,l0,l0\n')
+    d, _ = ell.distance(np.array(WALL), p2[:2])
+    print(f'blocked at x = {p2[0]:.4f} m, {float(d):.4f} m from the wall (robot radius 0.065)')
+    assert 0.060 <= float(d) <= 0.075                   # touching, not inside
+    assert abs(p2[0] - p1[0]) < 1e-3                    # not moving any more ...
+    assert k3.encoder_delta(r1[0], r0[0]) * 0.03068 > 400.0   # ... but the wheels slip on
+
+
+def test_camera_rate_noise_latency_and_dropouts(fake):
+    got = fake['got']
+    n0, t0 = len(got['cam']), time.time()
+    time.sleep(2.0)
+    frames = got['cam'][n0:]
+    rate = len(frames) / (time.time() - t0)
+    print(f'camera: {rate:.1f} Hz received (30 Hz, 20% dropout)')
+    assert 18.0 <= rate <= 28.0
+    ages = [t - (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec) for t, m in frames]
+    assert np.median(ages) == pytest.approx(CAMERA_LATENCY, abs=0.04)
+    assert frames[0][1].header.frame_id == 'camera'
+    # the robot is at rest: the spread of the detections is the camera noise
+    xs = np.array([conversions.pose_stamped_to_array(m)[0] for _, m in frames])
+    assert np.std(xs) == pytest.approx(CAMERA_SIGMA, rel=0.5)
+    true_x = conversions.pose_stamped_to_array(got['truth'][-1][1])[0]
+    assert np.mean(xs) == pytest.approx(true_x, abs=3 * CAMERA_SIGMA / math.sqrt(len(xs)) + 1e-3)
+
+
+def test_obstacles_ground_truth_and_camera(fake):
+    got = fake['got']
+    markers = got['truth_obs'][-1][1].markers
+    assert markers[0].action == Marker.DELETEALL
+    cylinders = [m for m in markers if m.action == Marker.ADD]
+    assert [m.type for m in cylinders] == [Marker.CYLINDER] * 2
+    wall = conversions.marker_to_ellipse(cylinders[0])
+    np.testing.assert_allclose(wall[:4], WALL[:4], atol=1e-9)
+    assert math.cos(2 * (wall[4] - WALL[4])) == pytest.approx(1.0)
+    # the moving obstacle moves at (vx, vy)
+    (ta, a), (tb, b) = got['truth_obs'][0], got['truth_obs'][-1]
+    xa = conversions.marker_to_ellipse([m for m in a.markers if m.action == Marker.ADD][1])
+    xb = conversions.marker_to_ellipse([m for m in b.markers if m.action == Marker.ADD][1])
+    assert (xb[0] - xa[0]) / (tb - ta) == pytest.approx(MOVER[5], rel=0.2)
+    assert xb[1] == pytest.approx(MOVER[1], abs=1e-9)
+    cam = got['cam_obs'][-1][1]
+    assert len(cam.poses) == 2
+    assert cam.poses[0].position.x == pytest.approx(WALL[0], abs=5 * CAMERA_SIGMA)
+
+
+def test_disconnect_fault_removes_and_restores_the_port(tmp_path):
+    device = str(tmp_path / 'k3')
+    proc = NodeProcess(['fake_khepera', '--ros-args', '-p', f'device_path:={device}',
+                        '-p', 'disconnect_after:=1.0', '-p', 'disconnect_duration:=0.8'],
+                       ros_env(DOMAIN), tmp_path)
+    try:
+        assert wait_until(lambda: os.path.islink(device), 20.0), proc.log()
+        first = os.path.realpath(device)
+        with serial.Serial(device, 115200, timeout=0.3) as port:
+            port.write(b'B\n')
+            assert port.readline() == b'b,3,0\r\n'
+            assert wait_until(lambda: not os.path.lexists(device), 5.0)
+            with pytest.raises(serial.SerialException):
+                port.write(b'B\n')
+                port.readline()
+                port.read(1)
+        assert wait_until(lambda: os.path.islink(device), 5.0)
+        with serial.Serial(device, 115200, timeout=0.3) as port:
+            port.write(b'B\n')
+            assert port.readline() == b'b,3,0\r\n'
+        assert proc.alive
+        print(f'disconnect: {first} vanished and came back as {os.path.realpath(device)}')
+    finally:
+        proc.stop()
