@@ -35,14 +35,18 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ellipse_nav.bringup_support import ChildSpec, Supervisor, describe_exit, normalise_ns
 from ellipse_nav.resources import config_path
 
 EXIT_OK, EXIT_NODE_DIED, EXIT_USAGE, EXIT_COLLISION, EXIT_TIMEOUT = 0, 1, 2, 3, 4
 
-STOP_ORDER = ('navigation_controller', 'khepera_bridge', 'action_selector',
-              'ellipse_estimator', 'camera_pose_adapter', 'fake_khepera')
-"""Controller first (no new command), then the bridge (wheels to zero), the simulated robot last."""
+STOP_ORDER = (('navigation_controller',), ('khepera_bridge',),
+              ('action_selector', 'ellipse_estimator', 'camera_pose_adapter'),
+              ('fake_khepera',))
+"""Stop stages: the controller (no new command), the bridge (wheels to zero before the
+port closes), the other nodes together, the simulated robot last."""
 
 FAKE_DEVICE_PARAM = 'device_path'
 FAKE_WORLD_PARAM = 'world_file'
@@ -114,7 +118,7 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
         port = args.port
     specs += [
         ChildSpec('khepera_bridge', 'khepera_bridge', {BRIDGE_PORT_PARAM: port}),
-        ChildSpec('camera_pose_adapter', 'camera_pose_adapter', {}),
+        ChildSpec('camera_pose_adapter', 'camera_pose_adapter', camera_sizes(world)),
         ChildSpec('ellipse_estimator', 'ellipse_estimator', dict(robot)),
         ChildSpec('action_selector', 'action_selector', {**goal, **robot}),
         ChildSpec('navigation_controller', 'navigation_controller', {**goal, **robot}),
@@ -127,6 +131,17 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     for spec in specs:
         spec.params.update(overrides.get(spec.name, {}))
     return specs
+
+
+def camera_sizes(world: Any) -> dict[str, Any]:
+    """The camera adapter's table of known obstacle sizes for a simulated world.
+
+    ``fake_khepera`` reports obstacle ``i`` of the world file as camera
+    detection ``i``; its semi-axes are the table's row ``i``.
+    """
+    if world is None or world.n_obstacles == 0:
+        return {}
+    return {'obstacle_sizes': [float(v) for v in np.asarray(world.obstacles)[:, 2:4].ravel()]}
 
 
 class _Stop:

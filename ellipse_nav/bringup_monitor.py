@@ -5,7 +5,7 @@ context (no signal handlers: bringup owns SIGINT/SIGTERM). It listens to
 ``nav/mode`` (the navigator's own verdict: ``reached``), and in simulation to
 the ground truth ``sim/pose`` and ``sim/obstacles`` of ``fake_khepera`` to
 measure path length and clearance and to detect collisions (robot disc
-touching a true obstacle, Eberly distance). With ``--record`` it writes
+touching a true obstacle, Eberly distance, within :data:`COLLISION_TOLERANCE`). With ``--record`` it writes
 ``trajectory.csv`` and the plots.
 """
 from __future__ import annotations
@@ -31,6 +31,10 @@ from visualization_msgs.msg import MarkerArray
 
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ellipse as ell
+
+COLLISION_TOLERANCE = 0.003
+"""[m] fake_khepera stops the robot's disc at the obstacle within one arena step
+(0.3 m/s x 10 ms), so a contact shows as a clearance this small, not as a negative one."""
 
 CSV_FIELDS = ('t', 'x', 'y', 'theta', 'est_x', 'est_y', 'est_theta', 'mode',
               'v_cmd', 'w_cmd', 'v1', 'v2', 'clearance')
@@ -142,7 +146,7 @@ class MonitorNode(Node):
             d = ell.distance_only(self.obstacles, pose[None, :2])
             clearance = float(np.min(d)) - self.robot_radius
             self.min_clearance = min(self.min_clearance, clearance)
-            if clearance < 0.0 and self.collided_at is None:
+            if clearance < COLLISION_TOLERANCE and self.collided_at is None:
                 self.collided_at = t
         self.rows.append((t, *pose, *self.estimate, self.mode, *self.cmd,
                           self.v1, self.v2, clearance))
@@ -176,6 +180,7 @@ class MissionMonitor:
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._summary_printed = False
+        self.final_outcome = 'timeout'
 
     def _spin(self) -> None:
         try:
@@ -227,6 +232,7 @@ class MissionMonitor:
         if self._summary_printed:
             return
         self._summary_printed = True
+        self.final_outcome = outcome
         sys.stdout.write(json.dumps(self.summary(outcome, culprit)) + '\n')
         sys.stdout.flush()
 
@@ -260,5 +266,7 @@ class MissionMonitor:
 
     def _plot(self, directory: Path) -> None:
         from ellipse_nav.bringup_plots import write_plots
-        for path in write_plots(directory, self.node.rows, self.world, self.goal):
+        with self.node.lock:
+            rows = list(self.node.rows)
+        for path in write_plots(directory, rows, self.world, self.goal, self.final_outcome):
             print(f'[bringup] wrote {path}', flush=True)

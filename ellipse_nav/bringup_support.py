@@ -28,14 +28,19 @@ from ellipse_nav.resources import config_path
 def load_config(node_name: str) -> dict[str, Any]:
     """Return the ``ros__parameters`` of ``config/<node_name>.yaml``.
 
+    A missing file is reported on stderr and gives ``{}`` (the node's
+    defaults, which equal the shipped config).
+
     Raises
     ------
-    FileNotFoundError
-        If the file is missing.
     ValueError
         If the file does not map ``<node_name>: ros__parameters:``.
     """
     path = config_path(f'{node_name}.yaml')
+    if not path.is_file():
+        print(f'[bringup] warning: {path} is missing: {node_name} runs on its code defaults',
+              file=sys.stderr)
+        return {}
     with open(path, encoding='utf-8') as stream:
         data = yaml.safe_load(stream) or {}
     try:
@@ -189,9 +194,10 @@ class Supervisor:
     ----------
     ns : str
         Namespace of every child (``/`` for none).
-    stop_order : sequence of str
-        Node names in the order they are stopped; children not listed are
-        stopped after them, in reverse start order.
+    stop_order : sequence of sequences of str
+        Stop stages: node names stopped together; a stage starts when the
+        previous one has exited. Children not listed are stopped just before
+        the last stage.
     grace : float
         [s] between SIGTERM and SIGKILL for one child.
     total_budget : float
@@ -200,7 +206,7 @@ class Supervisor:
         Where the prefixed output goes.
     """
 
-    def __init__(self, ns: str, stop_order: Sequence[str], grace: float = 1.5,
+    def __init__(self, ns: str, stop_order: Sequence[Sequence[str]], grace: float = 1.5,
                  total_budget: float = 4.0, out: TextIO | None = None) -> None:
         self.ns = normalise_ns(ns)
         self.stop_order = list(stop_order)
@@ -269,26 +275,37 @@ class Supervisor:
         else:
             time.sleep(timeout)
 
-    def _ordered(self) -> list[Child]:
+    def _stages(self) -> list[list[Child]]:
+        """Children grouped by stop stage; a stage is stopped only after the previous one."""
         by_name = {c.name: c for c in self.children}
-        first = [by_name[n] for n in self.stop_order if n in by_name]
-        rest = [c for c in reversed(self.children) if c not in first]
-        return first + rest
+        stages = [[by_name[n] for n in stage if n in by_name] for stage in self.stop_order]
+        listed = {c.name for stage in stages for c in stage}
+        rest = [c for c in reversed(self.children) if c.name not in listed]
+        if rest:
+            stages.insert(len(stages) - 1 if len(stages) > 1 else len(stages), rest)
+        return [stage for stage in stages if stage]
 
     def stop(self) -> None:
-        """Stop every child in order: SIGTERM, wait ``grace``, SIGKILL; then clean up."""
+        """Stop every child stage by stage: SIGTERM, wait ``grace``, SIGKILL; then clean up.
+
+        Each stage gets at most ``grace`` and the whole stop at most
+        ``total_budget``; a child still running then is killed (SIGKILL)."""
         end = time.monotonic() + self.total_budget
-        for child in self._ordered():
-            if child.poll() is not None:
-                continue
-            child.signal(signal.SIGTERM)
-            remaining = end - time.monotonic()
-            if not child.wait(min(self.grace, max(0.0, remaining))):
-                self.log(f'{child.name} ignored SIGTERM: SIGKILL')
-                child.signal(signal.SIGKILL)
-                child.wait(1.0)
-            else:
-                self.log(f'stopped {child.name} ({describe_exit(child.poll())})')
+        stages = self._stages()
+        for index, stage in enumerate(stages):
+            running = [c for c in stage if c.poll() is None]
+            for child in running:
+                child.signal(signal.SIGTERM)
+            # Later stages must keep some of the budget.
+            left = max(0.0, end - time.monotonic())
+            stage_deadline = time.monotonic() + min(self.grace, left / (len(stages) - index))
+            for child in running:
+                if child.wait(stage_deadline - time.monotonic()):
+                    self.log(f'stopped {child.name} ({describe_exit(child.poll())})')
+                else:
+                    self.log(f'{child.name} did not stop in time after SIGTERM: SIGKILL')
+                    child.signal(signal.SIGKILL)
+                    child.wait(1.0)
         for child in self.children:
             child.signal(signal.SIGKILL)  # anything left in a child's process group
             child.join_output()

@@ -183,16 +183,19 @@ class CameraPoseAdapterNode(Node):
         return pose if time.monotonic() - received <= values['odom_timeout'] else None
 
     def _odom_at(self, stamp: float) -> np.ndarray | None:
+        """Odometry pose nearest to ``stamp`` [s] (None if none within 0.1 s)."""
         if not self._odom:
             return None
-        return min(self._odom, key=lambda s: abs(s[0] - stamp))[2]
+        best = min(self._odom, key=lambda s: abs(s[0] - stamp))
+        return best[2] if abs(best[0] - stamp) <= 0.1 else None
 
-    def _predicted(self, values: dict) -> np.ndarray | None:
-        """The last fix brought forward by odometry (None if not possible)."""
-        latest = self._odom_latest(values)
-        if self._fix is None or latest is None or self._fix_odom is None:
+    def _predicted(self, values: dict, odom: np.ndarray | None = None) -> np.ndarray | None:
+        """The last fix brought forward by odometry to ``odom`` (default: the latest)."""
+        if odom is None:
+            odom = self._odom_latest(values)
+        if self._fix is None or odom is None or self._fix_odom is None:
             return None
-        return compose(self._fix, relative(self._fix_odom, latest))
+        return compose(self._fix, relative(self._fix_odom, odom))
 
     # ---------------------------------------------------------------- camera
     def _on_detection(self, msg: PoseStamped) -> None:
@@ -214,7 +217,7 @@ class CameraPoseAdapterNode(Node):
             return
         if not np.all(np.isfinite(pose)):
             return
-        if not self._plausible(pose, values, now):
+        if not self._plausible(pose, stamp, values, now):
             return
         self._fix, self._fix_time, self._fix_stamp = pose, now, stamp
         self._fix_odom = self._odom_at(stamp) if values['use_odometry'] else None
@@ -224,17 +227,25 @@ class CameraPoseAdapterNode(Node):
         out = self._predicted(values)
         self._publish(out if out is not None else pose, values)
 
-    def _plausible(self, pose: np.ndarray, values: dict, now: float) -> bool:
+    def _plausible(self, pose: np.ndarray, stamp: float, values: dict, now: float) -> bool:
+        """Is ``pose`` (detected at ``stamp``) reachable from the last fix?
+
+        The reference is the last fix brought forward by odometry to the
+        detection's own stamp, so a detection that waited in a queue is not
+        mistaken for a jump.
+        """
         if self._fix is None:
             return True
-        reference = self._predicted(values)
+        stamped = stamp > 0.0 and self._fix_stamp > 0.0
+        odom = self._odom_at(stamp) if stamped and values['use_odometry'] else None
+        reference = self._predicted(values, odom) if odom is not None else None
         if reference is None:
             reference = self._fix
-        dt = max(now - self._fix_time, 1e-3)
+        dt = max((stamp - self._fix_stamp) if stamped else (now - self._fix_time), 1e-3)
         jump = float(np.hypot(*(pose[:2] - reference[:2])))
         turn = abs(float(wrap_angle(pose[2] - reference[2])))
         if jump <= values['max_speed'] * dt + values['jump_tolerance'] \
-                and turn <= values['max_yaw_rate'] * dt + 0.2:
+                and turn <= values['max_yaw_rate'] * dt + 0.3:
             self._reject_since = None
             return True
         if self._reject_since is None:

@@ -9,6 +9,11 @@ a camera or map ellipse), and hands the rest to
 least-squares ellipses (>= 5 points, weights falling with the robot-point
 distance), stable ids, forgotten after the tracker's timeout.
 
+The tracker runs in a worker thread (a fit can take tens of milliseconds):
+the timer only gathers the new points for it and publishes the latest
+tracks, so ``obstacles`` keeps its rate whatever the fitting costs; points
+that arrive while the worker is busy are queued, never dropped.
+
 The result, merged with ``obstacles/camera`` (dropped when older than
 ``camera_timeout``) and the static map of ``map_file`` (a world file; its
 obstacles are published with ns ``map``), goes out on ``obstacles`` as one
@@ -19,6 +24,7 @@ across sources: IR tracks keep the tracker's id, map obstacles get
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -54,14 +60,29 @@ SPECS = (
               0.01, 10.0),
     ParamSpec('camera_timeout', 1.0, 'camera obstacles older than this are dropped', 's',
               0.01, 60.0),
-    ParamSpec('known_distance', 0.03, 'IR points this close to a known (camera/map) obstacle '
+    ParamSpec('known_distance', 0.06, 'IR points this close to a known (camera/map) obstacle '
               'are explained by it', 'm', 0.0, 1.0),
     ParamSpec('map_file', '', 'world file whose obstacles are a static map (empty: none)',
               read_only=True),
     ParamSpec('use_ir', True, 'build obstacles from the IR sensors'),
     ParamSpec('use_camera', True, 'merge camera-seen obstacles'),
     ParamSpec('obstacle_height', 0.1, 'marker height', 'm', 0.0, 10.0),
+    ParamSpec('track_gap', 0.06, 'IR points closer than this belong to one obstacle', 'm',
+              1e-3, 1.0, read_only=True),
+    ParamSpec('track_timeout', 10.0, 'an IR obstacle not seen for this long is forgotten', 's',
+              0.1, 3600.0, read_only=True),
+    ParamSpec('track_min_points', 5, 'IR points needed before an obstacle is fitted (>= 5)', '',
+              5, 1000, read_only=True),
+    ParamSpec('track_memory', 120, 'latest IR points kept per obstacle', '', 5, 10000,
+              read_only=True),
+    ParamSpec('weight_scale', 0.1, 'sensor-point distance at which a point weight halves '
+              '(distance-weighted least squares)', 'm', 1e-3, 10.0, read_only=True),
 )
+
+TRACKER_OPTIONS = {'track_gap': 'gap', 'track_timeout': 'timeout',
+                   'track_min_points': 'min_points', 'track_memory': 'memory',
+                   'weight_scale': 'weight_scale'}
+"""Estimator parameter -> ObstacleTracker keyword."""
 
 
 class EllipseEstimatorNode(Node):
@@ -84,8 +105,16 @@ class EllipseEstimatorNode(Node):
         self._camera_ids: list[int] = []
         self._camera_time = -math.inf
         self._map = self._load_map(values['map_file'])
-        self._tracker = ObstacleTracker()
+        self._tracker = ObstacleTracker(
+            **{kw: values[name] for name, kw in TRACKER_OPTIONS.items()})
         self._t0 = time.monotonic()
+        self._work = threading.Condition()
+        self._pending: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._tracks: tuple[list[int], np.ndarray] = ([], np.zeros((0, 5)))
+        self._running = True
+        self._worker = threading.Thread(target=self._track_loop, name='ellipse_tracker',
+                                        daemon=True)
+        self._worker.start()
         self._pub = self.create_publisher(MarkerArray, 'obstacles', qos.LATCHED)
         for i, name in enumerate(self._names):
             self.create_subscription(Range, f'ir/{name}',
@@ -150,11 +179,10 @@ class EllipseEstimatorNode(Node):
                 far = np.min(ell.distance_only(known[None], points[:, None]), axis=1) \
                     > values['known_distance']
                 points, sensors = points[far], sensors[far]
-            ids_ir, ellipses_ir = self._tracker.update(now - self._t0, points, sensors)
-            ellipses_ir = np.asarray(ellipses_ir, dtype=float).reshape(-1, 5)
-            good = np.all(np.isfinite(ellipses_ir), axis=1) & (ellipses_ir[:, 3] > 0.0)
-            ids_ir = [int(i) for i, g in zip(ids_ir, good) if g]
-            ellipses_ir = ellipses_ir[good]
+            with self._work:
+                self._pending.append((now - self._t0, points, sensors))
+                self._work.notify()
+                ids_ir, ellipses_ir = self._tracks
         stamp = self.get_clock().now().to_msg()
         frame, height = values['frame_id'], values['obstacle_height']
         msg = conversions.ellipses_to_marker_array(
@@ -166,6 +194,39 @@ class EllipseEstimatorNode(Node):
             ellipses_ir, [int(i) for i in ids_ir], 'ir', frame, stamp, height,
             delete_first=False).markers
         self._pub.publish(msg)
+
+    def _track_loop(self) -> None:
+        """Worker: feed the queued points to the tracker, keep its latest result."""
+        while True:
+            with self._work:
+                self._work.wait_for(lambda: self._pending or not self._running)
+                if not self._running:
+                    return
+                batch, self._pending = self._pending, []
+            t = batch[-1][0]
+            points = np.concatenate([b[1] for b in batch]).reshape(-1, 2)
+            sensors = np.concatenate([b[2] for b in batch]).reshape(-1, 2)
+            try:
+                ids, ellipses = self._tracker.update(t, points, sensors)
+            except ValueError as exc:
+                self.get_logger().error(f'tracker refused an update: {exc}',
+                                        throttle_duration_sec=2.0)
+                continue
+            ellipses = np.asarray(ellipses, dtype=float).reshape(-1, 5)
+            good = np.all(np.isfinite(ellipses), axis=1) & (ellipses[:, 3] > 0.0)
+            result = ([int(i) for i, g in zip(ids, good) if g], ellipses[good])
+            if len(result[0]) != len(self._tracks[0]):
+                self.get_logger().info(f'{len(result[0])} obstacles seen by IR')
+            with self._work:
+                self._tracks = result
+
+    def destroy_node(self):
+        """Stop the tracker worker, then destroy the node."""
+        with self._work:
+            self._running = False
+            self._work.notify()
+        self._worker.join(2.0)
+        return super().destroy_node()
 
 
 def main(args=None):

@@ -1,0 +1,71 @@
+"""Plots of a ``bringup --record`` run, drawn with :mod:`ellipse_nav.plotting`.
+
+The recorded rows (ground-truth pose, mode, V1, V2 per ``sim/pose``
+sample) are put into the simulator's :class:`~ellipse_nav.core.simulation.Trace`
+/ :class:`~ellipse_nav.core.simulation.SimResult` for one world, so a run of
+the node graph and a headless simulation give the same figures.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ellipse_nav.core import simulation as sim
+
+MODE_CODES = {'attraction': sim.MODE_ATTRACTION, 'avoidance': sim.MODE_AVOIDANCE,
+              'reached': sim.MODE_REACHED}
+
+
+def rows_to_result(rows: Sequence[tuple], world: Any, outcome: str = 'reached') -> sim.SimResult:
+    """Return a one-world SimResult with a Trace from monitor rows.
+
+    Parameters
+    ----------
+    rows : sequence of tuples
+        ``bringup_monitor.CSV_FIELDS`` rows.
+    world : World
+    outcome : str
+        One of ``simulation.OUTCOMES`` (others are shown as ``timeout``).
+    """
+    data = np.array([[r[0], r[1], r[2], r[3], r[10], r[11], r[8], r[9], r[12]] for r in rows],
+                    dtype=float).reshape(-1, 9)
+    t = data[:, 0] - (data[0, 0] if len(data) else 0.0)
+    modes = np.array([MODE_CODES.get(r[7], sim.MODE_ATTRACTION) for r in rows], dtype=int)
+    n = len(t)
+    trace = sim.Trace(
+        t=t, pose=data[:, None, 1:4], v=data[:, None, 6], w=data[:, None, 7],
+        mode=modes[:, None], active=np.full((n, 1), -1), direction=np.zeros((n, 1), dtype=int),
+        v1=data[:, None, 4], v2=data[:, None, 5], obstacles=None,
+        running=np.ones((n, 1), dtype=bool))
+    xy = data[:, 1:3]
+    length = float(np.sum(np.hypot(*np.diff(xy, axis=0).T))) if n > 1 else 0.0
+    clearance = data[:, 8]
+    code = sim.OUTCOMES.index(outcome) if outcome in sim.OUTCOMES else sim.OUTCOMES.index('timeout')
+    return sim.SimResult(
+        names=[world.name], method='elliptic', outcome_code=np.array([code]),
+        time=np.array([t[-1] if n else math.nan]), path_length=np.array([length]),
+        min_clearance=np.array([np.nanmin(clearance) if np.any(np.isfinite(clearance))
+                                else math.inf]),
+        curvature_integral=np.array([math.nan]),
+        angular_acceleration_integral=np.array([math.nan]),
+        compute_time=np.array([math.nan]), steps=np.array([n]),
+        final_pose=data[-1:, 1:4] if n else np.zeros((1, 3)), trace=trace,
+        perception='camera+IR (node graph)')
+
+
+def write_plots(directory: Path, rows: Sequence[tuple], world: Any, goal: np.ndarray,
+                outcome: str = 'reached', influence: float | None = 0.125) -> list[Path]:
+    """Write ``trajectory.png`` and ``lyapunov.png``; return their paths."""
+    from ellipse_nav import plotting
+    if not rows or world is None:
+        return []
+    result = rows_to_result(rows, world, outcome)
+    directory = Path(directory)
+    return [
+        plotting.plot_trajectory(world, result, directory / 'trajectory.png',
+                                 influence=influence),
+        plotting.plot_lyapunov(result, directory / 'lyapunov.png'),
+    ]
