@@ -114,7 +114,7 @@ def test_speed_regulation_and_dead_band(fake):
     left, right = k3.parse_reply(ask(port, b'E\n')[0]).values
     assert left == pytest.approx(21872, abs=20) and right == pytest.approx(-21872, abs=20)
     ask(port, b'D,l1500,l1500\n')                       # inside the dead band: no motion
-    time.sleep(0.4)
+    time.sleep(0.8)                                     # 16 time constants: the lag is gone
     assert k3.parse_reply(ask(port, b'E\n')[0]).values == (0, 0)
     ask(port, b'D,l0,l0\n')
 
