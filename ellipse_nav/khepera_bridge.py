@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import queue
+import sys
 import time
 from dataclasses import dataclass
 
@@ -40,9 +41,11 @@ from ellipse_nav.serial_link import (DriveConfig, LinkConfig, LinkStats, Sample,
                                      percentile_ms)
 
 BODY_SENSORS = k3.IR_NAMES[:9]
+DEFAULT_PORT = '/tmp/fake_khepera'
 
 SPECS = (
-    ParamSpec('port', '/tmp/fake_khepera', 'serial device of the robot', read_only=True),
+    ParamSpec('port', DEFAULT_PORT, 'serial device of the robot; the default gets _<namespace> '
+              'appended in a namespace (as fake_khepera does)', read_only=True),
     ParamSpec('baud', 115200, 'serial line rate', 'bit/s', 1200, 4000000, read_only=True),
     ParamSpec('rate_hz', 50.0, 'D + R + N cycle rate', 'Hz', 1.0, 1000.0, read_only=True),
     ParamSpec('request_timeout', 0.05, 'time allowed for each reply', 's', 0.001, 2.0,
@@ -139,6 +142,9 @@ class KheperaBridgeNode(Node):
         super().__init__('khepera_bridge')
         self._live = LiveSettings(self, SPECS, build_settings, self._on_settings)
         p = {s.name: self.get_parameter(s.name).value for s in SPECS}
+        ns = self.get_namespace().strip('/')
+        if p['port'] == DEFAULT_PORT and ns:
+            p['port'] = f'{DEFAULT_PORT}_{ns.replace("/", "_")}'
         self._p = p
         override = None
         if p['mm_per_pulse'] > 0 and p['speed_units_per_mm_s'] > 0:
@@ -173,6 +179,10 @@ class KheperaBridgeNode(Node):
     # ------------------------------------------------------------ callbacks
     def _log(self, level: str, message: str) -> None:
         # one call site per severity: rclpy refuses a severity change at one site
+        if not self.context.ok():   # shutting down: rosout is gone, the console is not
+            print(f'[{level.upper()}] [{self.get_name()}]: {message}', file=sys.stderr,
+                  flush=True)
+            return
         logger = self.get_logger()
         if level == 'error':
             logger.error(message)

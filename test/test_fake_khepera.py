@@ -204,3 +204,21 @@ def test_disconnect_fault_removes_and_restores_the_port(tmp_path):
         print(f'disconnect: {first} vanished and came back as {os.path.realpath(device)}')
     finally:
         proc.stop()
+
+
+def _yaml_equals_specs(node_name, specs):
+    import yaml
+    from ellipse_nav.resources import config_path
+    with open(config_path(f'{node_name}.yaml'), encoding='utf-8') as stream:
+        data = yaml.safe_load(stream)
+    assert list(data) == [node_name]
+    config = data[node_name]['ros__parameters']
+    assert sorted(config) == sorted(s.name for s in specs)
+    for spec in specs:
+        assert config[spec.name] == spec.default, spec.name
+        assert type(config[spec.name]) is type(spec.default), spec.name
+
+
+def test_config_file_equals_the_declared_defaults():
+    from ellipse_nav import fake_khepera
+    _yaml_equals_specs('fake_khepera', fake_khepera.SPECS)

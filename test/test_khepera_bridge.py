@@ -296,3 +296,21 @@ def test_bridge_survives_garbage_drops_and_a_disconnect(faulty):
           f'cmd_vel (cmd_timeout {CMD_TIMEOUT} s)')
     assert first_zero - t_last <= CMD_TIMEOUT + 0.1
     assert all(s == (0, 0) for t, s in d_rows if t > first_zero)
+
+
+def _yaml_equals_specs(node_name, specs):
+    import yaml
+    from ellipse_nav.resources import config_path
+    with open(config_path(f'{node_name}.yaml'), encoding='utf-8') as stream:
+        data = yaml.safe_load(stream)
+    assert list(data) == [node_name]
+    config = data[node_name]['ros__parameters']
+    assert sorted(config) == sorted(s.name for s in specs)
+    for spec in specs:
+        assert config[spec.name] == spec.default, spec.name
+        assert type(config[spec.name]) is type(spec.default), spec.name
+
+
+def test_config_file_equals_the_declared_defaults():
+    from ellipse_nav import khepera_bridge
+    _yaml_equals_specs('khepera_bridge', khepera_bridge.SPECS)
