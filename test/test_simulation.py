@@ -1,0 +1,202 @@
+"""Batched simulator: the navigator on the shipped worlds, and the outcome logic itself."""
+import numpy as np
+import pytest
+
+from ellipse_nav.core import simulation as S
+from ellipse_nav.core.world import World, load_world, stack_worlds
+from ellipse_nav.resources import config_path
+
+SEED = 7
+
+
+def _world(name):
+    return load_world(config_path('worlds', f'{name}.yaml'))
+
+
+@pytest.fixture(scope='module')
+def elliptic_runs():
+    """The four shipped worlds in ONE batched run (elliptic, ellipse perception, default noise)."""
+    worlds = [_world(n) for n in ('default', 'wall', 'u_trap', 'moving')]
+    return worlds, S.simulate(worlds, S.EllipticMethod(), seed=SEED, record=True)
+
+
+@pytest.mark.parametrize('index,name', [(0, 'default'), (1, 'wall'), (2, 'u_trap'), (3, 'moving')])
+def test_shipped_world_is_reached_without_collision(elliptic_runs, index, name):
+    worlds, res = elliptic_runs
+    m = res.metrics(index)
+    assert m['outcome'] == 'reached', m
+    assert res.min_clearance[index] > 0.0
+    # reached means the axle centre is inside the target circle
+    w = worlds[index]
+    assert np.hypot(*(res.final_pose[index, :2] - w.target)) <= w.target_radius
+    # no detour absurdity: at most three times the straight line
+    assert res.path_length[index] < 3 * np.hypot(*(w.target - w.robot[:2]))
+
+
+def test_u_trap_has_no_back_and_forth(elliptic_runs):
+    _, res = elliptic_runs
+    tr = res.trace
+    n = len(tr.path(2))
+    mode, direction = tr.mode[:n - 1, 2], tr.direction[:n - 1, 2]
+    avoid = mode == S.MODE_AVOIDANCE
+    both = avoid[1:] & avoid[:-1]
+    flips = both & (direction[1:] != direction[:-1])
+    assert not flips.any(), f'avoidance direction flipped at t = {tr.t[1:n - 1][flips][:5]}'
+    # progress towards the target never goes back by more than the U's half depth
+    xy = tr.pose[:n, 2, :2]
+    target = _world('u_trap').target
+    d = np.hypot(*(xy - target).T)
+    regress = d - np.minimum.accumulate(d)
+    assert regress.max() < 0.2, f'moved {regress.max():.2f} m back away from the target'
+
+
+def test_wall_elliptic_path_is_shorter_than_circular(elliptic_runs):
+    worlds, res = elliptic_runs
+    circ = S.simulate([worlds[1]], S.CircularMethod(), seed=SEED)
+    assert circ.outcome == ['reached']
+    assert res.path_length[1] < circ.path_length[0]
+
+
+# --- the outcome logic, with trivial methods -----------------------------------------------
+
+class Constant:
+    """Drives every robot with the same (v, w), never avoids anything."""
+
+    def __init__(self, v, w=0.0):
+        self.name, self.v, self.w = 'constant', v, w
+        self.calls = 0
+
+    def reset(self, n_worlds):
+        self.n = n_worlds
+
+    def step(self, pose, target, obstacles, valid, dt):
+        self.calls += 1
+        n = pose.shape[0]
+        z = np.zeros(n, dtype=int)
+        return S.MethodOutput(v=np.full(n, self.v), w=np.full(n, self.w), mode=z, active=z - 1,
+                              v1=np.full(n, np.nan), v2=np.full(n, np.nan))
+
+
+def _w(obstacles=(), theta=0.0, start=(0.3, 0.0), target=(2.7, 0.0), velocities=None):
+    obs = np.array(obstacles, dtype=float).reshape(-1, 5)
+    vel = np.zeros((len(obs), 2)) if velocities is None else np.array(velocities, dtype=float)
+    return World('t', np.array([0.0, 3.0, -1.0, 1.0]), np.array([*start, theta]), 0.065,
+                 np.array(target, dtype=float), 0.05, obs, vel)
+
+
+def test_driving_straight_into_an_obstacle_is_a_collision_at_contact():
+    # circle of radius 0.2 at x = 1.0: the disc (R_R 0.065) touches it when x = 0.735
+    res = S.simulate([_w([[1.0, 0.0, 0.2, 0.2, 0.0]])], Constant(0.2), noise=(0, 0))
+    assert res.outcome == ['collision']
+    assert res.time[0] == pytest.approx((0.735 - 0.3) / 0.2, abs=0.021)
+    assert res.min_clearance[0] < 0.0
+    assert res.path_length[0] == pytest.approx(res.time[0] * 0.2, rel=1e-6)
+
+
+def test_leaving_the_arena():
+    res = S.simulate([_w(theta=np.pi)], Constant(0.2), noise=(0, 0))
+    assert res.outcome == ['left_arena']
+    assert res.time[0] == pytest.approx(0.3 / 0.2, abs=0.021)
+
+
+def test_reaching_an_empty_world_straight():
+    res = S.simulate([_w()], Constant(0.2), noise=(0, 0))
+    assert res.outcome == ['reached']
+    assert res.time[0] == pytest.approx((2.4 - 0.05) / 0.2, abs=0.021)
+    assert res.min_clearance[0] == np.inf
+
+
+def test_never_moving_is_stuck_then_timeout():
+    res = S.simulate([_w()], Constant(0.0), noise=(0, 0), stuck_time=3.0)
+    assert res.outcome == ['stuck'] and res.time[0] == pytest.approx(3.0, abs=0.021)
+    res = S.simulate([_w()], Constant(0.0), noise=(0, 0), stuck_time=100.0, t_max=2.0)
+    assert res.outcome == ['timeout'] and res.time[0] == pytest.approx(2.0, abs=1e-9)
+    # circling on the spot also makes no progress
+    res = S.simulate([_w()], Constant(0.0, 1.0), noise=(0, 0), stuck_time=3.0)
+    assert res.outcome == ['stuck']
+
+
+def test_one_outcome_per_world_and_ended_worlds_stop():
+    worlds = [_w([[1.0, 0.0, 0.2, 0.2, 0.0]]), _w(theta=np.pi), _w(), _w(start=(0.3, 0.5), target=(0.3, -0.5), theta=0.0)]
+    res = S.simulate(worlds, Constant(0.2), noise=(0, 0), t_max=30.0, record=True)
+    assert res.outcome == ['collision', 'left_arena', 'reached', 'left_arena']
+    assert res.counts() == {'reached': 1, 'collision': 1, 'left_arena': 2, 'stuck': 0, 'timeout': 0}
+    # every world moved only while running: path length = v * its own end time
+    np.testing.assert_allclose(res.path_length, 0.2 * res.time, rtol=1e-6)
+    tr = res.trace
+    for i in range(4):
+        rows = tr.running[:, i]
+        assert rows[0] and not rows[-1]
+        # once ended, never running again, pose frozen
+        first_off = np.argmin(rows)
+        assert not rows[first_off:].any()
+        assert np.all(tr.pose[first_off:, i] == tr.pose[first_off, i])
+
+
+def test_moving_obstacle_hits_a_parked_robot_and_obstacles_bounce():
+    # an obstacle driving at the parked robot
+    w = _w([[1.0, 0.0, 0.1, 0.1, 0.0]], velocities=[[-0.1, 0.0]])
+    res = S.simulate([w], Constant(0.0), noise=(0, 0), stuck_time=100.0)
+    assert res.outcome == ['collision']
+    assert res.time[0] == pytest.approx((1.0 - 0.1 - 0.065 - 0.3) / 0.1, abs=0.021)
+    # obstacles bounce off the arena walls and stay inside
+    w = _w([[1.0, 0.5, 0.2, 0.05, 0.3]], velocities=[[0.3, 0.2]])
+    obs = S.obstacles_at(stack_worlds([w]), 60.0)
+    assert 0.0 < obs[0, 0, 0] < 3.0 and -1.0 < obs[0, 0, 1] < 1.0
+
+
+def test_noise_is_seeded_and_perturbs_perception():
+    class Spy(Constant):
+        def step(self, pose, target, obstacles, valid, dt):
+            self.seen = obstacles.copy()
+            return super().step(pose, target, obstacles, valid, dt)
+
+    w = _w([[1.0, 0.5, 0.3, 0.1, 0.2]])
+    a, b, c = Spy(0.0), Spy(0.0), Spy(0.0)
+    for spy, seed in ((a, 1), (b, 1), (c, 2)):
+        S.simulate([w], spy, seed=seed, t_max=0.04)
+    np.testing.assert_array_equal(a.seen, b.seen)
+    assert not np.array_equal(a.seen, c.seen)
+    err = a.seen[0, 0] - w.obstacles[0]
+    assert 0 < np.abs(err).max() < 0.3
+    assert a.seen[0, 0, 2] >= a.seen[0, 0, 3] > 0
+
+
+def test_bad_arguments_are_refused():
+    for kw in ({'dt': 0.0}, {'t_max': -1.0}, {'perception': 'sonar'}, {'noise': (-0.1, 0.0)},
+               {'stuck_time': 0.0}):
+        with pytest.raises(S.SimulationError):
+            S.simulate([_w()], Constant(0.1), **kw)
+
+
+def test_record_shapes_and_metrics_json():
+    res = S.simulate([_w(), _w(theta=np.pi)], Constant(0.2), noise=(0, 0), record=True, t_max=5.0)
+    tr = res.trace
+    T = len(tr.t)
+    assert tr.pose.shape == (T, 2, 3) and tr.mode.shape == (T, 2) and tr.v1.shape == (T, 2)
+    assert tr.obstacles is None
+    m = res.metrics(0)
+    assert set(m) >= {'outcome', 'time', 'path_length', 'min_clearance', 'curvature_integral',
+                      'angular_acceleration_integral', 'compute_time_per_step'}
+    assert m['min_clearance'] is None          # no obstacle: JSON null instead of inf
+
+
+def test_smoothness_metrics_see_turning():
+    straight = S.simulate([_w()], Constant(0.2), noise=(0, 0), t_max=2.0)
+    turning = S.simulate([_w(start=(1.5, 0.0))], Constant(0.2, 0.5), noise=(0, 0), t_max=2.0)
+    assert straight.curvature_integral[0] == 0.0 and straight.angular_acceleration_integral[0] == 0.0
+    # constant curvature 2.5 1/m over 0.4 m of path: integral of k^2 ds = 6.25 * 0.4 = 2.5
+    assert turning.curvature_integral[0] == pytest.approx(2.5, rel=1e-6)
+
+
+def test_ir_perception_sees_a_wall_ahead():
+    class Spy(Constant):
+        def step(self, pose, target, obstacles, valid, dt):
+            self.n_valid = int(valid.sum())
+            return super().step(pose, target, obstacles, valid, dt)
+
+    spy = Spy(0.1)
+    w = _w([[0.9, 0.0, 0.4, 0.03, np.pi / 2]])
+    res = S.simulate([w], spy, perception="ir", t_max=6.0, seed=1)
+    assert res.outcome == ['collision']        # the trivial method ignores what it sees ...
+    assert spy.n_valid >= 1                    # ... but the IR pipeline did report the wall
