@@ -33,9 +33,9 @@ from ellipse_nav.core.geometry import from_frame, rotate_vectors, to_frame, wrap
 H, K, A, B, OMEGA = range(5)
 
 #: Bisection steps (on a logarithmic scale) of the distance root search.
-_N_BISECT = 30
+_N_BISECT = 20
 #: Safeguarded Newton steps that polish the root after the bisection.
-_N_NEWTON = 3
+_N_NEWTON = 4
 #: Below this z1 = y/B a point counts as on the major axis (exact formula there).
 _TINY = 1e-100
 
