@@ -17,6 +17,7 @@ fake_khepera:
     max_speed: 43000  # regulated speed limit [speed units], range [1, 100000], read-only
     open_loop_max: 48000  # open-loop speed limit [speed units], range [1, 100000], read-only
     dead_band: 2000  # regulator dead band [speed units], range [0, 20000], read-only
+    encoder_start: 0  # initial value of both 32-bit encoder counters (test the wrap: 2147480000) [pulses], range [-2147483648, 2147483647], read-only
     time_constant: 0.05  # first-order lag of the speed regulator [s], range [0.001, 2.0], read-only
     ir_table_distances: [0.01, 0.0225, 0.0405, 0.0585, 0.0855, 0.1035, 0.153, 0.25]  # IR calibration distances [m], read-only
     ir_table_readings: [3950.0, 1945.0, 653.0, 284.0, 101.0, 60.0, 23.0, 11.0]  # IR calibration readings, read-only

@@ -78,6 +78,8 @@ SPECS = (
               1, 100000, read_only=True),
     ParamSpec('dead_band', k3.DEAD_BAND_UNITS, 'regulator dead band', 'speed units', 0, 20000,
               read_only=True),
+    ParamSpec('encoder_start', 0, 'initial value of both 32-bit encoder counters (test the '
+              'wrap: 2147480000)', 'pulses', -2 ** 31, 2 ** 31 - 1, read_only=True),
     ParamSpec('time_constant', 0.05, 'first-order lag of the speed regulator', 's', 1e-3, 2.0,
               read_only=True),
     ParamSpec('ir_table_distances', list(k3.IR_TABLE_DISTANCES), 'IR calibration distances',
@@ -224,6 +226,7 @@ class FakeKheperaNode(Node):
         t0 = time.monotonic()
         self._lock = threading.Lock()
         self._model = k3.FirmwareModel(config, t0)
+        self._model.handle(k3.encode_command('I', p['encoder_start'], p['encoder_start']), t0)
         self._arena = Arena(world, self._model, p['wheel_base'], t0)
         self._faults = _Faults(p['garbage_probability'], p['drop_probability'],
                                p['extra_latency'])

@@ -29,6 +29,8 @@ SENSOR_RADIUS, FRONT_HEADING = 0.065, math.radians(13.0)
 WALL_X = SENSOR_RADIUS * math.cos(FRONT_HEADING) + 0.05 * math.cos(FRONT_HEADING)
 WALL_B = 0.02
 CMD_TIMEOUT = 0.3
+# counters start 3000 pulses (92 mm) below the signed 32-bit limit: the straight run wraps them
+ENCODER_START = 2 ** 31 - 3000
 
 
 def _world(path, obstacles):
@@ -117,7 +119,7 @@ def clean(tmp_path_factory):
     env = ros_env(DOMAIN_CLEAN)
     fake = NodeProcess(['fake_khepera', '--ros-args', '-p', f'world_file:={world}',
                         '-p', f'device_path:={device}', '-p', f'trace_file:={trace}',
-                        '-p', 'seed:=3'], env, tmp)
+                        '-p', 'seed:=3', '-p', f'encoder_start:={ENCODER_START}'], env, tmp)
     wait_until(lambda: (tmp / 'k3').exists(), 15.0)
     bridge = NodeProcess(['khepera_bridge', '--ros-args', '-p', f'port:={device}',
                           '-p', f'cmd_timeout:={CMD_TIMEOUT}'], env, tmp)
@@ -184,7 +186,8 @@ def test_straight_0_1_m_s_for_2_s_gives_0_2_m(clean):
           f'(lateral {across:.5f} m)')
     assert wire == pytest.approx(2.0, abs=0.25)
     assert along == pytest.approx(0.1 * wire, rel=0.05)
-    assert along == pytest.approx(true_along, abs=0.002)
+    assert along == pytest.approx(true_along, abs=0.002)      # across the 32-bit wrap
+
     assert abs(across) < 0.01
     assert rig.odom[-1].header.frame_id == 'odom' and rig.odom[-1].child_frame_id == 'base_link'
     assert rig.odom[-1].pose.covariance[0] > 0
@@ -256,8 +259,10 @@ def faulty(tmp_path_factory):
         fake = NodeProcess(['fake_khepera', '--ros-args', '-p', f'device_path:={device}',
                             '-p', f'trace_file:={trace}', '-p', 'garbage_probability:=0.05',
                             '-p', 'drop_probability:=0.05', '-p', 'disconnect_after:=3.0',
-                            '-p', 'disconnect_duration:=1.0', '-p', 'seed:=5'], env, tmp)
-        assert rig.probe.wait_for(lambda: len(rig.odom) > 5, 20.0), bridge.log() + fake.log()
+                            '-p', 'disconnect_duration:=1.0', '-p', 'seed:=5',
+                            '-p', 'firmware_version:=2'], env, tmp)
+        assert rig.probe.wait_for(lambda: len(rig.odom) > 5 and len(rig.truth) > 5, 20.0), \
+            bridge.log() + fake.log()
         yield rig, fake, bridge, trace
     finally:
         rig.probe.close()
@@ -273,8 +278,16 @@ def test_bridge_survives_garbage_drops_and_a_disconnect(faulty):
     assert reconnected, bridge.log()
     n_odom = len(rig.odom)
     assert rig.probe.wait_for(lambda: len(rig.odom) > n_odom + 10, 5.0)   # data flows again
+    time.sleep(0.3)
+    odom0, true0 = rig.pose(), rig.true_pose()
     time.sleep(1.0)
+    odom1, true1 = rig.pose(), rig.true_pose()
     t_last = rig.silence()
+    # firmware 2.x: the bridge read B and switched to the old units, so odometry still agrees
+    moved, true_moved = np.hypot(*(odom1[:2] - odom0[:2])), np.hypot(*(true1[:2] - true0[:2]))
+    print(f'faulty link, firmware 2.0: odom moved {moved:.4f} m, truth {true_moved:.4f} m')
+    assert moved == pytest.approx(true_moved, rel=0.1) and true_moved > 0.03
+    assert '0.047 mm/pulse' in bridge.log()
     time.sleep(CMD_TIMEOUT + 0.5)
     assert bridge.alive and fake.alive
     stats = rig.diag_values()
