@@ -1,0 +1,118 @@
+"""Plots are real PNG figures, and the ``simulate`` CLI runs end to end."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from matplotlib.image import imread
+
+from ellipse_nav import plotting
+from ellipse_nav.core import simulation as S
+from ellipse_nav.core.world import World, load_world
+from ellipse_nav.resources import config_path
+
+AVOID_RGB = np.array([0xd6, 0x27, 0x28]) / 255.0
+ATTRACT_RGB = np.array([0x1f, 0x77, 0xb4]) / 255.0
+
+
+class Scripted:
+    """Avoidance (mode 1) for the first second, then attraction, with made-up V1/V2."""
+
+    name = 'elliptic'
+
+    def reset(self, n):
+        self.t = 0.0
+
+    def step(self, pose, target, obstacles, valid, dt):
+        self.t += dt
+        n = pose.shape[0]
+        mode = np.full(n, S.MODE_AVOIDANCE if self.t <= 1.0 else S.MODE_ATTRACTION)
+        d = np.hypot(*(pose[:, :2] - target).T)
+        return S.MethodOutput(v=np.full(n, 0.2), w=np.full(n, 0.3 if self.t <= 1.0 else 0.0),
+                              mode=mode, active=np.where(mode == 1, 0, -1), v1=0.5 * d ** 2,
+                              v2=np.full(n, 0.01 * self.t))
+
+
+@pytest.fixture(scope='module')
+def run():
+    w = World('plot-test', np.array([0.0, 2.0, -1.0, 1.0]), np.array([0.2, 0.0, 0.0]), 0.065,
+              np.array([1.8, 0.0]), 0.05, np.array([[1.0, 0.5, 0.3, 0.05, 0.3]]), np.zeros((1, 2)))
+    return w, S.simulate([w], Scripted(), noise=(0, 0), t_max=4.0, record=True)
+
+
+def _has_colour(img, rgb, tol=0.08, min_pixels=20):
+    diff = np.abs(img[..., :3] - rgb).max(axis=-1)
+    return int(np.sum(diff < tol)) >= min_pixels
+
+
+def _check_png(path):
+    assert path.is_file() and path.stat().st_size > 5000
+    img = imread(path)
+    assert img.shape[0] > 300 and img.shape[1] > 300
+    assert img[..., :3].std() > 0.02          # not a blank canvas
+    return img
+
+
+def test_trajectory_png_shows_both_modes(tmp_path, run):
+    w, res = run
+    img = _check_png(plotting.plot_trajectory(w, res, tmp_path / 'traj.png'))
+    assert _has_colour(img, AVOID_RGB) and _has_colour(img, ATTRACT_RGB)
+
+
+def test_lyapunov_png(tmp_path, run):
+    _, res = run
+    img = _check_png(plotting.plot_lyapunov(res, tmp_path / 'sub' / 'lyap.png'))
+    assert _has_colour(img, ATTRACT_RGB)       # the V1 curve
+
+
+def test_wall_comparison_png_has_two_panels(tmp_path, run):
+    w, res = run
+    single = _check_png(plotting.plot_trajectory(w, res, tmp_path / 'one.png'))
+    img = _check_png(plotting.plot_wall_comparison(w, {'circular': res, 'elliptic': res},
+                                                   tmp_path / 'cmp.png'))
+    assert img.shape[1] / img.shape[0] > 1.4 * single.shape[1] / single.shape[0]
+
+
+def test_plot_needs_a_trace(tmp_path, run):
+    w, _ = run
+    res = S.simulate([w], Scripted(), noise=(0, 0), t_max=0.1)
+    with pytest.raises(ValueError, match='record=True'):
+        plotting.plot_trajectory(w, res, tmp_path / 'x.png')
+
+
+def _simulate_cmd():
+    exe = Path(sys.executable).with_name('simulate')
+    return [str(exe)] if exe.exists() else [sys.executable, '-m', 'ellipse_nav.simulate']
+
+
+def test_simulate_cli_end_to_end(tmp_path):
+    out = tmp_path / 'out'
+    proc = subprocess.run(_simulate_cmd() + ['--out', str(out), '--seed', '3'], capture_output=True,
+                          text=True, timeout=240, env={**os.environ, 'MPLBACKEND': 'Agg'})
+    assert proc.returncode == 0, proc.stderr
+    lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1
+    result = json.loads(lines[0])
+    assert result['outcome'] == 'reached'
+    assert result['world'] == load_world(config_path('worlds', 'default.yaml')).name
+    assert result['min_clearance'] > 0 and result['path_length'] > 3.39   # > straight line
+    for name in ('trajectory.png', 'lyapunov.png'):
+        _check_png(out / name)
+    rows = (out / 'trajectory.csv').read_text().splitlines()
+    assert rows[0].startswith('t,x,y,theta')
+    assert len(rows) - 1 == result['steps'] + 1
+
+
+def test_simulate_cli_bad_world_exits_2(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('name: x\narena: [0, 1, 0, 1]\nrobot: {x: 0.5, y: 0.5, theta: 0, radius: -1}\n'
+                   'target: {x: 0.8, y: 0.8, radius: 0.05}\n')
+    proc = subprocess.run(_simulate_cmd() + ['--world', str(bad), '--out', str(tmp_path / 'o')],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert str(bad) in proc.stderr and 'robot.radius' in proc.stderr
+    assert proc.stdout == ''
