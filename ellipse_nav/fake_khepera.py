@@ -241,7 +241,7 @@ class FakeKheperaNode(Node):
                                               qos.SENSOR)
         self._pub_cam_obs = self.create_publisher(PoseArray, 'camera/obstacles',
                                                   qos.SENSOR)
-        self._running = True
+        self._stop = threading.Event()
         self._fds: tuple[int, int] | None = None
         self._open_pty()
         self._thread = threading.Thread(target=self._serial_loop, name='fake_khepera_serial',
@@ -309,7 +309,7 @@ class FakeKheperaNode(Node):
         disconnect_at = start + self._p['disconnect_after'] if self._p['disconnect_after'] > 0 \
             else math.inf
         rx_clock = tx_clock = 0.0
-        while self._running:
+        while not self._stop.is_set():
             if time.monotonic() >= disconnect_at:
                 disconnect_at = math.inf
                 self.get_logger().warn(
@@ -317,8 +317,7 @@ class FakeKheperaNode(Node):
                     f'{self._p["disconnect_duration"]:.2f} s')
                 self._close_pty()
                 framer.clear()
-                time.sleep(self._p['disconnect_duration'])
-                if not self._running:
+                if self._stop.wait(self._p['disconnect_duration']):
                     return
                 self._open_pty()
                 self.get_logger().info(f'fault injection: {self._device} is back')
@@ -411,7 +410,7 @@ class FakeKheperaNode(Node):
 
     def destroy_node(self):
         """Stop the serial thread, remove the device link, close the pty."""
-        self._running = False
+        self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
         self._close_pty()

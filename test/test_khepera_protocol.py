@@ -151,6 +151,28 @@ def test_fuzz_interleaved_garbage_and_truncation_lose_only_the_damaged_lines(ite
     assert all(any(g == e for g in it) for e in expected)
 
 
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=200))
+def test_fuzz_the_firmware_answers_anything_without_raising(data):
+    model = k3.FirmwareModel()
+    for line in k3.LineFramer().feed(data) + [data]:
+        reply = model.handle(line, 1.0)
+        assert reply.endswith(b'\r\n')
+        k3.parse_reply(reply)      # and what it says is a valid reply
+    for line in [data, data + b'\n']:
+        try:
+            k3.parse_command(line)
+        except k3.ProtocolError:
+            pass
+
+
+@pytest.mark.parametrize('bad', ['r,1,2', 12, None, [b'r']])
+def test_non_bytes_raise_protocol_error(bad):
+    for function in (k3.parse_reply, k3.parse_command, k3.LineFramer().feed):
+        with pytest.raises(k3.ProtocolError):
+            function(bad)
+
+
 def test_parse_command_emulates_the_korebot_prefix_quirk():
     assert k3.parse_command(b'D,l20000,l-5\n') == k3.Command('D', (20000, -5))
     assert k3.parse_command(b'D,20000,25\n') == k3.Command('D', (0, 5))   # first char eaten

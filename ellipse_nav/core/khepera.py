@@ -162,6 +162,13 @@ def _parse_int(token: bytes, bounds: tuple[int, int], line: bytes) -> int:
     return value
 
 
+def _as_bytes(line) -> bytes:
+    if not isinstance(line, (bytes, bytearray, memoryview)):
+        raise ProtocolError(f'a line must be bytes, got {type(line).__name__}',
+                            repr(line).encode(errors='replace')[:MAX_LINE])
+    return bytes(line)
+
+
 def _strip_eol(line: bytes) -> bytes:
     while line[-1:] in (b'\n', b'\r'):
         line = line[:-1]
@@ -199,10 +206,7 @@ def parse_reply(line: bytes) -> Reply:
         Unknown letter, wrong field count, a field that is not an integer in
         its range, stray bytes, or a line longer than :data:`MAX_LINE`.
     """
-    try:
-        raw = bytes(line)
-    except (TypeError, ValueError) as exc:
-        raise ProtocolError(f'not bytes ({exc})', b'') from None
+    raw = _as_bytes(line)
     if len(raw) > MAX_LINE:
         raise ProtocolError(f'line longer than {MAX_LINE} bytes', raw[:MAX_LINE])
     body = _strip_eol(raw)
@@ -245,7 +249,7 @@ def parse_command(line: bytes, *, strip_prefix: bool = True) -> Command:
     ProtocolError
         Unknown letter, wrong argument count, bad or out-of-range integers.
     """
-    raw = bytes(line)
+    raw = _as_bytes(line)
     if len(raw) > MAX_LINE:
         raise ProtocolError(f'line longer than {MAX_LINE} bytes', raw[:MAX_LINE])
     body = _strip_eol(raw)
@@ -280,8 +284,14 @@ class LineFramer:
         self._max_line = max_line
 
     def feed(self, data: bytes) -> list[bytes]:
-        """Add received bytes; return the lines they complete (may be empty)."""
-        self._buffer.extend(data)
+        """Add received bytes; return the lines they complete (may be empty).
+
+        Raises
+        ------
+        ProtocolError
+            If ``data`` is not bytes.
+        """
+        self._buffer.extend(_as_bytes(data))
         lines = []
         while True:
             cut = min((i for i in (self._buffer.find(b'\n'), self._buffer.find(b'\r')) if i >= 0),
