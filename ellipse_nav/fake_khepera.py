@@ -35,6 +35,7 @@ import numpy as np
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
@@ -396,7 +397,7 @@ class FakeKheperaNode(Node):
         t, pose, obstacles = sample
         noise = self._rng.standard_normal(3) * [p['camera_noise_xy'], p['camera_noise_xy'],
                                                 p['camera_noise_yaw']]
-        age = rclpy.duration.Duration(seconds=max(0.0, time.monotonic() - t))
+        age = Duration(seconds=max(0.0, time.monotonic() - t))
         stamp = (self.get_clock().now() - age).to_msg()
         frame = p['camera_frame']
         self._pub_cam.publish(conversions.array_to_pose_stamped(pose + noise, frame, stamp))

@@ -164,6 +164,7 @@ class KheperaBridgeNode(Node):
         self._last_counts: tuple[int, int] | None = None
         self._last_count_time = 0.0
         self._refused = 0
+        self._errors_seen = 0
         self._odom_pub = self.create_publisher(Odometry, 'odom', qos.SENSOR)
         self._ir_pubs = {name: self.create_publisher(Range, f'ir/{name}', qos.SENSOR)
                          for name in BODY_SENSORS}
@@ -262,10 +263,13 @@ class KheperaBridgeNode(Node):
 
     def _publish_diagnostics(self) -> None:
         stats: LinkStats = self._link.stats()
+        errors = stats.timeouts + stats.protocol_errors + stats.rejected + stats.io_errors
+        new_errors, self._errors_seen = errors - self._errors_seen, errors
         if stats.state == 'connected':
             level, message = DiagnosticStatus.OK, 'connected'
-            if stats.timeouts or stats.protocol_errors:
-                level, message = DiagnosticStatus.WARN, 'connected, with errors'
+            if new_errors:
+                level, message = DiagnosticStatus.WARN, \
+                    f'connected, {new_errors} errors since the last report'
         else:
             level, message = DiagnosticStatus.ERROR, stats.state
         values = {
