@@ -21,21 +21,23 @@ SIGMA = 0.002   # [m] measurement noise of the acceptance tests
 
 
 def cramer_rao_sd(e, t, sigma):
-    """Standard deviations of (h, k, A, B, omega) for points at parameters t, isotropic noise."""
+    """Standard deviations of (h, k, A, B, omega) for points at parameters t, isotropic noise.
+
+    The per-point parameter t_i only moves x_i along the tangent, so the
+    Schur complement of the nuisance block keeps the normal components:
+    ``F = sum_i (n_i^T dx_i/dtheta)^T (n_i^T dx_i/dtheta) / sigma^2``.
+    """
     h, k, a, b, w = e
     c, s = math.cos(w), math.sin(w)
-    n = len(t)
     ct, st_ = np.cos(t), np.sin(t)
-    jac = np.zeros((2 * n, 5 + n))
-    jac[:n, 0] = 1.0
-    jac[n:, 1] = 1.0
-    jac[:n, 2], jac[n:, 2] = c * ct, s * ct
-    jac[:n, 3], jac[n:, 3] = -s * st_, c * st_
-    jac[:n, 4], jac[n:, 4] = -s * a * ct - c * b * st_, c * a * ct - s * b * st_
-    i = np.arange(n)
-    jac[i, 5 + i] = -c * a * st_ - s * b * ct
-    jac[n + i, 5 + i] = -s * a * st_ + c * b * ct
-    cov = sigma ** 2 * np.linalg.pinv(jac.T @ jac)[:5, :5]
+    dx = np.stack([np.ones_like(t), np.zeros_like(t), c * ct, -s * st_,
+                   -s * a * ct - c * b * st_], -1)
+    dy = np.stack([np.zeros_like(t), np.ones_like(t), s * ct, c * st_,
+                   c * a * ct - s * b * st_], -1)
+    tx, ty = -c * a * st_ - s * b * ct, -s * a * st_ + c * b * ct     # tangent dx/dt
+    norm = np.hypot(tx, ty)
+    row = (ty / norm)[:, None] * dx - (tx / norm)[:, None] * dy
+    cov = sigma ** 2 * np.linalg.pinv(row.T @ row)
     return np.sqrt(np.diag(cov))
 
 
@@ -94,22 +96,21 @@ def _ir_wall_scan(rng, true, ext=0.0, step=0.02, gap=0.05, r_max=0.10):
     ``r_max``. Returns hit points, sensor positions and the hit parameters.
     """
     a, b = true[A], true[B]
-    headings = np.radians([-13.0, -43.0, -77.0, -128.0])
-    pts, sensors = [], []
+    headings = np.radians([-13.0, -43.0, -77.0, -128.0])[None, :, None]
+    cone = np.radians([-10.0, 0.0, 10.0])[None, None, :]
+    x_robot = np.arange(-a - ext, a + ext + 1e-9, step)[:, None, None]
     y_robot = b + gap + 0.065
-    for x_robot in np.arange(-a - ext, a + ext + 1e-9, step):
-        for hd in headings:
-            s_loc = np.array([x_robot + 0.065 * math.cos(hd), y_robot + 0.065 * math.sin(hd)])
-            for dh in np.radians([-10.0, 0.0, 10.0]):
-                d_loc = np.array([math.cos(hd + dh), math.sin(hd + dh)])
-                s = _rot(true, s_loc)
-                d = _rot(true, s_loc + d_loc) - s
-                r = el.ray_intersect(true, s, d)
-                if r <= r_max:
-                    pts.append(s + (r + rng.normal(0.0, SIGMA)) * d)
-                    sensors.append(s)
-    pts, sensors = np.array(pts), np.array(sensors)
-    loc = el.to_local(true, pts)
+    s_loc = np.stack(np.broadcast_arrays(x_robot + 0.065 * np.cos(headings),
+                                         y_robot + 0.065 * np.sin(headings) + 0 * cone), -1)
+    d_loc = np.stack(np.broadcast_arrays(np.cos(headings + cone), np.sin(headings + cone)), -1)
+    s_loc, d_loc = np.broadcast_arrays(s_loc, d_loc)
+    sensors = _rot(true, s_loc.reshape(-1, 2))
+    dirs = _rot(true, (s_loc + d_loc).reshape(-1, 2)) - sensors
+    r = el.ray_intersect(true, sensors, dirs)
+    hit = r <= r_max
+    r, sensors, dirs = r[hit], sensors[hit], dirs[hit]
+    pts = sensors + (r + rng.normal(0.0, SIGMA, r.shape))[:, None] * dirs
+    loc = el.to_local(true, sensors + r[:, None] * dirs)       # noise-free hits
     t = np.arctan2(loc[:, 1] / b, loc[:, 0] / a)
     return pts, sensors, t
 

@@ -225,8 +225,7 @@ class _Problem:
     def evaluate(self, theta):
         """Cost, residual vector (data then prior) and Jacobian at ``theta``."""
         e = self.to_ellipse(theta)
-        d, q = el.distance(e, self.x)
-        ql = el.to_local(e, q)
+        d, ql, _ = el._closest_local(e, self.x)     # closest points in the ellipse frame
         nl = ql / np.array([e[A] ** 2, e[B] ** 2])
         nl /= np.linalg.norm(nl, axis=1, keepdims=True)
         c, s = np.cos(e[OMEGA]), np.sin(e[OMEGA])
