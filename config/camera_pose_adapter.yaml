@@ -17,8 +17,9 @@ camera_pose_adapter:
     use_odometry: true  # bring detections forward and bridge dropouts with odom
     odom_timeout: 0.5  # odometry older than this is not used [s], range [0.01, 10.0]
     dead_reckoning_timeout: 2.0  # longest dropout bridged by odometry; then the pose goes stale [s], range [0.0, 60.0]
-    rate: 50.0  # rate of dead-reckoned poses during a dropout [Hz], range [1.0, 500.0], read-only
+    rate: 10.0  # rate of the stale-pose watchdog [Hz], range [1.0, 500.0], read-only
     frame_id: "world"  # frame of the published pose and obstacles, read-only
     obstacle_sizes: [0.0, 0.0]  # known obstacle semi-axes [A0, B0, A1, B1, ...] by detection index; A <= 0: unknown [m]
     default_obstacle_size: [0.1, 0.1]  # semi-axes [A, B] of an obstacle not in the table [m]
     obstacle_height: 0.1  # marker height of camera obstacles [m], range [0.0, 10.0]
+    obstacles_period: 0.1  # obstacles/camera is published at most this often (the latest detection wins) [s], range [0.0, 10.0]

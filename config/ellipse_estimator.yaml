@@ -11,7 +11,7 @@ ellipse_estimator:
     range_timeout: 0.3  # older IR ranges are ignored [s], range [0.01, 10.0]
     pose_timeout: 0.3  # older pose: IR points are not placed in the world [s], range [0.01, 10.0]
     camera_timeout: 1.0  # camera obstacles older than this are dropped [s], range [0.01, 60.0]
-    known_distance: 0.03  # IR points this close to a known (camera/map) obstacle are explained by it [m], range [0.0, 1.0]
+    known_distance: 0.06  # IR points this close to a known (camera/map) obstacle are explained by it [m], range [0.0, 1.0]
     map_file: ""  # world file whose obstacles are a static map (empty: none), read-only
     use_ir: true  # build obstacles from the IR sensors
     use_camera: true  # merge camera-seen obstacles

@@ -16,6 +16,7 @@ navigation_controller:
     use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
     goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]
     goal_y: 2.7  # target centre y in frame_id [m], range [-1000.0, 1000.0]
+    reached_hysteresis: 0.02  # once reached, the robot stays "reached" until it is this far outside R_T (pose noise must not restart it) [m], range [0.0, 1.0]
     pose_timeout: 0.3  # pose older than this: stop (mode stopped) [s], range [0.01, 10.0]
     obstacles_timeout: 1.0  # obstacles older than this: stop (mode stopped) [s], range [0.01, 60.0]
     frame_id: "world"  # fixed frame of pose, obstacles and goal, read-only

@@ -5,7 +5,8 @@ Subscribes ``pose``, ``obstacles`` and ``goal``; at ``rate`` it runs
 navigator runs on the same inputs) and publishes
 
 - ``nav/mode`` (String, latched): ``idle`` (no goal), ``attraction``,
-  ``avoidance``, ``reached`` (axle centre within R_T of the target) or
+  ``avoidance``, ``reached`` (axle centre within R_T of the target; kept
+  until it is ``reached_hysteresis`` beyond R_T or a new goal comes) or
   ``stopped`` (pose or obstacles missing or older than their timeout);
   published on every change and once a second;
 - ``nav/active_obstacle`` (Marker, latched): the closest constrained
@@ -27,7 +28,7 @@ from ellipse_nav.core import ellipse as ell
 from ellipse_nav.core import selection
 from ellipse_nav.core.control import NavGains
 from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_NAMES, GAIN_SPECS, GOAL_SPECS,
-                                    NavInputs, build_settings, run_node)
+                                    NavInputs, ReachedLatch, build_settings, run_node)
 from ellipse_nav.params import LiveSettings, ParamSpec
 
 SELECTOR_GAIN_NAMES = ('margin', 'robot_radius', 'target_radius')
@@ -48,6 +49,7 @@ class ActionSelectorNode(Node):
         super().__init__('action_selector', **kwargs)
         self._live = LiveSettings(self, SPECS, self._build, self._on_settings)
         self._inputs = NavInputs()
+        self._reached = ReachedLatch()
         self._mode = ''
         self._mode_time = -np.inf
         self._active_key: tuple[str, int] | None = None
@@ -105,7 +107,7 @@ class ActionSelectorNode(Node):
             return 'stopped', -1
         target = np.asarray(inputs.goal(settings), dtype=float)
         robot = inputs.pose[:2]
-        if np.hypot(*(robot - target)) <= settings.gains.target_radius:
+        if self._reached.update(robot, inputs.goal(settings), settings):
             return 'reached', -1
         obstacles = inputs.obstacles
         sel = selection.select(robot[None], target[None], obstacles[None],

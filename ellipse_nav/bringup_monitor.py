@@ -36,6 +36,10 @@ COLLISION_TOLERANCE = 0.003
 """[m] fake_khepera stops the robot's disc at the obstacle within one arena step
 (0.3 m/s x 10 ms), so a contact shows as a clearance this small, not as a negative one."""
 
+SAMPLE_EVERY = 2
+"""Clearance and the record use every 2nd truth sample: at 0.3 m/s that is 6 mm apart,
+and a contact lasts (the fake holds the disc at the obstacle), so none is missed."""
+
 CSV_FIELDS = ('t', 'x', 'y', 'theta', 'est_x', 'est_y', 'est_theta', 'mode',
               'v_cmd', 'w_cmd', 'v1', 'v2', 'clearance')
 
@@ -68,6 +72,7 @@ class MonitorNode(Node):
         self.path_length = 0.0
         self.min_clearance = math.inf
         self.last_truth: np.ndarray | None = None
+        self._count = 0
         self.t0 = time.monotonic()
         self.moving_since: float | None = None
         self.reached_at: float | None = None
@@ -141,6 +146,9 @@ class MonitorNode(Node):
         if self.last_truth is not None:
             self.path_length += float(np.hypot(*(pose[:2] - self.last_truth[:2])))
         self.last_truth = pose
+        self._count += 1
+        if self._count % SAMPLE_EVERY:
+            return   # clearance and the record at half the 100 Hz truth rate
         clearance = math.nan
         if self.sim and len(self.obstacles):
             d = ell.distance_only(self.obstacles, pose[None, :2])

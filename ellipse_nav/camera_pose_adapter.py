@@ -10,11 +10,13 @@
   detections keep disagreeing for ``relock_time``, the adapter re-locks on
   them (the old lock was the wrong one). Repeated (same stamp) or too old
   (``max_detection_age``) detections are ignored.
-- Each accepted detection is brought forward to now with wheel odometry
-  (``odom``), which also bridges camera dropouts: when the camera is silent
-  for ``camera_timeout`` the adapter publishes the dead-reckoned pose at
-  ``rate`` for at most ``dead_reckoning_timeout``; then it publishes nothing,
-  so the pose goes stale and the controller stops the robot.
+- With wheel odometry (``odom``), the pose is published on every odometry
+  message: the last accepted detection moved by the odometry since its
+  stamp (so camera latency is compensated) and extrapolated to now with the
+  odometry twist. This also bridges camera dropouts, for at most
+  ``dead_reckoning_timeout``; then nothing is published, the pose goes
+  stale and the controller stops the robot. Without odometry the detection
+  itself is published.
 - ``camera/obstacles`` (PoseArray; detection ``i`` = row ``i`` of the table
   ``obstacle_sizes`` = ``[A0, B0, A1, B1, ...]``, ``A <= 0`` or missing rows
   use ``default_obstacle_size``) -> ``obstacles/camera`` (MarkerArray of
@@ -34,6 +36,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ellipse_nav import conversions, qos
 from ellipse_nav.core.geometry import from_frame, to_frame, wrap_angle
+from ellipse_nav.core.kinematics import integrate
 from ellipse_nav.nav_common import run_node
 from ellipse_nav.params import LiveSettings, ParamSpec
 
@@ -63,7 +66,7 @@ SPECS = (
     ParamSpec('odom_timeout', 0.5, 'odometry older than this is not used', 's', 0.01, 10.0),
     ParamSpec('dead_reckoning_timeout', 2.0, 'longest dropout bridged by odometry; then the '
               'pose goes stale', 's', 0.0, 60.0),
-    ParamSpec('rate', 50.0, 'rate of dead-reckoned poses during a dropout', 'Hz', 1.0, 500.0,
+    ParamSpec('rate', 10.0, 'rate of the stale-pose watchdog', 'Hz', 1.0, 500.0,
               read_only=True),
     ParamSpec('frame_id', 'world', 'frame of the published pose and obstacles', read_only=True),
     ParamSpec('obstacle_sizes', [0.0, 0.0], 'known obstacle semi-axes [A0, B0, A1, B1, ...] '
@@ -71,6 +74,8 @@ SPECS = (
     ParamSpec('default_obstacle_size', [0.1, 0.1], 'semi-axes [A, B] of an obstacle not in '
               'the table', 'm'),
     ParamSpec('obstacle_height', 0.1, 'marker height of camera obstacles', 'm', 0.0, 10.0),
+    ParamSpec('obstacles_period', 0.1, 'obstacles/camera is published at most this often '
+              '(the latest detection wins)', 's', 0.0, 10.0),
 )
 
 
@@ -149,6 +154,8 @@ class CameraPoseAdapterNode(Node):
         self._fix_stamp = -math.inf                 # header stamp [s] of the fix
         self._reject_since: float | None = None
         self._odom = collections.deque(maxlen=200)  # (stamp [s], monotonic, pose)
+        self._odom_vw: tuple[float, np.ndarray] | None = None
+        self._obstacles_time = -math.inf
         self._bridging_logged = False
         self._stale_logged = False
         self._pub_pose = self.create_publisher(PoseStamped, 'pose', qos.SENSOR)
@@ -170,11 +177,48 @@ class CameraPoseAdapterNode(Node):
 
     # ---------------------------------------------------------------- odometry
     def _on_odom(self, msg: Odometry) -> None:
+        """Store the odometry; with a camera fix, publish the fused pose now.
+
+        With odometry the pose goes out at the odometry rate: the last camera
+        fix moved by the odometry since that fix's stamp, extrapolated to now
+        with the odometry twist (the lowest-latency estimate there is).
+        """
         try:
-            pose, _ = conversions.odometry_to_arrays(msg)
+            pose, vw = conversions.odometry_to_arrays(msg)
         except ValueError:
             return
-        self._odom.append((conversions.stamp_to_seconds(msg.header.stamp), time.monotonic(), pose))
+        stamp = conversions.stamp_to_seconds(msg.header.stamp)
+        self._odom.append((stamp, time.monotonic(), pose))
+        self._odom_vw = (stamp, vw)
+        values, _ = self._live.current
+        if not values['use_odometry'] or self._fix is None:
+            return
+        silent = time.monotonic() - self._fix_time
+        if silent > values['dead_reckoning_timeout']:
+            self._report_stale(silent)
+            return
+        if silent > values['camera_timeout'] and not self._bridging_logged:
+            self.get_logger().warn(f'camera silent for {silent:.2f} s: dead-reckoning')
+            self._bridging_logged = True
+        predicted = self._predicted(values)
+        if predicted is not None:
+            self._publish(self._extrapolated(predicted), values)
+
+    def _extrapolated(self, pose: np.ndarray) -> np.ndarray:
+        """``pose`` (at the latest odometry stamp) moved to now with the odometry twist."""
+        if self._odom_vw is None:
+            return pose
+        stamp, (v, w) = self._odom_vw
+        dt = self.get_clock().now().nanoseconds * 1e-9 - stamp
+        if not 0.0 < dt < 0.2:
+            return pose
+        return np.asarray(integrate(pose, v, w, dt), dtype=float)
+
+    def _report_stale(self, silent: float) -> None:
+        if not self._stale_logged:
+            self.get_logger().error(f'camera silent for {silent:.2f} s and no usable '
+                                    f'odometry bridge: pose is stale')
+            self._stale_logged = True
 
     def _odom_latest(self, values: dict) -> np.ndarray | None:
         if not values['use_odometry'] or not self._odom:
@@ -224,8 +268,9 @@ class CameraPoseAdapterNode(Node):
         if self._bridging_logged or self._stale_logged:
             self.get_logger().info('camera back')
         self._bridging_logged = self._stale_logged = False
-        out = self._predicted(values)
-        self._publish(out if out is not None else pose, values)
+        if self._fix_odom is None or self._odom_latest(values) is None:
+            self._publish(pose, values)   # camera only: publish the detection itself
+        # with odometry, the next odometry message publishes the fused pose
 
     def _plausible(self, pose: np.ndarray, stamp: float, values: dict, now: float) -> bool:
         """Is ``pose`` (detected at ``stamp``) reachable from the last fix?
@@ -260,20 +305,15 @@ class CameraPoseAdapterNode(Node):
         return False
 
     def _on_timer(self) -> None:
+        """Watchdog: report a pose that went stale (no camera and no odometry bridge)."""
         values, _ = self._live.current
-        silent = time.monotonic() - self._fix_time
-        if self._fix is None or silent <= values['camera_timeout']:
+        if self._fix is None:
             return
-        predicted = self._predicted(values)
-        if predicted is not None and silent <= values['dead_reckoning_timeout']:
-            if not self._bridging_logged:
-                self.get_logger().warn(f'camera silent for {silent:.2f} s: dead-reckoning')
-                self._bridging_logged = True
-            self._publish(predicted, values)
-        elif not self._stale_logged:
-            self.get_logger().error(f'camera silent for {silent:.2f} s and no usable '
-                                    f'odometry bridge: pose is stale')
-            self._stale_logged = True
+        silent = time.monotonic() - self._fix_time
+        if silent <= values['camera_timeout']:
+            return
+        if silent > values['dead_reckoning_timeout'] or self._odom_latest(values) is None:
+            self._report_stale(silent)
 
     def _publish(self, pose: np.ndarray, values: dict) -> None:
         self._pub_pose.publish(conversions.array_to_pose_stamped(
@@ -282,6 +322,10 @@ class CameraPoseAdapterNode(Node):
     # ---------------------------------------------------------------- obstacles
     def _on_obstacles(self, msg: PoseArray) -> None:
         values, calibration = self._live.current
+        now = time.monotonic()
+        if now - self._obstacles_time < values['obstacles_period']:
+            return
+        self._obstacles_time = now
         ids, rows = [], []
         table = np.asarray(values['obstacle_sizes'], dtype=float).reshape(-1, 2)
         default = np.asarray(values['default_obstacle_size'], dtype=float)

@@ -49,6 +49,8 @@ GOAL_SPECS = (
               'message arrives (false: wait for a goal on the goal topic)'),
     ParamSpec('goal_x', 2.7, 'target centre x in frame_id', 'm', -1e3, 1e3),
     ParamSpec('goal_y', 2.7, 'target centre y in frame_id', 'm', -1e3, 1e3),
+    ParamSpec('reached_hysteresis', 0.02, 'once reached, the robot stays "reached" until it '
+              'is this far outside R_T (pose noise must not restart it)', 'm', 0.0, 1.0),
 )
 
 FRESHNESS_SPECS = (
@@ -73,6 +75,7 @@ class NavSettings:
     gains: NavGains
     use_goal_parameters: bool
     goal: tuple[float, float]
+    reached_hysteresis: float
     pose_timeout: float
     obstacles_timeout: float
     frame_id: str
@@ -83,9 +86,31 @@ def build_settings(values: dict) -> NavSettings:
     return NavSettings(
         gains=build_gains(values), use_goal_parameters=bool(values['use_goal_parameters']),
         goal=(float(values['goal_x']), float(values['goal_y'])),
+        reached_hysteresis=float(values['reached_hysteresis']),
         pose_timeout=float(values['pose_timeout']),
         obstacles_timeout=float(values['obstacles_timeout']),
         frame_id=str(values['frame_id']))
+
+
+class ReachedLatch:
+    """``reached`` with hysteresis: set within R_T, cleared beyond R_T + hysteresis or on a new goal."""
+
+    def __init__(self) -> None:
+        self.reached = False
+        self._goal: tuple[float, float] | None = None
+
+    def update(self, robot_xy: np.ndarray, goal: tuple[float, float],
+               settings: NavSettings) -> bool:
+        """Return whether the robot counts as at the target now."""
+        if goal != self._goal:
+            self.reached, self._goal = False, goal
+        d = float(np.hypot(robot_xy[0] - goal[0], robot_xy[1] - goal[1]))
+        radius = settings.gains.target_radius
+        if d <= radius:
+            self.reached = True
+        elif d > radius + settings.reached_hysteresis:
+            self.reached = False
+        return self.reached
 
 
 class NavInputs:

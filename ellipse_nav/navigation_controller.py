@@ -30,9 +30,9 @@ from std_msgs.msg import Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ellipse_nav import conversions, qos
-from ellipse_nav.core import navigator
+from ellipse_nav.core import control, navigator
 from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_SPECS, GOAL_SPECS, NavInputs,
-                                    NavSettings, build_settings, run_node)
+                                    NavSettings, ReachedLatch, build_settings, run_node)
 from ellipse_nav.params import LiveSettings, ParamSpec
 
 SPECS = GAIN_SPECS + GOAL_SPECS + FRESHNESS_SPECS + (
@@ -51,6 +51,7 @@ class NavigationControllerNode(Node):
         self._live = LiveSettings(self, SPECS, self._build, self._on_settings)
         self._last_goal_params = self._live.current[0].goal
         self._inputs = NavInputs()
+        self._reached = ReachedLatch()
         self._memory = navigator.NavMemory.empty(1)
         self._period = 1.0 / float(self.get_parameter('control_rate').value)
         self._stopped_reason: str | None = None
@@ -112,7 +113,11 @@ class NavigationControllerNode(Node):
         if reason is not None:
             self._stop(reason, settings)
             return
-        target = np.asarray(self._inputs.goal(settings), dtype=float)
+        goal = self._inputs.goal(settings)
+        target = np.asarray(goal, dtype=float)
+        if self._reached.update(self._inputs.pose[:2], goal, settings):
+            self._hold_at_target(settings, target)
+            return
         obstacles = self._inputs.obstacles
         out = navigator.navigation_step(
             self._inputs.pose[None], target[None], obstacles[None],
@@ -132,6 +137,18 @@ class NavigationControllerNode(Node):
             self._pub_mode.publish(conversions.make_string(
                 navigator.MODE_NAMES[int(out.mode[0])]))
         self._publish_telemetry(out, settings, orbit_period, now)
+
+    def _hold_at_target(self, settings: NavSettings, target: np.ndarray) -> None:
+        """At the target (with hysteresis): zero command, V1 telemetry, no orbit."""
+        self._pub_cmd.publish(conversions.array_to_twist((0.0, 0.0)))
+        if self._stopped_reason is not None:
+            self._stopped_reason = None
+            self._pub_mode.publish(conversions.make_string('reached'))
+        self._memory.reset()
+        self._hide_orbit(settings)
+        v1 = control.lyapunov_attraction(self._inputs.pose[None], target[None],
+                                         settings.gains.l1)
+        self._pub_v1.publish(conversions.make_float64(float(v1[0])))
 
     def _stop(self, reason: str, settings: NavSettings) -> None:
         self._pub_cmd.publish(conversions.array_to_twist((0.0, 0.0)))

@@ -1,0 +1,168 @@
+"""bringup's supervision without ROS: parameter files, argument parsing, staged stop.
+
+The children here are tiny shell scripts that write down when they get
+SIGTERM, so the stop order and the SIGKILL of a child that ignores SIGTERM
+are observed, not assumed.
+"""
+from __future__ import annotations
+
+import io
+import os
+import stat
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ellipse_nav import bringup
+from ellipse_nav.bringup_support import (ChildSpec, Supervisor, describe_exit, normalise_ns,
+                                         qualified_name, write_params_file)
+
+
+def test_params_file_is_keyed_by_the_fully_qualified_name(tmp_path):
+    path = write_params_file(tmp_path, 'k3_1', 'navigation_controller', {'mu': 2.5})
+    data = yaml.safe_load(path.read_text())
+    assert list(data) == ['/k3_1/navigation_controller']
+    params = data['/k3_1/navigation_controller']['ros__parameters']
+    assert params['mu'] == 2.5
+    assert params['kp'] == 5.0     # the rest comes from config/navigation_controller.yaml
+
+
+@pytest.mark.parametrize('ns, fqn', [('', '/x'), ('/', '/x'), ('k3', '/k3/x'),
+                                     ('/k3/', '/k3/x'), ('a/b', '/a/b/x')])
+def test_namespaces(ns, fqn):
+    assert qualified_name(ns, 'x') == fqn
+    assert normalise_ns(ns) == (fqn[:-2] or '/')
+
+
+def test_overrides_parse_yaml_values():
+    out = bringup.parse_overrides(['navigation_controller:mu=2.0',
+                                   'fake_khepera:world_file=/tmp/a.yaml',
+                                   'camera_pose_adapter:use_odometry=false'])
+    assert out == {'navigation_controller': {'mu': 2.0},
+                   'fake_khepera': {'world_file': '/tmp/a.yaml'},
+                   'camera_pose_adapter': {'use_odometry': False}}
+    with pytest.raises(ValueError, match='NODE:NAME=VALUE'):
+        bringup.parse_overrides(['mu=2.0'])
+
+
+def test_unknown_node_in_param_is_a_usage_error(capsys):
+    code = bringup.run(['--sim', '--param', 'no_such_node:mu=1.0'])
+    assert code == bringup.EXIT_USAGE
+    assert 'no_such_node' in capsys.readouterr().err
+
+
+def test_bad_world_is_a_usage_error(tmp_path, capsys):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('name: x\narena: [0, 1, 0, 1]\n')
+    assert bringup.run(['--sim', '--world', str(bad)]) == bringup.EXIT_USAGE
+    assert 'bad.yaml' in capsys.readouterr().err
+
+
+def test_sim_children_in_start_order_with_world_values():
+    from ellipse_nav.core.world import load_world
+    from ellipse_nav.resources import config_path
+    args = bringup.build_parser().parse_args(['--sim', '--ns', 'k3_9'])
+    args.world = config_path('worlds', 'wall.yaml')
+    world = load_world(args.world)
+    specs = bringup.child_specs(args, world)
+    assert [s.name for s in specs] == ['fake_khepera', 'khepera_bridge', 'camera_pose_adapter',
+                                       'ellipse_estimator', 'action_selector',
+                                       'navigation_controller']
+    by = {s.name: s.params for s in specs}
+    assert by['fake_khepera']['device_path'] == '/tmp/fake_khepera_k3_9'
+    assert by['khepera_bridge']['port'] == '/tmp/fake_khepera_k3_9'
+    for node in ('action_selector', 'navigation_controller'):
+        assert (by[node]['goal_x'], by[node]['goal_y']) == (2.7, 0.0)
+        assert by[node]['target_radius'] == 0.05
+    assert by['camera_pose_adapter']['obstacle_sizes'] == [0.6, 0.04]
+
+
+def test_describe_exit():
+    assert describe_exit(3) == 'exit code 3'
+    assert describe_exit(-9) == 'signal SIGKILL'
+
+
+SCRIPT = """#!/bin/sh
+# $1: log file, $2: 'ignore' to ignore SIGTERM
+log="$1"
+if [ "$2" = ignore ]; then
+  trap 'echo "$(date +%s.%N) {name} TERM-ignored" >> "$log"' TERM
+else
+  trap 'echo "$(date +%s.%N) {name} TERM" >> "$log"; exit 0' TERM
+fi
+echo "{name} up"
+while true; do sleep 0.02; done
+"""
+
+
+@pytest.fixture()
+def scripts(tmp_path, monkeypatch):
+    bindir = tmp_path / 'bin'
+    bindir.mkdir()
+    for name in ('sup_a', 'sup_b', 'sup_c', 'sup_d'):
+        path = bindir / name
+        path.write_text(SCRIPT.replace('{name}', name))
+        path.chmod(path.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setenv('PATH', f'{bindir}{os.pathsep}{os.environ["PATH"]}')
+    return tmp_path
+
+
+class _Sup(Supervisor):
+    """A supervisor whose children take the log file (and 'ignore') as arguments."""
+
+    def __init__(self, *args, log: Path, ignore: set, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._log_file, self._ignore = log, ignore
+
+    def command(self, spec):
+        cmd = [str(Path(os.environ['PATH'].split(os.pathsep)[0]) / spec.executable),
+               str(self._log_file)]
+        return cmd + (['ignore'] if spec.name in self._ignore else [])
+
+
+def _events(log: Path) -> list[tuple[float, str, str]]:
+    rows = [line.split() for line in log.read_text().splitlines()]
+    return [(float(t), name, what) for t, name, what in rows]
+
+
+def test_stop_goes_stage_by_stage_and_kills_the_stubborn(scripts):
+    log = scripts / 'events.log'
+    log.touch()
+    out = io.StringIO()
+    sup = _Sup('/', [('sup_d',), ('sup_c',), ('sup_a', 'sup_b')], grace=0.5,
+               total_budget=3.0, out=out, log=log, ignore={'sup_c'})
+    for name in ('sup_a', 'sup_b', 'sup_c', 'sup_d'):
+        sup.start(ChildSpec(name, name), should_abort=lambda: False)
+    assert sup.first_dead() is None
+    time.sleep(0.2)   # let the shells install their traps
+    t0 = time.monotonic()
+    sup.stop()
+    elapsed = time.monotonic() - t0
+    events = _events(log)
+    order = [name for _, name, _ in events]
+    assert order[0] == 'sup_d'
+    assert order[1] == 'sup_c' and events[1][2] == 'TERM-ignored'
+    assert set(order[2:4]) == {'sup_a', 'sup_b'}
+    assert 'sup_c did not stop in time after SIGTERM: SIGKILL' in out.getvalue()
+    assert all(c.poll() is not None for c in sup.children)
+    assert elapsed < 3.0 + 1.5
+    text = out.getvalue()
+    assert '[sup_a] sup_a up' in text          # child output is prefixed by its name
+
+
+def test_first_dead_names_the_culprit(scripts):
+    log = scripts / 'events.log'
+    log.touch()
+    sup = _Sup('/', [('sup_a', 'sup_b')], grace=0.5, total_budget=2.0, out=io.StringIO(),
+               log=log, ignore=set())
+    for name in ('sup_a', 'sup_b'):
+        sup.start(ChildSpec(name, name), should_abort=lambda: False)
+    time.sleep(0.2)
+    sup.children[1].signal(9)
+    deadline = time.monotonic() + 5.0
+    while sup.first_dead() is None and time.monotonic() < deadline:
+        sup.wait_any(0.05)
+    assert sup.first_dead() == ('sup_b', -9)
+    sup.stop()

@@ -1,0 +1,79 @@
+"""The full mission, real processes on real topics: ``bringup --sim --until-goal``.
+
+Four worlds, two robots at a time on ONE ROS graph (same domain, namespaces
+``k3_*``): each bringup drives its own fake Khepera III over its own serial
+pty, and must reach its target without touching an obstacle (the judge is
+the ground truth of ``sim/pose`` against the world's true ellipses).
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ellipse_nav.resources import config_path
+from helpers_ros import ros_env
+
+BRINGUP = Path(sys.executable).parent / 'bringup'
+MISSION_TIMEOUT = 90.0
+
+
+def _run_pair(pair, domain, tmp_path):
+    env = ros_env(domain)
+    procs = {}
+    for world, ns in pair:
+        log = open(tmp_path / f'{world}.log', 'wb')
+        cmd = [str(BRINGUP), '--sim', '--world', str(config_path('worlds', f'{world}.yaml')),
+               '--ns', ns, '--until-goal', '--timeout', str(MISSION_TIMEOUT),
+               '--record', str(tmp_path / world)]
+        procs[world] = (subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                         start_new_session=True), log)
+    results = {}
+    for world, (proc, log) in procs.items():
+        try:
+            proc.wait(MISSION_TIMEOUT + 30.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.close()
+        text = (tmp_path / f'{world}.log').read_text(errors='replace')
+        lines = [line for line in text.splitlines() if line.startswith('{')]
+        results[world] = (proc.returncode, json.loads(lines[-1]) if lines else None, text)
+    return results
+
+
+@pytest.fixture(scope='module')
+def missions(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('missions')
+    results = {}
+    results.update(_run_pair([('default', 'k3_a'), ('wall', 'k3_b')], 43, tmp))
+    results.update(_run_pair([('u_trap', 'k3_c'), ('moving', 'k3_d')], 44, tmp))
+    return results, tmp
+
+
+@pytest.mark.parametrize('world', ['default', 'wall', 'u_trap', 'moving'])
+def test_reaches_the_target_without_collision(missions, world):
+    results, tmp = missions
+    code, summary, text = results[world]
+    assert summary is not None, f'no JSON line from bringup:\n{text[-3000:]}'
+    assert summary['outcome'] == 'reached', f'{summary}\n{text[-3000:]}'
+    assert code == 0, text[-3000:]
+    assert summary['min_clearance'] is not None and summary['min_clearance'] > 0.003, summary
+    assert summary['final_distance'] <= 0.05 + 0.01, summary
+    assert 0.0 < summary['time'] < MISSION_TIMEOUT
+    assert summary['path_length'] > 1.5, summary     # every start is >= 2.4 m from its target
+    # --record wrote the CSV and both plots
+    for name in ('trajectory.csv', 'modes.csv', 'trajectory.png', 'lyapunov.png'):
+        assert (tmp / world / name).stat().st_size > 0, name
+
+
+def test_each_robot_used_its_own_namespace_and_port(missions):
+    results, _ = missions
+    for world, ns in (('default', 'k3_a'), ('wall', 'k3_b')):
+        text = results[world][2]
+        assert f'/tmp/fake_khepera_{ns}' in text
+        assert f'[{ns}/navigation_controller]' in text
