@@ -30,12 +30,15 @@ import numpy as np
 from ellipse_nav.serial_link import DriveConfig, LinkConfig, SerialLink
 
 
-def _start_fake(device: str, baud: int, reply_delay: float | None) -> subprocess.Popen:
+def _start_fake(device: str, baud: int, reply_delay: float | None, world: str
+                ) -> subprocess.Popen:
     exe = Path(sys.executable).with_name('fake_khepera')
     cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'ellipse_nav.fake_khepera']
     cmd += ['--ros-args',
            '-p', f'device_path:={device}', '-p', f'baud:={baud}',
            '-p', 'camera_rate_hz:=5.0', '-p', 'sim_rate_hz:=20.0']
+    if world:
+        cmd += ['-p', f'world_file:={world}']
     if reply_delay is not None:
         cmd += ['-p', f'reply_delay:={reply_delay}']
     env = dict(os.environ)
@@ -96,10 +99,13 @@ def main(argv=None) -> int:
                         help="the bridge's default rate_hz [Hz]")
     parser.add_argument('--reply-delay', type=float, default=None,
                         help="fake firmware reply delay [s] (default: the fake's default)")
+    parser.add_argument('--world', default='',
+                        help='world file for the fake (obstacles near the robot lengthen the '
+                             'N reply); default: an empty arena')
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix='k3bench') as tmp:
         device = str(Path(tmp) / 'k3')
-        fake = _start_fake(device, args.baud, args.reply_delay)
+        fake = _start_fake(device, args.baud, args.reply_delay, args.world)
         try:
             deadline = time.monotonic() + 20.0
             while not Path(device).exists():
@@ -107,16 +113,18 @@ def main(argv=None) -> int:
                     print('fake_khepera did not start:', fake.stderr.read().decode()[-2000:])
                     return 1
                 time.sleep(0.05)
+            load = os.getloadavg()
             print(f'serial benchmark over a pty at {args.baud} baud (10 bits a byte), '
-                  f'{args.seconds:.0f} s per rate')
-            probe = _run(device, args.baud, 1000.0, 1.0)
-            bound = args.baud / 10.0 / probe['bytes_per_cycle']
-            print(f'bound: {args.baud / 10:.0f} bytes/s / {probe["bytes_per_cycle"]:.1f} bytes '
-                  f'per D+R+N exchange = {bound:.1f} Hz')
-            above = _run(device, args.baud, 2.0 * bound, args.seconds)
-            _report(f'rate_hz {2 * bound:.0f} (above the bound)', above, bound)
+                  f'{args.seconds:.0f} s per rate; {os.cpu_count()} CPUs, load average '
+                  f'{load[0]:.2f} (other processes compete for the CPU)')
+            above = _run(device, args.baud, 1000.0, args.seconds)
+            bound = args.baud / 10.0 / above['bytes_per_cycle']
+            print(f'bound: {args.baud / 10:.0f} bytes/s / {above["bytes_per_cycle"]:.1f} bytes '
+                  f'per D+R+N exchange (requests + replies, measured) = {bound:.1f} Hz')
+            _report('rate_hz 1000 (above the bound)', above, bound)
             default = _run(device, args.baud, args.default_rate, args.seconds)
             _report(f'rate_hz {args.default_rate:.0f} (default)', default, bound)
+            print(f'load average after: {os.getloadavg()[0]:.2f}')
         finally:
             os.killpg(fake.pid, signal.SIGINT)
             try:

@@ -25,6 +25,7 @@ import collections
 import math
 import os
 import select
+import sys
 import threading
 import time
 import tty
@@ -49,6 +50,7 @@ from ellipse_nav.core.world import World, load_world, world_from_dict
 from ellipse_nav.params import ParamSpec, declare
 
 DEFAULT_DEVICE = '/tmp/fake_khepera'
+SWITCH_INTERVAL = 0.0005  # s, sys.setswitchinterval for the serial thread's latency
 
 SPECS = (
     ParamSpec('world_file', '', 'world file (benchmark.md format); empty: an empty 3 m arena '
@@ -137,12 +139,13 @@ class _Faults:
 class Arena:
     """True state: robot pose, obstacles (moving, bouncing off the walls), collisions.
 
-    Not thread-safe by itself: the node serialises access with a lock.
+    Only :meth:`step` (the simulation timer) writes the state, and it replaces
+    ``pose`` and ``obstacles`` with new arrays instead of changing them in
+    place, so the serial thread can read them without a lock.
     """
 
-    def __init__(self, world: World, model: k3.FirmwareModel, wheel_base: float, t0: float):
+    def __init__(self, world: World, wheel_base: float, t0: float):
         self.world = world
-        self.model = model
         self.wheel_base = wheel_base
         self.pose = np.array(world.robot, dtype=float)
         self.obstacles = np.array(world.obstacles, dtype=float).reshape(-1, 5)
@@ -151,52 +154,66 @@ class Arena:
         self.in_collision = False
         self._t = t0
 
-    def advance(self, t: float) -> None:
-        """Integrate wheels, pose and obstacles up to time ``t`` [s]."""
+    def step(self, t: float, d_left: float, d_right: float) -> None:
+        """Move the obstacles to time ``t`` [s] and the robot by its wheel travels [m].
+
+        A move that would bring the robot disc into an obstacle (true Eberly
+        distance below the radius) is refused; turning on the spot is allowed,
+        and the wheels slip (the encoders have counted the travel anyway).
+        """
         dt = max(0.0, t - self._t)
         self._t = max(self._t, t)
-        d_left, d_right = self.model.advance(t)
-        if dt > 0.0 and len(self.obstacles):
+        if dt > 0.0 and len(self.obstacles) and np.any(self.velocities):
             self._move_obstacles(dt)
         candidate = k3.integrate_odometry(self.pose, d_left, d_right, self.wheel_base)
-        if self._collides(candidate[:2]) and not self._collides(self.pose[:2]):
-            # blocked: the disc cannot enter the obstacle; turning on the spot is free and
-            # the wheels slip, so the encoders still count (as on the real robot)
+        now_hit, next_hit = self._collides(np.stack([self.pose[:2], candidate[:2]]))
+        if next_hit and not now_hit:
             if not self.in_collision:
                 self.collisions += 1
             self.in_collision = True
-            self.pose[2] = candidate[2]
+            self.pose = np.array([self.pose[0], self.pose[1], candidate[2]])
             return
-        self.in_collision = False
+        self.in_collision = bool(next_hit)
         self.pose = candidate
 
     def _move_obstacles(self, dt: float) -> None:
         xmin, xmax, ymin, ymax = self.world.arena
-        self.obstacles[:, :2] += self.velocities * dt
+        obstacles, velocities = self.obstacles.copy(), self.velocities.copy()
+        obstacles[:, :2] += velocities * dt
         for axis, (low, high) in enumerate(((xmin, xmax), (ymin, ymax))):
-            out = (self.obstacles[:, axis] < low) | (self.obstacles[:, axis] > high)
-            self.velocities[out, axis] *= -1.0
-            self.obstacles[:, axis] = np.clip(self.obstacles[:, axis], low, high)
+            out = (obstacles[:, axis] < low) | (obstacles[:, axis] > high)
+            velocities[out, axis] *= -1.0
+            obstacles[:, axis] = np.clip(obstacles[:, axis], low, high)
+        self.obstacles, self.velocities = obstacles, velocities
 
-    def _collides(self, xy: np.ndarray) -> bool:
-        if not len(self.obstacles):
-            return False
-        d, _ = ell.distance(self.obstacles, np.broadcast_to(xy, (len(self.obstacles), 2)))
-        return bool(np.any(d < self.world.robot_radius))
+    def _near(self, xy: np.ndarray, reach: float) -> np.ndarray:
+        """Obstacles whose bounding circle comes within ``reach`` [m] of any point of xy (P, 2)."""
+        centre_distance = np.hypot(*(xy[:, None, :] - self.obstacles[None, :, :2]).T).T
+        return self.obstacles[np.any(centre_distance - self.obstacles[:, 2] < reach, axis=0)]
 
-    def ray_distances(self, headings: np.ndarray, radius: float, cone: float, rays: int
-                      ) -> np.ndarray:
+    def _collides(self, xy: np.ndarray) -> np.ndarray:
+        """Does the robot disc at each point (P, 2) overlap a true obstacle? -> (P,) bool."""
+        radius = self.world.robot_radius
+        near = self._near(xy, radius) if len(self.obstacles) else self.obstacles
+        if not len(near):
+            return np.zeros(len(xy), dtype=bool)
+        d, _ = ell.distance(near[None, :, :], np.broadcast_to(xy[:, None, :], (len(xy), len(near), 2)))
+        return np.any(d < radius, axis=1)
+
+    def ray_distances(self, headings: np.ndarray, radius: float, cone: float, rays: int,
+                      max_range: float) -> np.ndarray:
         """Nearest obstacle distance along each body sensor's cone, shape (S,) [m]."""
         x, y, th = self.pose
         angles = th + headings
         origins = np.stack([x + radius * np.cos(angles), y + radius * np.sin(angles)], -1)
-        if not len(self.obstacles):
+        near = self._near(origins, max_range) if len(self.obstacles) else self.obstacles
+        if not len(near):
             return np.full(len(headings), np.inf)
         spread = np.linspace(-0.5 * cone, 0.5 * cone, rays) if rays > 1 else np.zeros(1)
         ray_angles = angles[:, None] + spread[None, :]                       # (S, R)
         dirs = np.stack([np.cos(ray_angles), np.sin(ray_angles)], -1)        # (S, R, 2)
-        org = np.broadcast_to(origins[:, None, None, :], dirs.shape[:2] + (len(self.obstacles), 2))
-        dist = ell.ray_intersect(self.obstacles[None, None, :, :], org, dirs[:, :, None, :])
+        org = np.broadcast_to(origins[:, None, None, :], dirs.shape[:2] + (len(near), 2))
+        dist = ell.ray_intersect(near[None, None, :, :], org, dirs[:, :, None, :])
         return dist.min(axis=(1, 2))
 
 
@@ -228,7 +245,7 @@ class FakeKheperaNode(Node):
         self._lock = threading.Lock()
         self._model = k3.FirmwareModel(config, t0)
         self._model.handle(k3.encode_command('I', p['encoder_start'], p['encoder_start']), t0)
-        self._arena = Arena(world, self._model, p['wheel_base'], t0)
+        self._arena = Arena(world, p['wheel_base'], t0)
         self._faults = _Faults(p['garbage_probability'], p['drop_probability'],
                                p['extra_latency'])
         self._device = self._device_path(p['device_path'])
@@ -346,7 +363,6 @@ class FakeKheperaNode(Node):
         t_firmware = max(rx_done, time.monotonic()) + self._p['reply_delay'] \
             + faults.extra_latency
         with self._lock:
-            self._arena.advance(t_firmware)
             reply = self._model.handle(line, t_firmware, self._proximity)
         if self._rng.random() < faults.drop:
             return tx_clock
@@ -362,10 +378,10 @@ class FakeKheperaNode(Node):
         return tx_clock
 
     def _proximity(self) -> np.ndarray:
-        """The 11 IR readings now (called with the lock held)."""
+        """The 11 IR readings at the pose of the last simulation step (at most one sim period old)."""
         p = self._p
         d = self._arena.ray_distances(self._headings, p['ir_sensor_radius'], p['ir_cone'],
-                                      p['ir_rays'])
+                                      p['ir_rays'], self._calibration.max_range)
         clean = self._calibration.reading(d)
         noisy = clean * (1.0 + p['ir_noise_relative'] * self._rng.standard_normal(9)) \
             + p['ir_noise_absolute'] * self._rng.standard_normal(9)
@@ -375,9 +391,10 @@ class FakeKheperaNode(Node):
     def _on_sim(self) -> None:
         now = time.monotonic()
         with self._lock:
-            self._arena.advance(now)
-            pose = self._arena.pose.copy()
-            obstacles = self._arena.obstacles.copy()
+            self._model.advance(now)
+            d_left, d_right = self._model.take_travel()
+        self._arena.step(now, d_left, d_right)      # the slow part, outside the lock
+        pose, obstacles = self._arena.pose, self._arena.obstacles
         self._history.append((now, pose, obstacles))
         stamp = self.get_clock().now().to_msg()
         frame = self._p['world_frame']
@@ -428,6 +445,9 @@ def _sleep_until(deadline: float) -> None:
 
 def main(args=None):
     """Run the fake Khepera III until Ctrl-C / SIGTERM."""
+    # the serial thread must not wait up to 5 ms (the default) for the GIL while the
+    # executor thread computes: hand it over every 0.5 ms
+    sys.setswitchinterval(SWITCH_INTERVAL)
     rclpy.init(args=args)
     node = None
     try:

@@ -42,6 +42,7 @@ from ellipse_nav.serial_link import (DriveConfig, LinkConfig, LinkStats, Sample,
 
 BODY_SENSORS = k3.IR_NAMES[:9]
 DEFAULT_PORT = '/tmp/fake_khepera'
+SWITCH_INTERVAL = 0.0005  # s, sys.setswitchinterval for the serial thread's latency
 
 SPECS = (
     ParamSpec('port', DEFAULT_PORT, 'serial device of the robot; the default gets _<namespace> '
@@ -297,6 +298,9 @@ class KheperaBridgeNode(Node):
 
 def main(args=None):
     """Run the bridge until Ctrl-C / SIGTERM; the wheels are stopped before the port closes."""
+    # the serial thread must not wait up to 5 ms (the default) for the GIL while the
+    # executor thread computes: hand it over every 0.5 ms
+    sys.setswitchinterval(SWITCH_INTERVAL)
     rclpy.init(args=args)
     node = None
     try:

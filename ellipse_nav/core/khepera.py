@@ -542,6 +542,7 @@ class FirmwareModel:
         self._t = float(t0)
         self._t_stamp = float(t0)
         self.open_loop = False
+        self._travel = [0.0, 0.0]
         self.commands = 0
         self.rejected = 0
 
@@ -552,7 +553,10 @@ class FirmwareModel:
         return 0.0 if abs(target) < cfg.dead_band and not self.open_loop else target
 
     def advance(self, t: float) -> tuple[float, float]:
-        """Run the regulators to time ``t`` [s]; return (left, right) travel [m] since the last call."""
+        """Run the regulators to time ``t`` [s]; return (left, right) travel [m] of this step.
+
+        The travel is also accumulated for :meth:`take_travel`.
+        """
         dt = max(0.0, float(t) - self._t)
         self._t = max(self._t, float(t))
         if dt == 0.0:
@@ -567,7 +571,15 @@ class FirmwareModel:
             mm = units_s / self.config.units.speed_per_mm_s
             wheel.pulses += mm / self.config.units.mm_per_pulse
             travel.append(mm / 1000.0)
+        self._travel[0] += travel[0]
+        self._travel[1] += travel[1]
         return travel[0], travel[1]
+
+    def take_travel(self) -> tuple[float, float]:
+        """Return the (left, right) wheel travel [m] accumulated since the last call, and reset it."""
+        left, right = self._travel
+        self._travel = [0.0, 0.0]
+        return left, right
 
     def counters(self) -> tuple[int, int]:
         """The quantised signed 32-bit encoder counters (what ``R`` reports)."""
