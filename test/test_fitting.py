@@ -132,6 +132,28 @@ def test_one_sided_wall_ir_scan_within_3cm(seed):
     assert fit.residual < 2.0 * SIGMA
 
 
+def test_thin_prior_bounds_the_worst_case_when_the_wall_ends_are_unseen():
+    """Path stops 10 cm short of both ends: the far side and A are weakly
+    determined. The thin prior must cut the worst error (the drift to a fat,
+    long ellipse) and must not make the typical error worse."""
+    err = {True: [], False: []}
+    for seed in range(20):
+        rng = np.random.default_rng(200 + seed)
+        true = np.array([2.0, 2.0, 0.5, 0.05, rng.uniform(-np.pi, np.pi)])
+        pts, sensors, _ = _ir_wall_scan(rng, true, ext=-0.1)
+        w = distance_weights(pts, sensors, scale=0.05)
+        for prior in (True, False):
+            with pytest.MonkeyPatch.context() as mp:
+                if not prior:
+                    mp.setattr(fitting, 'THIN_PRIOR', 0.0)
+                fit = fit_ellipse(pts, w)
+            err[prior].append(np.r_[np.hypot(*(fit.params[:2] - true[:2])),
+                                    _errors(fit, true)[2:]])
+    with_prior, without = np.array(err[True]), np.array(err[False])
+    assert np.all(with_prior.max(0) < 0.8 * without.max(0)), (with_prior.max(0), without.max(0))
+    assert np.all(np.median(with_prior, 0) <= 1.1 * np.median(without, 0))
+
+
 def test_one_sided_wall_half_points():
     # 40 points on one long side of A=0.5, B=0.05, 2 mm noise
     for seed in range(5):

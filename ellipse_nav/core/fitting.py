@@ -32,11 +32,17 @@ Benzerrouk and Martinet (2011):
    bias it causes on well-posed data is second order in the noise (exact
    points are fitted exactly) and stays well inside the Cramer-Rao spread
    (see test_fitting.py); along directions the data leave flat it decides.
-   Seen along its whole length (the ends included) the wall needs no prior;
-   with its ends unseen the prior roughly halves the centre and size errors
-   (a 1 m wall, robot path stopping 0.1 m short of both ends: worst of 20
-   scans 2.9 cm centre instead of 4.6 cm). The semi-major axis of a wall
-   whose ends were never seen is not observable; no prior can recover it.
+   Seen along its whole length (the ends included) the wall needs no prior.
+   With its ends unseen the prior bounds the worst case and biases towards
+   thin and short: 40 IR scans of a 1 m x 0.1 m wall from a path stopping
+   0.1 m short of both ends, 2 mm noise (the generator of test_fitting.py),
+   worst errors centre 2.9 cm instead of 3.9 cm, A 5.0 cm instead of
+   13.6 cm, B 1.3 cm instead of 3.9 cm; medians 1.0 / 1.6 / 0.4 cm instead
+   of 1.1 / 1.9 / 0.6 cm; mean error of A -1.5 cm instead of +0.3 cm. The
+   semi-major axis of a wall whose ends were never seen is not observable:
+   no prior can recover it; the tracker has to wait for more of the wall.
+   Errors along the other axis (e.g. a safety margin) are the navigation's
+   business: the ellipse of influence adds R_R + Margin.
 """
 from __future__ import annotations
 
