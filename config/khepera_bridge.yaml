@@ -5,7 +5,7 @@ khepera_bridge:
     port: "/tmp/fake_khepera"  # serial device of the robot; the default gets _<namespace> appended in a namespace (as fake_khepera does), read-only
     baud: 115200  # serial line rate [bit/s], range [1200, 4000000], read-only
     rate_hz: 50.0  # D + R + N cycle rate [Hz], range [1.0, 1000.0], read-only
-    request_timeout: 0.05  # time allowed for each reply [s], range [0.001, 2.0], read-only
+    request_timeout: 0.05  # time allowed for each reply, on top of the time the longest reply takes at the baud rate [s], range [0.001, 2.0], read-only
     reconnect_backoff_min: 0.1  # first retry delay when the port is missing [s], range [0.01, 10.0], read-only
     reconnect_backoff_max: 2.0  # longest retry delay [s], range [0.01, 60.0], read-only
     reconnect_after_timeouts: 10  # unanswered requests in a row before the port is reopened, range [1, 1000], read-only

@@ -49,7 +49,8 @@ SPECS = (
               'appended in a namespace (as fake_khepera does)', read_only=True),
     ParamSpec('baud', 115200, 'serial line rate', 'bit/s', 1200, 4000000, read_only=True),
     ParamSpec('rate_hz', 50.0, 'D + R + N cycle rate', 'Hz', 1.0, 1000.0, read_only=True),
-    ParamSpec('request_timeout', 0.05, 'time allowed for each reply', 's', 0.001, 2.0,
+    ParamSpec('request_timeout', 0.05, 'time allowed for each reply, on top of the time the '
+              'longest reply takes at the baud rate', 's', 0.001, 2.0,
               read_only=True),
     ParamSpec('reconnect_backoff_min', 0.1, 'first retry delay when the port is missing', 's',
               0.01, 10.0, read_only=True),

@@ -341,7 +341,9 @@ class SerialLink:
         ser.write(request)
         with self._lock:
             self._stats.bytes_sent += len(request)
-        deadline = t0 + self.config.request_timeout
+        # the allowance comes on top of the time the longest reply takes on the line
+        line_time = (len(request) + k3.MAX_LINE) * 10.0 / self.config.baud
+        deadline = t0 + line_time + self.config.request_timeout
         while True:
             chunk = ser.read(max(1, ser.in_waiting))
             now = time.monotonic()
@@ -350,7 +352,7 @@ class SerialLink:
                     self._stats.bytes_received += len(chunk)
             if not chunk and ser.in_waiting == 0 and now >= deadline:
                 self._count('timeouts', f'no reply to {request.strip()!r} within '
-                                        f'{self.config.request_timeout * 1e3:.0f} ms')
+                                        f'{(deadline - t0) * 1e3:.0f} ms')
                 return None
             for line in self._framer.feed(chunk):
                 try:
