@@ -228,6 +228,33 @@ def test_no_cmd_vel_within_timeout_stops_the_wheels(clean):
     assert all(s == (0, 0) for t, s in rows if t > first_zero)
 
 
+def _set_parameter(rig, name, value):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    client = rig.probe.node.create_client(SetParameters, '/khepera_bridge/set_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(SetParameters.Request(
+        parameters=[Parameter(name, value=value).to_parameter_msg()]))
+    assert rig.probe.wait_for(future.done, 10.0)
+    rig.probe.node.destroy_client(client)
+    return future.result().results[0]
+
+
+def test_live_parameters_validate_and_take_effect(clean):
+    rig, *_ = clean
+    bad = _set_parameter(rig, 'ir_enabled', ['back', 'no_such_sensor'])
+    assert not bad.successful and 'no_such_sensor' in bad.reason
+    assert not _set_parameter(rig, 'cmd_timeout', -1.0).successful
+    assert not _set_parameter(rig, 'port', '/dev/null').successful        # read-only
+    assert _set_parameter(rig, 'ir_enabled', ['back']).successful
+    time.sleep(0.1)
+    rig.ranges.clear()
+    assert rig.probe.wait_for(lambda: 'back' in rig.ranges, 3.0)
+    time.sleep(0.2)
+    assert sorted(rig.ranges) == ['back']
+    assert _set_parameter(rig, 'ir_enabled', list(k3.IR_NAMES[:9])).successful
+
+
 def test_sigterm_stops_the_wheels_before_the_port_closes(clean):
     rig, fake, bridge, trace = clean
     rig.send(0.05, 0.05)
