@@ -241,7 +241,7 @@ def _closest_first_quadrant(y0, y1, e0, e1):
     # handles any dynamic range. On the major axis (z1 == 0 up to _TINY) the
     # root search is run on a dummy z1 and replaced by the exact formula.
     z1s = np.maximum(z1, _TINY)
-    lo = z1s
+    lo = z1s.copy()
     ratio = np.maximum(1.0, np.hypot(n0, z1s)) / lo    # the bracket is [lo, lo * ratio]
     u, t0, t1 = np.empty_like(lo), np.empty_like(lo), np.empty_like(lo)
     pos = np.empty(lo.shape, bool)
@@ -256,7 +256,7 @@ def _closest_first_quadrant(y0, y1, e0, e1):
         t0 += t1
         np.greater(t0, 1.0, out=pos)        # F(u) > 0: the root is above u
         u *= pos
-        lo = np.maximum(lo, u)
+        np.maximum(lo, u, out=lo)
     hi = lo * ratio
     u = np.sqrt(lo) * np.sqrt(hi)
     for _ in range(_N_NEWTON):              # Newton polish, kept in the bracket
