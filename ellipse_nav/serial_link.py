@@ -122,6 +122,9 @@ class SerialLink:
         self._serial: serial.Serial | None = None
         self._framer = k3.LineFramer()
         self._units: k3.Units | None = None
+        self._timeouts_in_row = 0
+        self._t_reply = 0.0
+        self._next_cycle = 0.0
         self._thread = threading.Thread(target=self._run, name='khepera_serial', daemon=True)
 
     # ------------------------------------------------------------ executor API
@@ -217,8 +220,8 @@ class SerialLink:
         self._timeouts_in_row = 0
         try:
             ser.reset_input_buffer()
-            self._exchange(k3.encode_set_speed(0, 0), 'd', retries=3)   # wheels first
-            self._count('stops_sent')
+            if self._exchange(k3.encode_set_speed(0, 0), 'd', retries=3) is not None:
+                self._count('stops_sent')                               # wheels first
             reply = self._exchange(k3.encode_command('B'), 'b', retries=3)
         except (serial.SerialException, OSError, _LinkLost) as exc:
             self._close()
@@ -268,6 +271,8 @@ class SerialLink:
                           'the robot did not confirm the stop before the port closed')
             except (serial.SerialException, OSError, _LinkLost) as exc:
                 self._log('error', f'could not stop the wheels at shutdown: {exc}')
+        else:
+            self._log('warn', f'{self.config.port} not open at shutdown: no stop could be sent')
         self._close()
         self._set_state('closed')
 
