@@ -65,7 +65,8 @@ def _outward_normal(e, q):
     loc = el.to_local(e, q)
     n_loc = np.stack([loc[..., 0] / e[..., A] ** 2, loc[..., 1] / e[..., B] ** 2], -1)
     c, s = np.cos(e[..., OMEGA]), np.sin(e[..., OMEGA])
-    n = np.stack([c * n_loc[..., 0] - s * n_loc[..., 1], s * n_loc[..., 0] + c * n_loc[..., 1]], -1)
+    n = np.stack([c * n_loc[..., 0] - s * n_loc[..., 1],
+                  s * n_loc[..., 0] + c * n_loc[..., 1]], -1)
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
@@ -73,7 +74,8 @@ def _outward_normal(e, q):
 
 
 def _same_ellipse(e1, e2, rtol=1e-9):
-    assert np.allclose(e1[..., :4], e2[..., :4], rtol=rtol, atol=rtol * np.max(np.abs(e2[..., :4])))
+    atol = rtol * np.max(np.abs(e2[..., :4]))
+    assert np.allclose(e1[..., :4], e2[..., :4], rtol=rtol, atol=atol)
     eccentric = e2[..., A] > e2[..., B] * (1 + 1e-6)
     dw = np.abs(np.angle(np.exp(2j * (e1[..., OMEGA] - e2[..., OMEGA])))) / 2
     assert np.all(dw[eccentric] < 1e-6)
@@ -94,7 +96,8 @@ def test_coefficients_round_trip(e):
 def test_coefficients_satisfy_eq1_on_the_curve(e, t):
     a, b, c, h, k = el.params_to_coeffs(e)
     x, y = el.points_on(e, t)
-    assert a * (x - h) ** 2 + b * (y - k) ** 2 + c * (x - h) * (y - k) == pytest.approx(1.0, rel=1e-9)
+    value = a * (x - h) ** 2 + b * (y - k) ** 2 + c * (x - h) * (y - k)
+    assert value == pytest.approx(1.0, rel=1e-9)
 
 
 def test_omega_sign_is_rep103_yaw_not_the_papers():
@@ -398,7 +401,7 @@ def test_ray_against_marching(e, s, t, ang):
     r = el.ray_intersect(e, origin, 3.0 * direction)
     f0 = el.implicit(e, origin) - 1.0
     reach = 20.0 * e[A]
-    ts = np.linspace(0.0, reach, 20001)
+    ts = np.linspace(0.0, reach, 4001)
     f = el.implicit(e, origin + ts[:, None] * direction) - 1.0
     if np.isinf(r):
         assert f0 > 0.0

@@ -32,6 +32,11 @@ from ellipse_nav.core.geometry import from_frame, rotate_vectors, to_frame, wrap
 
 H, K, A, B, OMEGA = range(5)
 
+__all__ = ['H', 'K', 'A', 'B', 'OMEGA', 'EllipseError', 'validate', 'canonical',
+           'params_to_coeffs', 'coeffs_to_params', 'to_local', 'implicit', 'distance',
+           'distance_only', 'segment_intersects', 'segment_hits_filled', 'ray_intersect',
+           'inflate', 'bounding_circle', 'points_on']
+
 #: Bisection steps (on a logarithmic scale) of the distance root search.
 _N_BISECT = 20
 #: Safeguarded Newton steps that polish the root after the bisection.

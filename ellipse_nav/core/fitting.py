@@ -41,8 +41,8 @@ Benzerrouk and Martinet (2011):
    of 1.1 / 1.9 / 0.6 cm; mean error of A -1.5 cm instead of +0.3 cm. The
    semi-major axis of a wall whose ends were never seen is not observable:
    no prior can recover it; the tracker has to wait for more of the wall.
-   Errors along the other axis (e.g. a safety margin) are the navigation's
-   business: the ellipse of influence adds R_R + Margin.
+   Sizes a few centimetres short are what the ellipse of influence's
+   R_R + Margin is there for.
 """
 from __future__ import annotations
 
@@ -52,6 +52,8 @@ import numpy as np
 
 from ellipse_nav.core import ellipse as el
 from ellipse_nav.core.ellipse import A, B, H, K, OMEGA
+
+__all__ = ['EllipseFit', 'FitError', 'THIN_PRIOR', 'distance_weights', 'fit_ellipse']
 
 #: Strength of the thin-ellipse prior relative to the data cost of the
 #: unregularised fit, with B measured in RMS radii of the points (see the
