@@ -200,3 +200,18 @@ def test_ir_perception_sees_a_wall_ahead():
     res = S.simulate([w], spy, perception="ir", t_max=6.0, seed=1)
     assert res.outcome == ['collision']        # the trivial method ignores what it sees ...
     assert spy.n_valid >= 1                    # ... but the IR pipeline did report the wall
+
+
+def test_nearest_distance_matches_the_full_eberly_minimum():
+    from ellipse_nav.core import ellipse as E
+    rng = np.random.default_rng(5)
+    n_w, n = 300, 30
+    a = rng.uniform(0.05, 0.6, (n_w, n))
+    obs = np.stack([rng.uniform(0, 3, (n_w, n)), rng.uniform(0, 3, (n_w, n)), a,
+                    a * rng.uniform(0.05, 1.0, (n_w, n)), rng.uniform(-np.pi, np.pi, (n_w, n))], -1)
+    valid = rng.uniform(size=(n_w, n)) < 0.8
+    valid[0] = False                                   # a world without obstacles
+    for p in (rng.uniform(0, 3, (n_w, 2)), obs[:, 1, :2] + 0.01):   # anywhere, and next to one
+        full = np.where(valid, E.distance_only(obs, p[:, None, :]), np.inf).min(axis=1)
+        np.testing.assert_array_equal(S.nearest_distance(obs, valid, p), full)
+    assert S.nearest_distance(obs, valid, p)[0] == np.inf

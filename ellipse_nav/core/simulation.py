@@ -31,7 +31,7 @@ __all__ = [
     'OUTCOMES', 'REACHED', 'COLLISION', 'LEFT_ARENA', 'STUCK', 'TIMEOUT', 'RUNNING',
     'MODE_ATTRACTION', 'MODE_AVOIDANCE', 'MODE_REACHED',
     'MethodOutput', 'Method', 'EllipticMethod', 'CircularMethod', 'Trace', 'SimResult',
-    'SimulationError', 'simulate', 'obstacles_at',
+    'SimulationError', 'simulate', 'obstacles_at', 'nearest_distance',
 ]
 
 #: Outcome codes (index into :data:`OUTCOMES`); -1 while running.
@@ -285,15 +285,61 @@ def _noisy(obstacles, valid, sigma_pos, sigma_omega, rng):
     """Perceived ellipses: true + zero-mean Gaussian noise, kept valid (A >= B > 0)."""
     if sigma_pos == 0 and sigma_omega == 0:
         return obstacles.copy()
-    noise = rng.standard_normal(obstacles.shape)
-    out = obstacles + noise * np.array([sigma_pos, sigma_pos, sigma_pos, sigma_pos, sigma_omega])
-    out[..., 2:4] = np.maximum(out[..., 2:4], 1e-3)
+    out = rng.standard_normal(obstacles.shape, dtype=np.float32).astype(float)
+    out *= np.array([sigma_pos, sigma_pos, sigma_pos, sigma_pos, sigma_omega])
+    out += obstacles
+    np.maximum(out[..., 2:4], 1e-3, out=out[..., 2:4])
     swap = out[..., 3] > out[..., 2]
-    a = np.where(swap, out[..., 3], out[..., 2])
-    b = np.where(swap, out[..., 2], out[..., 3])
-    out[..., 2], out[..., 3] = a, b
-    out[..., 4] = wrap_angle(out[..., 4] + np.where(swap, np.pi / 2, 0.0))
-    return np.where(valid[..., None], out, obstacles)
+    if swap.any():
+        a = out[..., 2][swap]
+        out[..., 2][swap] = out[..., 3][swap]
+        out[..., 3][swap] = a
+        out[..., 4][swap] = wrap_angle(out[..., 4][swap] + np.pi / 2)
+    if not valid.all():
+        out[~valid] = obstacles[~valid]
+    return out
+
+
+def nearest_distance(obstacles: np.ndarray, valid: np.ndarray, points: np.ndarray,
+                     candidates: int = 4) -> np.ndarray:
+    """Signed distance from each world's point to its nearest valid obstacle (Eberly).
+
+    Exact, but only the ``candidates`` obstacles with the smallest lower
+    bound ``|p - c| - A`` get the Eberly distance; a world whose next lower
+    bound could still beat them is recomputed over all its obstacles. Uses
+    ``|p - c| - A <= d <= |p - c| - B``.
+
+    Parameters
+    ----------
+    obstacles : numpy.ndarray, shape (W, N, 5)
+    valid : numpy.ndarray of bool, shape (W, N)
+    points : numpy.ndarray, shape (W, 2)
+    candidates : int
+
+    Returns
+    -------
+    numpy.ndarray, shape (W,)
+        [m], ``+inf`` for a world without valid obstacles.
+    """
+    n_w, n = valid.shape
+    if n == 0:
+        return np.full(n_w, np.inf)
+    if n <= candidates:
+        d = _ellipse.distance_only(obstacles, points[:, None, :])
+        return np.where(valid, d, np.inf).min(axis=1)
+    r = np.hypot(obstacles[..., 0] - points[:, None, 0], obstacles[..., 1] - points[:, None, 1])
+    lower = np.where(valid, r - obstacles[..., 2], np.inf)
+    order = np.argpartition(lower, candidates, axis=1)
+    pick = order[:, :candidates]
+    sub = np.take_along_axis(obstacles, pick[..., None], axis=1)
+    ok = np.take_along_axis(valid, pick, axis=1)
+    d = np.where(ok, _ellipse.distance_only(sub, points[:, None, :]), np.inf).min(axis=1)
+    next_lower = np.take_along_axis(lower, order[:, candidates:candidates + 1], axis=1)[:, 0]
+    redo = np.flatnonzero(next_lower < d)
+    if redo.size:
+        full = _ellipse.distance_only(obstacles[redo], points[redo, None, :])
+        d[redo] = np.where(valid[redo], full, np.inf).min(axis=1)
+    return d
 
 
 class _IRPerception:
@@ -434,11 +480,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         if idx.size == 0:
             return running
         p = pose[idx, :2]
-        if valid.shape[1]:
-            d = _ellipse.distance_only(obstacles[idx], p[:, None, :])
-            d = np.where(valid[idx], d, np.inf).min(axis=1)
-        else:
-            d = np.full(idx.size, np.inf)
+        d = nearest_distance(obstacles[idx], valid[idx], p)
         clear = d - r_robot[idx]
         min_clear[idx] = np.minimum(min_clear[idx], clear)
         dist = np.hypot(p[:, 0] - target[idx, 0], p[:, 1] - target[idx, 1])
