@@ -241,8 +241,12 @@ class _Problem:
         jac = np.stack([-nx, -ny, -nl[:, 0] * ql[:, 0], -nl[:, 1] * ql[:, 1],
                         nl[:, 0] * ql[:, 1] - nl[:, 1] * ql[:, 0]], axis=1)
         sw = np.sqrt(self.w)
-        r = np.concatenate([sw * d, [np.sqrt(self.prior_w) * e[B]]])
-        j = np.vstack([sw[:, None] * jac, [0.0, 0.0, 0.0, np.sqrt(self.prior_w) * e[B], 0.0]])
+        # the prior acts on the minor semi-axis, whichever parameter holds it
+        minor = 3 if e[B] <= e[A] else 2
+        prior_row = np.zeros(5)
+        prior_row[minor] = np.sqrt(self.prior_w) * e[minor]
+        r = np.concatenate([sw * d, [prior_row[minor]]])
+        j = np.vstack([sw[:, None] * jac, prior_row])
         return float(r @ r), r, j, d
 
 
