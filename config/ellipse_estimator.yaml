@@ -10,7 +10,7 @@ ellipse_estimator:
     ir_max_range: 0.12  # farther ranges are ignored (outside the useful range) [m], range [0.01, 2.0]
     range_timeout: 0.3  # older IR ranges are ignored [s], range [0.01, 10.0]
     pose_timeout: 0.3  # older pose: IR points are not placed in the world [s], range [0.01, 10.0]
-    camera_timeout: 1.0  # camera obstacles older than this are dropped [s], range [0.01, 60.0]
+    camera_timeout: 10.0  # camera obstacles are kept at their last seen place this long after the camera went silent, then dropped [s], range [0.01, 3600.0]
     known_distance: 0.06  # IR points this close to a known (camera/map) obstacle are explained by it [m], range [0.0, 1.0]
     map_file: ""  # world file whose obstacles are a static map (empty: none), read-only
     use_ir: true  # build obstacles from the IR sensors

@@ -227,11 +227,24 @@ class CameraPoseAdapterNode(Node):
         return pose if time.monotonic() - received <= values['odom_timeout'] else None
 
     def _odom_at(self, stamp: float) -> np.ndarray | None:
-        """Odometry pose nearest to ``stamp`` [s] (None if none within 0.1 s)."""
+        """Odometry pose at ``stamp`` [s]: interpolated, or the nearest end of the history.
+
+        Under load a detection can arrive before the odometry of its own
+        instant; the newest odometry is then the best there is (its error is
+        the motion in that gap, far less than dropping the fusion).
+        """
         if not self._odom:
             return None
-        best = min(self._odom, key=lambda s: abs(s[0] - stamp))
-        return best[2] if abs(best[0] - stamp) <= 0.1 else None
+        stamps = np.fromiter((s[0] for s in self._odom), dtype=float, count=len(self._odom))
+        i = int(np.searchsorted(stamps, stamp))
+        if i <= 0:
+            return self._odom[0][2]
+        if i >= len(stamps):
+            return self._odom[-1][2]
+        (t0, _, p0), (t1, _, p1) = self._odom[i - 1], self._odom[i]
+        f = (stamp - t0) / (t1 - t0) if t1 > t0 else 1.0
+        return np.array([p0[0] + f * (p1[0] - p0[0]), p0[1] + f * (p1[1] - p0[1]),
+                         float(wrap_angle(p0[2] + f * wrap_angle(p1[2] - p0[2])))])
 
     def _predicted(self, values: dict, odom: np.ndarray | None = None) -> np.ndarray | None:
         """The last fix brought forward by odometry to ``odom`` (default: the latest)."""

@@ -58,8 +58,8 @@ SPECS = (
     ParamSpec('range_timeout', 0.3, 'older IR ranges are ignored', 's', 0.01, 10.0),
     ParamSpec('pose_timeout', 0.3, 'older pose: IR points are not placed in the world', 's',
               0.01, 10.0),
-    ParamSpec('camera_timeout', 1.0, 'camera obstacles older than this are dropped', 's',
-              0.01, 60.0),
+    ParamSpec('camera_timeout', 10.0, 'camera obstacles are kept at their last seen place '
+              'this long after the camera went silent, then dropped', 's', 0.01, 3600.0),
     ParamSpec('known_distance', 0.06, 'IR points this close to a known (camera/map) obstacle '
               'are explained by it', 'm', 0.0, 1.0),
     ParamSpec('map_file', '', 'world file whose obstacles are a static map (empty: none)',

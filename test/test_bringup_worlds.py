@@ -1,9 +1,11 @@
 """The full mission, real processes on real topics: ``bringup --sim --until-goal``.
 
-Four worlds, two robots at a time on ONE ROS graph (same domain, namespaces
-``k3_*``): each bringup drives its own fake Khepera III over its own serial
-pty, and must reach its target without touching an obstacle (the judge is
-the ground truth of ``sim/pose`` against the world's true ellipses).
+Each bringup drives its own fake Khepera III over its own serial pty and
+must reach its target without touching an obstacle (the judge is the ground
+truth of ``sim/pose`` against the world's true ellipses). The worlds run one
+after the other (a graph takes well over half of this 2-core machine), except
+the wall world, which shares ONE ROS graph (same domain, namespaces
+``k3_*``) with a second robot sent on a short trip: two robots in one graph.
 """
 from __future__ import annotations
 
@@ -25,24 +27,24 @@ MISSION_TIMEOUT = 90.0
 def _run_pair(pair, domain, tmp_path):
     env = ros_env(domain)
     procs = {}
-    for world, ns in pair:
-        log = open(tmp_path / f'{world}.log', 'wb')
+    for key, world, ns, extra in pair:
+        log = open(tmp_path / f'{key}.log', 'wb')
         cmd = [str(BRINGUP), '--sim', '--world', str(config_path('worlds', f'{world}.yaml')),
                '--ns', ns, '--until-goal', '--timeout', str(MISSION_TIMEOUT),
-               '--record', str(tmp_path / world)]
-        procs[world] = (subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                         start_new_session=True), log)
+               '--record', str(tmp_path / key), *extra]
+        procs[key] = (subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                       start_new_session=True), log)
     results = {}
-    for world, (proc, log) in procs.items():
+    for key, (proc, log) in procs.items():
         try:
             proc.wait(MISSION_TIMEOUT + 30.0)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
         log.close()
-        text = (tmp_path / f'{world}.log').read_text(errors='replace')
+        text = (tmp_path / f'{key}.log').read_text(errors='replace')
         lines = [line for line in text.splitlines() if line.startswith('{')]
-        results[world] = (proc.returncode, json.loads(lines[-1]) if lines else None, text)
+        results[key] = (proc.returncode, json.loads(lines[-1]) if lines else None, text)
     return results
 
 
@@ -50,8 +52,11 @@ def _run_pair(pair, domain, tmp_path):
 def missions(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('missions')
     results = {}
-    results.update(_run_pair([('default', 'k3_a'), ('wall', 'k3_b')], 43, tmp))
-    results.update(_run_pair([('u_trap', 'k3_c'), ('moving', 'k3_d')], 44, tmp))
+    # Two robots, one graph: the wall mission and a short trip of a second robot.
+    results.update(_run_pair([('wall', 'wall', 'k3_b', []),
+                              ('second', 'wall', 'k3_e', ['--goal', '1.0', '-0.6'])], 43, tmp))
+    for world, ns in (('default', 'k3_a'), ('u_trap', 'k3_c'), ('moving', 'k3_d')):
+        results.update(_run_pair([(world, world, ns, [])], 43, tmp))
     return results, tmp
 
 
@@ -71,9 +76,13 @@ def test_reaches_the_target_without_collision(missions, world):
         assert (tmp / world / name).stat().st_size > 0, name
 
 
-def test_each_robot_used_its_own_namespace_and_port(missions):
+def test_two_robots_in_one_graph(missions):
     results, _ = missions
-    for world, ns in (('default', 'k3_a'), ('wall', 'k3_b')):
-        text = results[world][2]
-        assert f'/tmp/fake_khepera_{ns}' in text
-        assert f'[{ns}/navigation_controller]' in text
+    code, summary, text = results['second']
+    assert summary is not None and summary['outcome'] == 'reached', f'{summary}\n{text[-3000:]}'
+    assert code == 0
+    assert summary['min_clearance'] > 0.003
+    for key, ns in (('wall', 'k3_b'), ('second', 'k3_e')):
+        text = results[key][2]
+        assert f'/tmp/fake_khepera_{ns}' in text         # its own serial pty
+        assert f'[{ns}/navigation_controller]' in text  # its own namespace
