@@ -215,3 +215,16 @@ def test_nearest_distance_matches_the_full_eberly_minimum():
         full = np.where(valid, E.distance_only(obs, p[:, None, :]), np.inf).min(axis=1)
         np.testing.assert_array_equal(S.nearest_distance(obs, valid, p), full)
     assert S.nearest_distance(obs, valid, p)[0] == np.inf
+
+
+def test_compacting_the_batch_changes_nothing():
+    worlds = [_w(start=(2.3, 0.0)), _w([[1.5, 0.05, 0.3, 0.1, 1.2]]), _w(start=(2.0, 0.3)),
+              _world('wall'), _w([[1.0, -0.1, 0.2, 0.2, 0.0], [2.0, 0.1, 0.25, 0.05, 0.5]])]
+    a = S.simulate(worlds, S.EllipticMethod(), noise=(0, 0), compact_below=0.0, record=True)
+    b = S.simulate(worlds, S.EllipticMethod(), noise=(0, 0), compact_below=0.9, record=True)
+    assert a.outcome == b.outcome
+    assert len(set(a.time.tolist())) > 2               # worlds ended at different times
+    for field in ('time', 'path_length', 'min_clearance', 'final_pose', 'curvature_integral'):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    for field in ('pose', 'mode', 'active', 'direction', 'v1'):
+        np.testing.assert_array_equal(getattr(a.trace, field), getattr(b.trace, field))

@@ -15,6 +15,7 @@ worlds or obstacles; the IR mode loops over worlds for the trackers.
 """
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from dataclasses import dataclass, field
 from typing import Callable, Protocol, Sequence
@@ -88,6 +89,9 @@ class Method(Protocol):
              valid: np.ndarray, dt: float) -> MethodOutput:
         """One control step: pose (W,3), target (W,2), obstacles (W,N,5), valid (W,N)."""
 
+    # Optional: ``keep(mask)`` -- forget the worlds where mask (shape (W,)) is False;
+    # later steps receive only the others. The simulator then stops stepping ended worlds.
+
 
 class EllipticMethod:
     """The paper's method: ``navigator.navigation_step`` on the perceived ellipses.
@@ -109,6 +113,18 @@ class EllipticMethod:
         from ellipse_nav.core import navigator
         self.memory = navigator.NavMemory.empty(n_worlds)
         self.last = None
+
+    def keep(self, mask: np.ndarray) -> None:
+        """Forget the worlds where ``mask`` is False; later steps get only the others."""
+        m = np.asarray(mask, dtype=bool)
+        mem = self.memory
+        if mem is None:
+            return
+        n_old = m.shape[0]
+        parts = {f.name: getattr(mem, f.name) for f in dataclasses.fields(mem)}
+        self.memory = type(mem)(**{
+            name: value[m].copy() if isinstance(value, np.ndarray) and value.shape[:1] == (n_old,)
+            else value for name, value in parts.items()})
 
     def _perceive(self, obstacles: np.ndarray) -> np.ndarray:
         return obstacles
@@ -382,7 +398,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
              ir_noise: float = 0.05, ir_period: float = 0.1, max_tracks: int = 16,
              tracker_options: dict | None = None,
              progress: Callable[[float, int, int], None] | None = None,
-             progress_every: float = 5.0) -> SimResult:
+             progress_every: float = 5.0, compact_below: float = 0.5) -> SimResult:
     """Run ``method`` in every world until each has an outcome.
 
     Parameters
@@ -422,6 +438,11 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         Called about every ``progress_every`` simulated seconds and at the end.
     progress_every : float
         [s] of simulated time.
+    compact_below : float
+        When the method has a ``keep(mask)`` method (EllipticMethod and
+        CircularMethod do) and the fraction of still-running worlds in the
+        batch falls to this, the batch is compacted: the method forgets the
+        ended worlds and is stepped only for the running ones.
 
     Returns
     -------
@@ -505,26 +526,36 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     running = check(0.0, np.ones(n_w, dtype=bool))
     next_progress = progress_every
     t = 0.0
+    live = np.arange(n_w)          # the worlds the method is stepped for (compacted when it can)
+    can_keep = callable(getattr(method, 'keep', None))
     for k in range(n_steps):
         if not running.any():
             break
         t = k * dt
+        if can_keep and running[live].sum() <= compact_below * live.size:
+            keep = running[live]
+            method.keep(keep)
+            live = live[keep]
         if ir_perception is None:
-            perceived = _noisy(obstacles, valid, sigma_pos, sigma_om, rng)
-            pvalid = valid
+            pvalid = valid[live]
+            perceived = _noisy(obstacles[live], pvalid, sigma_pos, sigma_om, rng)
         else:
             perceived, pvalid = ir_perception(t, pose, obstacles, valid, running)
+            perceived, pvalid = perceived[live], pvalid[live]
         tic = _time.perf_counter()
-        out = method.step(pose, target, perceived, pvalid, dt)
+        out = method.step(pose[live], target[live], perceived, pvalid, dt)
         elapsed = _time.perf_counter() - tic
-        v = np.nan_to_num(np.asarray(out.v, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
-        w = np.nan_to_num(np.asarray(out.w, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+        v = np.zeros(n_w)
+        w = np.zeros(n_w)
+        v[live] = np.nan_to_num(np.asarray(out.v, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+        w[live] = np.nan_to_num(np.asarray(out.w, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
         v = np.where(running, v, 0.0)
         w = np.where(running, w, 0.0)
-        compute[running] += elapsed / n_w
+        compute[running] += elapsed / live.size
         if rec is not None:
-            rec.add(t, pose, v, w, out, running, obstacles,
-                    np.where(pvalid[..., None], perceived, np.nan))
+            full_perceived = np.full((n_w,) + perceived.shape[1:], np.nan)
+            full_perceived[live] = np.where(pvalid[..., None], perceived, np.nan)
+            rec.add(t, pose, v, w, _expand(out, live, n_w), running, obstacles, full_perceived)
         new_pose = _kin.integrate(pose, v, w, dt)
         ds = np.hypot(new_pose[:, 0] - pose[:, 0], new_pose[:, 1] - pose[:, 1])
         path_length += np.where(running, ds, 0.0)
@@ -556,6 +587,22 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
                      angular_acceleration_integral=ang_acc, compute_time=compute, steps=steps,
                      final_pose=pose, trace=rec.finish() if rec is not None else None,
                      perception=perception)
+
+
+def _expand(out: MethodOutput, live: np.ndarray, n_w: int) -> MethodOutput:
+    """A live-batch MethodOutput spread back to all W worlds (-1 / NaN / 0 elsewhere)."""
+    if live.size == n_w:
+        return out
+
+    def spread(x, fill, dtype):
+        full = np.full(n_w, fill, dtype=dtype)
+        if x is not None:
+            full[live] = np.asarray(x)
+        return full
+    return MethodOutput(v=spread(out.v, np.nan, float), w=spread(out.w, np.nan, float),
+                        mode=spread(out.mode, -1, int), active=spread(out.active, -1, int),
+                        v1=spread(out.v1, np.nan, float), v2=spread(out.v2, np.nan, float),
+                        direction=spread(out.direction, 0, int))
 
 
 class _Recorder:
