@@ -67,7 +67,8 @@ def draw_world(ax, world: World, *, influence: float | None = 0.125, obstacles=N
                 g[3], g[4] = g[2], 0.0
             g[2] += influence
             g[3] += influence
-            ax.add_patch(_ellipse_patch(g, fill=False, ls='--', lw=0.8, edgecolor='0.35', zorder=2))
+            ax.add_patch(_ellipse_patch(g, fill=False, ls='--', lw=0.8, edgecolor='0.35',
+                                        zorder=2))
     ax.add_patch(Circle(world.target, world.target_radius, facecolor='#2ca02c', alpha=0.35,
                         edgecolor='#2ca02c', zorder=3))
     ax.plot(*world.target, marker='x', color='#2ca02c', ms=6, zorder=4)
@@ -147,7 +148,8 @@ def plot_trajectory(world: World, result: SimResult, path, *, index: int = 0,
     tr = _trace(result)
     xy = tr.path(index)[:, :2]
     mode = tr.mode[:len(xy), index]
-    fig, ax = plt.subplots(figsize=(7, 7 * np.ptp(world.arena[2:]) / max(np.ptp(world.arena[:2]), 1e-9) + 0.8))
+    aspect = np.ptp(world.arena[2:]) / max(np.ptp(world.arena[:2]), 1e-9)
+    fig, ax = plt.subplots(figsize=(7, 7 * aspect + 0.8))
     final_obs = None
     if tr.obstacles is not None:
         final_obs = tr.obstacles[len(xy) - 1, index, :world.n_obstacles]
@@ -191,7 +193,8 @@ def _shade_modes(ax, t, mode):
         return
     edges = np.flatnonzero(np.diff(np.concatenate([[0], av.astype(int), [0]])))
     for a, b in zip(edges[::2], edges[1::2]):
-        ax.axvspan(t[a], t[min(b, len(t) - 1)], color=MODE_COLOURS[MODE_AVOIDANCE], alpha=0.12, lw=0)
+        ax.axvspan(t[a], t[min(b, len(t) - 1)], color=MODE_COLOURS[MODE_AVOIDANCE],
+                   alpha=0.12, lw=0)
 
 
 def plot_lyapunov(result: SimResult, path, *, index: int = 0, title: str | None = None) -> Path:

@@ -37,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--method', choices=sorted(METHODS), default='elliptic')
     p.add_argument('--perception', choices=('ellipse', 'ir'), default='ellipse',
                    help='noisy true ellipses, or simulated IR readings fitted by the tracker')
-    p.add_argument('--out', type=Path, default=Path('out'), help='output directory (default: out/)')
+    p.add_argument('--out', type=Path, default=Path('out'),
+                   help='output directory (default: out/)')
     p.add_argument('--seed', type=int, default=0, help='noise seed (default 0)')
     p.add_argument('--dt', type=float, default=0.02, help='control period [s] (default 0.02)')
     p.add_argument('--t-max', type=float, default=200.0, help='time limit [s] (default 200)')

@@ -31,7 +31,8 @@ __all__ = [
 SENSOR_NAMES = ('back_left', 'left_90', 'left_45', 'front_left', 'front_right',
                 'right_45', 'right_90', 'back_right', 'back')
 #: Sensor headings in the robot frame [rad] (0 = forward, positive = left).
-SENSOR_HEADINGS = np.deg2rad(np.array([128.0, 77.0, 43.0, 13.0, -13.0, -43.0, -77.0, -128.0, 180.0]))
+SENSOR_HEADINGS = np.deg2rad(np.array(
+    [128.0, 77.0, 43.0, 13.0, -13.0, -43.0, -77.0, -128.0, 180.0]))
 #: Distance of the sensors from the robot centre [m].
 MOUNT_RADIUS = 0.065
 #: Full opening angle of a sensor's cone [rad].
@@ -66,16 +67,20 @@ class Calibration:
         r = np.asarray(self.readings, dtype=float)
         if d.ndim != 1 or d.shape != r.shape or d.size < 2:
             raise CalibrationError(
-                f'calibration needs two equal-length lists of >= 2 entries, got {d.size} distances '
+                'calibration needs two equal-length lists of >= 2 entries, got '
+                f'{d.size} distances '
                 f'and {r.size} readings')
         if not (np.all(np.isfinite(d)) and np.all(np.isfinite(r))):
             raise CalibrationError('calibration entries must be finite')
         if np.any(d <= 0) or np.any(r <= 0):
-            raise CalibrationError('calibration distances and readings must be > 0 (log interpolation)')
+            raise CalibrationError(
+                'calibration distances and readings must be > 0 (log interpolation)')
         if np.any(np.diff(d) <= 0):
-            raise CalibrationError(f'calibration distances must increase strictly, got {d.tolist()}')
+            raise CalibrationError(
+                f'calibration distances must increase strictly, got {d.tolist()}')
         if np.any(np.diff(r) >= 0):
-            raise CalibrationError(f'calibration readings must decrease strictly, got {r.tolist()}')
+            raise CalibrationError(
+                f'calibration readings must decrease strictly, got {r.tolist()}')
         object.__setattr__(self, 'distances', tuple(float(x) for x in d))
         object.__setattr__(self, 'readings', tuple(float(x) for x in r))
 
@@ -140,7 +145,8 @@ def range_to_reading(distance, calibration: Calibration = DEFAULT_CALIBRATION) -
     lr = np.log(np.asarray(calibration.readings))
     ld = np.log(np.asarray(calibration.distances))
     inside = np.isfinite(d) & (d <= calibration.max_range)
-    dd = np.clip(np.where(inside, d, calibration.max_range), calibration.min_range, calibration.max_range)
+    dd = np.clip(np.where(inside, d, calibration.max_range), calibration.min_range,
+                 calibration.max_range)
     out = np.exp(np.interp(np.log(dd), ld, lr))
     out = np.where(dd <= calibration.min_range, calibration.readings[0], out)  # saturated
     return np.where(inside, out, 0.0)
@@ -318,5 +324,6 @@ def range_points(sensor_xy, sensor_heading, ranges) -> np.ndarray:
     """
     r = np.asarray(ranges, dtype=float)
     th = np.asarray(sensor_heading, dtype=float)
-    pts = np.asarray(sensor_xy, dtype=float) + r[..., None] * np.stack([np.cos(th), np.sin(th)], -1)
+    unit = np.stack([np.cos(th), np.sin(th)], -1)
+    pts = np.asarray(sensor_xy, dtype=float) + r[..., None] * unit
     return np.where(np.isfinite(r)[..., None], pts, np.nan)

@@ -623,8 +623,11 @@ class _Recorder:
         r['v'].append(np.where(running, v, np.nan))
         r['w'].append(np.where(running, w, np.nan))
         if out is None:
-            r['mode'].append(none), r['active'].append(none), r['direction'].append(np.zeros(self.n_w, int))
-            r['v1'].append(nan), r['v2'].append(nan)
+            r['mode'].append(none)
+            r['active'].append(none)
+            r['direction'].append(np.zeros(self.n_w, int))
+            r['v1'].append(nan)
+            r['v2'].append(nan)
         else:
             r['mode'].append(np.where(running, np.asarray(out.mode, dtype=int), -1))
             r['active'].append(np.where(running, np.asarray(out.active, dtype=int), -1))

@@ -119,7 +119,8 @@ class ObstacleTracker:
     min_points : int
         Points needed before a track is fitted and reported (>= 5, the WLS fit's minimum).
     weight_scale : float
-        Sensor-point distance at which a point's weight halves [m] (:func:`fitting.distance_weights`).
+        Sensor-point distance at which a point's weight halves [m]
+        (:func:`fitting.distance_weights`).
     min_spacing : float
         A new point closer than this to a stored point of its track only
         refreshes the track (keeps the memory from filling with one spot) [m].
@@ -146,7 +147,8 @@ class ObstacleTracker:
                                f'gap={gap}, timeout={timeout}, weight_scale={weight_scale}, '
                                f'min_spacing={min_spacing}')
         if int(min_points) < 5:
-            raise TrackerError(f'min_points must be >= 5 (the ellipse fit needs 5), got {min_points}')
+            raise TrackerError(
+                f'min_points must be >= 5 (the ellipse fit needs 5), got {min_points}')
         if int(memory) < int(min_points):
             raise TrackerError(f'memory ({memory}) must be >= min_points ({min_points})')
         if not (0 < min_axis <= max_axis):
@@ -165,7 +167,8 @@ class ObstacleTracker:
         self.extent_slack = float(extent_slack)
         self.refit_period = float(refit_period)
         if int(fit_points) < self.min_points:
-            raise TrackerError(f'fit_points ({fit_points}) must be >= min_points ({self.min_points})')
+            raise TrackerError(
+                f'fit_points ({fit_points}) must be >= min_points ({self.min_points})')
         self.fit_points = int(fit_points)
         self.tracks: dict[int, Track] = {}
         self._next_id = 0
@@ -304,7 +307,8 @@ class ObstacleTracker:
             if self.tracks:
                 ids, d = self._distances(pts)
                 for i in range(len(pts)):
-                    close = [ids[j] for j in np.flatnonzero(d[i] <= self.gap) if ids[j] in self.tracks]
+                    close = [ids[j] for j in np.flatnonzero(d[i] <= self.gap)
+                             if ids[j] in self.tracks]
                     if not close:
                         continue
                     keep = min(close)

@@ -207,7 +207,8 @@ def _mapping(src: str, name: str, value: Any, keys: set, optional: dict | None =
         raise WorldError(src, name, f'must be a mapping with keys {sorted(keys)}, got {value!r}')
     for key in value:
         if key not in keys:
-            raise WorldError(src, f'{name}.{key}', f'unknown key (allowed: {", ".join(sorted(keys))})')
+            allowed = ', '.join(sorted(keys))
+            raise WorldError(src, f'{name}.{key}', f'unknown key (allowed: {allowed})')
     out = {}
     for key in sorted(keys):
         if key in value:
@@ -247,7 +248,8 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
         raise WorldError(src, '', f'a world must be a mapping, got {type(data).__name__}')
     for key in data:
         if key not in _TOP_KEYS:
-            raise WorldError(src, str(key), f'unknown key (allowed: {", ".join(sorted(_TOP_KEYS))})')
+            allowed = ', '.join(sorted(_TOP_KEYS))
+            raise WorldError(src, str(key), f'unknown key (allowed: {allowed})')
     for key in ('arena', 'robot', 'target'):
         if key not in data:
             raise WorldError(src, key, 'missing field')
@@ -271,7 +273,8 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
     target_radius = _number(src, 'target.radius', tgt['radius'], positive=True)
     for label, xy in (('robot', robot[:2]), ('target', target)):
         if not (arena[0] < xy[0] < arena[1] and arena[2] < xy[1] < arena[3]):
-            raise WorldError(src, label, f'position {xy.tolist()} is outside the arena {arena.tolist()}')
+            raise WorldError(src, label, f'position {xy.tolist()} is outside the arena '
+                                         f'{arena.tolist()}')
 
     obs_raw = data.get('obstacles', [])
     if obs_raw is None:
@@ -288,7 +291,8 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
         b = _number(src, f'{fname}.B', ob['B'], positive=True)
         om = _number(src, f'{fname}.omega', ob['omega'])
         if b > a:
-            raise WorldError(src, f'{fname}.B', f'B = {b} > A = {a}; A is the major semi-axis (swap them and add pi/2 to omega)')
+            raise WorldError(src, f'{fname}.B', f'B = {b} > A = {a}; A is the major semi-axis '
+                                                 '(swap them and add pi/2 to omega)')
         rows.append([h, k, a, b, om])
         vels.append([_number(src, f'{fname}.vx', ob['vx']), _number(src, f'{fname}.vy', ob['vy'])])
     obstacles = np.array(rows, dtype=float).reshape(-1, 5)
@@ -303,7 +307,8 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
                     f'the robot disc at the start (radius {robot_radius}) overlaps this obstacle '
                     f'(distance from the start to its boundary {d_start[i]:.4f} m)'))
             if d_target[i] <= 0.0:
-                raise WorldError(src, f'obstacles[{i}]', 'the target centre is inside this obstacle')
+                raise WorldError(src, f'obstacles[{i}]',
+                                 'the target centre is inside this obstacle')
     return World(name=name, arena=arena, robot=robot, robot_radius=robot_radius, target=target,
                  target_radius=target_radius, obstacles=obstacles, velocities=velocities)
 
