@@ -1,0 +1,212 @@
+"""camera_pose_adapter: calibration, jump rejection, odometry fusion and bridging, obstacles.
+
+The calibration is checked against hand-computed transforms; the node runs
+in this process with a private context, talking to a test node over real
+topics.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseArray, PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from visualization_msgs.msg import MarkerArray
+
+from ellipse_nav import conversions, qos
+from ellipse_nav.camera_pose_adapter import (SPECS, Calibration, CameraPoseAdapterNode, compose,
+                                             relative)
+from helpers_ros import ros_env, wait_until
+
+DOMAIN = 46
+DEFAULTS = {s.name: s.default for s in SPECS}
+
+
+# ------------------------------------------------------------------ calibration (pure)
+
+def test_rigid_calibration_maps_points_and_headings():
+    cal = Calibration({**DEFAULTS, 'rigid_x': 1.0, 'rigid_y': -2.0,
+                       'rigid_yaw': math.pi / 2, 'rigid_scale': 0.5})
+    # camera (2, 0) -> scaled (1, 0) -> rotated (0, 1) -> shifted (1, -1)
+    out = cal.poses(np.array([2.0, 0.0, 0.25]))
+    assert out == pytest.approx([1.0, -1.0, 0.25 + math.pi / 2])
+
+
+def test_homography_calibration_maps_pixels_and_headings():
+    # 1 cm per pixel, image y down (world y up), world origin at pixel (100, 300)
+    h = [0.01, 0.0, -1.0, 0.0, -0.01, 3.0, 0.0, 0.0, 1.0]
+    cal = Calibration({**DEFAULTS, 'calibration': 'homography', 'homography': h})
+    out = cal.poses(np.array([[100.0, 300.0, 0.0], [250.0, 100.0, math.pi / 2]]))
+    assert out[0] == pytest.approx([0.0, 0.0, 0.0])
+    # pixel heading +v (down the image) is world -y
+    assert out[1] == pytest.approx([1.5, 2.0, -math.pi / 2])
+
+
+@pytest.mark.parametrize('values, match', [
+    ({'calibration': 'fisheye'}, 'rigid'),
+    ({'calibration': 'homography', 'homography': [1.0] * 8}, '9 finite'),
+    ({'calibration': 'homography', 'homography': [1.0, 2.0, 0.0, 2.0, 4.0, 0.0, 0.0, 0.0, 0.0]},
+     'singular'),
+])
+def test_bad_calibration_is_refused(values, match):
+    with pytest.raises(ValueError, match=match):
+        Calibration({**DEFAULTS, **values})
+
+
+def test_compose_and_relative_are_inverse_across_the_angle_wrap():
+    a = np.array([0.3, -1.2, 3.1])
+    b = np.array([0.5, 0.2, 3.0])   # a (+) b turns past +pi
+    c = compose(a, b)
+    assert -math.pi <= c[2] < math.pi
+    assert relative(a, c) == pytest.approx(b)
+
+
+# ------------------------------------------------------------------ the node
+
+class Rig:
+    """The adapter and a test node in one private context, spun in a thread."""
+
+    def __init__(self, **params) -> None:
+        import os
+        os.environ.update({k: v for k, v in ros_env(DOMAIN).items() if k.startswith('ROS_')})
+        self.ctx = rclpy.Context()
+        args = ['--ros-args'] + [a for k, v in params.items() for a in ('-p', f'{k}:={v}')]
+        rclpy.init(context=self.ctx, domain_id=DOMAIN, args=args)
+        self.adapter = CameraPoseAdapterNode(context=self.ctx)
+        self.node = rclpy.create_node('adapter_probe', context=self.ctx)
+        self.lock = threading.Lock()
+        self.poses: list[tuple[float, np.ndarray]] = []
+        self.obstacles: list[MarkerArray] = []
+        self.cam = self.node.create_publisher(PoseStamped, 'camera/robot_pose', qos.SENSOR)
+        self.cam_obs = self.node.create_publisher(PoseArray, 'camera/obstacles', qos.SENSOR)
+        self.odom = self.node.create_publisher(Odometry, 'odom', qos.SENSOR)
+        self.node.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
+        self.node.create_subscription(MarkerArray, 'obstacles/camera', self._on_obs, qos.LATCHED)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.adapter)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+        assert wait_until(lambda: self.cam.get_subscription_count() > 0
+                          and self.odom.get_subscription_count() > 0, 10.0)
+
+    def _spin(self):
+        while self.ctx.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:  # noqa: BLE001 - shut down under us
+                return
+
+    def _on_pose(self, msg):
+        with self.lock:
+            self.poses.append((time.monotonic(), conversions.pose_stamped_to_array(msg)))
+
+    def _on_obs(self, msg):
+        with self.lock:
+            self.obstacles.append(msg)
+
+    def stamp(self):
+        return self.node.get_clock().now().to_msg()
+
+    def detect(self, pose):
+        self.cam.publish(conversions.array_to_pose_stamped(pose, 'camera', self.stamp()))
+
+    def send_odom(self, pose, vw=(0.0, 0.0)):
+        self.odom.publish(conversions.make_odometry(pose, vw, self.stamp()))
+
+    def poses_after(self, t):
+        with self.lock:
+            return [p for tt, p in self.poses if tt > t]
+
+    def close(self):
+        self.adapter.destroy_node()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        self.thread.join(2.0)
+
+
+@pytest.fixture()
+def rig():
+    r = Rig()
+    yield r
+    r.close()
+
+
+def _drive(rig, start, velocity, duration, rate=30.0, jump_at=None, jump=None, odom=False):
+    """Publish detections of a robot moving at ``velocity`` [m/s] along x."""
+    n = int(duration * rate)
+    for i in range(n):
+        p = np.array([start[0] + velocity * i / rate, start[1], 0.0])
+        if jump_at is not None and i >= jump_at:
+            p = p + jump
+        if odom:
+            rig.send_odom(p - [start[0], start[1], 0.0], (velocity, 0.0))
+        rig.detect(p)
+        time.sleep(1.0 / rate)
+
+
+def test_detections_become_poses_and_a_jump_is_rejected_then_relocked(rig):
+    _drive(rig, (0.5, 0.5), 0.1, 0.5)
+    assert wait_until(lambda: len(rig.poses_after(0)) > 5, 5.0)
+    assert rig.poses_after(0)[-1] == pytest.approx([0.5 + 0.1 * 14 / 30, 0.5, 0.0], abs=1e-6)
+    t_jump = time.monotonic()
+    # 0.5 m sideways in one frame: rejected for relock_time (0.5 s), then accepted
+    _drive(rig, (0.55, 0.5), 0.1, 1.2, jump_at=0, jump=np.array([0.0, 0.5, 0.0]))
+    with rig.lock:
+        after = [(t - t_jump, p) for t, p in rig.poses if t > t_jump]
+    jumped = [t for t, p in after if abs(p[1] - 1.0) < 1e-6]
+    assert all(abs(p[1] - 0.5) < 1e-6 for t, p in after if t < jumped[0])
+    assert jumped[0] >= 0.5 - 0.05, jumped[0]       # not before relock_time of disagreement
+    assert abs(after[-1][1][1] - 1.0) < 1e-6        # re-locked on the new track
+
+
+def test_repeated_stamp_is_ignored(rig):
+    msg = conversions.array_to_pose_stamped([1.0, 1.0, 0.0], 'camera', rig.stamp())
+    rig.cam.publish(msg)
+    assert wait_until(lambda: len(rig.poses_after(0)) == 1, 5.0)
+    t = time.monotonic()
+    for _ in range(5):
+        rig.cam.publish(msg)   # a frozen tracker repeating its last frame
+        time.sleep(0.03)
+    time.sleep(0.1)
+    assert rig.poses_after(t) == []
+
+
+def test_odometry_bridges_a_dropout_then_the_pose_goes_stale(rig):
+    # camera and odometry together, then the camera stops and odometry goes on
+    _drive(rig, (0.0, 0.0), 0.1, 0.6, odom=True)
+    t_drop = time.monotonic()
+    for i in range(int(3.0 * 50)):
+        x = 0.1 * (0.6 + i / 50.0)
+        rig.send_odom([x, 0.0, 0.0], (0.1, 0.0))
+        time.sleep(0.02)
+    bridged = [(t, p) for t, p in rig.poses if t > t_drop]
+    times = np.array([t for t, _ in bridged]) - t_drop
+    assert len(bridged) > 20
+    # poses kept coming, moving with the odometry, for about dead_reckoning_timeout (2 s) ...
+    assert 1.7 < times.max() < 2.4, times.max()
+    xs = np.array([p[0] for _, p in bridged])
+    assert np.all(np.diff(xs) >= -1e-9) and xs[-1] > xs[0] + 0.1
+    # ... and then stopped (1 s of odometry without a pose): stale for the controller
+
+
+def test_camera_obstacles_get_their_sizes_from_the_table():
+    r = Rig(obstacle_sizes='[0.3,0.1,0.0,0.0]', default_obstacle_size='[0.05,0.04]')
+    try:
+        msg = conversions.array_to_pose_array(
+            np.array([[1.0, 2.0, 0.5], [2.0, 1.0, -0.2], [0.5, 0.5, 0.0]]), 'camera', r.stamp())
+        assert wait_until(lambda: r.cam_obs.get_subscription_count() > 0, 5.0)
+        r.cam_obs.publish(msg)
+        assert wait_until(lambda: len(r.obstacles) > 0, 5.0)
+        ellipses, keys = conversions.marker_array_to_ellipses(r.obstacles[-1])
+        assert keys == [('camera', 0), ('camera', 1), ('camera', 2)]
+        assert ellipses[0] == pytest.approx([1.0, 2.0, 0.3, 0.1, 0.5])
+        assert ellipses[1] == pytest.approx([2.0, 1.0, 0.05, 0.04, -0.2])   # A <= 0: default
+        assert ellipses[2] == pytest.approx([0.5, 0.5, 0.05, 0.04, 0.0])    # not in the table
+    finally:
+        r.close()
