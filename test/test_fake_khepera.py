@@ -107,6 +107,28 @@ def test_replies_are_paced_at_the_baud_rate(fake):
     assert floor >= 0.0          # never faster than the line allows
 
 
+def test_extra_latency_fault_is_live(fake):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    probe, port = fake['probe'], fake['port']
+    ns = os.path.basename(fake['device'])[len('fake_khepera_'):]
+    client = probe.node.create_client(SetParameters, f'/{ns}/fake_khepera/set_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+
+    def set_latency(value):
+        future = client.call_async(SetParameters.Request(
+            parameters=[Parameter('extra_latency', value=value).to_parameter_msg()]))
+        assert probe.wait_for(future.done, 10.0) and future.result().results[0].successful
+
+    base = min(ask(port, b'R\n')[1] for _ in range(5))
+    set_latency(0.03)
+    slow = min(ask(port, b'R\n')[1] for _ in range(5))
+    set_latency(0.0)
+    print(f'extra_latency 0.03 s: R round trip {1e3 * base:.2f} -> {1e3 * slow:.2f} ms')
+    assert slow - base == pytest.approx(0.03, abs=0.01)
+    probe.node.destroy_client(client)
+
+
 def test_speed_regulation_and_dead_band(fake):
     port = fake['port']
     assert ask(port, b'D,l21872,l-21872\n')[0] == b'd\r\n'

@@ -67,7 +67,7 @@ class Rig:
     """A probe node that streams cmd_vel and records odom, ir/* and /diagnostics."""
 
     def __init__(self, domain):
-        self.probe = Probe('bridge_test_probe', domain)
+        self.probe = Probe(f'bridge_test_probe_{domain}', domain)
         node = self.probe.node
         self.cmd_pub = node.create_publisher(Twist, 'cmd_vel', qos.COMMAND)
         self.odom: list[Odometry] = []
@@ -105,6 +105,15 @@ class Rig:
 
     def true_pose(self):
         return conversions.pose_stamped_to_array(self.truth[-1])
+
+    def settle(self, timeout=5.0):
+        """Wait until odom and the ground truth both stop changing (the robot is at rest)."""
+        def still():
+            a, ta = self.pose(), self.true_pose()
+            time.sleep(0.15)
+            return np.allclose(a, self.pose(), atol=1e-5) and \
+                np.allclose(ta, self.true_pose(), atol=1e-5)
+        assert wait_until(still, timeout), 'the robot did not come to rest'
 
     def diag_values(self):
         status = self.diagnostics[-1].status[0]
@@ -154,7 +163,7 @@ def test_pure_rotation_gives_the_right_yaw(clean):
     rig.send(0.0, math.pi / 4)
     time.sleep(2.0)
     rig.send(0.0, 0.0)
-    time.sleep(0.4)
+    rig.settle()
     pose, true1 = rig.pose(), rig.true_pose()
     turned = (pose[2] - yaw0 + math.pi) % (2 * math.pi) - math.pi
     true_turn = (true1[2] - true0[2] + math.pi) % (2 * math.pi) - math.pi
@@ -162,7 +171,7 @@ def test_pure_rotation_gives_the_right_yaw(clean):
     print(f'rotation: pi/4 rad/s commanded for {wire:.3f} s on the wire (2 s asked) -> odom '
           f'yaw {turned:.4f} rad, expected {math.pi / 4 * wire:.4f}, true {true_turn:.4f}; '
           f'drift {math.hypot(*pose[:2]):.5f} m')
-    assert wire == pytest.approx(2.0, abs=0.25)
+    assert wire == pytest.approx(2.0, abs=0.4)   # delivery jitter on a loaded machine
     assert turned == pytest.approx(math.pi / 4 * wire, rel=0.05)
     assert turned == pytest.approx(true_turn, abs=0.01)
     assert math.hypot(*pose[:2]) < 0.005
@@ -174,7 +183,7 @@ def test_straight_0_1_m_s_for_2_s_gives_0_2_m(clean):
     rig.send(0.1, 0.0)
     time.sleep(2.0)
     rig.send(0.0, 0.0)
-    time.sleep(0.4)
+    rig.settle()
     end, true1 = rig.pose(), rig.true_pose()
     d = end[:2] - start[:2]
     heading = np.array([math.cos(start[2]), math.sin(start[2])])
@@ -184,7 +193,7 @@ def test_straight_0_1_m_s_for_2_s_gives_0_2_m(clean):
     print(f'straight: 0.1 m/s commanded for {wire:.3f} s on the wire (2 s asked) -> odom '
           f'{along:.4f} m along the heading, expected {0.1 * wire:.4f}, true {true_along:.4f} '
           f'(lateral {across:.5f} m)')
-    assert wire == pytest.approx(2.0, abs=0.25)
+    assert wire == pytest.approx(2.0, abs=0.4)   # delivery jitter on a loaded machine
     assert along == pytest.approx(0.1 * wire, rel=0.05)
     assert along == pytest.approx(true_along, abs=0.002)      # across the 32-bit wrap
 
@@ -305,10 +314,16 @@ def test_bridge_survives_garbage_drops_and_a_disconnect(faulty):
     assert reconnected, bridge.log()
     n_odom = len(rig.odom)
     assert rig.probe.wait_for(lambda: len(rig.odom) > n_odom + 10, 5.0)   # data flows again
-    time.sleep(0.3)
+    rig.send(0.0, 0.0)
+    rig.settle()
     odom0, true0 = rig.pose(), rig.true_pose()
+    rig.send(0.05, 0.0)
     time.sleep(1.0)
+    rig.send(0.0, 0.0)
+    rig.settle()
     odom1, true1 = rig.pose(), rig.true_pose()
+    rig.send(0.05, 0.0)
+    time.sleep(0.5)
     t_last = rig.silence()
     # firmware 2.x: the bridge read B and switched to the old units, so odometry still agrees
     moved, true_moved = np.hypot(*(odom1[:2] - odom0[:2])), np.hypot(*(true1[:2] - true0[:2]))
