@@ -164,7 +164,8 @@ def _normalise(pts, w):
     if not evals[1] > 0.0:
         raise FitError('all points coincide')
     if evals[0] <= 1e-12 * evals[1]:
-        raise FitError('the points are collinear: an ellipse is not determined')
+        raise FitError('the points are collinear (to 1e-6 of their spread): '
+                       'an ellipse is not determined')
     scale = float(np.sqrt(evals.sum()))
     return d / scale, centre, scale
 
@@ -315,7 +316,8 @@ def fit_ellipse(points: np.ndarray, weights: np.ndarray | None = None, *,
     ------
     FitError
         Fewer than 5 (distinct) points, non-finite input, negative weights,
-        exactly collinear points, bad bounds, or no finite fit.
+        collinear points (spread across the line below 1e-6 of the spread
+        along it, i.e. collinear to rounding), bad bounds, or no finite fit.
     """
     if not (np.isfinite(min_axis) and np.isfinite(max_axis) and 0.0 < min_axis <= max_axis):
         raise FitError(f'need 0 < min_axis <= max_axis, got {min_axis!r}, {max_axis!r}')
