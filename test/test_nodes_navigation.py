@@ -1,0 +1,240 @@
+"""ellipse_estimator, action_selector and navigation_controller on real topics.
+
+Each node runs in this process with a private context; a test node feeds it
+messages and reads what it publishes. Expected values come from the world
+geometry (an obstacle's true ellipse, the distance to the goal), not from
+running the code under test.
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseStamped, Twist
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import Range
+from std_msgs.msg import String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ellipse_nav import conversions, qos
+from ellipse_nav.core import ir as core_ir
+from ellipse_nav.ellipse_estimator import CAMERA_ID_BASE, MAP_ID_BASE, EllipseEstimatorNode
+from helpers_ros import ros_env, wait_until
+
+DOMAIN = 47
+
+
+class Rig:
+    """One node under test plus a probe node, one private context, one spin thread."""
+
+    def __init__(self, factory, params: dict | None = None) -> None:
+        os.environ.update({k: v for k, v in ros_env(DOMAIN).items() if k.startswith('ROS_')})
+        self.ctx = rclpy.Context()
+        args = ['--ros-args'] + [a for k, v in (params or {}).items()
+                                 for a in ('-p', f'{k}:={v}')]
+        rclpy.init(context=self.ctx, domain_id=DOMAIN, args=args)
+        self.dut = factory(context=self.ctx)
+        self.node = rclpy.create_node('nav_probe', context=self.ctx)
+        self.lock = threading.Lock()
+        self.got: dict[str, list] = {}
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.dut)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while self.ctx.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:  # noqa: BLE001 - shut down under us
+                return
+
+    def listen(self, msg_type, topic, profile):
+        self.got[topic] = []
+        self.node.create_subscription(
+            msg_type, topic, lambda m, t=topic: self._store(t, m), profile)
+
+    def _store(self, topic, msg):
+        with self.lock:
+            self.got[topic].append((time.monotonic(), msg))
+
+    def last(self, topic):
+        with self.lock:
+            return self.got[topic][-1][1] if self.got[topic] else None
+
+    def since(self, topic, t):
+        with self.lock:
+            return [m for tt, m in self.got[topic] if tt > t]
+
+    def stamp(self):
+        return self.node.get_clock().now().to_msg()
+
+    def close(self):
+        self.dut.destroy_node()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        self.thread.join(2.0)
+
+
+# ------------------------------------------------------------------ estimator
+
+def test_estimator_fits_an_ir_obstacle_and_merges_camera_and_map(tmp_path):
+    world = tmp_path / 'map.yaml'
+    world.write_text('name: m\narena: [0.0, 3.0, 0.0, 3.0]\n'
+                     'robot: {x: 0.2, y: 0.2, theta: 0.0, radius: 0.065}\n'
+                     'target: {x: 2.8, y: 2.8, radius: 0.05}\n'
+                     'obstacles:\n  - {x: 2.5, y: 0.5, A: 0.2, B: 0.1, omega: 0.3}\n')
+    rig = Rig(EllipseEstimatorNode, {'map_file': str(world)})
+    try:
+        rig.listen(MarkerArray, 'obstacles', qos.LATCHED)
+        pose_pub = rig.node.create_publisher(PoseStamped, 'pose', qos.SENSOR)
+        cam_pub = rig.node.create_publisher(MarkerArray, 'obstacles/camera', qos.LATCHED)
+        ir_pubs = [rig.node.create_publisher(Range, f'ir/{n}', qos.SENSOR)
+                   for n in core_ir.SENSOR_NAMES]
+        assert wait_until(lambda: all(p.get_subscription_count() > 0 for p in ir_pubs)
+                          and pose_pub.get_subscription_count() > 0, 10.0)
+        truth = np.array([1.5, 1.5, 0.15, 0.08, 0.4])      # seen by IR only
+        camera = np.array([[0.5, 2.5, 0.1, 0.1, 0.0]])
+        # the robot drives past the obstacle, its right side facing it
+        for i in range(60):
+            x = 1.2 + 0.6 * i / 60
+            pose = np.array([x, 1.5 + 0.08 + 0.065 + 0.05, 0.0])
+            scan = core_ir.scan(pose[None], truth[None, None], n_rays=1)
+            stamp = rig.stamp()
+            pose_pub.publish(conversions.array_to_pose_stamped(pose, 'world', stamp))
+            for k, pub in enumerate(ir_pubs):
+                pub.publish(conversions.make_range(
+                    float(scan.ranges[0, k]), f'ir_{core_ir.SENSOR_NAMES[k]}', stamp,
+                    min_range=0.005, max_range=0.12, field_of_view=0.35))
+            if i % 10 == 0:
+                cam_pub.publish(conversions.ellipses_to_marker_array(
+                    camera, [0], 'camera', 'world', stamp))
+            time.sleep(0.05)
+
+        def ir_track():
+            msg = rig.last('obstacles')
+            if msg is None:
+                return None
+            ellipses, keys = conversions.marker_array_to_ellipses(msg)
+            rows = [e for e, k in zip(ellipses, keys) if k[0] == 'ir']
+            return (ellipses, keys, rows[0]) if rows else None
+
+        assert wait_until(lambda: ir_track() is not None, 5.0)
+        ellipses, keys, fitted = ir_track()
+        # the fit sits on the true obstacle (one side seen: centre within a few cm)
+        assert np.hypot(*(fitted[:2] - truth[:2])) < 0.05, fitted
+        assert ('map', MAP_ID_BASE) in keys and ('camera', CAMERA_ID_BASE) in keys
+        by_key = dict(zip(keys, ellipses))
+        assert by_key[('map', MAP_ID_BASE)] == pytest.approx([2.5, 0.5, 0.2, 0.1, 0.3])
+        assert by_key[('camera', CAMERA_ID_BASE)][:4] == pytest.approx(camera[0, :4])
+        assert len({k[1] for k in keys}) == len(keys)     # ids unique across sources
+    finally:
+        rig.close()
+
+
+# ------------------------------------------------------------------ selector and controller
+
+def _feeder(rig, pose, obstacles, period=0.02):
+    """Publish ``pose[0]`` and ``obstacles[0]`` (mutable holders) until ``stop`` is set."""
+    pose_pub = rig.node.create_publisher(PoseStamped, 'pose', qos.SENSOR)
+    obs_pub = rig.node.create_publisher(MarkerArray, 'obstacles', qos.LATCHED)
+    stop = threading.Event()
+    paused = threading.Event()
+
+    def run():
+        while not stop.is_set():
+            stamp = rig.stamp()
+            if not paused.is_set():
+                pose_pub.publish(conversions.array_to_pose_stamped(pose[0], 'world', stamp))
+            obs_pub.publish(conversions.ellipses_to_marker_array(
+                obstacles[0], list(range(len(obstacles[0]))), 'map', 'world', stamp))
+            time.sleep(period)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return stop, paused, thread
+
+
+def _mode(rig):
+    msg = rig.last('nav/mode')
+    return msg.data if msg is not None else None
+
+
+def test_selector_modes_and_active_obstacle():
+    from ellipse_nav.action_selector import ActionSelectorNode
+    rig = Rig(ActionSelectorNode, {'use_goal_parameters': False})
+    pose = [np.array([0.3, 0.3, 0.0])]
+    obstacles = [np.zeros((0, 5))]
+    stop, _, thread = _feeder(rig, pose, obstacles)
+    try:
+        rig.listen(String, 'nav/mode', qos.LATCHED)
+        rig.listen(Marker, 'nav/active_obstacle', qos.LATCHED)
+        assert wait_until(lambda: _mode(rig) == 'idle', 10.0)          # no goal yet
+        goal_pub = rig.node.create_publisher(PoseStamped, 'goal', qos.COMMAND)
+        assert wait_until(lambda: goal_pub.get_subscription_count() > 0, 10.0)
+        goal_pub.publish(conversions.array_to_pose_stamped([2.3, 0.3, 0.0], 'world', rig.stamp()))
+        assert wait_until(lambda: _mode(rig) == 'attraction', 5.0)
+        # an obstacle across the line robot -> goal: avoidance, its ellipse of influence active
+        obstacles[0] = np.array([[1.3, 0.35, 0.2, 0.05, 1.5]])
+        assert wait_until(lambda: _mode(rig) == 'avoidance', 5.0)
+        assert wait_until(lambda: rig.last('nav/active_obstacle') is not None
+                          and rig.last('nav/active_obstacle').action == Marker.ADD, 5.0)
+        active = conversions.marker_to_ellipse(rig.last('nav/active_obstacle'))
+        growth = 0.065 + 0.06          # R_R + Margin of the default config
+        assert active == pytest.approx([1.3, 0.35, 0.2 + growth, 0.05 + growth, 1.5], abs=1e-6)
+        # obstacle gone: attraction again, active obstacle deleted
+        obstacles[0] = np.zeros((0, 5))
+        assert wait_until(lambda: _mode(rig) == 'attraction', 5.0)
+        assert wait_until(lambda: rig.last('nav/active_obstacle').action == Marker.DELETE, 5.0)
+        # within R_T = 0.05 of the goal: reached; 0.06 away (inside the 0.02 hysteresis): still
+        pose[0] = np.array([2.3 - 0.04, 0.3, 0.0])
+        assert wait_until(lambda: _mode(rig) == 'reached', 5.0)
+        pose[0] = np.array([2.3 - 0.06, 0.3, 0.0])
+        time.sleep(0.3)
+        assert _mode(rig) == 'reached'
+        pose[0] = np.array([2.3 - 0.08, 0.3, 0.0])
+        assert wait_until(lambda: _mode(rig) == 'attraction', 5.0)
+    finally:
+        stop.set()
+        thread.join(2.0)
+        rig.close()
+
+
+def test_controller_stops_on_stale_pose_and_resumes():
+    from ellipse_nav.navigation_controller import NavigationControllerNode
+    rig = Rig(NavigationControllerNode, {'goal_x': 2.0, 'goal_y': 0.3})
+    pose = [np.array([0.3, 0.3, 0.0])]
+    obstacles = [np.zeros((0, 5))]
+    rig.listen(Twist, 'cmd_vel', qos.COMMAND)
+    rig.listen(String, 'nav/mode', qos.LATCHED)
+    stop, paused, thread = _feeder(rig, pose, obstacles)
+    try:
+        assert wait_until(lambda: rig.last('cmd_vel') is not None
+                          and rig.last('cmd_vel').linear.x > 0.1, 10.0)
+        assert rig.last('cmd_vel').linear.x == pytest.approx(0.2)   # v_nominal cap, heading at goal
+        t_pause = time.monotonic()
+        paused.set()                                     # the pose stops; obstacles go on
+        assert wait_until(lambda: _mode(rig) == 'stopped', 2.0)
+        t_stopped = time.monotonic()
+        assert t_stopped - t_pause < 0.3 + 0.2           # pose_timeout + a step
+        time.sleep(0.2)
+        late = rig.since('cmd_vel', t_stopped + 0.05)
+        assert late and all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in late)
+        paused.clear()                                   # fresh pose: resumes by itself
+        assert wait_until(lambda: _mode(rig) == 'attraction', 2.0)
+        assert wait_until(lambda: rig.last('cmd_vel').linear.x > 0.1, 2.0)
+        # commands come at least every control period (50 Hz) even with no new pose
+        paused.set()
+        t0 = time.monotonic()
+        time.sleep(0.25)
+        times = [t for t, _ in rig.got['cmd_vel'] if t > t0]
+        assert len(times) >= 8 and max(np.diff(times)) < 0.04
+    finally:
+        stop.set()
+        thread.join(2.0)
+        rig.close()
