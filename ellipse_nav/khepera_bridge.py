@@ -304,8 +304,14 @@ def main(args=None):
     sys.setswitchinterval(SWITCH_INTERVAL)
     rclpy.init(args=args)
     node = None
+    failed = False
     try:
-        node = KheperaBridgeNode()
+        try:
+            node = KheperaBridgeNode()
+        except ValueError as exc:   # a bad parameter or world file: say it, no traceback
+            print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
+            failed = True
+            return
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -316,6 +322,8 @@ def main(args=None):
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        if failed:
+            sys.exit(1)
 
 
 if __name__ == '__main__':
