@@ -11,7 +11,8 @@ BACK = tuple(ir.SENSOR_NAMES.index(n) for n in ('back_left', 'back_right', 'back
 def test_layout_matches_khepera3_md():
     assert ir.SENSOR_NAMES == ('back_left', 'left_90', 'left_45', 'front_left', 'front_right',
                                'right_45', 'right_90', 'back_right', 'back')
-    np.testing.assert_allclose(np.rad2deg(ir.SENSOR_HEADINGS), [128, 77, 43, 13, -13, -43, -77, -128, 180])
+    np.testing.assert_allclose(np.rad2deg(ir.SENSOR_HEADINGS),
+                               [128, 77, 43, 13, -13, -43, -77, -128, 180])
     assert ir.MOUNT_RADIUS == pytest.approx(0.065)
     xy, heading = ir.sensor_poses(np.array([1.0, 2.0, np.pi / 2]))
     np.testing.assert_allclose(np.hypot(xy[:, 0] - 1.0, xy[:, 1] - 2.0), 0.065)
@@ -38,7 +39,8 @@ def test_obstacle_5cm_ahead_reads_about_5cm_on_front_sensors_and_inf_behind(thet
         # the sensor sits 0.065 cos(13 deg) ahead of the axle: 1.5 mm farther than 5 cm
         assert s.ranges[0, i] == pytest.approx(0.05, abs=0.004)
         assert np.all(np.isfinite(s.hit_points[0, i]))
-        assert abs(abs(s.hit_points[0, i, 0]) - (ir.MOUNT_RADIUS + 0.05)) < 1e-4  # on the wall face
+        # on the wall face
+        assert abs(abs(s.hit_points[0, i, 0]) - (ir.MOUNT_RADIUS + 0.05)) < 1e-4
     for i in BACK:
         assert s.ranges[0, i] == np.inf
         assert np.all(np.isnan(s.hit_points[0, i]))
@@ -60,8 +62,10 @@ def test_noise_is_zero_mean_and_needs_an_rng():
 
 def test_scan_is_vectorised_over_robots_and_respects_valid():
     rng = np.random.default_rng(1)
-    poses = np.column_stack([rng.uniform(-0.2, 0.2, 5), rng.uniform(-0.2, 0.2, 5), rng.uniform(-np.pi, np.pi, 5)])
-    obs = np.array([[0.25, 0.0, 0.1, 0.05, 0.3], [-0.2, 0.15, 0.12, 0.12, 0.0], [0.0, -0.3, 0.3, 0.02, 0.1]])
+    poses = np.column_stack([rng.uniform(-0.2, 0.2, 5), rng.uniform(-0.2, 0.2, 5),
+                             rng.uniform(-np.pi, np.pi, 5)])
+    obs = np.array([[0.25, 0.0, 0.1, 0.05, 0.3], [-0.2, 0.15, 0.12, 0.12, 0.0],
+                    [0.0, -0.3, 0.3, 0.02, 0.1]])
     batch = ir.scan(poses, np.broadcast_to(obs, (5, 3, 5)))
     for k in range(5):
         one = ir.scan(poses[k:k + 1], obs[None])
@@ -78,10 +82,12 @@ def test_sensor_inside_an_obstacle_reads_saturated():
 
 
 def test_cone_sees_an_obstacle_off_the_axis():
-    # a small post 8 deg off the front-left axis at 6 cm: the 20 deg cone sees it, the axis alone does not
+    # a small post 8 deg off the front-left axis at 6 cm: the 20 deg cone sees it,
+    # the axis alone does not
     xy, heading = ir.sensor_poses(np.zeros(3))
     ang = heading[FRONT[0]] + np.deg2rad(8)
-    post = np.array([[[*(xy[FRONT[0]] + 0.07 * np.array([np.cos(ang), np.sin(ang)])), 0.008, 0.008, 0.0]]])
+    centre = xy[FRONT[0]] + 0.07 * np.array([np.cos(ang), np.sin(ang)])
+    post = np.array([[[*centre, 0.008, 0.008, 0.0]]])
     assert np.isfinite(ir.scan(np.zeros((1, 3)), post, n_rays=9).ranges[0, FRONT[0]])
     assert ir.scan(np.zeros((1, 3)), post, n_rays=1).ranges[0, FRONT[0]] == np.inf
 
@@ -141,7 +147,8 @@ def test_bad_tables_are_refused(d, r):
 
 def test_custom_table_is_used():
     cal = ir.Calibration((0.01, 0.1), (1000.0, 10.0))
-    assert ir.reading_to_range(100.0, cal) == pytest.approx(np.sqrt(0.01 * 0.1))   # log-linear midpoint
+    # the log-linear midpoint
+    assert ir.reading_to_range(100.0, cal) == pytest.approx(np.sqrt(0.01 * 0.1))
     assert ir.reading_to_range(9.0, cal) == np.inf
 
 
@@ -150,5 +157,6 @@ def test_range_points_along_the_sensor_axes():
     ranges = np.full((1, 9), np.inf)
     ranges[0, 3] = 0.05
     pts = ir.range_points(xy, heading, ranges)
-    np.testing.assert_allclose(pts[0, 3], (0.065 + 0.05) * np.array([np.cos(np.deg2rad(13)), np.sin(np.deg2rad(13))]))
+    unit = np.array([np.cos(np.deg2rad(13)), np.sin(np.deg2rad(13))])
+    np.testing.assert_allclose(pts[0, 3], (0.065 + 0.05) * unit)
     assert np.all(np.isnan(np.delete(pts[0], 3, axis=0)))

@@ -91,8 +91,9 @@ def _simulate_cmd():
 
 def test_simulate_cli_end_to_end(tmp_path):
     out = tmp_path / 'out'
-    proc = subprocess.run(_simulate_cmd() + ['--out', str(out), '--seed', '3'], capture_output=True,
-                          text=True, timeout=240, env={**os.environ, 'MPLBACKEND': 'Agg'})
+    proc = subprocess.run(_simulate_cmd() + ['--out', str(out), '--seed', '3'],
+                          capture_output=True, text=True, timeout=240,
+                          env={**os.environ, 'MPLBACKEND': 'Agg'})
     assert proc.returncode == 0, proc.stderr
     lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
     assert len(lines) == 1

@@ -117,10 +117,12 @@ def test_never_moving_is_stuck_then_timeout():
 
 
 def test_one_outcome_per_world_and_ended_worlds_stop():
-    worlds = [_w([[1.0, 0.0, 0.2, 0.2, 0.0]]), _w(theta=np.pi), _w(), _w(start=(0.3, 0.5), target=(0.3, -0.5), theta=0.0)]
+    worlds = [_w([[1.0, 0.0, 0.2, 0.2, 0.0]]), _w(theta=np.pi), _w(),
+              _w(start=(0.3, 0.5), target=(0.3, -0.5), theta=0.0)]
     res = S.simulate(worlds, Constant(0.2), noise=(0, 0), t_max=30.0, record=True)
     assert res.outcome == ['collision', 'left_arena', 'reached', 'left_arena']
-    assert res.counts() == {'reached': 1, 'collision': 1, 'left_arena': 2, 'stuck': 0, 'timeout': 0}
+    assert res.counts() == {'reached': 1, 'collision': 1, 'left_arena': 2, 'stuck': 0,
+                            'timeout': 0}
     # every world moved only while running: path length = v * its own end time
     np.testing.assert_allclose(res.path_length, 0.2 * res.time, rtol=1e-6)
     tr = res.trace
@@ -184,7 +186,8 @@ def test_record_shapes_and_metrics_json():
 def test_smoothness_metrics_see_turning():
     straight = S.simulate([_w()], Constant(0.2), noise=(0, 0), t_max=2.0)
     turning = S.simulate([_w(start=(1.5, 0.0))], Constant(0.2, 0.5), noise=(0, 0), t_max=2.0)
-    assert straight.curvature_integral[0] == 0.0 and straight.angular_acceleration_integral[0] == 0.0
+    assert straight.curvature_integral[0] == 0.0
+    assert straight.angular_acceleration_integral[0] == 0.0
     # constant curvature 2.5 1/m over 0.4 m of path: integral of k^2 ds = 6.25 * 0.4 = 2.5
     assert turning.curvature_integral[0] == pytest.approx(2.5, rel=1e-6)
 
@@ -208,7 +211,8 @@ def test_nearest_distance_matches_the_full_eberly_minimum():
     n_w, n = 300, 30
     a = rng.uniform(0.05, 0.6, (n_w, n))
     obs = np.stack([rng.uniform(0, 3, (n_w, n)), rng.uniform(0, 3, (n_w, n)), a,
-                    a * rng.uniform(0.05, 1.0, (n_w, n)), rng.uniform(-np.pi, np.pi, (n_w, n))], -1)
+                    a * rng.uniform(0.05, 1.0, (n_w, n)),
+                    rng.uniform(-np.pi, np.pi, (n_w, n))], -1)
     valid = rng.uniform(size=(n_w, n)) < 0.8
     valid[0] = False                                   # a world without obstacles
     for p in (rng.uniform(0, 3, (n_w, 2)), obs[:, 1, :2] + 0.01):   # anywhere, and next to one
@@ -218,10 +222,18 @@ def test_nearest_distance_matches_the_full_eberly_minimum():
 
 
 def test_compacting_the_batch_changes_nothing():
-    worlds = [_w(start=(2.3, 0.0)), _w([[1.5, 0.05, 0.3, 0.1, 1.2]]), _w(start=(2.0, 0.3)),
-              _world('wall'), _w([[1.0, -0.1, 0.2, 0.2, 0.0], [2.0, 0.1, 0.25, 0.05, 0.5]])]
-    a = S.simulate(worlds, S.EllipticMethod(), noise=(0, 0), compact_below=0.0, record=True)
-    b = S.simulate(worlds, S.EllipticMethod(), noise=(0, 0), compact_below=0.9, record=True)
+    worlds = [_w(start=(2.4, 0.0)), _w([[1.5, 0.05, 0.3, 0.1, 1.2]], start=(1.0, 0.0)),
+              _w(start=(2.1, 0.3)), _w([[2.0, 0.1, 0.25, 0.05, 0.5]], start=(1.5, 0.0))]
+    class Sizes(S.EllipticMethod):
+        def step(self, pose, *args):
+            self.sizes.add(pose.shape[0])
+            return super().step(pose, *args)
+
+    ma, mb = Sizes(), Sizes()
+    ma.sizes, mb.sizes = set(), set()
+    a = S.simulate(worlds, ma, noise=(0, 0), compact_below=0.0, record=True)
+    b = S.simulate(worlds, mb, noise=(0, 0), compact_below=0.9, record=True)
+    assert ma.sizes == {4} and min(mb.sizes) < 4      # b really was compacted
     assert a.outcome == b.outcome
     assert len(set(a.time.tolist())) > 2               # worlds ended at different times
     for field in ('time', 'path_length', 'min_clearance', 'final_pose', 'curvature_integral'):

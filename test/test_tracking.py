@@ -51,7 +51,8 @@ def test_ids_are_stable(circle_and_wall):
         seen = [ids[_nearest(ell, truth)] for _, ids, ell in history
                 if len(ids) and np.hypot(*(ell[_nearest(ell, truth), :2] - truth[:2])) < 0.2]
         assert len(seen) > 10
-        assert len(set(seen)) == 1, f'id of the obstacle at {truth[:2]} changed: {sorted(set(seen))}'
+        assert len(set(seen)) == 1, \
+            f'id of the obstacle at {truth[:2]} changed: {sorted(set(seen))}'
 
 
 def test_fits_are_close_to_truth(circle_and_wall):
@@ -79,7 +80,8 @@ def test_deterministic():
 
 def test_forgets_after_timeout_and_never_reuses_ids():
     tr = ObstacleTracker(timeout=1.0)
-    pts = CIRCLE[:2] + 0.1 * np.stack([np.cos(np.linspace(3.5, 5.5, 8)), np.sin(np.linspace(3.5, 5.5, 8))], 1)
+    arc = np.linspace(3.5, 5.5, 8)
+    pts = CIRCLE[:2] + 0.1 * np.stack([np.cos(arc), np.sin(arc)], 1)
     robot = np.array([1.0, 0.0])
     ids, ell = tr.update(0.0, pts, robot)
     assert len(ids) == 1

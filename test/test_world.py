@@ -102,16 +102,19 @@ BAD = [
     # (replace this, with this, field in the message, reason words)
     ('name: t', 'name: t\ncolour: red', 'colour', 'unknown key'),
     ('omega: 0.2}', 'omega: 0.2, C: 1}', 'obstacles[0].C', 'unknown key'),
-    ('{x: 2.0, y: 2.0, A: 0.4, B: 0.05', '{x: 2.0, y: 2.0, A: 0.04, B: 0.05', 'obstacles[3].B', 'B = 0.05 > A = 0.04'),
+    ('{x: 2.0, y: 2.0, A: 0.4, B: 0.05', '{x: 2.0, y: 2.0, A: 0.04, B: 0.05', 'obstacles[3].B',
+     'B = 0.05 > A = 0.04'),
     ('A: 0.2, B: 0.2', 'A: 0.0, B: 0.0', 'obstacles[1].A', 'must be > 0'),
     ('A: 0.2, B: 0.2', 'A: 0.2, B: -0.1', 'obstacles[1].B', 'must be > 0'),
     ('{x: 1.0, y: 1.0, A: 0.3', '{x: .nan, y: 1.0, A: 0.3', 'obstacles[0].x', 'finite'),
     ('radius: 0.05}', 'radius: .inf}', 'target.radius', 'finite'),
     ('omega: 1.0}', 'omega: NaN}', 'obstacles[3].omega', 'finite'),
     ('{x: 1.0, y: 1.0, A: 0.3', '{x: 0.4, y: 0.4, A: 0.3', 'obstacles[0]', 'robot disc'),
-    ('{x: 2.0, y: 2.0, A: 0.4', '{x: 2.65, y: 2.65, A: 0.4', 'obstacles[3]', 'target centre is inside'),
+    ('{x: 2.0, y: 2.0, A: 0.4', '{x: 2.65, y: 2.65, A: 0.4', 'obstacles[3]',
+     'target centre is inside'),
     ('robot: {x: 0.3, y: 0.3, theta: 0.785, radius: 0.065}\n', '', 'robot', 'missing field'),
-    ('{x: 1.0, y: 2.0, A: 0.2, B: 0.1, omega: 0.0,', '{x: 1.0, y: 2.0, A: 0.2, B: 0.1,', 'obstacles[2].omega', 'missing field'),
+    ('{x: 1.0, y: 2.0, A: 0.2, B: 0.1, omega: 0.0,', '{x: 1.0, y: 2.0, A: 0.2, B: 0.1,',
+     'obstacles[2].omega', 'missing field'),
     ('theta: 0.785, ', '', 'robot.theta', 'missing field'),
     ('[0.0, 3.0, 0.0, 3.0]', '[3.0, 0.0, 0.0, 3.0]', 'arena', 'xmin < xmax'),
     ('target: {x: 2.7', 'target: {x: 3.7', 'target', 'outside the arena'),
@@ -156,11 +159,13 @@ def test_missing_file_is_a_world_error(tmp_path):
 
 
 def test_world_from_dict_without_obstacles():
-    w = W.world_from_dict({'arena': [0, 1, 0, 1], 'robot': {'x': 0.2, 'y': 0.2, 'theta': 0, 'radius': 0.065},
+    w = W.world_from_dict({'arena': [0, 1, 0, 1],
+                           'robot': {'x': 0.2, 'y': 0.2, 'theta': 0, 'radius': 0.065},
                            'target': {'x': 0.8, 'y': 0.8, 'radius': 0.05}})
     assert w.n_obstacles == 0 and w.obstacles.shape == (0, 5) and not w.moving
     with pytest.raises(W.WorldError, match=r'<dict>: robot.radius: must be > 0'):
-        W.world_from_dict({'arena': [0, 1, 0, 1], 'robot': {'x': 0.2, 'y': 0.2, 'theta': 0, 'radius': 0},
+        W.world_from_dict({'arena': [0, 1, 0, 1],
+                           'robot': {'x': 0.2, 'y': 0.2, 'theta': 0, 'radius': 0},
                            'target': {'x': 0.8, 'y': 0.8, 'radius': 0.05}})
 
 
@@ -169,7 +174,8 @@ def test_stack_worlds_pads_and_masks(tmp_path):
     b = W.load_world(config_path('worlds', 'moving.yaml'))
     s = W.stack_worlds([a, b])
     assert s.n_worlds == 2
-    assert s.obstacles.shape == (2, 5, 5) and s.valid.shape == (2, 5) and s.velocities.shape == (2, 5, 2)
+    assert s.obstacles.shape == (2, 5, 5) and s.valid.shape == (2, 5)
+    assert s.velocities.shape == (2, 5, 2)
     assert s.valid.sum(axis=1).tolist() == [1, 5]
     np.testing.assert_array_equal(s.obstacles[1], b.obstacles)
     np.testing.assert_array_equal(s.velocities[0], 0.0)
@@ -185,7 +191,8 @@ def test_stack_worlds_pads_and_masks(tmp_path):
 def test_start_touching_but_not_overlapping_is_allowed():
     # robot disc tangent to a circle of radius 0.2 at distance 0.2 + 0.065 + 1 mm
     d = 0.2 + 0.065 + 0.001
-    w = W.world_from_dict({'arena': [-1, 2, -1, 1], 'robot': {'x': 0, 'y': 0, 'theta': 0, 'radius': 0.065},
+    w = W.world_from_dict({'arena': [-1, 2, -1, 1],
+                           'robot': {'x': 0, 'y': 0, 'theta': 0, 'radius': 0.065},
                            'target': {'x': 1.5, 'y': 0, 'radius': 0.05},
                            'obstacles': [{'x': d, 'y': 0, 'A': 0.2, 'B': 0.2, 'omega': 0}]})
     assert math.isclose(w.obstacles[0, 0], d)
