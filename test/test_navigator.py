@@ -166,3 +166,34 @@ def test_selection_with_robot_inside_an_influence_ellipse():
                            np.array([[[1.0, 0.1, 0.1, 0.05, 0.0]]]), np.ones((1, 1), bool),
                            G.influence_growth)
     assert sel.active[0] == -1
+
+
+def test_robot_inside_an_influence_ellipse_always_has_it_constrained():
+    """Why no extra 'danger' rule is needed: from inside an ellipse of influence,
+    the segment to a target outside it always crosses its boundary."""
+    rng = np.random.default_rng(5)
+    obstacle = np.array([1.0, 1.0, 0.3, 0.1, 0.7])
+    infl = obstacle + [0, 0, G.influence_growth, G.influence_growth, 0]
+    t = rng.uniform(0, 2 * np.pi, 200)
+    robots = obstacle[:2] + rng.uniform(0, 0.99, (200, 1)) * np.stack(
+        [infl[2] * np.cos(t), infl[3] * np.sin(t)], -1) @ np.array(
+        [[np.cos(0.7), np.sin(0.7)], [-np.sin(0.7), np.cos(0.7)]])
+    targets = obstacle[:2] + 3.0 * np.stack([np.cos(t + 1), np.sin(t + 1)], -1)
+    sel = selection.select(robots, targets, np.tile(obstacle, (200, 1, 1)), np.ones((200, 1), bool),
+                           G.influence_growth)
+    np.testing.assert_array_equal(sel.active, 0)
+
+
+def test_paper_rule_keeps_the_direction_across_obstacles_r1_does_not():
+    first, second = [[0.2, 1.5, 0.2, 0.2, 0.0]], [[1.0, 3.0, 0.2, 0.2, 0.0]]
+    target = np.array([[1.0, 6.0]])
+    for switch, expected in ((False, limit_cycle.CLOCKWISE), (True, limit_cycle.COUNTER_CLOCKWISE)):
+        gains = NavGains(switch_direction=switch, merge_conflicts=False)
+        mem = nav.NavMemory.empty(1)
+        step([0.0, 0.0, np.pi / 2], first, mem, target=target, gains=gains)
+        assert mem.avoiding[0]
+        mem.direction[:] = limit_cycle.CLOCKWISE
+        # inside the second one's influence, left of its centre, moving down (-y):
+        # that is counter-clockwise round it
+        out, _ = step([0.75, 3.0, -np.pi / 2], second, mem, target=target, gains=gains)
+        assert out.direction[0] == expected

@@ -55,6 +55,15 @@ class NavGains:
         Largest wheel ground speed [m/s], > 0 (Khepera III: 0.298 regulated).
     wheel_base : float
         Distance between the wheels [m], > 0.
+    switch_direction : bool
+        Deviation R1 (README): the direction is remembered per obstacle; on
+        a switch to another obstacle the robot keeps its current sense of
+        rotation around the new one. False: the paper's rule (keep the
+        direction as long as avoidance stays active, whatever the obstacle).
+    merge_conflicts : bool
+        Deviation R2 (README): the avoided obstacle is enclosed together
+        with the neighbours that leave less than ``2 (R_R + Margin)`` between
+        them, so the robot goes round the group instead of into the gap.
     """
 
     mu: float = 1.0
@@ -68,10 +77,16 @@ class NavGains:
     target_radius: float = 0.05
     max_wheel_speed: float = 0.298
     wheel_base: float = 0.0885
+    switch_direction: bool = True
+    merge_conflicts: bool = True
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.type in (bool, 'bool'):
+                if not isinstance(value, bool):
+                    raise GainsError(f'{f.name} must be true or false, got {value!r}')
+                continue
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise GainsError(f'{f.name} must be a finite number, got {value!r}')
         positive = ('mu', 'k_att', 'kp', 'l1', 'v_nominal', 'robot_radius',

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ellipse_nav.core import control, limit_cycle, selection
+from ellipse_nav.core import conflicts, control, limit_cycle, selection
 from ellipse_nav.core.control import NavGains
 from ellipse_nav.core.geometry import rotate_vectors, to_frame, wrap_angle
 
@@ -33,15 +33,21 @@ class NavMemory:
         Direction of the orbit followed at the previous step, 0 if none.
     avoiding : numpy.ndarray of bool, shape (W,)
         Whether obstacle avoidance was active at the previous step.
+    obstacle_xy : numpy.ndarray, shape (W, 2)
+        Centre of the obstacle avoided at the previous step (NaN if none);
+        obstacles are recognised by position, not by index, so that a
+        tracker may renumber them.
     """
 
     direction: np.ndarray
     avoiding: np.ndarray
+    obstacle_xy: np.ndarray
 
     @classmethod
     def empty(cls, n_robots: int) -> 'NavMemory':
         """Return the memory of ``n_robots`` robots that have not moved yet."""
-        return cls(np.zeros(n_robots, dtype=np.int8), np.zeros(n_robots, dtype=bool))
+        return cls(np.zeros(n_robots, dtype=np.int8), np.zeros(n_robots, dtype=bool),
+                   np.full((n_robots, 2), np.nan))
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the direction (all robots, or those where ``mask`` is True)."""
@@ -49,6 +55,7 @@ class NavMemory:
             mask = np.ones_like(self.avoiding)
         self.direction[mask] = limit_cycle.NO_DIRECTION
         self.avoiding[mask] = False
+        self.obstacle_xy[mask] = np.nan
 
 
 @dataclass(frozen=True)
@@ -92,12 +99,51 @@ class NavOutput:
     selection: selection.Selection
 
 
+_PADDING = np.array([1e9, 1e9, 1.0, 1.0, 0.0])
+"""Stand-in for padding rows and for "no obstacle", so the geometry never sees NaN."""
+
+
 def _pick(obstacles: np.ndarray, active: np.ndarray) -> np.ndarray:
     """Row ``active[w]`` of ``obstacles[w]`` (a harmless row where ``active < 0``)."""
     if obstacles.shape[1] == 0:
         return np.tile([0.0, 0.0, 1.0, 1.0, 0.0], (obstacles.shape[0], 1))
     rows = obstacles[np.arange(obstacles.shape[0]), np.maximum(active, 0)]
     return np.where((active >= 0)[:, None], rows, [0.0, 0.0, 1.0, 1.0, 0.0])
+
+
+SAME_OBSTACLE = 0.1
+"""Two avoided obstacles whose centres are closer than this are the same one [m]."""
+
+TANGENTIAL = np.sin(np.radians(15.0))
+"""R1: below this |sin| between heading and radius, the motion has no clear sense."""
+
+
+def previous_direction(pose: np.ndarray, obstacle: np.ndarray, gains: NavGains,
+                       memory: NavMemory) -> tuple[np.ndarray, np.ndarray]:
+    """The direction Algorithm 2 must keep, and where it must keep one.
+
+    Paper: the previous direction is kept whenever avoidance was already
+    active. Deviation R1 (``gains.switch_direction``): it is kept while the
+    avoided obstacle is the same; on a switch to another obstacle, the
+    robot's current sense of rotation around the new one is kept (a smooth
+    hand-over, no U-turn), unless the robot heads nearly straight at or away
+    from its centre, where the fresh choice of Algorithm 2 (sign of y_O) is
+    made.
+
+    Returns
+    -------
+    (direction, keep) : tuple of numpy.ndarray, shape (W,)
+    """
+    if not gains.switch_direction:
+        return memory.direction, memory.avoiding
+    offset = pose[:, :2] - obstacle[:, :2]
+    same = memory.avoiding & (np.hypot(*(obstacle[:, :2] - memory.obstacle_xy).T) < SAME_OBSTACLE)
+    cross = offset[:, 0] * np.sin(pose[:, 2]) - offset[:, 1] * np.cos(pose[:, 2])
+    tangential = np.abs(cross) >= TANGENTIAL * np.hypot(*offset.T)
+    motion = np.where(cross > 0.0, limit_cycle.COUNTER_CLOCKWISE, limit_cycle.CLOCKWISE)
+    switched = memory.avoiding & ~same & tangential
+    direction = np.where(same, memory.direction, np.where(switched, motion, 0))
+    return direction.astype(np.int8), same | switched
 
 
 def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndarray,
@@ -123,8 +169,9 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
     """
     influence = np.concatenate(
         [obstacle[:, :2], obstacle[:, 2:4] + gains.influence_growth, obstacle[:, 4:]], axis=1)
+    kept, keep = previous_direction(pose, obstacle, gains, memory)
     a, b, direction, repulsive = limit_cycle.algorithm2(
-        pose[:, :2], target_xy, influence, gains.xi, memory.direction, memory.avoiding)
+        pose[:, :2], target_xy, influence, gains.xi, kept, keep)
     omega = obstacle[:, 4]
     local = to_frame(pose[:, :2], obstacle[:, :2], omega)
     heading = np.stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])], -1) * gains.v_nominal
@@ -137,8 +184,45 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
     return v, w, theta_e, theta_d, direction, repulsive, orbit
 
 
+def arena_walls(arena: np.ndarray, thickness: float = 0.05,
+                corner_gap: float = 0.01) -> np.ndarray:
+    """The four walls of a rectangular arena as flat ellipses outside it.
+
+    Each wall ellipse (semi-minor axis ``thickness``) is centred outside the
+    arena so that its inner edge touches the middle of its side; its
+    semi-major axis is chosen so that at the arena's corners the edge is
+    ``corner_gap`` outside the side, so a wall never reaches into the arena.
+
+    Parameters
+    ----------
+    arena : array_like, shape (..., 4)
+        ``xmin, xmax, ymin, ymax`` [m].
+    thickness : float
+        [m], > corner_gap.
+    corner_gap : float
+        [m], > 0.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 4, 5)
+        Bottom, top, left, right walls ``(h, k, A, B, omega)``.
+    """
+    arena = np.asarray(arena, dtype=float)
+    x0, x1, y0, y1 = (arena[..., i] for i in range(4))
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    # inner edge at half-length h: -B + B sqrt(1 - (h/A)^2) = -corner_gap
+    stretch = 1.0 / np.sqrt(1.0 - (1.0 - corner_gap / thickness) ** 2)
+    ax, ay = 0.5 * (x1 - x0) * stretch, 0.5 * (y1 - y0) * stretch
+    b = np.full_like(cx, thickness)
+    zero, up = np.zeros_like(cx), np.full_like(cx, 0.5 * np.pi)
+    walls = [np.stack([cx, y0 - b, ax, b, zero], -1), np.stack([cx, y1 + b, ax, b, zero], -1),
+             np.stack([x0 - b, cy, ay, b, up], -1), np.stack([x1 + b, cy, ay, b, up], -1)]
+    return np.stack(walls, -2)
+
+
 def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
-                    valid: np.ndarray, gains: NavGains, memory: NavMemory) -> NavOutput:
+                    valid: np.ndarray, gains: NavGains, memory: NavMemory,
+                    walls: np.ndarray | None = None) -> NavOutput:
     """Compute one control step of the method for ``W`` robots.
 
     Parameters
@@ -155,6 +239,10 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     gains : NavGains
     memory : NavMemory
         Updated in place with this step's direction and controller.
+    walls : array_like, shape (W, M, 5) or (M, 5), optional
+        Known walls (e.g. :func:`arena_walls`, or a static map): avoided
+        like obstacles, never merged with them (rule R2). Indices in the
+        output count them after the obstacles.
 
     Returns
     -------
@@ -164,12 +252,27 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     target_xy = np.broadcast_to(np.asarray(target_xy, dtype=float), (pose.shape[0], 2))
     obstacles = np.asarray(obstacles, dtype=float).reshape(pose.shape[0], -1, 5)
     valid = np.asarray(valid, dtype=bool).reshape(obstacles.shape[:2])
+    obstacles = np.where(valid[..., None], obstacles, _PADDING)
+    mergeable = valid
+    if walls is not None:
+        walls = np.broadcast_to(np.asarray(walls, dtype=float),
+                                (pose.shape[0],) + np.shape(walls)[-2:])
+        obstacles = np.concatenate([obstacles, walls], axis=1)
+        valid = np.concatenate([valid, np.ones(walls.shape[:2], dtype=bool)], axis=1)
+        mergeable = np.concatenate([mergeable, np.zeros(walls.shape[:2], dtype=bool)], axis=1)
 
     sel = selection.select(pose[:, :2], target_xy, obstacles, valid, gains.influence_growth)
     avoiding = sel.avoiding
     v_att, w_att = control.attraction(pose, target_xy, gains)
+    if gains.merge_conflicts and obstacles.shape[1] > 1:
+        avoided, _ = conflicts.merge_neighbours(
+            obstacles, valid, sel.active, pose[:, :2], target_xy, gains.influence_growth,
+            2.0 * gains.influence_growth, mergeable)
+        avoided = np.where((sel.active >= 0)[:, None], avoided, _PADDING)
+    else:
+        avoided = _pick(obstacles, sel.active)
     v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = avoidance_command(
-        pose, target_xy, _pick(obstacles, sel.active), gains, memory)
+        pose, target_xy, avoided, gains, memory)
 
     reached = np.hypot(*(pose[:, :2] - target_xy).T) <= gains.target_radius
     v = np.where(avoiding, v_av, v_att)
@@ -183,6 +286,7 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     direction = np.where(in_avoidance, direction, limit_cycle.NO_DIRECTION).astype(np.int8)
     memory.direction[:] = direction
     memory.avoiding[:] = in_avoidance
+    memory.obstacle_xy[:] = np.where(in_avoidance[:, None], avoided[:, :2], np.nan)
     nan = np.full(pose.shape[0], np.nan)
     return NavOutput(
         v=v, w=w, mode=mode, active=np.where(reached, -1, sel.active), direction=direction,

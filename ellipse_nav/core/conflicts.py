@@ -1,0 +1,155 @@
+"""Conflict rule R2: neighbours too close to pass between are avoided as one.
+
+When two obstacles leave a gap narrower than ``2 (R_R + Margin)``, their
+ellipses of influence overlap and their limit cycles conflict: following one
+orbit squeezes the robot into the gap, and the closest-obstacle choice of
+Algorithm 1 flips between the two. The paper defers such situations to the
+authors' earlier orbital-avoidance rules (Adouane 2009b); here the avoided
+obstacle and every neighbour within that gap (and, once more, their
+neighbours) are enclosed in one virtual ellipse, whose limit cycle goes round
+the whole group. The merge is skipped where the virtual ellipse would
+contain the robot or the target's ellipse of influence would, since then its
+orbit would lead through a real obstacle or never let the robot arrive.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ellipse_nav.core import ellipse
+
+N_SAMPLES = 12
+"""Boundary points per ellipse used to enclose a group."""
+
+PASSES = 2
+"""Rounds of neighbour search: the group, then the group's neighbours."""
+
+
+def _support_radius(e: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Distance from an ellipse's centre to its boundary along unit ``direction``."""
+    rel = np.arctan2(direction[..., 1], direction[..., 0]) - e[..., 4]
+    return 1.0 / np.sqrt((np.cos(rel) / e[..., 2]) ** 2 + (np.sin(rel) / e[..., 3]) ** 2)
+
+
+def gap_estimate(base: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """An upper bound of the gap between ``base`` and each of ``others`` [m].
+
+    Two points of each other ellipse are tried (its boundary point facing the
+    base's centre, and its point closest to that centre); the smaller
+    distance to ``base`` is an upper bound of the true ellipse-ellipse gap
+    and is exact for circles.
+
+    Parameters
+    ----------
+    base : array_like, shape (W, 5)
+    others : array_like, shape (W, N, 5)
+
+    Returns
+    -------
+    numpy.ndarray, shape (W, N)
+        Negative where they overlap.
+    """
+    centre = base[:, None, :2]
+    towards = centre - others[..., :2]
+    norm = np.hypot(towards[..., 0], towards[..., 1])
+    unit = towards / np.where(norm > 0.0, norm, 1.0)[..., None]
+    facing = others[..., :2] + unit * _support_radius(others, unit)[..., None]
+    _, nearest = ellipse.distance(others, np.broadcast_to(centre, others[..., :2].shape))
+    base_b = np.broadcast_to(base[:, None, :], others.shape)
+    gap = np.minimum(ellipse.distance_only(base_b, facing), ellipse.distance_only(base_b, nearest))
+    return np.where(norm > 0.0, gap, -np.inf)
+
+
+def enclosing_ellipse(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """An ellipse containing every masked point (principal axes, then scaled).
+
+    Parameters
+    ----------
+    points : array_like, shape (W, K, 2)
+    mask : array_like of bool, shape (W, K)
+        At least two distinct points per row.
+
+    Returns
+    -------
+    numpy.ndarray, shape (W, 5)
+        ``(h, k, A, B, omega)`` with ``A >= B > 0``.
+    """
+    m = mask.astype(float)
+    count = m.sum(axis=1, keepdims=True)
+    centre = (points * m[..., None]).sum(axis=1) / count
+    d = (points - centre[:, None, :]) * m[..., None]
+    cxx = (d[..., 0] ** 2).sum(1)
+    cyy = (d[..., 1] ** 2).sum(1)
+    cxy = (d[..., 0] * d[..., 1]).sum(1)
+    omega = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
+    c, s = np.cos(omega), np.sin(omega)
+    u = d[..., 0] * c[:, None] + d[..., 1] * s[:, None]
+    v = -d[..., 0] * s[:, None] + d[..., 1] * c[:, None]
+    a0 = np.maximum(np.abs(u).max(1), 1e-6)
+    b0 = np.maximum(np.abs(v).max(1), 1e-6)
+    scale = np.sqrt(((u / a0[:, None]) ** 2 + (v / b0[:, None]) ** 2) * m).max(1)
+    # 12 samples of a member leave chords; 4 % covers their sagitta
+    a, b = 1.04 * scale * a0, 1.04 * scale * b0
+    swap = b > a
+    return np.stack([centre[:, 0], centre[:, 1], np.where(swap, b, a), np.where(swap, a, b),
+                     np.where(swap, omega + 0.5 * np.pi, omega)], -1)
+
+
+def merge_neighbours(obstacles: np.ndarray, valid: np.ndarray, active: np.ndarray,
+                     robot_xy: np.ndarray, target_xy: np.ndarray, growth: float,
+                     max_gap: float, mergeable: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Rule R2: the obstacle to avoid, merged with the neighbours it conflicts with.
+
+    Parameters
+    ----------
+    obstacles : array_like, shape (W, N, 5)
+    valid : array_like of bool, shape (W, N)
+    active : array_like of int, shape (W,)
+        The closest constrained obstacle (Algorithm 1), -1 for none.
+    robot_xy, target_xy : array_like, shape (W, 2)
+    growth : float
+        ``R_R + Margin`` [m].
+    max_gap : float
+        Neighbours closer than this are merged [m], e.g. ``2 (R_R + Margin)``.
+    mergeable : array_like of bool, shape (W, N), optional
+        Obstacles that may take part in a merge (default: every valid one);
+        walls are avoided on their own, never enclosed.
+
+    Returns
+    -------
+    (avoided, merged) : tuple
+        The ellipse to avoid, shape (W, 5), and whether it is a merge, (W,).
+    """
+    w = obstacles.shape[0]
+    rows = np.arange(w)
+    mergeable = valid if mergeable is None else valid & mergeable
+    base = obstacles[rows, np.maximum(active, 0)]
+    members = np.zeros(valid.shape, dtype=bool)
+    members[rows, np.maximum(active, 0)] = active >= 0
+    work = (active >= 0) & mergeable[rows, np.maximum(active, 0)] & (mergeable.sum(axis=1) > 1)
+    merged = np.zeros(w, dtype=bool)
+    current = base.copy()
+    for _ in range(PASSES):
+        idx = np.flatnonzero(work)
+        if idx.size == 0:
+            break
+        near = mergeable[idx] & ~members[idx] \
+            & (gap_estimate(current[idx], obstacles[idx]) < max_gap)
+        grow = near.any(axis=1)
+        idx, near = idx[grow], near[grow]
+        if idx.size == 0:
+            break
+        group = members[idx] | near
+        t = np.linspace(0.0, 2.0 * np.pi, N_SAMPLES, endpoint=False)
+        pts = ellipse.points_on(obstacles[idx][:, :, None, :], t[None, None, :])
+        mask = np.broadcast_to(group[:, :, None], pts.shape[:-1]).reshape(idx.size, -1)
+        virtual = enclosing_ellipse(pts.reshape(idx.size, -1, 2), mask)
+        ok = (ellipse.implicit(virtual, robot_xy[idx]) > 1.0) \
+            & (ellipse.implicit(ellipse.inflate(virtual, growth), target_xy[idx]) > 1.0)
+        idx, group, virtual = idx[ok], group[ok], virtual[ok]
+        members[idx] = group
+        current[idx] = virtual
+        merged[idx] = True
+        work[:] = False
+        work[idx] = True
+    return current, merged

@@ -1,0 +1,101 @@
+"""Rule R2 (merging conflicting neighbours) and the arena walls."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from ellipse_nav.core import conflicts, ellipse, navigator as nav
+from ellipse_nav.core.control import NavGains
+
+G = NavGains()
+
+
+def _brute_gap(e1, e2, n=4000):
+    """Gap between two ellipses by dense sampling; <= 0 if they overlap or one holds the other."""
+    if ellipse.implicit(e1, e2[:2]) < 1.0 or ellipse.implicit(e2, e1[:2]) < 1.0:
+        return -1.0
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return ellipse.distance_only(e1, ellipse.points_on(e2, t)).min()
+
+
+ELLIPSES = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(0.05, 0.5),
+                     st.floats(0.2, 1.0), st.floats(-np.pi, np.pi)).map(
+    lambda t: np.array([t[0], t[1], t[2], t[2] * t[3], t[4]]))
+
+
+@given(e1=ELLIPSES, e2=ELLIPSES)
+@settings(max_examples=60, deadline=None)
+def test_gap_estimate_never_underestimates_a_clear_gap(e1, e2):
+    true_gap = _brute_gap(e1, e2)
+    est = conflicts.gap_estimate(e1[None], e2[None, None])[0, 0]
+    if true_gap > 1e-3:
+        assert est >= true_gap - 1e-3
+
+
+def test_gap_estimate_is_exact_for_circles():
+    est = conflicts.gap_estimate(np.array([[0.0, 0.0, 0.2, 0.2, 0.0]]),
+                                 np.array([[[1.0, 0.0, 0.3, 0.3, 1.0]]]))
+    assert est[0, 0] == pytest.approx(0.5, abs=1e-6)
+
+
+@given(st.lists(ELLIPSES, min_size=1, max_size=4))
+@settings(max_examples=40, deadline=None)
+def test_enclosing_ellipse_contains_every_member(members):
+    members = np.array(members)
+    t = np.linspace(0, 2 * np.pi, conflicts.N_SAMPLES, endpoint=False)
+    pts = ellipse.points_on(members[:, None, :], t[None, :]).reshape(1, -1, 2)
+    hull = conflicts.enclosing_ellipse(pts, np.ones(pts.shape[:2], bool))[0]
+    assert hull[2] >= hull[3] > 0
+    dense = ellipse.points_on(members[:, None, :], np.linspace(0, 2 * np.pi, 720)[None, :])
+    assert ellipse.implicit(hull, dense.reshape(-1, 2)).max() <= 1.0 + 1e-9
+
+
+def test_neighbours_with_an_impassable_gap_are_avoided_together():
+    obstacles = np.array([[[1.5, 0.0, 0.3, 0.1, 0.0], [1.5, 0.3, 0.3, 0.1, 0.0],
+                           [1.5, 2.0, 0.2, 0.2, 0.0]]])
+    avoided, merged = conflicts.merge_neighbours(
+        obstacles, np.ones((1, 3), bool), np.array([0]), np.array([[0.0, 0.0]]),
+        np.array([[3.0, 0.0]]), G.influence_growth, 2 * G.influence_growth)
+    assert merged[0]
+    t = np.linspace(0, 2 * np.pi, 360)
+    for i in (0, 1):
+        assert ellipse.implicit(avoided[0], ellipse.points_on(obstacles[0, i], t)).max() <= 1.0
+    assert ellipse.implicit(avoided[0], obstacles[0, 2, :2]) > 1.0      # far one left out
+
+
+def test_no_merge_that_would_swallow_the_target():
+    obstacles = np.array([[[1.5, 0.0, 0.3, 0.1, 0.0], [2.3, 0.0, 0.3, 0.1, 0.0]]])
+    _, merged = conflicts.merge_neighbours(
+        obstacles, np.ones((1, 2), bool), np.array([0]), np.array([[0.0, 0.0]]),
+        np.array([[1.9, 0.0]]), G.influence_growth, 2 * G.influence_growth)
+    assert not merged[0]
+
+
+def test_robot_goes_round_a_pair_instead_of_into_their_gap():
+    pair = np.array([[[1.5, -0.16, 0.3, 0.08, 0.0], [1.5, 0.16, 0.3, 0.08, 0.0]]])
+    for merge in (True, False):
+        gains = NavGains(merge_conflicts=merge)
+        pose, mem = np.array([[0.0, 0.0, 0.0]]), nav.NavMemory.empty(1)
+        clearance = np.inf
+        for _ in range(2000):
+            out = nav.navigation_step(pose, np.array([[3.0, 0.0]]), pair, np.ones((1, 2), bool),
+                                      gains, mem)
+            if out.mode[0] == nav.MODE_REACHED:
+                break
+            from ellipse_nav.core import kinematics
+            pose = kinematics.integrate(pose, out.v, out.w, 0.02)
+            clearance = min(clearance, ellipse.distance_only(pair[0], pose[:, :2]).min() - G.robot_radius)
+        if merge:
+            assert out.mode[0] == nav.MODE_REACHED and clearance > 0.0
+
+
+def test_arena_walls_stay_outside_the_arena_and_touch_mid_side():
+    arena = np.array([0.0, 5.0, 0.0, 3.0])
+    walls = nav.arena_walls(arena)
+    xs, ys = np.linspace(0, 5, 201), np.linspace(0, 3, 121)
+    border = np.concatenate([np.stack([xs, np.zeros_like(xs)], -1), np.stack([xs, np.full_like(xs, 3)], -1),
+                             np.stack([np.zeros_like(ys), ys], -1), np.stack([np.full_like(ys, 5), ys], -1)])
+    for wall in walls:
+        assert ellipse.implicit(wall, border).min() >= 1.0 - 1e-9
+    mids = np.array([[2.5, 0.0], [2.5, 3.0], [0.0, 1.5], [5.0, 1.5]])
+    for wall, mid in zip(walls, mids):
+        assert abs(ellipse.distance_only(wall, mid)) < 1e-9
