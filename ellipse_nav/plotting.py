@@ -177,7 +177,8 @@ def plot_trajectory(world: World, result: SimResult, path, *, index: int = 0,
                 Patch(facecolor='#2ca02c', alpha=0.35, label='target')]
     if perceived_drawn:
         handles.append(Line2D([], [], color='#9467bd', lw=1.2, label='perceived (IR fit, final)'))
-    ax.legend(handles=handles, loc='upper left', fontsize=8, framealpha=0.85)
+    ax.legend(handles=handles, loc='upper center', bbox_to_anchor=(0.5, -0.09), ncol=3,
+              fontsize=8, frameon=False)
     m = result.metrics(index)
     clear = m['min_clearance']
     ax.set_title(title or (
