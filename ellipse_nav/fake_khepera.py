@@ -48,6 +48,7 @@ from ellipse_nav.core import ellipse as ell
 from ellipse_nav.core import khepera as k3
 from ellipse_nav.core.world import World, load_world, world_from_dict
 from ellipse_nav.params import ParamSpec, declare
+from ellipse_nav.serial_link import reduce_timer_slack
 
 DEFAULT_DEVICE = '/tmp/fake_khepera'
 SWITCH_INTERVAL = 0.0005  # s, sys.setswitchinterval for the serial thread's latency
@@ -322,6 +323,7 @@ class FakeKheperaNode(Node):
 
     # ---------------------------------------------------------------- serial thread
     def _serial_loop(self) -> None:
+        reduce_timer_slack()      # pace bytes to ~20 us, not the default 50 us slack
         framer = k3.LineFramer()
         start = time.monotonic()
         disconnect_at = start + self._p['disconnect_after'] if self._p['disconnect_after'] > 0 \

@@ -14,6 +14,7 @@ close, retry with exponential backoff, log each state change once; on
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import queue
 import threading
@@ -181,6 +182,7 @@ class SerialLink:
             self._stats.state = state
 
     def _run(self) -> None:
+        reduce_timer_slack()
         backoff = self.config.backoff_min
         announced_missing = False
         while not self._stop.is_set():
@@ -379,6 +381,22 @@ class SerialLink:
                 # a stream of bytes with no valid reply: treat as a timeout
                 self._count('timeouts', f'no valid reply to {request.strip()!r}')
                 return None
+
+
+_PR_SET_TIMERSLACK = 29
+
+
+def reduce_timer_slack(nanoseconds: int = 1000) -> bool:
+    """Tighten the calling thread's timer slack (Linux; default 50 us) for byte pacing.
+
+    Sleeps and select timeouts of a serial thread then overshoot by about
+    20 us instead of 70 us. Returns False where it is not available.
+    """
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_TIMERSLACK, int(nanoseconds), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
 
 
 class _LinkLost(Exception):
