@@ -297,9 +297,12 @@ class FakeKheperaNode(Node):
 
     # ---------------------------------------------------------------- pty
     def _open_pty(self) -> None:
+        link = Path(self._device)
+        if link.exists() and not link.is_symlink():
+            raise ValueError(f'device_path {link} exists and is not a symlink: refusing to '
+                             f'replace it (is it a real serial port?)')
         master, slave = os.openpty()
         tty.setraw(slave)          # no echo, no CR/NL translation: a plain byte pipe
-        link = Path(self._device)
         tmp = link.with_name(link.name + '.tmp')
         tmp.unlink(missing_ok=True)
         tmp.symlink_to(os.ttyname(slave))
@@ -339,7 +342,14 @@ class FakeKheperaNode(Node):
                 framer.clear()
                 if self._stop.wait(self._p['disconnect_duration']):
                     return
-                self._open_pty()
+                while True:
+                    try:
+                        self._open_pty()
+                        break
+                    except (OSError, ValueError) as exc:
+                        self.get_logger().error(f'cannot recreate the pty: {exc}; retrying')
+                        if self._stop.wait(1.0):
+                            return
                 self.get_logger().info(f'fault injection: {self._device} is back')
             master = self._fds[0]
             try:
