@@ -64,6 +64,9 @@ class NavGains:
         Deviation R2 (README): the avoided obstacle is enclosed together
         with the neighbours that leave less than ``2 (R_R + Margin)`` between
         them, so the robot goes round the group instead of into the gap.
+    merge_max_axis : float
+        Obstacles with a semi-major axis above this are walls (arena sides,
+        a static map): R2 never encloses them [m], > 0.
     """
 
     mu: float = 1.0
@@ -79,6 +82,7 @@ class NavGains:
     wheel_base: float = 0.0885
     switch_direction: bool = True
     merge_conflicts: bool = True
+    merge_max_axis: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -221,8 +221,7 @@ def arena_walls(arena: np.ndarray, thickness: float = 0.05,
 
 
 def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
-                    valid: np.ndarray, gains: NavGains, memory: NavMemory,
-                    walls: np.ndarray | None = None) -> NavOutput:
+                    valid: np.ndarray, gains: NavGains, memory: NavMemory) -> NavOutput:
     """Compute one control step of the method for ``W`` robots.
 
     Parameters
@@ -239,10 +238,6 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     gains : NavGains
     memory : NavMemory
         Updated in place with this step's direction and controller.
-    walls : array_like, shape (W, M, 5) or (M, 5), optional
-        Known walls (e.g. :func:`arena_walls`, or a static map): avoided
-        like obstacles, never merged with them (rule R2). Indices in the
-        output count them after the obstacles.
 
     Returns
     -------
@@ -253,13 +248,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     obstacles = np.asarray(obstacles, dtype=float).reshape(pose.shape[0], -1, 5)
     valid = np.asarray(valid, dtype=bool).reshape(obstacles.shape[:2])
     obstacles = np.where(valid[..., None], obstacles, _PADDING)
-    mergeable = valid
-    if walls is not None:
-        walls = np.broadcast_to(np.asarray(walls, dtype=float),
-                                (pose.shape[0],) + np.shape(walls)[-2:])
-        obstacles = np.concatenate([obstacles, walls], axis=1)
-        valid = np.concatenate([valid, np.ones(walls.shape[:2], dtype=bool)], axis=1)
-        mergeable = np.concatenate([mergeable, np.zeros(walls.shape[:2], dtype=bool)], axis=1)
+    # walls (longer than merge_max_axis) are avoided on their own, never enclosed
+    mergeable = valid & (obstacles[..., 2] <= gains.merge_max_axis)
 
     sel = selection.select(pose[:, :2], target_xy, obstacles, valid, gains.influence_growth)
     avoiding = sel.avoiding

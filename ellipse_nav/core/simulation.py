@@ -149,7 +149,10 @@ class CircularMethod(EllipticMethod):
     name = 'circular'
 
     def _perceive(self, obstacles: np.ndarray) -> np.ndarray:
-        return _ellipse.bounding_circle(obstacles)
+        # walls (longer than merge_max_axis) stay walls: a room-sized circle
+        # would swallow the arena
+        wall = obstacles[..., 2:3] > self.gains.merge_max_axis
+        return np.where(wall, obstacles, _ellipse.bounding_circle(obstacles))
 
 
 @dataclass
@@ -398,7 +401,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
              ir_noise: float = 0.05, ir_period: float = 0.1, max_tracks: int = 16,
              tracker_options: dict | None = None,
              progress: Callable[[float, int, int], None] | None = None,
-             progress_every: float = 5.0, compact_below: float = 0.5) -> SimResult:
+             progress_every: float = 5.0, compact_below: float = 0.5,
+             walls: bool = True) -> SimResult:
     """Run ``method`` in every world until each has an outcome.
 
     Parameters
@@ -414,6 +418,10 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     perception : {'ellipse', 'ir'}
         ``'ellipse'``: the true ellipses with per-step Gaussian noise;
         ``'ir'``: simulated IR scans fitted by a tracker per world.
+    walls : bool
+        Every method also perceives the arena's four sides as flat wall
+        ellipses (``navigator.arena_walls``), exactly, as a robot knows its
+        room from a static map; they come after the obstacles.
     noise : (float, float)
         Standard deviations of the ellipse-perception noise: position and
         semi-axes [m], omega [rad]. ``(0, 0)`` for perfect perception.
@@ -524,6 +532,10 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         return new_running
 
     running = check(0.0, np.ones(n_w, dtype=bool))
+    wall_rows = None
+    if walls:
+        from ellipse_nav.core.navigator import arena_walls
+        wall_rows = arena_walls(arena)
     next_progress = progress_every
     t = 0.0
     live = np.arange(n_w)          # the worlds the method is stepped for (compacted when it can)
@@ -542,6 +554,9 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         else:
             perceived, pvalid = ir_perception(t, pose, obstacles, valid, running)
             perceived, pvalid = perceived[live], pvalid[live]
+        if wall_rows is not None:
+            perceived = np.concatenate([perceived, wall_rows[live]], axis=1)
+            pvalid = np.concatenate([pvalid, np.ones(wall_rows[live].shape[:2], bool)], axis=1)
         tic = _time.perf_counter()
         out = method.step(pose[live], target[live], perceived, pvalid, dt)
         elapsed = _time.perf_counter() - tic
