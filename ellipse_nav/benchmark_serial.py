@@ -90,6 +90,26 @@ def _report(label: str, result: dict, bound: float) -> None:
           f'{result["errors"]} errors')
 
 
+def _plot(path: str, runs: list, bound: float) -> None:
+    """Histogram of cycle periods and request round trips for each run (PNG)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for label, result in runs:
+        axes[0].hist(result['periods'], bins=80, histtype='step', label=label)
+        axes[1].hist(result['latencies'], bins=80, histtype='step', label=label)
+    axes[0].axvline(1e3 / bound, color='k', linestyle='--', label=f'byte bound {bound:.0f} Hz')
+    axes[0].set(xlabel='cycle period [ms]', ylabel='cycles', title='D + R + N cycle period')
+    axes[1].set(xlabel='round trip [ms]', ylabel='requests', title='one request over the pty')
+    for ax in axes:
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    print(f'plot: {path}')
+
+
 def main(argv=None) -> int:
     """Run the benchmark and print the numbers."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -102,6 +122,7 @@ def main(argv=None) -> int:
     parser.add_argument('--world', default='',
                         help='world file for the fake (obstacles near the robot lengthen the '
                              'N reply); default: an empty arena')
+    parser.add_argument('--plot', default='', help='write a PNG histogram of the timings here')
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix='k3bench') as tmp:
         device = str(Path(tmp) / 'k3')
@@ -125,6 +146,9 @@ def main(argv=None) -> int:
             default = _run(device, args.baud, args.default_rate, args.seconds)
             _report(f'rate_hz {args.default_rate:.0f} (default)', default, bound)
             print(f'load average after: {os.getloadavg()[0]:.2f}')
+            if args.plot:
+                _plot(args.plot, [('rate_hz 1000', above),
+                                  (f'rate_hz {args.default_rate:.0f}', default)], bound)
         finally:
             os.killpg(fake.pid, signal.SIGINT)
             try:
