@@ -307,7 +307,7 @@ def _decide(field, start, target, arena, h, radius, need_length):
     return status, length
 
 
-def solve(worlds: Sequence, h: float = 0.02, margin: float = 0.05, refine: int = 4) -> list:
+def solve(worlds: Sequence, h: float = 0.02, margin: float = 0.06, refine: int = 4) -> list:
     """Decide solvability and shortest path length for a batch of worlds.
 
     Parameters

@@ -34,7 +34,7 @@ class SurveyConfig:
         R_T, R_R [m].
     margin : float
         An obstacle closer than ``robot_radius + margin`` (true distance) to
-        the start or the target is redrawn [m].
+        the start or the target is redrawn [m] (NavGains' default Margin).
     a_range : tuple
         ``A ~ U[a_range]`` [m].
     b_min : float
@@ -47,7 +47,7 @@ class SurveyConfig:
     target_xy: tuple = (4.5, 4.5)
     target_radius: float = 0.05
     robot_radius: float = 0.065
-    margin: float = 0.05
+    margin: float = 0.06
     a_range: tuple = (0.10, 0.40)
     b_min: float = 0.05
 

@@ -1,0 +1,197 @@
+"""``benchmark``: the survey of the paper, reproduced, and replays of world files.
+
+    benchmark survey [--runs 1000 --obstacles 40 --seed 0 --noise 0.01 0.05
+                      --perception ellipse|ir --methods elliptic,circular,apf,dwa
+                      --out DIR --doc docs/benchmark.md]
+    benchmark run WORLD.yaml ... | --worlds DIR [--methods ...] [--plot]
+    benchmark report DIR [--doc docs/benchmark.md]
+
+No ROS graph is needed. Progress goes to stderr; results, speed and the
+summary go to stdout and to files in DIR.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+from ellipse_nav.benchmark import survey as _survey
+from ellipse_nav.benchmark.worlds import (SurveyConfig, read_worlds, survey_worlds, world_paths,
+                                          write_worlds)
+from ellipse_nav.core.world import WorldError
+
+
+def _methods(text: str) -> tuple:
+    names = tuple(m.strip() for m in text.split(',') if m.strip())
+    bad = [m for m in names if m not in _survey.METHODS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f'unknown method(s) {bad or text!r}; choose from {",".join(_survey.METHODS)}')
+    return names
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f'must be > 0, got {value}')
+    return value
+
+
+def _add_run_options(p: argparse.ArgumentParser, default_methods: str) -> None:
+    p.add_argument('--methods', type=_methods, default=_methods(default_methods),
+                   help=f'comma-separated, from {",".join(_survey.METHODS)} (default %(default)s)')
+    p.add_argument('--perception', choices=('ellipse', 'ir'), default='ellipse',
+                   help='noisy true ellipses, or the IR pipeline (ray cast + WLS fit)')
+    p.add_argument('--noise', type=float, nargs=2, metavar=('SIGMA_POS', 'SIGMA_OMEGA'),
+                   default=(0.01, 0.05), help='ellipse-perception noise [m] [rad] (default 0.01 0.05)')
+    p.add_argument('--sim-seed', type=int, default=0, help='seed of the perception noise')
+    p.add_argument('--chunk', type=_positive_int, default=250,
+                   help='worlds stepped together per batch (memory ~ chunk)')
+    p.add_argument('--t-max', type=float, default=200.0, help='time limit per run [s]')
+    p.add_argument('--oracle-grid', type=float, default=0.02, help='oracle grid pitch [m]')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (also used by the docs)."""
+    parser = argparse.ArgumentParser(prog='benchmark', description=__doc__.split('\n\n')[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest='command', required=True)
+    s = sub.add_parser('survey', help='random worlds, every method, results + report')
+    s.add_argument('--runs', type=_positive_int, default=1000, help='number of worlds')
+    s.add_argument('--obstacles', type=int, default=40, help='obstacles per world')
+    s.add_argument('--seed', type=int, default=0, help='seed of the worlds')
+    s.add_argument('--out', type=Path, default=Path('benchmark_out'), help='output directory')
+    s.add_argument('--doc', type=Path, default=None,
+                   help='also write the Markdown report here (plots next to it)')
+    s.add_argument('--gallery', type=int, default=8, help='failed runs shown per method')
+    _add_run_options(s, 'elliptic,circular,apf,dwa')
+    r = sub.add_parser('run', help='run world files; one JSON line per world')
+    r.add_argument('files', nargs='*', type=Path, help='world files')
+    r.add_argument('--worlds', type=Path, help='a directory of *.yaml world files')
+    r.add_argument('--out', type=Path, default=None, help='output directory (results, plots)')
+    r.add_argument('--plot', action='store_true', help='plot each run (needs --out or writes ./)')
+    _add_run_options(r, 'elliptic')
+    g = sub.add_parser('report', help='regenerate the report from DIR/results.json')
+    g.add_argument('dir', type=Path)
+    g.add_argument('--doc', type=Path, default=None)
+    g.add_argument('--gallery', type=int, default=8)
+    return parser
+
+
+def _options(args) -> _survey.SurveyOptions:
+    return _survey.SurveyOptions(methods=args.methods, perception=args.perception,
+                                 noise=tuple(args.noise), seed=args.sim_seed, chunk=args.chunk,
+                                 t_max=args.t_max, oracle_h=args.oracle_grid)
+
+
+def _meta(args, options, timing, extra) -> dict:
+    return {'command': 'benchmark ' + ' '.join(sys.argv[1:]), 'date': time.strftime('%Y-%m-%d %H:%M:%S'),
+            'python': platform.python_version(), 'machine': platform.machine(),
+            'options': {**options.__dict__, 'methods': list(options.methods)},
+            'parameters': _survey.method_parameters(), 'timing': timing, **extra}
+
+
+def print_speed(timing: dict, dt: float, out=sys.stdout) -> None:
+    """Print wall time, sim-s per wall-s and us per robot-step per method, and peak RSS."""
+    for name, t in timing['methods'].items():
+        wall = t['wall']
+        rate = t['sim_seconds'] / wall if wall > 0 else float('nan')
+        us = wall / t['robot_steps'] * 1e6 if t['robot_steps'] else float('nan')
+        us_batch = wall / t['batch_steps'] * 1e6 if t['batch_steps'] else float('nan')
+        print(f'speed {name}: {wall:.1f} s wall, {t["robot_steps"]} robot-steps, '
+              f'{rate:.0f} simulated-s per wall-s, {us:.1f} us per robot-step '
+              f'({us_batch / 1000:.2f} ms per batch step)', file=out)
+    print(f'oracle: {timing["oracle_wall"]:.1f} s wall (cached per world in oracle_cache.jsonl)',
+          file=out)
+    print(f'total: {timing["wall"]:.1f} s wall, peak RSS {timing["peak_rss_mb"]:.0f} MB', file=out)
+
+
+def _print_summary(summary: dict, out=sys.stdout) -> None:
+    c = summary['counts']
+    print(f'worlds {c["worlds"]}: solvable {c["path"]}, no_path {c["no_path"]}, marginal '
+          f'{c["marginal"]}, tight (no path with R_R + Margin) {c["tight"]}', file=out)
+    for m, s in summary['methods'].items():
+        pct = (lambda x: 'n/a' if x is None else f'{100 * x:.1f}%')
+        ratio = 'n/a' if s['path_ratio_mean'] is None else f'{s["path_ratio_mean"]:.3f}'
+        print(f'{m}: reached {pct(s["success_all"])} of all, {pct(s["success_solvable"])} of '
+              f'solvable; collisions {s["collisions"]}; path/shortest {ratio}; outcomes '
+              f'{json.dumps(s["outcomes_all"])}', file=out)
+
+
+def cmd_survey(args) -> int:
+    """``benchmark survey``."""
+    from ellipse_nav.benchmark import report
+    options = _options(args)
+    cfg = SurveyConfig(n_obstacles=args.obstacles)
+    out = args.out
+    world_dir = out / 'worlds'
+    worlds = write_worlds(survey_worlds(args.runs, args.seed, cfg), world_dir)
+    timing = _survey.run(worlds, options, out, n_total=args.runs, progress=not args.no_progress,
+                         world_files=lambda w: f'worlds/{w.name}.yaml')
+    meta = _meta(args, options, timing, {'survey': {**cfg.__dict__, 'runs': args.runs,
+                                                      'seed': args.seed}})
+    path = _survey.assemble(out, meta)
+    summary = json.loads(path.read_text())['summary']
+    _print_summary(summary)
+    print_speed(timing, options.dt)
+    md = report.write_report(out, doc=args.doc, gallery=args.gallery)
+    print(f'results: {path}\nreport: {md}' + (f'\ndoc: {args.doc}' if args.doc else ''))
+    return 0
+
+
+def cmd_run(args) -> int:
+    """``benchmark run``."""
+    paths = list(args.files)
+    if args.worlds:
+        paths += world_paths(args.worlds)
+    if not paths:
+        print('benchmark run: give world files or --worlds DIR', file=sys.stderr)
+        return 2
+    worlds = list(read_worlds(paths))     # validate every file before running anything
+    options = _options(args)
+    out = args.out or Path('benchmark_run')
+    timing = _survey.run(iter(worlds), options, out, n_total=len(worlds),
+                         progress=not args.no_progress, world_files=None)
+    for rec in _survey.iter_jsonl(out / 'results.jsonl'):
+        print(json.dumps({'world': rec['world'], 'oracle': rec['oracle']['status'],
+                          **{m: {k: r[k] for k in ('outcome', 'time', 'path_length', 'path_ratio',
+                                                     'min_clearance')}
+                             for m, r in rec['methods'].items()}}))
+    meta = _meta(args, options, timing, {'files': [str(p) for p in paths]})
+    path = _survey.assemble(out, meta)
+    _print_summary(json.loads(path.read_text())['summary'])
+    print_speed(timing, options.dt)
+    if args.plot:
+        from ellipse_nav.benchmark import report
+        for p in report.plot_runs(worlds, options, out / 'plots'):
+            print(f'plot: {p}')
+    return 0
+
+
+def cmd_report(args) -> int:
+    """``benchmark report``."""
+    from ellipse_nav.benchmark import report
+    md = report.write_report(args.dir, doc=args.doc, gallery=args.gallery)
+    print(f'report: {md}' + (f'\ndoc: {args.doc}' if args.doc else ''))
+    return 0
+
+
+def main(argv=None) -> int:
+    """Console entry point ``benchmark``."""
+    args = build_parser().parse_args(argv)
+    try:
+        return {'survey': cmd_survey, 'run': cmd_run, 'report': cmd_report}[args.command](args)
+    except (WorldError, ValueError, OSError) as exc:
+        print(f'benchmark: error: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print('\nbenchmark: interrupted; partial results stay in results.jsonl', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

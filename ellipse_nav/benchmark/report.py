@@ -1,0 +1,300 @@
+"""Markdown report and matplotlib plots of a survey (``DIR/results.json``)."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+OUTCOME_ORDER = ('reached', 'no_path', 'collision', 'left_arena', 'stuck', 'timeout')
+OUTCOME_COLOURS = {'reached': '#2ca02c', 'no_path': '#7f7f7f', 'collision': '#d62728',
+                   'left_arena': '#9467bd', 'stuck': '#ff7f0e', 'timeout': '#8c564b'}
+PAPER_SUCCESS = 0.97
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _values(worlds, method, field, only_reached=True):
+    out = []
+    for w in worlds:
+        r = w['methods'].get(method)
+        if r and (not only_reached or r['outcome'] == 'reached') and r[field] is not None:
+            out.append(r[field])
+    return np.array(out, dtype=float)
+
+
+def plot_outcomes(summary: dict, path: Path) -> Path:
+    """Stacked bars: outcome shares per method, over all worlds and over solvable ones."""
+    plt = _plt()
+    methods = list(summary['methods'])
+    fig, axes = plt.subplots(1, 2, figsize=(11, 0.6 * len(methods) + 1.8), sharey=True)
+    for ax, key, title in ((axes[0], 'outcomes_all', 'all worlds'),
+                           (axes[1], 'outcomes_solvable', 'solvable worlds (oracle)')):
+        for row, m in enumerate(methods):
+            counts = summary['methods'][m][key]
+            total = max(sum(counts.values()), 1)
+            left = 0.0
+            for o in OUTCOME_ORDER:
+                share = counts.get(o, 0) / total * 100
+                if share:
+                    ax.barh(row, share, left=left, color=OUTCOME_COLOURS[o],
+                            label=o if row == 0 or o not in ax.get_legend_handles_labels()[1] else None)
+                    if share > 6:
+                        ax.text(left + share / 2, row, f'{share:.1f}', ha='center', va='center',
+                                fontsize=8, color='white')
+                    left += share
+        ax.axvline(PAPER_SUCCESS * 100, color='k', ls='--', lw=1)
+        ax.set_xlim(0, 100)
+        ax.set_xlabel('% of runs')
+        ax.set_title(title)
+    axes[0].set_yticks(range(len(methods)), methods)
+    axes[0].invert_yaxis()
+    handles, labels = [], []
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc='lower center', ncol=len(labels), fontsize=8,
+               bbox_to_anchor=(0.5, -0.02))
+    fig.suptitle('Outcome per method (dashed: the paper\'s 97 %)')
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_distributions(worlds: list, methods: list, path: Path) -> Path:
+    """Path-length ratio, minimum clearance and smoothness per method (reached runs)."""
+    plt = _plt()
+    fields = [('path_ratio', 'path length / shortest', False, True),
+              ('min_clearance', 'minimum clearance [m] (all runs)', False, False),
+              ('curvature_integral', 'integral of curvature^2 [1/m]', True, True),
+              ('angular_acceleration_integral', 'integral of (dw/dt)^2 [rad^2/s^3]', True, True)]
+    fig, axes = plt.subplots(1, 4, figsize=(15, 3.6))
+    for ax, (field, label, log, reached) in zip(axes, fields):
+        data = [_values(worlds, m, field, reached) for m in methods]
+        data = [d if d.size else np.array([np.nan]) for d in data]
+        if log:
+            data = [np.maximum(d, 1e-6) for d in data]
+        ax.boxplot(data, showfliers=True, flierprops={'markersize': 2})
+        ax.set_xticks(range(1, len(methods) + 1), methods)
+        if log:
+            ax.set_yscale('log')
+        ax.set_title(label, fontsize=9)
+        if field == 'path_ratio':
+            ax.axhline(1.15, color='k', ls='--', lw=1)
+        if field == 'min_clearance':
+            ax.axhline(0.0, color='r', ls='--', lw=1)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_runs(worlds, options, out_dir: Path, labels=None) -> list:
+    """Re-run worlds with recording and plot each trajectory (one PNG per world and method)."""
+    plt = _plt()
+    from ellipse_nav import plotting
+    from ellipse_nav.benchmark.survey import make_method
+    from ellipse_nav.core.simulation import simulate
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in options.methods:
+        res = simulate(list(worlds), make_method(name), dt=options.dt, t_max=options.t_max,
+                       perception=options.perception, noise=tuple(options.noise),
+                       seed=options.seed, record=True)
+        for i, world in enumerate(worlds):
+            fig, ax = plt.subplots(figsize=(5, 5))
+            plotting.draw_world(ax, world, influence=world.robot_radius + 0.06,
+                                circular=(name == 'circular'))
+            plotting.draw_path(ax, res.trace.path(i)[:, :2], res.trace.mode[:, i])
+            ax.set_title(f'{world.name} {name}: {res.outcome[i]}'
+                         + (f' ({labels[i]})' if labels else ''), fontsize=8)
+            ax.set_aspect('equal')
+            p = out_dir / f'{world.name}-{name}.png'
+            fig.savefig(p, dpi=90, bbox_inches='tight')
+            plt.close(fig)
+            paths.append(p)
+    return paths
+
+
+def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> tuple:
+    """Grid of the first ``n`` failed runs of ``method``, replayed with recording.
+
+    The replay runs the failed worlds alone: the perception noise is drawn for
+    this smaller batch, so a replay can differ from the survey run; each panel
+    shows both outcomes.
+    """
+    from ellipse_nav import plotting
+    from ellipse_nav.benchmark.survey import make_method
+    from ellipse_nav.core.simulation import simulate
+    from ellipse_nav.core.world import load_world
+    plt = _plt()
+    failed = [w for w in data['worlds'] if w['methods'].get(method)
+              and w['methods'][method]['outcome'] != 'reached' and w.get('file')]
+    failed = failed[:n]
+    if not failed:
+        return None, []
+    worlds = [load_world(out_dir / w['file']) for w in failed]
+    opt = data['meta']['options']
+    res = simulate(worlds, make_method(method), dt=opt['dt'], t_max=opt['t_max'],
+                   perception=opt['perception'], noise=tuple(opt['noise']), seed=opt['seed'],
+                   record=True)
+    cols = min(4, len(worlds))
+    rows = int(np.ceil(len(worlds) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.6 * rows), squeeze=False)
+    for ax in axes.flat[len(worlds):]:
+        ax.axis('off')
+    for i, (ax, w, rec) in enumerate(zip(axes.flat, worlds, failed)):
+        plotting.draw_world(ax, w, influence=w.robot_radius + 0.06, circular=(method == 'circular'))
+        plotting.draw_path(ax, res.trace.path(i)[:, :2], res.trace.mode[:, i], lw=1.2)
+        r = rec['methods'][method]
+        ax.set_title(f'{w.name}\nsurvey: {r["outcome"]} at {r["time"]:.1f} s; replay: '
+                     f'{res.outcome[i]}', fontsize=7)
+        ax.set_aspect('equal')
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path, [(w['world'], w['file'], w['methods'][method]['outcome'],
+                   w['oracle']['status'], w['oracle']['margin_status']) for w in failed]
+
+
+def _pct(x):
+    return 'n/a' if x is None else f'{100 * x:.1f} %'
+
+
+def _f(x, fmt='.3f'):
+    return 'n/a' if x is None else format(x, fmt)
+
+
+def paired_elongation(worlds: list) -> list:
+    """Elliptic / circular path length on worlds both reached, by mean obstacle aspect B/A."""
+    rows = []
+    bins = [(0.0, 0.45), (0.45, 0.6), (0.6, 1.01)]
+    for lo, hi in bins:
+        ratios = []
+        for w in worlds:
+            e, c = w['methods'].get('elliptic'), w['methods'].get('circular')
+            if (e and c and e['outcome'] == 'reached' and c['outcome'] == 'reached'
+                    and w.get('mean_aspect') is not None and lo <= w['mean_aspect'] < hi):
+                ratios.append(e['path_length'] / c['path_length'])
+        rows.append((lo, hi, len(ratios), float(np.mean(ratios)) if ratios else None,
+                     float(np.mean(np.array(ratios) < 1.0)) if ratios else None))
+    return rows
+
+
+def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8) -> Path:
+    """Write ``DIR/report.md`` and its plots; with ``doc`` also a copy there.
+
+    With ``doc``, the plots are copied to ``<doc stem>_files/`` next to it and
+    the copy links them there.
+    """
+    out_dir = Path(out_dir)
+    data = json.loads((out_dir / 'results.json').read_text())
+    meta, summary, worlds = data['meta'], data['summary'], data['worlds']
+    methods = list(summary['methods'])
+    plots = out_dir / 'plots'
+    plots.mkdir(parents=True, exist_ok=True)
+    figs = [plot_outcomes(summary, plots / 'outcomes.png'),
+            plot_distributions(worlds, methods, plots / 'distributions.png')]
+    galleries = {}
+    for m in methods:
+        if gallery > 0:
+            p, listed = plot_gallery(out_dir, data, m, gallery, plots / f'failures-{m}.png')
+            if p is not None:
+                figs.append(p)
+                galleries[m] = (p, listed)
+    c = summary['counts']
+    opt = meta['options']
+    lines = [
+        '# Benchmark: the paper\'s 1000-world survey, reproduced',
+        '',
+        f'Generated by `{meta["command"]}` on {meta["date"]} (Python {meta["python"]}, '
+        f'{meta["machine"]}). Regenerate with the same command; the spec is '
+        '`shared/benchmark.md`.',
+        '',
+        f'- Worlds: {c["worlds"]} ({json.dumps(meta.get("survey", {}))})',
+        f'- Perception: `{opt["perception"]}`, noise sigma {opt["noise"][0]} m / '
+        f'{opt["noise"][1]} rad, seed {opt["seed"]}; dt {opt["dt"]} s, time limit {opt["t_max"]} s',
+        f'- Oracle (true robot-inflated obstacles, grid {opt["oracle_h"]} m bracketing): '
+        f'**{c["path"]} solvable, {c["no_path"]} proven no_path, {c["marginal"]} marginal**; '
+        f'{c["tight"]} solvable worlds have no path keeping R_R + Margin of clearance ("tight").',
+        '',
+        '## Success',
+        '',
+        '| method | reached (all) | reached (solvable) | paper | collisions | failures in tight worlds '
+        '| path/shortest mean | median | p90 | min clearance [m] |',
+        '|---|---|---|---|---|---|---|---|---|---|',
+    ]
+    for m in methods:
+        s = summary['methods'][m]
+        lines.append(f'| {m} | {_pct(s["success_all"])} | {_pct(s["success_solvable"])} | '
+                     f'{"97 %" if m == "elliptic" else ""} | {s["collisions"]} | '
+                     f'{s["failures_in_tight_worlds"]} | {_f(s["path_ratio_mean"])} | '
+                     f'{_f(s["path_ratio_median"])} | {_f(s["path_ratio_p90"])} | '
+                     f'{_f(s["min_clearance"], ".4f")} |')
+    lines += ['', '| method | ' + ' | '.join(OUTCOME_ORDER) + ' |',
+              '|---|' + '---|' * len(OUTCOME_ORDER)]
+    for m in methods:
+        oc = summary['methods'][m]['outcomes_all']
+        lines.append(f'| {m} | ' + ' | '.join(str(oc.get(o, 0)) for o in OUTCOME_ORDER) + ' |')
+    lines += ['', '![outcomes](plots/outcomes.png)', '',
+              '## Path length, clearance, smoothness', '',
+              '| method | mean time to target [s] | median curvature integral [1/m] | '
+              'median (dw/dt)^2 integral | compute per step [us, amortised per world] |',
+              '|---|---|---|---|---|']
+    for m in methods:
+        s = summary['methods'][m]
+        comp = s['compute_per_step_mean']
+        lines.append(f'| {m} | {_f(s["time_mean"], ".1f")} | {_f(s["curvature_median"], ".2f")} | '
+                     f'{_f(s["angacc_median"], ".2f")} | {_f(comp * 1e6 if comp else None, ".1f")} |')
+    lines += ['', '![distributions](plots/distributions.png)', '']
+    if 'elliptic' in methods and 'circular' in methods:
+        lines += ['### Elliptic vs circular on elongated obstacles', '',
+                  'Worlds both methods reached, binned by the mean obstacle aspect ratio B/A '
+                  '(small = elongated):', '',
+                  '| mean B/A | worlds | mean L_elliptic / L_circular | share where elliptic is shorter |',
+                  '|---|---|---|---|']
+        for lo, hi, n, mean, share in paired_elongation(worlds):
+            lines.append(f'| [{lo:.2f}, {min(hi, 1.0):.2f}) | {n} | {_f(mean)} | {_pct(share)} |')
+        lines.append('')
+    lines += ['## Speed', '', '| method | wall [s] | robot-steps | simulated-s per wall-s | '
+              'us per robot-step |', '|---|---|---|---|---|']
+    for m, t in meta['timing']['methods'].items():
+        wall = t['wall']
+        lines.append(f'| {m} | {wall:.1f} | {t["robot_steps"]} | '
+                     f'{t["sim_seconds"] / wall if wall else float("nan"):.0f} | '
+                     f'{wall / t["robot_steps"] * 1e6 if t["robot_steps"] else float("nan"):.1f} |')
+    lines += ['', f'Oracle: {meta["timing"]["oracle_wall"]:.1f} s (0 when cached). Total '
+              f'{meta["timing"]["wall"]:.1f} s, peak RSS {meta["timing"]["peak_rss_mb"]:.0f} MB.', '']
+    if galleries:
+        lines += ['## Failed runs', '']
+        for m, (p, listed) in galleries.items():
+            lines += [f'### {m}', '', '| world | outcome | oracle | oracle with Margin |',
+                      '|---|---|---|---|']
+            lines += [f'| `{f}` | {o} | {st} | {ms} |' for _w, f, o, st, ms in listed]
+            lines += ['', f'![failures {m}](plots/{p.name})', '']
+    lines += ['## Method parameters', '']
+    for m, params in meta['parameters'].items():
+        lines.append(f'- **{m}**: ' + ', '.join(f'{k} = {v}' for k, v in params.items()))
+    lines.append('')
+    text = '\n'.join(lines)
+    md = out_dir / 'report.md'
+    md.write_text(text)
+    if doc is not None:
+        doc = Path(doc)
+        files = doc.parent / f'{doc.stem}_files'
+        files.mkdir(parents=True, exist_ok=True)
+        for f in figs:
+            shutil.copy(f, files / Path(f).name)
+        doc.write_text(text.replace('](plots/', f']({files.name}/'))
+    return md

@@ -1,0 +1,327 @@
+"""Run methods over worlds in chunks and stream the results.
+
+Per chunk of worlds: the oracle decides solvability (cached by world hash in
+``DIR/oracle_cache.jsonl``), then every method runs on the whole chunk in
+one batched :func:`ellipse_nav.core.simulation.simulate` call, and one JSON
+line per (world, method) is appended to ``DIR/results.jsonl``. Memory is
+bounded by the chunk size, not by the number of worlds; ``results.json`` is
+assembled from the JSONL file at the end, again streaming.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import resource
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Iterable, Iterator, TextIO
+
+import numpy as np
+
+from ellipse_nav.benchmark import oracle as _oracle
+from ellipse_nav.benchmark.baselines import ApfMethod, ApfParams, DwaMethod, DwaParams
+from ellipse_nav.benchmark.worlds import chunks, digest
+from ellipse_nav.core import control
+from ellipse_nav.core.simulation import CircularMethod, EllipticMethod, simulate
+
+METHODS = ('elliptic', 'circular', 'apf', 'dwa')
+FIELDS = ('outcome', 'sim_outcome', 'time', 'path_length', 'shortest', 'path_ratio',
+          'min_clearance', 'curvature_integral', 'angular_acceleration_integral',
+          'compute_time_per_step', 'steps')
+
+
+def make_method(name: str, gains: control.NavGains | None = None):
+    """Build a method by name (``elliptic``, ``circular``, ``apf``, ``dwa``)."""
+    gains = control.NavGains() if gains is None else gains
+    if name == 'elliptic':
+        return EllipticMethod(gains)
+    if name == 'circular':
+        return CircularMethod(gains)
+    if name == 'apf':
+        return ApfMethod(gains)
+    if name == 'dwa':
+        return DwaMethod(gains)
+    raise ValueError(f'unknown method {name!r}; choose from {", ".join(METHODS)}')
+
+
+def method_parameters(gains: control.NavGains | None = None) -> dict:
+    """Every method's parameters, for the report."""
+    gains = control.NavGains() if gains is None else gains
+    g = dataclasses.asdict(gains)
+    return {'elliptic': g, 'circular': g, 'apf': dataclasses.asdict(ApfParams()),
+            'dwa': dataclasses.asdict(DwaParams()), 'robot limits (all)':
+            {k: g[k] for k in ('v_nominal', 'max_wheel_speed', 'wheel_base', 'robot_radius')}}
+
+
+@dataclasses.dataclass
+class SurveyOptions:
+    """How to run (every field is a CLI flag)."""
+
+    methods: tuple = ('elliptic',)
+    perception: str = 'ellipse'
+    noise: tuple = (0.01, 0.05)
+    seed: int = 0
+    chunk: int = 250
+    dt: float = 0.02
+    t_max: float = 200.0
+    oracle_h: float = 0.02
+    margin: float = 0.06
+
+
+class Progress:
+    """A one-line progress bar with ETA on a stream (stderr)."""
+
+    def __init__(self, total: int, stream: TextIO = sys.stderr, width: int = 28):
+        self.total, self.stream, self.width = max(total, 1), stream, width
+        self.start = time.perf_counter()
+        self.done = 0.0
+        self.tty = stream.isatty()
+        self._last = 0.0
+
+    def show(self, done: float, note: str = '', force: bool = False) -> None:
+        """Draw progress ``done`` of ``total`` units (fractions allowed)."""
+        self.done = done
+        now = time.perf_counter()
+        if not force and now - self._last < (0.2 if self.tty else 5.0):
+            return
+        self._last = now
+        elapsed = now - self.start
+        frac = min(done / self.total, 1.0)
+        eta = elapsed * (1 - frac) / frac if frac > 0 else math.nan
+        bar = '#' * int(self.width * frac) + '.' * (self.width - int(self.width * frac))
+        line = (f'[{bar}] {frac * 100:5.1f}% {elapsed:6.1f}s elapsed, ETA '
+                f'{eta:6.1f}s  {note}' if math.isfinite(eta) else
+                f'[{bar}] {frac * 100:5.1f}% {elapsed:6.1f}s elapsed  {note}')
+        self.stream.write(('\r' + line.ljust(110)) if self.tty else line + '\n')
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End the line."""
+        if self.tty:
+            self.stream.write('\n')
+            self.stream.flush()
+
+
+class OracleCache:
+    """Oracle verdicts keyed by world hash, persisted as JSONL."""
+
+    def __init__(self, path: Path | None, h: float, margin: float):
+        self.path, self.h, self.margin = path, h, margin
+        self.table: dict = {}
+        if path is not None and path.exists():
+            for line in path.read_text().splitlines():
+                try:
+                    rec = json.loads(line)
+                except json.JSONDecodeError:
+                    continue   # a torn last line after an interrupted run
+                if rec.get('h') == h and rec.get('margin') == margin:
+                    self.table[rec['digest']] = rec
+        self.seconds = 0.0
+
+    def get(self, worlds: list) -> list:
+        """Verdicts for ``worlds`` (computing and storing the missing ones)."""
+        keys = [digest(w) for w in worlds]
+        todo = [i for i, k in enumerate(keys) if k not in self.table]
+        if todo:
+            tic = time.perf_counter()
+            fresh = _oracle.solve([worlds[i] for i in todo], h=self.h, margin=self.margin)
+            self.seconds += time.perf_counter() - tic
+            lines = []
+            for i, res in zip(todo, fresh):
+                rec = {'digest': keys[i], 'h': self.h, 'margin': self.margin,
+                       **dataclasses.asdict(res)}
+                rec['shortest'] = _num(rec['shortest'])
+                self.table[keys[i]] = rec
+                lines.append(json.dumps(rec))
+            if self.path is not None:
+                with self.path.open('a') as f:
+                    f.write('\n'.join(lines) + '\n')
+        return [self.table[k] for k in keys]
+
+
+def _num(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def classify(sim_outcome: str, oracle_status: str) -> str:
+    """Final outcome: a non-collision failure in a proven unsolvable world is ``no_path``."""
+    if oracle_status == 'no_path' and sim_outcome not in ('reached', 'collision'):
+        return 'no_path'
+    return sim_outcome
+
+
+@dataclasses.dataclass
+class MethodTotals:
+    """Streaming totals of one method (for the speed report)."""
+
+    wall: float = 0.0
+    robot_steps: int = 0
+    sim_seconds: float = 0.0
+    batch_steps: int = 0
+
+
+def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int,
+        progress: bool = True, world_files: Callable | None = None,
+        stream: TextIO = sys.stderr) -> dict:
+    """Run every method on every world, streaming to ``out_dir/results.jsonl``.
+
+    Parameters
+    ----------
+    worlds : iterable of World
+        Consumed lazily, ``options.chunk`` at a time.
+    options : SurveyOptions
+    out_dir : pathlib.Path
+    n_total : int
+        Number of worlds (for the progress bar).
+    world_files : callable(World) -> str, optional
+        File name recorded for each world (for replay).
+
+    Returns
+    -------
+    dict
+        Timing: per method wall time, robot steps, simulated seconds,
+        the oracle time, the peak RSS.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    jsonl = out_dir / 'results.jsonl'
+    jsonl.write_text('')
+    cache = OracleCache(out_dir / 'oracle_cache.jsonl', options.oracle_h, options.margin)
+    totals = {m: MethodTotals() for m in options.methods}
+    methods = {m: make_method(m) for m in options.methods}
+    bar = Progress(n_total * len(options.methods), stream) if progress else None
+    done = 0
+    tic_all = time.perf_counter()
+    for chunk in chunks(worlds, options.chunk):
+        if bar:
+            bar.show(done, f'oracle on {len(chunk)} worlds', force=True)
+        verdicts = cache.get(chunk)
+        records = [[] for _ in chunk]
+        for name in options.methods:
+            def cb(t, n_running, n_worlds, _name=name, _base=done):
+                if bar:
+                    bar.show(_base + (n_worlds - n_running), f'{_name}: t={t:5.0f}s, '
+                             f'{n_running} running')
+            tic = time.perf_counter()
+            res = simulate(chunk, methods[name], dt=options.dt, t_max=options.t_max,
+                           perception=options.perception, noise=tuple(options.noise),
+                           seed=options.seed, progress=cb)
+            tot = totals[name]
+            tot.wall += time.perf_counter() - tic
+            tot.robot_steps += int(res.steps.sum())
+            tot.sim_seconds += float(res.steps.sum()) * options.dt
+            tot.batch_steps += int(res.steps.max()) if len(chunk) else 0
+            for i, world in enumerate(chunk):
+                m = res.metrics(i)
+                v = verdicts[i]
+                shortest = v['shortest']
+                rec = {'world': world.name, 'method': name, 'perception': options.perception,
+                       'sim_outcome': m['outcome'], 'outcome': classify(m['outcome'], v['status'])}
+                rec.update({k: m[k] for k in ('time', 'path_length', 'min_clearance',
+                                              'curvature_integral', 'angular_acceleration_integral',
+                                              'compute_time_per_step', 'steps')})
+                rec['shortest'] = shortest
+                rec['path_ratio'] = (m['path_length'] / shortest
+                                     if m['outcome'] == 'reached' and shortest else None)
+                records[i].append(rec)
+            done += len(chunk)
+            if bar:
+                bar.show(done, f'{name} done', force=True)
+        with jsonl.open('a') as f:
+            for world, v, recs in zip(chunk, verdicts, records):
+                f.write(json.dumps({'world': world.name,
+                                    'file': world_files(world) if world_files else None,
+                                    'n_obstacles': int(world.n_obstacles),
+                                    'mean_aspect': _num(np.mean(world.obstacles[:, 3] / world.obstacles[:, 2]))
+                                    if world.n_obstacles else None,
+                                    'oracle': {k: v[k] for k in ('status', 'margin_status', 'shortest',
+                                                                 'straight', 'grid')},
+                                    'methods': {r['method']: {k: r[k] for k in FIELDS} for r in recs}})
+                        + '\n')
+    if bar:
+        bar.close()
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {'wall': time.perf_counter() - tic_all, 'oracle_wall': cache.seconds,
+            'peak_rss_mb': peak_kb / 1024.0,
+            'methods': {m: dataclasses.asdict(t) for m, t in totals.items()}}
+
+
+def iter_jsonl(path: Path) -> Iterator[dict]:
+    """Stream the per-world records of a ``results.jsonl``."""
+    with path.open() as f:
+        for line in f:
+            if line.strip():
+                yield json.loads(line)
+
+
+def summarise(records: Iterable[dict], methods: Iterable[str]) -> dict:
+    """Streaming summary: outcome counts, success rates, means of the metrics."""
+    methods = list(methods)
+    outcomes = ('reached', 'collision', 'left_arena', 'stuck', 'timeout', 'no_path')
+    s = {m: {'all': dict.fromkeys(outcomes, 0), 'solvable': dict.fromkeys(outcomes, 0),
+             'ratio': [], 'clearance': [], 'curvature': [], 'angacc': [], 'time': [],
+             'compute': [], 'tight_fail': 0} for m in methods}
+    n = {'worlds': 0, 'path': 0, 'no_path': 0, 'marginal': 0, 'moving': 0, 'tight': 0}
+    for rec in records:
+        n['worlds'] += 1
+        status = rec['oracle']['status']
+        n[status] = n.get(status, 0) + 1
+        tight = status == 'path' and rec['oracle']['margin_status'] != 'path'
+        n['tight'] += tight
+        for m in methods:
+            r = rec['methods'].get(m)
+            if r is None:
+                continue
+            agg = s[m]
+            agg['all'][r['outcome']] += 1
+            if status == 'path':
+                agg['solvable'][r['outcome']] += 1
+                agg['tight_fail'] += tight and r['outcome'] != 'reached'
+            if r['outcome'] == 'reached':
+                for key, field in (('ratio', 'path_ratio'), ('curvature', 'curvature_integral'),
+                                   ('angacc', 'angular_acceleration_integral'), ('time', 'time')):
+                    if r[field] is not None:
+                        agg[key].append(r[field])
+            if r['min_clearance'] is not None:
+                agg['clearance'].append(r['min_clearance'])
+            if r['compute_time_per_step'] is not None:
+                agg['compute'].append(r['compute_time_per_step'])
+    out = {'counts': n, 'methods': {}}
+    for m, agg in s.items():
+        total = sum(agg['all'].values())
+        solv = sum(agg['solvable'].values())
+        ratio = np.array(agg['ratio'])
+        out['methods'][m] = {
+            'outcomes_all': agg['all'], 'outcomes_solvable': agg['solvable'],
+            'success_all': agg['all']['reached'] / total if total else None,
+            'success_solvable': agg['solvable']['reached'] / solv if solv else None,
+            'collisions': agg['all']['collision'],
+            'failures_in_tight_worlds': agg['tight_fail'],
+            'path_ratio_mean': float(ratio.mean()) if ratio.size else None,
+            'path_ratio_median': float(np.median(ratio)) if ratio.size else None,
+            'path_ratio_p90': float(np.percentile(ratio, 90)) if ratio.size else None,
+            'min_clearance': float(np.min(agg['clearance'])) if agg['clearance'] else None,
+            'curvature_median': float(np.median(agg['curvature'])) if agg['curvature'] else None,
+            'angacc_median': float(np.median(agg['angacc'])) if agg['angacc'] else None,
+            'time_mean': float(np.mean(agg['time'])) if agg['time'] else None,
+            'compute_per_step_mean': float(np.mean(agg['compute'])) if agg['compute'] else None,
+        }
+    return out
+
+
+def assemble(out_dir: Path, meta: dict) -> Path:
+    """Write ``results.json`` (meta, summary, per-world records) from the JSONL, streaming."""
+    jsonl = out_dir / 'results.jsonl'
+    summary = summarise(iter_jsonl(jsonl), meta['options']['methods'])
+    path = out_dir / 'results.json'
+    with path.open('w') as f:
+        f.write('{\n"meta": ' + json.dumps(meta, indent=1) + ',\n"summary": '
+                + json.dumps(summary, indent=1) + ',\n"worlds": [\n')
+        first = True
+        for rec in iter_jsonl(jsonl):
+            f.write(('' if first else ',\n') + json.dumps(rec))
+            first = False
+        f.write('\n]\n}\n')
+    return path

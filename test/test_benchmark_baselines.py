@@ -1,0 +1,74 @@
+"""APF and DWA baselines: reach, avoid, and APF's local minimum in a U trap."""
+import numpy as np
+import pytest
+
+from ellipse_nav.benchmark.baselines import ApfMethod, DwaMethod
+from ellipse_nav.core.simulation import simulate
+from ellipse_nav.core.world import World
+
+R_R = 0.065
+
+
+def world(obstacles, start=(0.5, 0.5, 0.0), target=(2.5, 0.5), name='w'):
+    obstacles = np.array(obstacles, dtype=float).reshape(-1, 5)
+    return World(name=name, arena=np.array([0.0, 3.0, 0.0, 3.0]), robot=np.array(start, float),
+                 robot_radius=R_R, target=np.array(target, float), target_radius=0.05,
+                 obstacles=obstacles, velocities=np.zeros((len(obstacles), 2)))
+
+
+METHODS = [ApfMethod, DwaMethod]
+
+
+@pytest.mark.parametrize('method', METHODS, ids=lambda m: m.name)
+def test_reaches_the_target_in_an_empty_world_from_any_heading(method):
+    worlds = [world([], start=(0.5, 0.5, th), name=f'h{k}')
+              for k, th in enumerate([0.0, np.pi / 2, -np.pi + 1e-3, np.pi - 1e-3])]
+    res = simulate(worlds, method(), t_max=40.0, noise=(0.0, 0.0))
+    assert res.outcome == ['reached'] * 4
+    # turning round first costs little: within 0.5 m of the 1.95 m line
+    assert np.all(res.path_length < 2.45) and np.all(res.path_length > 1.9)
+
+
+@pytest.mark.parametrize('method', METHODS, ids=lambda m: m.name)
+def test_avoids_a_single_obstacle_on_the_line(method):
+    obstacle = [1.5, 0.52, 0.3, 0.12, 0.3]     # across the straight line, slightly off-centre
+    res = simulate([world([obstacle])], method(), t_max=60.0, noise=(0.01, 0.05), seed=3)
+    assert res.outcome == ['reached']
+    assert res.min_clearance[0] > 0.0
+    assert res.path_length[0] > 2.0            # it went around
+
+
+def u_trap():
+    """A cup open towards the start, between the start and the target."""
+    return world([[1.6, 0.5, 0.45, 0.05, np.pi / 2],     # bottom of the U, across the line
+                  [1.2, 0.95, 0.42, 0.05, 0.0],         # upper arm
+                  [1.2, 0.05, 0.42, 0.05, 0.0]],        # lower arm
+                 start=(0.4, 0.5, 0.0), target=(2.6, 0.5))
+
+
+def test_apf_is_caught_in_the_u_trap_local_minimum():
+    res = simulate([u_trap()], ApfMethod(), t_max=120.0, noise=(0.0, 0.0), stuck_time=10.0,
+                   record=True)
+    assert res.outcome == ['stuck']
+    assert res.min_clearance[0] > 0.0
+    final = res.final_pose[0, :2]
+    # it rests inside the cup, in front of its bottom, where the forces cancel
+    assert 0.8 < final[0] < 1.6 and 0.1 < final[1] < 0.9
+    f, _ = ApfMethod().force(res.final_pose[:1], np.array([[2.6, 0.5]]),
+                             u_trap().obstacles[None], np.ones((1, 3), bool))
+    assert np.linalg.norm(f) < 0.2             # attraction alone would be 1.0 there
+
+
+def test_dwa_holds_commands_between_replans_and_respects_the_window():
+    m = DwaMethod()
+    m.reset(1)
+    pose = np.array([[0.5, 0.5, 0.0]])
+    target = np.array([[2.5, 0.5]])
+    obs = np.zeros((1, 0, 5))
+    valid = np.zeros((1, 0), bool)
+    out = [m.step(pose, target, obs, valid, 0.02) for _ in range(10)]
+    v = np.array([o.v[0] for o in out])
+    # from rest the window allows at most acc_v * period per replan
+    assert v[0] == pytest.approx(m.params.acc_v * m.params.period)
+    assert np.all(v[:5] == v[0])                 # held for the 0.1 s period
+    assert v[5] == pytest.approx(2 * m.params.acc_v * m.params.period)
