@@ -1,0 +1,97 @@
+"""``benchmark survey`` / ``run`` / ``report`` end to end on a tiny survey."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from ellipse_nav.benchmark import cli
+from ellipse_nav.benchmark.survey import FIELDS
+from ellipse_nav.core.world import load_world
+
+METHODS = ['elliptic', 'apf']
+RECORD_FIELDS = ('outcome', 'time', 'path_length', 'shortest', 'min_clearance',
+                 'curvature_integral', 'angular_acceleration_integral')
+
+
+@pytest.fixture(scope='module')
+def survey(tmp_path_factory):
+    out = tmp_path_factory.mktemp('survey')
+    rc = cli.main(['survey', '--runs', '4', '--obstacles', '8', '--seed', '2', '--methods',
+                   ','.join(METHODS), '--t-max', '30', '--out', str(out), '--gallery', '1',
+                   '--no-progress', '--doc', str(out / 'doc' / 'benchmark.md')])
+    assert rc == 0
+    return out
+
+
+def test_results_have_one_entry_per_world_and_method_with_all_fields(survey):
+    data = json.loads((survey / 'results.json').read_text())
+    worlds = data['worlds']
+    assert len(worlds) == 4
+    assert len({w['world'] for w in worlds}) == 4
+    for w in worlds:
+        assert set(w['methods']) == set(METHODS)
+        assert w['oracle']['status'] in ('path', 'no_path', 'marginal')
+        for m in METHODS:
+            rec = w['methods'][m]
+            assert set(FIELDS) <= set(rec)
+            assert rec['outcome'] in ('reached', 'collision', 'left_arena', 'stuck', 'timeout',
+                                      'no_path')
+            for f in RECORD_FIELDS[1:]:
+                if rec['outcome'] == 'reached' or f in ('path_length', 'min_clearance', 'time'):
+                    assert rec[f] is None or isinstance(rec[f], float), (m, f)
+            if rec['outcome'] == 'reached':
+                assert rec['path_length'] >= rec['shortest'] * 0.97   # oracle is a near-optimum
+    s = data['summary']
+    for m in METHODS:
+        assert sum(s['methods'][m]['outcomes_all'].values()) == 4
+    assert data['meta']['timing']['peak_rss_mb'] > 0
+
+
+def test_every_world_is_written_and_loads(survey):
+    files = sorted((survey / 'worlds').glob('*.yaml'))
+    assert len(files) == 4
+    for f in files:
+        w = load_world(f)
+        assert w.obstacles.shape == (8, 5)
+
+
+def test_worlds_replay_to_the_same_outcomes(survey, tmp_path, capsys):
+    rc = cli.main(['run', '--worlds', str(survey / 'worlds'), '--methods', ','.join(METHODS),
+                   '--t-max', '30', '--out', str(tmp_path), '--no-progress'])
+    assert rc == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines() if x.startswith('{')]
+    assert len(lines) == 4
+    original = {w['world']: w for w in json.loads((survey / 'results.json').read_text())['worlds']}
+    for line in lines:
+        for m in METHODS:
+            assert line[m]['outcome'] == original[line['world']]['methods'][m]['outcome']
+            assert line[m]['time'] == pytest.approx(original[line['world']]['methods'][m]['time'])
+
+
+def test_report_and_doc_are_written(survey):
+    md = (survey / 'report.md').read_text()
+    assert '| elliptic |' in md and '97 %' in md and 'simulated-s per wall-s' in md
+    assert (survey / 'plots' / 'outcomes.png').stat().st_size > 1000
+    assert (survey / 'plots' / 'distributions.png').stat().st_size > 1000
+    doc = (survey / 'doc' / 'benchmark.md').read_text()
+    assert 'benchmark_files/outcomes.png' in doc
+    assert (survey / 'doc' / 'benchmark_files' / 'outcomes.png').exists()
+
+
+def test_bad_world_file_is_refused_with_file_and_field(tmp_path, capsys):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('arena: [0, 5, 0, 5]\nrobot: {x: 0.5, y: 0.5, theta: 0, radius: 0.065}\n'
+                   'target: {x: 4, y: 4, radius: 0.05}\n'
+                   'obstacles:\n  - {x: 2, y: 2, A: 0.1, B: 0.3, omega: 0}\n')
+    rc = cli.main(['run', str(bad), '--no-progress', '--out', str(tmp_path / 'o')])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert 'bad.yaml' in err and 'obstacles[0]' in err
+
+
+def test_module_entry_point_prints_help():
+    out = subprocess.run([sys.executable, '-m', 'ellipse_nav.benchmark.cli', 'survey', '--help'],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0
+    assert '--runs' in out.stdout and '--perception' in out.stdout
