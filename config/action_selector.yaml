@@ -2,7 +2,7 @@
 # Defaults equal the code (test/test_nodes_config.py checks it).
 action_selector:
   ros__parameters:
-    margin: 0.06  # Margin of the ellipse of influence (A_lc = A + R_R + Margin) [m], range [0.0, 1.0]
+    margin: 0.08  # Margin of the ellipse of influence (A_lc = A + R_R + Margin): perception, latency and motor-lag tolerance of the camera/odometry graph [m], range [0.0, 1.0]
     robot_radius: 0.065  # R_R, radius of the robot enclosing circle [m], range [0.001, 1.0]
     target_radius: 0.05  # R_T, radius of the target circle [m], range [0.001, 10.0]
     use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)

@@ -23,7 +23,8 @@ SIGTERM stops everything within 5 s.
 
 Exit codes: 0 success (target reached with ``--until-goal``, or a clean
 stop), 1 a node died, 2 bad arguments or start-up failure, 3 collision,
-4 timeout.
+4 timeout, 5 stopped by SIGINT/SIGTERM before the end of an ``--until-goal``
+mission.
 """
 from __future__ import annotations
 
@@ -40,7 +41,8 @@ import numpy as np
 from ellipse_nav.bringup_support import ChildSpec, Supervisor, describe_exit, normalise_ns
 from ellipse_nav.resources import config_path
 
-EXIT_OK, EXIT_NODE_DIED, EXIT_USAGE, EXIT_COLLISION, EXIT_TIMEOUT = 0, 1, 2, 3, 4
+EXIT_OK, EXIT_NODE_DIED, EXIT_USAGE, EXIT_COLLISION, EXIT_TIMEOUT, EXIT_INTERRUPTED = \
+    0, 1, 2, 3, 4, 5
 
 STOP_ORDER = (('navigation_controller',), ('khepera_bridge',),
               ('action_selector', 'ellipse_estimator', 'camera_pose_adapter'),
@@ -110,9 +112,12 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     specs: list[ChildSpec] = []
     if args.sim:
         device = fake_device_path(args.ns)
+        stale = _link_target(device)   # a link left by a killed run must not count as ready
         specs.append(ChildSpec('fake_khepera', 'fake_khepera',
                                {FAKE_WORLD_PARAM: str(args.world), FAKE_DEVICE_PARAM: device},
-                               ready=lambda: os.path.exists(device), ready_timeout=15.0))
+                               ready=lambda: os.path.exists(device)
+                               and _link_target(device) != stale,
+                               ready_timeout=15.0))
         port = device
     else:
         port = args.port
@@ -131,6 +136,14 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     for spec in specs:
         spec.params.update(overrides.get(spec.name, {}))
     return specs
+
+
+def _link_target(path: str) -> str | None:
+    """Where the symlink ``path`` points (None if it is not a symlink)."""
+    try:
+        return os.readlink(path)
+    except OSError:
+        return None
 
 
 def camera_sizes(world: Any) -> dict[str, Any]:
@@ -220,6 +233,7 @@ def supervise(sup: Supervisor, stop: _Stop, monitor: Any, args: argparse.Namespa
             sup.log(f'{signal.Signals(stop.signum).name} received: stopping')
             if monitor is not None and args.until_goal:
                 monitor.print_summary('interrupted')
+                return EXIT_INTERRUPTED   # the mission did not end
             return EXIT_OK
         if monitor is not None and args.until_goal:
             outcome = monitor.outcome

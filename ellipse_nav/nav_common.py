@@ -22,10 +22,21 @@ from ellipse_nav.params import ParamSpec
 
 _G = NavGains()
 
+GRAPH_MARGIN = 0.08
+"""Margin of the node graph [m], 2 cm more than the simulator's NavGains default.
+
+The paper's Margin is the tolerance for perception error and control
+accuracy. The graph sees the robot through a 30 Hz camera (2 mm, 0.01 rad
+noise, 40 ms latency) fused with odometry, and drives it through the serial
+link and a speed regulator with a 50 ms lag; along a thin wall the ellipse
+of influence leaves only about 1.6 cm of clearance with 0.06 m even in the
+ideal simulation (benchmark.md), which these delays can eat."""
+
 GAIN_SPECS = (
     ParamSpec('mu', _G.mu, 'limit-cycle convergence rate mu (eqs 6-7)', '1/s', 1e-3, 100.0),
-    ParamSpec('margin', _G.margin, 'Margin of the ellipse of influence (A_lc = A + R_R + Margin)',
-              'm', 0.0, 1.0),
+    ParamSpec('margin', GRAPH_MARGIN, 'Margin of the ellipse of influence (A_lc = A + R_R + '
+              'Margin): perception, latency and motor-lag tolerance of the camera/odometry '
+              'graph', 'm', 0.0, 1.0),
     ParamSpec('xi', _G.xi, 'xi: orbit shrink/grow in the attractive/repulsive phase '
               '(Algorithm 2), must be < margin + robot_radius', 'm', 0.0, 1.0),
     ParamSpec('k_att', _G.k_att, 'attraction gain K (eq 4)', '1/s', 1e-3, 100.0),

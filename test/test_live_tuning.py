@@ -124,7 +124,7 @@ def test_mu_changes_the_avoidance_command(harness):
     ('kp', 0.0, 'kp'),
     ('k_att', -2.0, 'k_att'),
     ('l1', 0.06, 'l1'),              # > target_radius = 0.05
-    ('xi', 0.2, 'xi'),               # >= margin + robot_radius = 0.125
+    ('xi', 0.2, 'xi'),               # >= margin + robot_radius = 0.145
     ('v_nominal', 0.5, 'v_nominal'),  # > max_wheel_speed = 0.298
     ('mu', float('nan'), 'mu'),
 ])

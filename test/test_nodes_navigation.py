@@ -14,6 +14,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+import yaml
 from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Range
@@ -22,6 +23,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ir as core_ir
+from ellipse_nav.resources import config_path
 from ellipse_nav.ellipse_estimator import CAMERA_ID_BASE, MAP_ID_BASE, EllipseEstimatorNode
 from helpers_ros import ros_env, wait_until
 
@@ -185,7 +187,9 @@ def test_selector_modes_and_active_obstacle():
         assert wait_until(lambda: rig.last('nav/active_obstacle') is not None
                           and rig.last('nav/active_obstacle').action == Marker.ADD, 5.0)
         active = conversions.marker_to_ellipse(rig.last('nav/active_obstacle'))
-        growth = 0.065 + 0.06          # R_R + Margin of the default config
+        config = yaml.safe_load(open(config_path('action_selector.yaml')))
+        params = config['action_selector']['ros__parameters']
+        growth = params['robot_radius'] + params['margin']   # R_R + Margin, shipped config
         assert active == pytest.approx([1.3, 0.35, 0.2 + growth, 0.05 + growth, 1.5], abs=1e-6)
         # obstacle gone: attraction again, active obstacle deleted
         obstacles[0] = np.zeros((0, 5))
