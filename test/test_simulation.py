@@ -199,8 +199,8 @@ def test_ir_perception_sees_a_wall_ahead():
             return super().step(pose, target, obstacles, valid, dt)
 
     spy = Spy(0.1)
-    w = _w([[0.9, 0.0, 0.4, 0.03, np.pi / 2]])
-    res = S.simulate([w], spy, perception="ir", t_max=6.0, seed=1)
+    w = _w([[0.9, 0.0, 0.4, 0.03, np.pi / 2]], start=(0.6, 0.0))
+    res = S.simulate([w], spy, perception='ir', t_max=3.0, seed=1)
     assert res.outcome == ['collision']        # the trivial method ignores what it sees ...
     assert spy.n_valid >= 1                    # ... but the IR pipeline did report the wall
 
