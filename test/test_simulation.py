@@ -240,3 +240,15 @@ def test_compacting_the_batch_changes_nothing():
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     for field in ('pose', 'mode', 'active', 'direction', 'v1'):
         np.testing.assert_array_equal(getattr(a.trace, field), getattr(b.trace, field))
+
+
+def test_progress_callback_and_stacked_input():
+    calls = []
+    stacked = stack_worlds([_w(), _w(theta=np.pi)])
+    res = S.simulate(stacked, Constant(0.2), noise=(0, 0), progress=lambda *a: calls.append(a),
+                     progress_every=2.0)
+    assert res.outcome == ['reached', 'left_arena']
+    assert len(calls) >= 2
+    times = [c[0] for c in calls]
+    assert times == sorted(times) and calls[-1][1] == 0 and all(c[2] == 2 for c in calls)
+    assert calls[0][1] == 1                    # at t = 2 s one world (left_arena at 1.5 s) has ended
