@@ -339,7 +339,9 @@ def test_bridge_survives_garbage_drops_and_a_disconnect(faulty):
     print('faulty link diagnostics:', {k: stats[k] for k in (
         'connects', 'protocol_errors', 'timeouts', 'stale_replies', 'io_errors',
         'round_trip_p50_ms', 'round_trip_p99_ms', 'cycle_rate_hz')})
-    assert int(stats['connects']) >= 2
+    assert int(stats['connects']) >= 2 and stats['state'] == 'connected'
+    # the shortest exchange ('R\n' + 'r,0,0\r\n') is 9 bytes on the line: 0.78 ms at 115200
+    assert 0.78 <= float(stats['round_trip_p50_ms']) <= float(stats['round_trip_p99_ms'])
     assert int(stats['protocol_errors']) + int(stats['timeouts']) > 0
     rows = _trace(trace)
     # the first command after the disconnect gap is a stop
