@@ -1,0 +1,72 @@
+"""World files on disk: YAML in, validated :class:`~ellipse_nav.core.world.World` out.
+
+The core (numpy + stdlib) validates and formats worlds
+(:func:`~ellipse_nav.core.world.world_from_dict`,
+:func:`~ellipse_nav.core.world.dump_world`); reading YAML needs a real YAML
+parser, so it lives here, outside the core. Any valid YAML spelling of the
+format in ../shared/benchmark.md is accepted (flow or block style, comments,
+anchors); every refusal names the file, the field or line, and the reason.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from ellipse_nav.core.world import World, WorldError, save_world, world_from_dict
+
+__all__ = ['load_world', 'save_world', 'WorldError']
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """SafeLoader that refuses duplicate keys (PyYAML silently keeps the last)."""
+
+
+def _mapping_without_duplicates(loader: _StrictLoader, node: yaml.MappingNode) -> dict:
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f'duplicate key {key!r}', key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep=True)
+
+
+_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
+                              _mapping_without_duplicates)
+
+
+def load_world(path: str | Path) -> World:
+    """Read and validate a world file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+
+    Returns
+    -------
+    World
+
+    Raises
+    ------
+    WorldError
+        The file cannot be read, is not YAML (the line is named), is empty,
+        or fails :func:`~ellipse_nav.core.world.world_from_dict` (the field
+        is named).
+    """
+    src = str(path)
+    try:
+        text = Path(path).read_text(encoding='utf-8')
+    except (OSError, UnicodeDecodeError) as exc:
+        raise WorldError(src, '', f'cannot read the file: {exc}') from exc
+    try:
+        data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f'line {mark.line + 1}' if mark is not None else ''
+        problem = getattr(exc, 'problem', None) or str(exc)
+        raise WorldError(src, where, f'not valid YAML: {problem}') from exc
+    if data is None:
+        raise WorldError(src, '', 'the file is empty')
+    return world_from_dict(data, src)
