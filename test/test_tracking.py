@@ -140,3 +140,14 @@ def test_bad_settings_and_inputs():
         tr.update(0.5, np.zeros((0, 2)))
     with pytest.raises(TrackerError, match='sensors'):
         tr.update(2.0, np.zeros((3, 2)), np.zeros((2, 2)))
+
+
+def test_touching_fitted_obstacles_are_not_merged():
+    tr = ObstacleTracker(gap=0.05)
+    jitter = 0.002 * np.random.default_rng(4).standard_normal((20, 2))
+    wall = np.stack([np.linspace(0.0, 0.3, 10), np.zeros(10)], 1)          # along y = 0
+    post = np.stack([np.full(10, 0.36), np.linspace(0.05, 0.35, 10)], 1)   # along x = 0.36
+    ids, _ = tr.update(0.0, np.vstack([wall, post]) + jitter, np.array([0.2, 0.2]))
+    assert len(ids) == 2
+    ids, ell = tr.update(0.1, [[0.33, 0.02]], np.array([0.2, 0.2]))       # near both
+    assert len(ids) == 2 and len(tr.tracks) == 2

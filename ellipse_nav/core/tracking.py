@@ -3,7 +3,9 @@
 Each update takes the world-frame points measured since the last one (and
 the positions of the sensors that measured them). A point joins the track
 whose fitted ellipse or stored points lie within ``gap`` of it; a point
-within ``gap`` of two tracks merges them (the older id survives); the
+within ``gap`` of two tracks merges them (the older id survives) unless
+both are already fitted obstacles (touching obstacles such as the sides of
+a U stay apart, the point joins the nearer); the
 remaining points are clustered by single linkage with the same gap and start
 new tracks. Every track keeps a bounded memory of its latest points and is
 refitted by weighted least squares (:func:`fitting.fit_ellipse`, weights
@@ -311,9 +313,17 @@ class ObstacleTracker:
                              if ids[j] in self.tracks]
                     if not close:
                         continue
-                    keep = min(close)
-                    for other in close:
-                        if other != keep and other in self.tracks:
+                    fitted = [c for c in close if self.tracks[c].ellipse is not None]
+                    if len(fitted) >= 2:
+                        # established obstacles that touch (a corner, a U) stay apart:
+                        # the point joins the nearest, only unfitted fragments merge
+                        keep = min(fitted, key=lambda c: d[i, ids.index(c)])
+                        others = [c for c in close if c not in fitted]
+                    else:
+                        keep = min(close)
+                        others = [c for c in close if c != keep]
+                    for other in others:
+                        if other in self.tracks:
                             self._merge(keep, other)
                     self._add(self.tracks[keep], pts[i], sen[i], t)
                     fresh[i] = False
