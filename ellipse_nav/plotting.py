@@ -254,7 +254,8 @@ def plot_wall_comparison(world: World, results: Mapping[str, SimResult], path, *
     """
     n = len(results)
     fig, axes = plt.subplots(1, n, figsize=(6 * n, 6 * np.ptp(world.arena[2:])
-                                            / np.ptp(world.arena[:2]) + 1.0), squeeze=False)
+                                            / np.ptp(world.arena[:2]) + 1.0), squeeze=False,
+                             layout='constrained')
     for ax, (label, res) in zip(axes[0], results.items()):
         tr = _trace(res)
         xy = tr.path(index)[:, :2]
