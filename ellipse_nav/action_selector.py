@@ -133,7 +133,7 @@ class ActionSelectorNode(Node):
         stamp = self.get_clock().now().to_msg()
         if active < 0:
             if self._active_key is not None:
-                ns, marker_id = self._active_key
+                _, marker_id = self._active_key
                 self._pub_active.publish(conversions.delete_marker(
                     'influence', marker_id, settings.frame_id, stamp))
                 self._active_key = None

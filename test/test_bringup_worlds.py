@@ -4,7 +4,7 @@ Each bringup drives its own fake Khepera III over its own serial pty and
 must reach its target without touching an obstacle (the judge is the ground
 truth of ``sim/pose`` against the world's true ellipses). The worlds run one
 after the other (a graph takes well over half of this 2-core machine), except
-the wall world, which shares ONE ROS graph (same domain, namespaces
+the default world, which shares ONE ROS graph (same domain, namespaces
 ``k3_*``) with a second robot sent on a short trip: two robots in one graph.
 """
 from __future__ import annotations
@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -52,10 +51,10 @@ def _run_pair(pair, domain, tmp_path):
 def missions(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('missions')
     results = {}
-    # Two robots, one graph: the wall mission and a short trip of a second robot.
-    results.update(_run_pair([('wall', 'wall', 'k3_b', []),
-                              ('second', 'wall', 'k3_e', ['--goal', '1.0', '-0.6'])], 43, tmp))
-    for world, ns in (('default', 'k3_a'), ('u_trap', 'k3_c'), ('moving', 'k3_d')):
+    # Two robots, one graph: the default mission and a short trip of a second robot.
+    results.update(_run_pair([('default', 'default', 'k3_a', []),
+                              ('second', 'default', 'k3_e', ['--goal', '1.2', '0.3'])], 43, tmp))
+    for world, ns in (('wall', 'k3_b'), ('u_trap', 'k3_c'), ('moving', 'k3_d')):
         results.update(_run_pair([(world, world, ns, [])], 43, tmp))
     return results, tmp
 
@@ -82,7 +81,7 @@ def test_two_robots_in_one_graph(missions):
     assert summary is not None and summary['outcome'] == 'reached', f'{summary}\n{text[-3000:]}'
     assert code == 0
     assert summary['min_clearance'] > 0.003
-    for key, ns in (('wall', 'k3_b'), ('second', 'k3_e')):
+    for key, ns in (('default', 'k3_a'), ('second', 'k3_e')):
         text = results[key][2]
         assert f'/tmp/fake_khepera_{ns}' in text         # its own serial pty
         assert f'[{ns}/navigation_controller]' in text  # its own namespace
