@@ -40,6 +40,7 @@ import numpy as np
 SQRT2 = math.sqrt(2.0)
 SQRT5 = math.sqrt(5.0)
 _BIG = 1.0e4
+_POINTS_PER_PASS = 400_000
 
 
 def point_ellipse_distance(e: np.ndarray, p: np.ndarray, iterations: int = 6) -> tuple:
@@ -175,6 +176,18 @@ def clearance_field(obstacles: np.ndarray, valid: np.ndarray, arena: np.ndarray,
     j1 = np.clip(np.ceil((e[:, 1] + ey - arena[2]) / h - 0.5) + 1, 0, ny).astype(np.int64)
     wx, wy = i1 - i0, j1 - j0
     counts = wx * wy
+    # Obstacles in groups of about _POINTS_PER_PASS window cells: memory stays
+    # bounded whatever the batch size.
+    group = np.cumsum(counts) // _POINTS_PER_PASS
+    for g in np.unique(group):
+        sel = np.flatnonzero(group == g)
+        _field_pass(field, e[sel], wi[sel], i0[sel], j0[sel], wx[sel], counts[sel], c[sel], s[sel],
+                    arena, h, nx, ny, cmax)
+    return field.reshape(w_count, ny, nx)
+
+
+def _field_pass(field, e, wi, i0, j0, wx, counts, c, s, arena, h, nx, ny, cmax) -> None:
+    """Scatter-min the distances of one group of obstacle windows into ``field``."""
     total = int(counts.sum())
     owner = np.repeat(np.arange(len(e)), counts)
     first = np.cumsum(counts) - counts
@@ -193,9 +206,10 @@ def clearance_field(obstacles: np.ndarray, valid: np.ndarray, arena: np.ndarray,
     flat = (wi[owner] * ny + iy) * nx + ix
     np.minimum.at(field, flat[inside], -1.0)
     todo = near & ~inside
+    # 4 iterations: within 0.3 mm for B / A down to 0.01 (the survey has
+    # B / A >= 0.125), far below the grid pitch.
     d, _ = point_ellipse_distance(eo[todo], np.stack([px[todo], py[todo]], -1), iterations=4)
     np.minimum.at(field, flat[todo], d)
-    return field.reshape(w_count, ny, nx)
 
 
 def _segment_offsets(free: np.ndarray) -> tuple:

@@ -283,6 +283,24 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
                       '|---|---|---|---|']
             lines += [f'| `{f}` | {o} | {st} | {ms} |' for _w, f, o, st, ms in listed]
             lines += ['', f'![failures {m}](plots/{p.name})', '']
+    lines += ['## How the numbers are made', '',
+              '- Outcomes: `reached` (axle centre within R_T of the target), `collision` (the robot '
+              'disc touches a TRUE obstacle, true point-ellipse distance), `left_arena` (axle centre '
+              'outside the arena), `stuck` (no 0.02 m of progress in 30 s), `timeout`; a failure in '
+              'a world the oracle proves unsolvable is `no_path` (a collision stays a collision).',
+              '- Oracle: clearance field on the true obstacles (not grown semi-axes) on a grid; an '
+              'optimistic grid (free if clearance >= R_R - h/sqrt 2) that finds no path PROVES '
+              'no_path, a pessimistic one (>= R_R + h sqrt5/2, 16-connected moves) that finds a '
+              'path PROVES a collision-free path, whose length is the "shortest" of the path '
+              'ratio (an upper bound, at most 2.7 % above the optimum on its free space; the '
+              'ratio is therefore slightly flattering, never inflated). Undecided worlds are '
+              're-run at h/4, then called marginal. "Tight": solvable for R_R but not for '
+              'R_R + Margin, i.e. only through passages narrower than the navigator\'s clearance.',
+              '- All methods run on the same worlds, the same perception noise sequence (one seed '
+              'per batch) and the same robot limits. The failure gallery replays the failed worlds '
+              'alone, so their noise differs from the survey batch; both outcomes are shown.',
+              '- Speed: wall time of the batched simulate() calls; robot-steps = control steps '
+              'summed over worlds; simulated-s per wall-s = robot-steps x dt / wall.', '']
     lines += ['## Method parameters', '']
     for m, params in meta['parameters'].items():
         lines.append(f'- **{m}**: ' + ', '.join(f'{k} = {v}' for k, v in params.items()))

@@ -109,6 +109,7 @@ class OracleCache:
 
     def __init__(self, path: Path | None, h: float, margin: float):
         self.path, self.h, self.margin = path, h, margin
+        self.batch = 50
         self.table: dict = {}
         if path is not None and path.exists():
             for line in path.read_text().splitlines():
@@ -126,7 +127,10 @@ class OracleCache:
         todo = [i for i, k in enumerate(keys) if k not in self.table]
         if todo:
             tic = time.perf_counter()
-            fresh = _oracle.solve([worlds[i] for i in todo], h=self.h, margin=self.margin)
+            fresh = []
+            for k in range(0, len(todo), self.batch):   # bounded grid memory
+                fresh += _oracle.solve([worlds[i] for i in todo[k:k + self.batch]], h=self.h,
+                                       margin=self.margin)
             self.seconds += time.perf_counter() - tic
             lines = []
             for i, res in zip(todo, fresh):
