@@ -38,8 +38,12 @@ def test_free_line_means_attraction():
     assert np.isnan(out.v2[0]) and np.isnan(out.limit_cycle[0]).all()
 
 
+PAPER = NavGains(switch_direction=False, merge_conflicts=False, handover=False,
+                 wall_direction=False, true_clearance=False)
+
+
 def test_obstacle_on_the_line_means_avoidance():
-    out, mem = step([0.0, 0.0, 0.0], [[1.5, 0.05, 0.3, 0.1, 0.0]])
+    out, mem = step([0.0, 0.0, 0.0], [[1.5, 0.05, 0.3, 0.1, 0.0]], gains=PAPER)
     assert out.mode[0] == nav.MODE_AVOIDANCE and out.active[0] == 0
     # the obstacle sits above the line: the robot is at y_O < 0, so counter-clockwise
     assert mem.avoiding[0] and mem.direction[0] == limit_cycle.COUNTER_CLOCKWISE

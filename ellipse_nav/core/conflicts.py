@@ -23,6 +23,9 @@ N_SAMPLES = 12
 PASSES = 2
 """Rounds of neighbour search: the group, then the group's neighbours."""
 
+N_CANDIDATES = 6
+"""Per pass, the neighbours (nearest bounding circles first) given the gap estimate."""
+
 
 def _support_radius(e: np.ndarray, direction: np.ndarray) -> np.ndarray:
     """Distance from an ellipse's centre to its boundary along unit ``direction``."""
@@ -129,20 +132,35 @@ def merge_neighbours(obstacles: np.ndarray, valid: np.ndarray, active: np.ndarra
     work = (active >= 0) & mergeable[rows, np.maximum(active, 0)] & (mergeable.sum(axis=1) > 1)
     merged = np.zeros(w, dtype=bool)
     current = base.copy()
+    t = np.linspace(0.0, 2.0 * np.pi, N_SAMPLES, endpoint=False)
+    reach = obstacles[..., 2]                       # bounding-circle radii (A >= B)
     for _ in range(PASSES):
         idx = np.flatnonzero(work)
         if idx.size == 0:
             break
-        near = mergeable[idx] & ~members[idx] \
-            & (gap_estimate(current[idx], obstacles[idx]) < max_gap)
+        # bounding circles give a lower bound of every gap: only the nearest
+        # N_CANDIDATES that may be within max_gap get the exact estimate
+        cur = current[idx]
+        circle_gap = np.hypot(*(obstacles[idx, :, :2] - cur[:, None, :2]).transpose(2, 0, 1)) \
+            - reach[idx] - cur[:, None, 2]
+        open_ = mergeable[idx] & ~members[idx] & (circle_gap < max_gap)
+        key = np.where(open_, circle_gap, np.inf)
+        k = min(N_CANDIDATES, key.shape[1])
+        cols = np.argpartition(key, k - 1, axis=1)[:, :k]
+        sub = np.arange(idx.size)[:, None]
+        gap = gap_estimate(cur, obstacles[idx[:, None], cols])
+        near = np.zeros((idx.size, key.shape[1]), dtype=bool)
+        near[sub, cols] = np.isfinite(key[sub, cols]) & (gap < max_gap)
         grow = near.any(axis=1)
         idx, near = idx[grow], near[grow]
         if idx.size == 0:
             break
         group = members[idx] | near
-        t = np.linspace(0.0, 2.0 * np.pi, N_SAMPLES, endpoint=False)
-        pts = ellipse.points_on(obstacles[idx][:, :, None, :], t[None, None, :])
-        mask = np.broadcast_to(group[:, :, None], pts.shape[:-1]).reshape(idx.size, -1)
+        m = min(int(group.sum(axis=1).max()), group.shape[1])
+        pick = np.argsort(~group, axis=1, kind='stable')[:, :m]      # members first
+        sub = np.arange(idx.size)[:, None]
+        pts = ellipse.points_on(obstacles[idx[:, None], pick][:, :, None, :], t[None, None, :])
+        mask = np.broadcast_to(group[sub, pick][:, :, None], pts.shape[:-1]).reshape(idx.size, -1)
         virtual = enclosing_ellipse(pts.reshape(idx.size, -1, 2), mask)
         ok = (ellipse.implicit(virtual, robot_xy[idx]) > 1.0) \
             & (ellipse.implicit(ellipse.inflate(virtual, growth), target_xy[idx]) > 1.0)

@@ -67,6 +67,27 @@ class NavGains:
     merge_max_axis : float
         Obstacles with a semi-major axis above this are walls (arena sides,
         a static map): R2 never encloses them [m], > 0.
+    handover : bool
+        Deviation R3 (README): an obstacle closer than ``handover_distance``
+        is a candidate of Algorithm 1 even when the robot-target segment
+        does not cross its ellipse of influence, so the robot hands over to
+        it (with R1's smooth direction) instead of running into it while it
+        follows a farther obstacle's orbit. False: the paper.
+    handover_distance : float
+        ``D_RO`` below which R3 hands over [m], > 0; the default is the
+        default ``R_R + Margin`` (the robot touches the ellipse of influence).
+    wall_direction : bool
+        Deviation R4 (README): around a wall (semi-major axis above
+        ``merge_max_axis``) the orbit direction always leads along the wall
+        towards its middle, so at an arena corner the robot turns away
+        from the corner instead of following the orbit round the wall's
+        end, out of the arena. False: Algorithm 2 (and R1) choose it.
+    true_clearance : bool
+        Deviation R5 (README): the orbit's ellipse grows both semi-axes by
+        ``s >= R_R + Margin`` chosen so that its TRUE distance to the
+        obstacle is ``R_R + Margin`` everywhere (growing by ``R_R + Margin``
+        cuts closer between the vertices of an elongated ellipse). False:
+        the paper's ``A + R_R + Margin``, ``B + R_R + Margin``.
     """
 
     mu: float = 1.0
@@ -83,6 +104,10 @@ class NavGains:
     switch_direction: bool = True
     merge_conflicts: bool = True
     merge_max_axis: float = 1.0
+    handover: bool = True
+    handover_distance: float = 0.125
+    wall_direction: bool = True
+    true_clearance: bool = True
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -94,7 +119,8 @@ class NavGains:
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise GainsError(f'{f.name} must be a finite number, got {value!r}')
         positive = ('mu', 'k_att', 'kp', 'l1', 'v_nominal', 'robot_radius',
-                    'target_radius', 'max_wheel_speed', 'wheel_base')
+                    'target_radius', 'max_wheel_speed', 'wheel_base', 'merge_max_axis',
+                    'handover_distance')
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise GainsError(f'{name} must be > 0, got {getattr(self, name)}')

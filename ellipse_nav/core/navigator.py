@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ellipse_nav.core import conflicts, control, limit_cycle, selection
+from ellipse_nav.core import conflicts, control, ellipse, limit_cycle, selection
 from ellipse_nav.core.control import NavGains
 from ellipse_nav.core.geometry import rotate_vectors, to_frame, wrap_angle
 
@@ -146,8 +146,67 @@ def previous_direction(pose: np.ndarray, obstacle: np.ndarray, gains: NavGains,
     return direction.astype(np.int8), same | switched
 
 
+def wall_direction(robot_xy: np.ndarray, wall: np.ndarray) -> np.ndarray:
+    """R4: the direction whose motion on a wall's orbit leads towards the wall's middle.
+
+    In the wall's frame the field's rotation moves the robot along x with
+    the sign of ``d y``; towards the middle is ``-sign(x)``, hence
+    ``d = -sign(x y)`` (0, no preference, exactly at the middle or on the axis).
+
+    Parameters
+    ----------
+    robot_xy : numpy.ndarray, shape (W, 2)
+    wall : numpy.ndarray, shape (W, 5)
+
+    Returns
+    -------
+    numpy.ndarray of int8, shape (W,)
+    """
+    local = to_frame(robot_xy, wall[:, :2], wall[:, 4])
+    return (-np.sign(local[:, 0] * local[:, 1])).astype(np.int8)
+
+
+CLEARANCE_SAMPLES = 8
+"""R5: points per quadrant of the influence ellipse at which the clearance is checked."""
+
+CLEARANCE_ROUNDS = 3
+"""R5: fixed-point rounds of the growth correction."""
+
+
+def clearance_growth(obstacle: np.ndarray, clearance: float) -> np.ndarray:
+    """R5: the growth ``s`` of both semi-axes so that the ellipse keeps ``clearance``.
+
+    ``(A + s, B + s)`` with ``s = R_R + Margin`` (the paper's ellipse of
+    influence) comes closer than ``s`` to an elongated obstacle between its
+    vertices. Here ``s`` is raised until the smallest true (Eberly) distance
+    from the grown ellipse's sampled quadrant to the obstacle is
+    ``clearance``: ``s <- s + clearance - d_min``, a few rounds.
+
+    Parameters
+    ----------
+    obstacle : numpy.ndarray, shape (W, 5)
+    clearance : float
+        [m], > 0.
+
+    Returns
+    -------
+    numpy.ndarray, shape (W,)
+        ``s >= clearance`` [m] (= clearance for circles).
+    """
+    a, b = obstacle[:, 2:3], obstacle[:, 3:4]
+    t = np.linspace(0.0, 0.5 * np.pi, CLEARANCE_SAMPLES)
+    local = np.zeros((obstacle.shape[0], 1, 5))
+    local[..., 2], local[..., 3] = a, b
+    s = np.full((obstacle.shape[0], 1), float(clearance))
+    for _ in range(CLEARANCE_ROUNDS):
+        pts = np.stack([(a + s) * np.cos(t), (b + s) * np.sin(t)], -1)
+        d_min = ellipse.distance_only(local, pts).min(axis=1, keepdims=True)
+        s = np.maximum(s + clearance - d_min, clearance)
+    return s[:, 0]
+
+
 def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndarray,
-                      gains: NavGains, memory: NavMemory
+                      gains: NavGains, memory: NavMemory, wall: np.ndarray | None = None
                       ) -> tuple[np.ndarray, ...]:
     """Algorithm 2 and the orientation law for each robot's avoided obstacle.
 
@@ -160,6 +219,8 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
     gains : NavGains
     memory : NavMemory
         Direction memory of the previous step (read only here).
+    wall : numpy.ndarray of bool, shape (W,), optional
+        Robots whose avoided obstacle is a wall (R4 sets their direction).
 
     Returns
     -------
@@ -167,11 +228,16 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
         Unsaturated command, heading error and set point [rad], direction,
         phase, and the orbit ``(W, 5)``.
     """
+    growth = (clearance_growth(obstacle, gains.influence_growth)[:, None]
+              if gains.true_clearance else gains.influence_growth)
     influence = np.concatenate(
-        [obstacle[:, :2], obstacle[:, 2:4] + gains.influence_growth, obstacle[:, 4:]], axis=1)
+        [obstacle[:, :2], obstacle[:, 2:4] + growth, obstacle[:, 4:]], axis=1)
     kept, keep = previous_direction(pose, obstacle, gains, memory)
     a, b, direction, repulsive = limit_cycle.algorithm2(
         pose[:, :2], target_xy, influence, gains.xi, kept, keep)
+    if gains.wall_direction and wall is not None and wall.any():
+        along = wall_direction(pose[:, :2], obstacle)
+        direction = np.where(wall & (along != 0), along, direction).astype(np.int8)
     omega = obstacle[:, 4]
     local = to_frame(pose[:, :2], obstacle[:, :2], omega)
     heading = np.stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])], -1) * gains.v_nominal
@@ -251,7 +317,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     # walls (longer than merge_max_axis) are avoided on their own, never enclosed
     mergeable = valid & (obstacles[..., 2] <= gains.merge_max_axis)
 
-    sel = selection.select(pose[:, :2], target_xy, obstacles, valid, gains.influence_growth)
+    sel = selection.select(pose[:, :2], target_xy, obstacles, valid, gains.influence_growth,
+                           gains.handover_distance if gains.handover else None)
     avoiding = sel.avoiding
     v_att, w_att = control.attraction(pose, target_xy, gains)
     if gains.merge_conflicts and obstacles.shape[1] > 1:
@@ -261,8 +328,9 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
         avoided = np.where((sel.active >= 0)[:, None], avoided, _PADDING)
     else:
         avoided = _pick(obstacles, sel.active)
+    wall = (sel.active >= 0) & (_pick(obstacles, sel.active)[:, 2] > gains.merge_max_axis)
     v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = avoidance_command(
-        pose, target_xy, avoided, gains, memory)
+        pose, target_xy, avoided, gains, memory, wall)
 
     reached = np.hypot(*(pose[:, :2] - target_xy).T) <= gains.target_radius
     v = np.where(avoiding, v_av, v_att)

@@ -25,7 +25,9 @@ class Selection:
         Obstacles whose ellipse of influence meets the robot-target segment.
     distance : numpy.ndarray, shape (W, N)
         Signed robot-centre to obstacle distance ``D_RO`` [m] (negative
-        inside); ``inf`` for invalid (padding) obstacles.
+        inside), exact (Eberly) for the candidates that were ranked and a
+        lower bound (:func:`lower_bound`) for the others; ``inf`` for
+        invalid (padding) obstacles.
     active : numpy.ndarray of int, shape (W,)
         Index of the closest constrained obstacle, -1 when none.
     """
@@ -40,9 +42,14 @@ class Selection:
         return self.active >= 0
 
 
+N_EXACT = 8
+"""Obstacles per robot given an exact Eberly distance in :func:`select`."""
+
+
 def select(robot_xy: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
-           valid: np.ndarray, growth: float) -> Selection:
-    """Run Algorithm 1.
+           valid: np.ndarray, growth: float, handover: float | None = None,
+           n_exact: int = N_EXACT) -> Selection:
+    """Run Algorithm 1 (and, with ``handover``, the safety hand-over R3).
 
     Parameters
     ----------
@@ -56,6 +63,13 @@ def select(robot_xy: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
         Which rows of ``obstacles`` are real.
     growth : float
         ``R_R + Margin``, added to both semi-axes for the ellipse of influence [m].
+    handover : float, optional
+        Deviation R3: every obstacle closer than this (``D_RO`` [m]) is a
+        candidate too, constrained or not, so the robot never runs into an
+        obstacle while following a farther one's orbit. None: the paper.
+    n_exact : int
+        Candidates (smallest lower bounds first) whose exact ``D_RO`` is
+        computed; rows where that cannot prove the minimum fall back to all.
 
     Returns
     -------
@@ -65,18 +79,72 @@ def select(robot_xy: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
     target_xy = np.asarray(target_xy, dtype=float)
     obstacles = np.asarray(obstacles, dtype=float)
     valid = np.asarray(valid, dtype=bool)
-    if obstacles.shape[-2] == 0:
-        w = robot_xy.shape[0]
+    w, n = obstacles.shape[0], obstacles.shape[-2]
+    if n == 0:
         empty = np.zeros((w, 0))
         return Selection(empty.astype(bool), empty, np.full(w, -1, dtype=int))
     safe = np.where(valid[..., None], obstacles, _FAR_AWAY)
     influence = ellipse.inflate(safe, growth)
     crossing = ellipse.segment_intersects(influence, robot_xy[:, None, :], target_xy[:, None, :])
     constrained = crossing & valid
-    d_ro = np.where(valid, ellipse.distance_only(safe, robot_xy[:, None, :]), np.inf)
-    ranked = np.where(constrained, d_ro, np.inf)
-    active = np.where(constrained.any(axis=-1), np.argmin(ranked, axis=-1), -1)
+    lower = np.where(valid, lower_bound(safe, robot_xy[:, None, :]), np.inf)
+    maybe = constrained if handover is None else constrained | (valid & (lower < handover))
+    d_ro = _exact_where_needed(safe, robot_xy, np.where(maybe, lower, np.inf), lower, n_exact)
+    candidate = constrained if handover is None else constrained | (valid & (d_ro < handover))
+    ranked = np.where(candidate, d_ro, np.inf)
+    active = np.where(candidate.any(axis=-1), np.argmin(ranked, axis=-1), -1)
     return Selection(constrained, d_ro, active)
+
+
+def _exact_where_needed(safe, robot_xy, key, lower, k):
+    """``D_RO``: exact for the ``k`` smallest ``key`` per row, ``lower`` elsewhere.
+
+    A row where the ``k``-th smallest key is below the smallest exact
+    distance found might hide a closer candidate: it is computed in full.
+    """
+    w, n = key.shape
+    if n <= k:
+        return np.where(np.isfinite(key), ellipse.distance_only(safe, robot_xy[:, None, :]),
+                        lower)
+    idx = np.argpartition(key, k - 1, axis=1)[:, :k]
+    rows = np.arange(w)[:, None]
+    d_k = ellipse.distance_only(safe[rows, idx], robot_xy[:, None, :])
+    d_k = np.where(np.isfinite(key[rows, idx]), d_k, np.inf)
+    out = lower.copy()
+    out[rows, idx] = np.where(np.isfinite(d_k), d_k, lower[rows, idx])
+    rest = np.where(np.isfinite(key), key, np.inf)
+    rest[rows, idx] = np.inf
+    unsure = np.flatnonzero(rest.min(axis=1) < d_k.min(axis=1))
+    if unsure.size:
+        full = ellipse.distance_only(safe[unsure], robot_xy[unsure, None, :])
+        out[unsure] = np.where(np.isfinite(key[unsure]), full, lower[unsure])
+    return out
+
+
+def lower_bound(e: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """A cheap lower bound of the signed distance from points to ellipses [m].
+
+    Every boundary point has ``|x| <= A``, ``|y| <= B`` in the ellipse frame
+    and lies within ``A`` of the centre, so the distance is at least the
+    largest of ``|p - c| - A``, ``|x_p| - A`` and ``|y_p| - B`` (the second
+    and third are tight for flat walls). Used to skip exact Eberly calls.
+
+    Parameters
+    ----------
+    e : array_like, shape (..., 5)
+    p : array_like, shape (..., 2)
+
+    Returns
+    -------
+    numpy.ndarray, shape (...)
+        Never above :func:`ellipse.distance_only` (for points outside;
+        inside, both are <= 0 and the bound may be above: callers compare
+        bounds with positive thresholds only).
+    """
+    loc = ellipse.to_local(e, p)
+    x, y = np.abs(loc[..., 0]), np.abs(loc[..., 1])
+    a, b = e[..., 2], e[..., 3]
+    return np.maximum(np.maximum(np.hypot(x, y) - a, x - a), y - b)
 
 
 _FAR_AWAY = np.array([1e9, 1e9, 1.0, 1.0, 0.0])
