@@ -124,6 +124,7 @@ class SerialLink:
         self._framer = k3.LineFramer()
         self._units: k3.Units | None = None
         self._timeouts_in_row = 0
+        self._sent = (0, 0)
         self._t_reply = 0.0
         self._next_cycle = 0.0
         self._thread = threading.Thread(target=self._run, name='khepera_serial', daemon=True)
@@ -222,6 +223,7 @@ class SerialLink:
         self._timeouts_in_row = 0
         try:
             ser.reset_input_buffer()
+            self._sent = (0, 0)
             if self._exchange(k3.encode_set_speed(0, 0), 'd', retries=3) is not None:
                 self._count('stops_sent')                               # wheels first
             reply = self._exchange(k3.encode_command('B'), 'b', retries=3)
@@ -294,13 +296,14 @@ class SerialLink:
             if self._stop.is_set():
                 return
         self._next_cycle = max(self._next_cycle + period, time.monotonic() - period)
-        left, right = self._wheels()
         t_start = time.monotonic()
-        self._exchange(k3.encode_set_speed(left, right), 'd')
+        self._send_speeds(*self._wheels())
+        self._stop_if_stale()
         reply = self._exchange(k3.encode_command('R'), 'r')
         if reply is not None:
             self._push(Sample('r', self._t_reply, reply.values, self._units))
         if self.config.read_ir:
+            self._stop_if_stale()
             reply = self._exchange(k3.encode_command('N'), 'n')
             if reply is not None:
                 self._push(Sample('n', self._t_reply, reply.values, self._units))
@@ -308,6 +311,15 @@ class SerialLink:
             self._stats.cycles += 1
             self._cycle_times.append(time.monotonic())
             self._cycle_durations.append(self._cycle_times[-1] - t_start)
+
+    def _send_speeds(self, left: int, right: int) -> None:
+        self._sent = (left, right)      # it went out, whether or not the reply comes back
+        self._exchange(k3.encode_set_speed(left, right), 'd')
+
+    def _stop_if_stale(self) -> None:
+        """A stop (cmd_timeout, halt) does not wait for the next cycle: it goes out now."""
+        if self._sent != (0, 0) and self._wheels() == (0, 0):
+            self._send_speeds(0, 0)
 
     def _push(self, sample: Sample) -> None:
         try:
