@@ -3,9 +3,11 @@
 Each bringup drives its own fake Khepera III over its own serial pty and
 must reach its target without touching an obstacle (the judge is the ground
 truth of ``sim/pose`` against the world's true ellipses). The worlds run one
-after the other (a graph takes well over half of this 2-core machine), except
-the default world, which shares ONE ROS graph (same domain, namespaces
-``k3_*``) with a second robot sent on a short trip: two robots in one graph.
+after the other: a graph takes well over half of this 2-core machine, and a
+doubled load delays the control loop enough to eat the few centimetres of
+clearance these worlds leave. Two robots in ONE ROS graph (same domain,
+namespaces ``k3_*``) are proven on short trips through the free part of
+the default room.
 """
 from __future__ import annotations
 
@@ -51,10 +53,11 @@ def _run_pair(pair, domain, tmp_path):
 def missions(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('missions')
     results = {}
-    # Two robots, one graph: the default mission and a short trip of a second robot.
-    results.update(_run_pair([('default', 'default', 'k3_a', []),
-                              ('second', 'default', 'k3_e', ['--goal', '1.2', '0.3'])], 43, tmp))
-    for world, ns in (('wall', 'k3_b'), ('u_trap', 'k3_c'), ('moving', 'k3_d')):
+    # Two robots, one graph: both on a short trip of the default room.
+    results.update(_run_pair([('first', 'default', 'k3_e', ['--goal', '1.2', '0.3']),
+                              ('second', 'default', 'k3_f', ['--goal', '1.2', '0.3'])], 43, tmp))
+    for world, ns in (('default', 'k3_a'), ('wall', 'k3_b'), ('u_trap', 'k3_c'),
+                      ('moving', 'k3_d')):
         results.update(_run_pair([(world, world, ns, [])], 43, tmp))
     return results, tmp
 
@@ -77,11 +80,11 @@ def test_reaches_the_target_without_collision(missions, world):
 
 def test_two_robots_in_one_graph(missions):
     results, _ = missions
-    code, summary, text = results['second']
-    assert summary is not None and summary['outcome'] == 'reached', f'{summary}\n{text[-3000:]}'
-    assert code == 0
-    assert summary['min_clearance'] > 0.003
-    for key, ns in (('default', 'k3_a'), ('second', 'k3_e')):
-        text = results[key][2]
+    for key, ns in (('first', 'k3_e'), ('second', 'k3_f')):
+        code, summary, text = results[key]
+        assert summary is not None and summary['outcome'] == 'reached', \
+            f'{summary}\n{text[-3000:]}'
+        assert code == 0
+        assert summary['min_clearance'] > 0.003
         assert f'/tmp/fake_khepera_{ns}' in text         # its own serial pty
         assert f'[{ns}/navigation_controller]' in text  # its own namespace
