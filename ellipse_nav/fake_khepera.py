@@ -153,6 +153,7 @@ class Arena:
         self.velocities = np.array(world.velocities, dtype=float).reshape(-1, 2)
         self.collisions = 0
         self.in_collision = False
+        self._budget = 0.0
         self._t = t0
 
     def step(self, t: float, d_left: float, d_right: float) -> None:
@@ -161,21 +162,32 @@ class Arena:
         A move that would bring the robot disc into an obstacle (true Eberly
         distance below the radius) is refused; turning on the spot is allowed,
         and the wheels slip (the encoders have counted the travel anyway).
+        The exact check runs only when the motion since the last one could
+        have used up the clearance then measured (a lower bound), so a robot
+        far from everything costs nothing.
         """
         dt = max(0.0, t - self._t)
         self._t = max(self._t, t)
+        obstacle_motion = 0.0
         if dt > 0.0 and len(self.obstacles) and np.any(self.velocities):
             self._move_obstacles(dt)
+            obstacle_motion = float(np.max(np.hypot(*self.velocities.T))) * dt
         candidate = k3.integrate_odometry(self.pose, d_left, d_right, self.wheel_base)
-        now_hit, next_hit = self._collides(np.stack([self.pose[:2], candidate[:2]]))
-        if next_hit and not now_hit:
+        self._budget -= float(np.hypot(*(candidate[:2] - self.pose[:2]))) + obstacle_motion
+        if self._budget > 0.0 and not self.in_collision:
+            self.pose = candidate
+            return
+        clear_now, clear_next = self._clearance(np.stack([self.pose[:2], candidate[:2]]))
+        if clear_next < 0.0 <= clear_now:
             if not self.in_collision:
                 self.collisions += 1
             self.in_collision = True
             self.pose = np.array([self.pose[0], self.pose[1], candidate[2]])
+            self._budget = 0.0
             return
-        self.in_collision = bool(next_hit)
+        self.in_collision = bool(clear_next < 0.0)
         self.pose = candidate
+        self._budget = float(clear_next)
 
     def _move_obstacles(self, dt: float) -> None:
         xmin, xmax, ymin, ymax = self.world.arena
@@ -192,14 +204,23 @@ class Arena:
         centre_distance = np.hypot(*(xy[:, None, :] - self.obstacles[None, :, :2]).T).T
         return self.obstacles[np.any(centre_distance - self.obstacles[:, 2] < reach, axis=0)]
 
-    def _collides(self, xy: np.ndarray) -> np.ndarray:
-        """Does the robot disc at each point (P, 2) overlap a true obstacle? -> (P,) bool."""
+    def _clearance(self, xy: np.ndarray) -> np.ndarray:
+        """Lower bound of (distance to the nearest obstacle - robot radius) at points (P, 2).
+
+        Exact (Eberly) for obstacles whose bounding circle is within the radius
+        of a point, the bounding-circle bound for the others; +inf without obstacles.
+        """
         radius = self.world.robot_radius
-        near = self._near(xy, radius) if len(self.obstacles) else self.obstacles
-        if not len(near):
-            return np.zeros(len(xy), dtype=bool)
-        d, _ = ell.distance(near[None, :, :], np.broadcast_to(xy[:, None, :], (len(xy), len(near), 2)))
-        return np.any(d < radius, axis=1)
+        if not len(self.obstacles):
+            return np.full(len(xy), np.inf)
+        centre = np.hypot(*(xy[:, None, :] - self.obstacles[None, :, :2]).transpose(2, 0, 1))
+        bound = centre - self.obstacles[None, :, 2] - radius                 # (P, M)
+        near = np.any(bound < 0.0, axis=0)
+        if np.any(near):
+            d, _ = ell.distance(self.obstacles[near][None, :, :],
+                                np.broadcast_to(xy[:, None, :], (len(xy), int(near.sum()), 2)))
+            bound[:, near] = d - radius
+        return bound.min(axis=1)
 
     def ray_distances(self, headings: np.ndarray, radius: float, cone: float, rays: int,
                       max_range: float) -> np.ndarray:
@@ -226,7 +247,9 @@ class FakeKheperaNode(Node):
         p = declare(self, SPECS)
         self._p = p
         self.add_on_set_parameters_callback(self._on_set)
-        self._rng = np.random.default_rng(p['seed'])
+        # one generator per thread (numpy Generators are not thread-safe)
+        self._rng, self._rng_serial = (np.random.default_rng(g) for g in
+                                       np.random.SeedSequence(p['seed']).spawn(2))
         legacy = k3.Units(p['mm_per_pulse_legacy'], p['speed_units_per_mm_s_legacy'])
         modern = k3.Units(p['mm_per_pulse'], p['speed_units_per_mm_s'])
         units = k3.units_for_firmware(p['firmware_version'], p['firmware_revision'],
@@ -376,10 +399,10 @@ class FakeKheperaNode(Node):
             + faults.extra_latency
         with self._lock:
             reply = self._model.handle(line, t_firmware, self._proximity)
-        if self._rng.random() < faults.drop:
+        if self._rng_serial.random() < faults.drop:
             return tx_clock
-        if self._rng.random() < faults.garbage:
-            reply = self._rng.integers(0, 256, int(self._rng.integers(1, 12)),
+        if self._rng_serial.random() < faults.garbage:
+            reply = self._rng_serial.integers(0, 256, int(self._rng_serial.integers(1, 12)),
                                        dtype=np.uint8).tobytes() + reply
         tx_clock = max(tx_clock, t_firmware) + len(reply) * self._byte_time
         _sleep_until(tx_clock)
@@ -395,8 +418,9 @@ class FakeKheperaNode(Node):
         d = self._arena.ray_distances(self._headings, p['ir_sensor_radius'], p['ir_cone'],
                                       p['ir_rays'], self._calibration.max_range)
         clean = self._calibration.reading(d)
-        noisy = clean * (1.0 + p['ir_noise_relative'] * self._rng.standard_normal(9)) \
-            + p['ir_noise_absolute'] * self._rng.standard_normal(9)
+        rng = self._rng_serial
+        noisy = clean * (1.0 + p['ir_noise_relative'] * rng.standard_normal(9)) \
+            + p['ir_noise_absolute'] * rng.standard_normal(9)
         return np.concatenate([np.clip(noisy, 0.0, None), np.zeros(2)])
 
     # ---------------------------------------------------------------- executor side
