@@ -3,6 +3,7 @@
 fake_khepera:
   ros__parameters:
     world_file: ""  # world file (benchmark.md format); empty: an empty 3 m arena with the robot at the origin, read-only
+    obstacles_wait_for_robot: true  # moving obstacles stay still until the robot first moves, so a mission meets them in the same place however long the graph took to start, read-only
     device_path: "/tmp/fake_khepera"  # symlink to the pty slave; the default gets _<namespace> appended in a namespace, read-only
     baud: 115200  # simulated line rate (10 bits a byte) [bit/s], range [1200, 4000000], read-only
     reply_delay: 0.0001  # firmware processing delay before each reply [s], range [0.0, 1.0], read-only

@@ -56,6 +56,9 @@ SWITCH_INTERVAL = 0.0005  # s, sys.setswitchinterval for the serial thread's lat
 SPECS = (
     ParamSpec('world_file', '', 'world file (benchmark.md format); empty: an empty 3 m arena '
               'with the robot at the origin', read_only=True),
+    ParamSpec('obstacles_wait_for_robot', True, 'moving obstacles stay still until the robot '
+              'first moves, so a mission meets them in the same place however long the '
+              'graph took to start', read_only=True),
     ParamSpec('device_path', DEFAULT_DEVICE, 'symlink to the pty slave; the default gets '
               '_<namespace> appended in a namespace', read_only=True),
     ParamSpec('baud', 115200, 'simulated line rate (10 bits a byte)', 'bit/s', 1200, 4000000,
@@ -145,8 +148,10 @@ class Arena:
     place, so the serial thread can read them without a lock.
     """
 
-    def __init__(self, world: World, wheel_base: float, t0: float):
+    def __init__(self, world: World, wheel_base: float, t0: float,
+                 wait_for_robot: bool = False):
         self.world = world
+        self._holding = bool(wait_for_robot)
         self.wheel_base = wheel_base
         self.pose = np.array(world.robot, dtype=float)
         self.obstacles = np.array(world.obstacles, dtype=float).reshape(-1, 5)
@@ -169,7 +174,9 @@ class Arena:
         dt = max(0.0, t - self._t)
         self._t = max(self._t, t)
         obstacle_motion = 0.0
-        if dt > 0.0 and len(self.obstacles) and np.any(self.velocities):
+        if self._holding and (d_left != 0.0 or d_right != 0.0):
+            self._holding = False
+        if dt > 0.0 and not self._holding and len(self.obstacles) and np.any(self.velocities):
             self._move_obstacles(dt)
             obstacle_motion = float(np.max(np.hypot(*self.velocities.T))) * dt
         candidate = k3.integrate_odometry(self.pose, d_left, d_right, self.wheel_base)
@@ -269,7 +276,7 @@ class FakeKheperaNode(Node):
         self._lock = threading.Lock()
         self._model = k3.FirmwareModel(config, t0)
         self._model.handle(k3.encode_command('I', p['encoder_start'], p['encoder_start']), t0)
-        self._arena = Arena(world, p['wheel_base'], t0)
+        self._arena = Arena(world, p['wheel_base'], t0, p['obstacles_wait_for_robot'])
         self._faults = _Faults(p['garbage_probability'], p['drop_probability'],
                                p['extra_latency'])
         self._device = self._device_path(p['device_path'])

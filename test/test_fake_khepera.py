@@ -244,3 +244,22 @@ def _yaml_equals_specs(node_name, specs):
 def test_config_file_equals_the_declared_defaults():
     from ellipse_nav import fake_khepera
     _yaml_equals_specs('fake_khepera', fake_khepera.SPECS)
+
+
+def test_moving_obstacles_wait_for_the_robot_when_asked():
+    from ellipse_nav.core.world import world_from_dict
+    from ellipse_nav.fake_khepera import Arena
+    world = world_from_dict({
+        'name': 'lane', 'arena': [0.0, 3.0, 0.0, 3.0],
+        'robot': {'x': 0.3, 'y': 0.3, 'theta': 0.0, 'radius': 0.065},
+        'target': {'x': 2.5, 'y': 2.5, 'radius': 0.05},
+        'obstacles': [{'x': 1.5, 'y': 1.5, 'A': 0.2, 'B': 0.1, 'omega': 0.0, 'vx': 0.1, 'vy': 0.0}]})
+    held = Arena(world, 0.0885, t0=0.0, wait_for_robot=True)
+    free = Arena(world, 0.0885, t0=0.0, wait_for_robot=False)
+    for arena in (held, free):
+        arena.step(2.0, 0.0, 0.0)                 # two seconds with the wheels still
+    assert held.obstacles[0, 0] == 1.5
+    assert free.obstacles[0, 0] == pytest.approx(1.7)
+    held.step(2.02, 0.002, 0.002)                 # the robot moves: this step counts
+    held.step(3.02, 0.0, 0.0)
+    assert held.obstacles[0, 0] == pytest.approx(1.5 + 0.1 * 1.02)
