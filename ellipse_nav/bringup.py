@@ -176,7 +176,7 @@ def run(argv: list[str] | None = None) -> int:
     world = None
     try:
         if args.sim:
-            from ellipse_nav.core.world import load_world
+            from ellipse_nav.world_files import load_world
             if args.world is None:
                 args.world = config_path('worlds', 'default.yaml')
             args.world = args.world.resolve()

@@ -131,7 +131,7 @@ class EllipseEstimatorNode(Node):
     def _load_map(self, path: str) -> np.ndarray:
         if not path:
             return np.zeros((0, 5))
-        from ellipse_nav.core.world import load_world
+        from ellipse_nav.world_files import load_world
         return np.asarray(load_world(path).obstacles, dtype=float).reshape(-1, 5)
 
     def _on_range(self, index: int, msg: Range) -> None:

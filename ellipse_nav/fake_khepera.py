@@ -46,7 +46,8 @@ from visualization_msgs.msg import MarkerArray
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ellipse as ell
 from ellipse_nav.core import khepera as k3
-from ellipse_nav.core.world import World, load_world, world_from_dict
+from ellipse_nav.core.world import World, world_from_dict
+from ellipse_nav.world_files import load_world
 from ellipse_nav.params import ParamSpec, declare
 from ellipse_nav.serial_link import reduce_timer_slack
 

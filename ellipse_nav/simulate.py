@@ -20,7 +20,8 @@ import numpy as np
 
 from ellipse_nav.core import simulation
 from ellipse_nav.core.control import NavGains
-from ellipse_nav.core.world import WorldError, load_world
+from ellipse_nav.core.world import WorldError
+from ellipse_nav.world_files import load_world
 from ellipse_nav.resources import config_path
 
 METHODS = {'elliptic': simulation.EllipticMethod, 'circular': simulation.CircularMethod}

@@ -9,6 +9,7 @@ anchors); every refusal names the file, the field or line, and the reason.
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import yaml
@@ -36,6 +37,16 @@ def _mapping_without_duplicates(loader: _StrictLoader, node: yaml.MappingNode) -
 _StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
                               _mapping_without_duplicates)
 
+# YAML 1.2 floats: PyYAML follows YAML 1.1, where 1e-1, NaN and inf are strings,
+# so a world with B: 1e-1 would be refused as "not a number".
+_StrictLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r"""^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)?
+                  |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                  |\.?(?:inf|Inf|INF)
+                  |\.?(?:nan|NaN|NAN))$""", re.X),
+    list('-+0123456789.iInN'))
+
 
 def load_world(path: str | Path) -> World:
     """Read and validate a world file.
@@ -60,8 +71,16 @@ def load_world(path: str | Path) -> World:
         text = Path(path).read_text(encoding='utf-8')
     except (OSError, UnicodeDecodeError) as exc:
         raise WorldError(src, '', f'cannot read the file: {exc}') from exc
+    for number, line in enumerate(text.splitlines(), start=1):
+        if line[:len(line) - len(line.lstrip())].count('\t'):
+            raise WorldError(src, f'line {number}', 'a tab in the indentation (YAML indents '
+                             'with spaces)')
     try:
         data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.composer.ComposerError as exc:
+        if 'single document' in str(exc):
+            raise WorldError(src, '', 'one world per file: found a second YAML document') from exc
+        raise WorldError(src, '', f'not valid YAML: {exc}') from exc
     except yaml.YAMLError as exc:
         mark = getattr(exc, 'problem_mark', None)
         where = f'line {mark.line + 1}' if mark is not None else ''

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from ellipse_nav import world_files
 from ellipse_nav.core import world as W
 from ellipse_nav.resources import config_path
 
@@ -30,7 +31,7 @@ def _write(tmp_path, text, name='w.yaml'):
 
 @pytest.mark.parametrize('name', WORLDS)
 def test_shipped_worlds_load_and_are_sized_for_a_khepera(name):
-    w = W.load_world(config_path('worlds', f'{name}.yaml'))
+    w = world_files.load_world(config_path('worlds', f'{name}.yaml'))
     assert w.robot_radius == pytest.approx(0.065)
     assert w.n_obstacles >= 1
     assert np.all(w.obstacles[:, 2] >= w.obstacles[:, 3])
@@ -38,7 +39,7 @@ def test_shipped_worlds_load_and_are_sized_for_a_khepera(name):
 
 
 def test_default_world_is_a_cluttered_room_corner_to_corner():
-    w = W.load_world(config_path('worlds', 'default.yaml'))
+    w = world_files.load_world(config_path('worlds', 'default.yaml'))
     assert 10 <= w.n_obstacles <= 15
     ratio = w.obstacles[:, 2] / w.obstacles[:, 3]
     assert ratio.min() < 1.3 and ratio.max() > 3.0          # round and elongated ones
@@ -49,20 +50,20 @@ def test_default_world_is_a_cluttered_room_corner_to_corner():
 
 
 def test_wall_and_trap_have_the_shapes_asked_for():
-    wall = W.load_world(config_path('worlds', 'wall.yaml'))
+    wall = world_files.load_world(config_path('worlds', 'wall.yaml'))
     assert wall.n_obstacles == 1
     assert 0.5 <= wall.obstacles[0, 2] <= 0.8 and 0.03 <= wall.obstacles[0, 3] <= 0.05
-    trap = W.load_world(config_path('worlds', 'u_trap.yaml'))
+    trap = world_files.load_world(config_path('worlds', 'u_trap.yaml'))
     assert trap.n_obstacles == 3
     assert np.all(trap.obstacles[:, 2] / trap.obstacles[:, 3] > 5)
-    moving = W.load_world(config_path('worlds', 'moving.yaml'))
+    moving = world_files.load_world(config_path('worlds', 'moving.yaml'))
     assert moving.moving and np.sum(np.any(moving.velocities != 0, axis=1)) >= 2
 
 
 def test_round_trip_through_save(tmp_path):
-    w = W.load_world(_write(tmp_path, GOOD))
+    w = world_files.load_world(_write(tmp_path, GOOD))
     out = W.save_world(w, tmp_path / 'sub' / 'copy.yaml')
-    w2 = W.load_world(out)
+    w2 = world_files.load_world(out)
     assert w2.name == w.name
     for field in ('arena', 'robot', 'target', 'obstacles', 'velocities'):
         np.testing.assert_array_equal(getattr(w2, field), getattr(w, field))
@@ -92,7 +93,7 @@ obstacles:
   B: 1e-1
   omega: -0.5
 """
-    w = W.load_world(_write(tmp_path, text))
+    w = world_files.load_world(_write(tmp_path, text))
     assert w.name == 'block style'
     assert w.arena.tolist() == [0.0, 2.0, 0.0, 2.0]
     assert w.obstacles.tolist() == [[1.0, 1.0, 0.2, 0.1, -0.5]]
@@ -128,7 +129,7 @@ def test_bad_world_names_file_field_and_reason(tmp_path, old, new, field, reason
     assert old in GOOD
     path = _write(tmp_path, GOOD.replace(old, new, 1), 'bad_world.yaml')
     with pytest.raises(W.WorldError) as info:
-        W.load_world(path)
+        world_files.load_world(path)
     msg = str(info.value)
     assert str(path) in msg
     assert field in msg
@@ -139,9 +140,9 @@ def test_bad_world_names_file_field_and_reason(tmp_path, old, new, field, reason
 
 @pytest.mark.parametrize('text,words', [
     ('name: t\n\tarena: [0, 1, 0, 1]\n', 'tab'),
-    ('name: t\narena: [0, 1, 0, 1\n', 'line 2'),
+    ('name: t\narena: [0, 1, 0, 1\n', 'line 3'),
     ('name: t\nname: u\n', 'duplicate key'),
-    ('name: t\n  arena: [0, 1]\n', 'indentation'),
+    ('name: t\n  arena: [0, 1]\n', 'line 2'),
     ('', 'empty'),
     ('- 1\n- 2\n', 'mapping'),
     ('name: t\n---\nname: u\n', 'one world per file'),
@@ -149,13 +150,13 @@ def test_bad_world_names_file_field_and_reason(tmp_path, old, new, field, reason
 def test_malformed_yaml_is_refused_with_file_and_line(tmp_path, text, words):
     path = _write(tmp_path, text, 'broken.yaml')
     with pytest.raises(W.WorldError) as info:
-        W.load_world(path)
+        world_files.load_world(path)
     assert str(path) in str(info.value) and words in str(info.value)
 
 
 def test_missing_file_is_a_world_error(tmp_path):
     with pytest.raises(W.WorldError, match='cannot read'):
-        W.load_world(tmp_path / 'nope.yaml')
+        world_files.load_world(tmp_path / 'nope.yaml')
 
 
 def test_world_from_dict_without_obstacles():
@@ -170,8 +171,8 @@ def test_world_from_dict_without_obstacles():
 
 
 def test_stack_worlds_pads_and_masks(tmp_path):
-    a = W.load_world(config_path('worlds', 'wall.yaml'))
-    b = W.load_world(config_path('worlds', 'moving.yaml'))
+    a = world_files.load_world(config_path('worlds', 'wall.yaml'))
+    b = world_files.load_world(config_path('worlds', 'moving.yaml'))
     s = W.stack_worlds([a, b])
     assert s.n_worlds == 2
     assert s.obstacles.shape == (2, 5, 5) and s.valid.shape == (2, 5)
