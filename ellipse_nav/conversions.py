@@ -14,6 +14,7 @@ from typing import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion, Twist
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Range
@@ -388,15 +389,13 @@ def make_diagnostic_status(name: str, hardware_id: str, level: int, message: str
     values : dict
         Key -> value (any type; converted with ``str``).
     """
-    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
     level = bytes(level) if isinstance(level, (bytes, bytearray)) else bytes([int(level)])
     return DiagnosticStatus(level=level, name=str(name), message=str(message),
                             hardware_id=str(hardware_id),
                             values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
 
 
-def make_diagnostic_array(statuses: Sequence['DiagnosticStatus'], stamp: Time
+def make_diagnostic_array(statuses: Sequence[DiagnosticStatus], stamp: Time
                           ) -> 'DiagnosticArray':
     """Return a ``diagnostic_msgs/DiagnosticArray`` of ``statuses`` at ``stamp``."""
-    from diagnostic_msgs.msg import DiagnosticArray
     return DiagnosticArray(header=Header(stamp=stamp), status=list(statuses))
