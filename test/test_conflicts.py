@@ -99,3 +99,22 @@ def test_arena_walls_stay_outside_the_arena_and_touch_mid_side():
     mids = np.array([[2.5, 0.0], [2.5, 3.0], [0.0, 1.5], [5.0, 1.5]])
     for wall, mid in zip(walls, mids):
         assert abs(ellipse.distance_only(wall, mid)) < 1e-9
+
+
+def test_far_obstacles_do_not_change_the_merge():
+    """The bounding-circle prefilter: adding obstacles far from a pair changes nothing,
+    and a near neighbour hidden among many far ones is still found."""
+    rng = np.random.default_rng(4)
+    pair = np.array([[1.0, 0.0, 0.3, 0.1, 0.0], [1.5, 0.25, 0.2, 0.1, 0.5]])
+    far = np.column_stack([rng.uniform(3, 6, 40), rng.uniform(3, 6, 40), np.full(40, 0.2),
+                           np.full(40, 0.1), rng.uniform(-3, 3, 40)])
+    robot, target = np.array([[0.0, 0.0]]), np.array([[3.0, 0.0]])
+    alone, m1 = conflicts.merge_neighbours(pair[None], np.ones((1, 2), bool), np.array([0]),
+                                           robot, target, G.influence_growth,
+                                           2 * G.influence_growth)
+    crowd = np.concatenate([far[:20], pair[1:], far[20:], pair[:1]])[None]
+    mixed, m2 = conflicts.merge_neighbours(crowd, np.ones((1, 42), bool), np.array([41]),
+                                           robot, target, G.influence_growth,
+                                           2 * G.influence_growth)
+    assert m1[0] and m2[0]
+    np.testing.assert_allclose(mixed, alone, atol=1e-12)

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ellipse_nav.core import kinematics, limit_cycle, navigator as nav, selection
+from ellipse_nav.core import ellipse, kinematics, limit_cycle, navigator as nav, selection
 from ellipse_nav.core.control import NavGains
 
 G = NavGains()
@@ -201,3 +201,99 @@ def test_paper_rule_keeps_the_direction_across_obstacles_r1_does_not():
         # that is counter-clockwise round it
         out, _ = step([0.75, 3.0, -np.pi / 2], second, mem, target=target, gains=gains)
         assert out.direction[0] == expected
+
+
+# ------------------------------------------------------------------ speed shortcuts, R3, R4, R5
+
+def _dense_distance(e, p, n=20000):
+    """Distance point -> ellipse boundary by dense sampling (independent of Eberly)."""
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.hypot(*(ellipse.points_on(e, t) - p).T).min()
+
+
+def test_lower_bound_never_exceeds_the_true_distance_outside():
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        a = rng.uniform(0.05, 2.0)
+        e = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), a, a * rng.uniform(0.02, 1.0),
+                      rng.uniform(-np.pi, np.pi)])
+        p = rng.uniform(-3, 3, 2)
+        if ellipse.implicit(e, p) <= 1.0:
+            continue
+        assert selection.lower_bound(e, p) <= _dense_distance(e, p) + 1e-9
+
+
+@pytest.mark.parametrize('handover', [None, 0.125])
+def test_selection_shortcut_picks_what_the_full_computation_picks(handover):
+    """Lower bounds and the n_exact shortcut must not change Algorithm 1's choice."""
+    rng = np.random.default_rng(7)
+    w, n = 300, 44
+    a = rng.uniform(0.1, 0.4, (w, n))
+    obstacles = np.stack([rng.uniform(0, 5, (w, n)), rng.uniform(0, 5, (w, n)), a,
+                          a * rng.uniform(0.2, 1, (w, n)), rng.uniform(-np.pi, np.pi, (w, n))], -1)
+    valid = rng.uniform(size=(w, n)) < 0.9
+    robot, target = rng.uniform(0, 5, (w, 2)), rng.uniform(0, 5, (w, 2))
+    sel = selection.select(robot, target, obstacles, valid, G.influence_growth, handover)
+    infl = ellipse.inflate(obstacles, G.influence_growth)
+    crossing = ellipse.segment_intersects(infl, robot[:, None], target[:, None]) & valid
+    d = ellipse.distance_only(obstacles, robot[:, None])
+    cand = crossing | (valid & (d < handover)) if handover else crossing
+    expected = np.where(cand.any(1), np.argmin(np.where(cand, d, np.inf), 1), -1)
+    np.testing.assert_array_equal(sel.active, expected)
+    assert (sel.active >= 0).sum() > 100       # the case is exercised
+
+
+def test_handover_takes_an_obstacle_the_robot_touches_outside_its_influence_ellipse():
+    # flat obstacle: between its vertices the grown ellipse passes closer than R_R + Margin
+    obstacle = np.array([0.0, 0.0, 0.4, 0.05, 0.0])
+    robot, target = np.array([0.3, 0.15]), np.array([[0.3, 3.0]])
+    infl = ellipse.inflate(obstacle, G.influence_growth)
+    assert ellipse.implicit(infl, robot) > 1.0                     # outside the ellipse of influence
+    assert _dense_distance(obstacle, robot) < G.handover_distance   # but closer than R_R + Margin
+    paper, _ = step([*robot, np.pi / 2], [obstacle], target=target, gains=NavGains(handover=False))
+    assert paper.mode[0] == nav.MODE_ATTRACTION
+    r3, _ = step([*robot, np.pi / 2], [obstacle], target=target)
+    assert r3.mode[0] == nav.MODE_AVOIDANCE and r3.active[0] == 0
+
+
+@pytest.mark.parametrize('wall', list(nav.arena_walls(np.array([0.0, 2.0, 0.0, 2.0]))))
+def test_wall_direction_moves_towards_the_middle_of_the_wall(wall):
+    rng = np.random.default_rng(2)
+    from ellipse_nav.core.geometry import to_frame
+    for _ in range(20):
+        p = rng.uniform(0.05, 1.95, (1, 2))
+        d = nav.wall_direction(p, wall[None])
+        local = to_frame(p, wall[None, :2], wall[None, 4])
+        vel = limit_cycle.field(local, wall[2], wall[3], d, 0.0)      # pure rotation
+        assert np.sign(vel[0, 0]) == -np.sign(local[0, 0])
+
+
+def test_walls_keep_a_robot_in_the_arena_at_a_corner():
+    """Failure (b): at a corner the two walls' orbits used to hand the robot out."""
+    from ellipse_nav.core import simulation as sim
+    from ellipse_nav.core.world import World
+    world = World(name='corner', arena=np.array([0.0, 2.0, 0.0, 2.0]),
+                  robot=np.array([1.0, 1.0, -np.pi / 2]), robot_radius=0.065,
+                  target=np.array([1.0, 1.9]), target_radius=0.05,
+                  obstacles=np.array([[1.0, 1.5, 0.3, 0.2, 0.0]]), velocities=np.zeros((1, 2)))
+    res = sim.simulate([world], sim.EllipticMethod(G), seed=0, record=True, t_max=25.0)
+    path = res.trace.path(0)
+    assert res.outcome[0] != 'left_arena'
+    margin = G.robot_radius - 0.01
+    assert path[:, 0].min() > margin and path[:, 0].max() < 2.0 - margin
+    assert path[:, 1].min() > margin and path[:, 1].max() < 2.0 - margin
+
+
+@pytest.mark.parametrize('e', [[0.0, 0.0, 0.4, 0.05, 0.0], [1.0, -1.0, 0.3, 0.1, 2.0],
+                               [0.0, 0.0, 0.2, 0.2, 0.0], [0.0, 0.0, 0.8, 0.05, 1.57]])
+def test_true_clearance_growth_keeps_the_clearance_all_round(e):
+    e = np.array(e)
+    s = nav.clearance_growth(e[None], G.influence_growth)[0]
+    grown = e + [0, 0, s, s, 0]
+    t = np.linspace(0, 2 * np.pi, 721, endpoint=False)
+    pts = ellipse.points_on(grown, t)
+    d = min(_dense_distance(e, q, 4000) for q in pts[::3])
+    # survey obstacles (A / B <= 8) within 1 mm; A / B = 16 within 5 mm
+    assert d == pytest.approx(G.influence_growth, abs=1e-3 if e[2] <= 8 * e[3] else 5e-3)
+    if e[2] == e[3]:
+        assert s == pytest.approx(G.influence_growth)

@@ -10,6 +10,11 @@ neighbours) are enclosed in one virtual ellipse, whose limit cycle goes round
 the whole group. The merge is skipped where the virtual ellipse would
 contain the robot or the target's ellipse of influence would, since then its
 orbit would lead through a real obstacle or never let the robot arrive.
+
+Speed: each pass estimates the gap only to the ``N_CANDIDATES`` obstacles
+whose bounding circles come nearest (a bounding-circle gap is a lower bound
+of the true gap, so obstacles it rules out can never be merged); the
+enclosing ellipse is built from the members' samples only.
 """
 from __future__ import annotations
 

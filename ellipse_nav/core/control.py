@@ -88,6 +88,12 @@ class NavGains:
         obstacle is ``R_R + Margin`` everywhere (growing by ``R_R + Margin``
         cuts closer between the vertices of an elongated ellipse). False:
         the paper's ``A + R_R + Margin``, ``B + R_R + Margin``.
+    conflict_direction : bool
+        Deviation R6 (README): on a switch between two obstacles (or an
+        obstacle and a wall) that leave less than ``2 (R_R + Margin)``
+        between them, the previous rotation sense is kept (the paper's
+        rule, meant to lead out of the wedge), overriding R1 and R4. Off by
+        default: measured worse (41 % vs 71 % reached on survey worlds 0-99).
     """
 
     mu: float = 1.0
@@ -108,6 +114,7 @@ class NavGains:
     handover_distance: float = 0.125
     wall_direction: bool = True
     true_clearance: bool = True
+    conflict_direction: bool = False
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -5,6 +5,37 @@ its direction, then the attraction law (eqs 3-4) or the orientation law on
 the limit cycle (eqs 6-12) gives ``(v, w)``, saturated to the wheels while
 keeping curvature. The node ``navigation_controller`` and the simulator both
 call :func:`navigation_step`, so the robot and the benchmark run the same code.
+
+Deviations from the paper, each switchable by a :class:`NavGains` flag (all
+False gives the paper's Algorithms 1-2 literally; the arena walls are given
+by the caller, e.g. the simulator, as obstacles):
+
+- R1 ``switch_direction``: direction memory per obstacle; on a switch to
+  another obstacle the robot keeps its current sense of rotation round it.
+- R2 ``merge_conflicts`` (conflicts.py): neighbours closer than
+  ``2 (R_R + Margin)`` to the avoided obstacle are enclosed with it.
+- R3 ``handover`` (selection.py): an obstacle closer than
+  ``handover_distance`` is a candidate of Algorithm 1 even if unconstrained.
+  (The paper's rule already makes every obstacle whose ellipse of influence
+  holds the robot constrained, so R3 adds only the sliver between the grown
+  ellipse and the true ``R_R + Margin`` neighbourhood of flat obstacles.)
+- R4 ``wall_direction``: round a wall (A > ``merge_max_axis``) the orbit
+  always runs along the wall towards its middle: at a corner the robot turns
+  away from it instead of following the orbit round the wall's end, out of
+  the arena (failure (b)).
+- R5 ``true_clearance``: the orbit's ellipse grows the semi-axes by the
+  ``s`` that keeps a TRUE distance ``R_R + Margin`` from the obstacle
+  (:func:`clearance_growth`); ``A + R_R + Margin`` cuts closer between the
+  vertices of a flat ellipse (0.125 m nominal, 0.098 m actual for
+  A = 0.4, B = 0.05), which gave grazing collisions.
+- R6 ``conflict_direction`` (off by default, measured worse): on a switch
+  between two obstacles with an impassable gap the previous rotation sense
+  is kept.
+
+Cost: Algorithm 1 ranks candidates by cheap lower bounds and runs Eberly on
+the ``selection.N_EXACT`` best only (exactly the same choice, proven or
+recomputed in full); R2 tests only the ``conflicts.N_CANDIDATES`` nearest
+bounding circles per pass.
 """
 from __future__ import annotations
 
@@ -37,17 +68,25 @@ class NavMemory:
         Centre of the obstacle avoided at the previous step (NaN if none);
         obstacles are recognised by position, not by index, so that a
         tracker may renumber them.
+    obstacle : numpy.ndarray, shape (W, 5)
+        The whole ellipse avoided at the previous step (NaN rows if none),
+        for R6's conflict test on a switch.
     """
 
     direction: np.ndarray
     avoiding: np.ndarray
     obstacle_xy: np.ndarray
+    obstacle: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.obstacle is None:
+            self.obstacle = np.full((self.direction.shape[0], 5), np.nan)
 
     @classmethod
     def empty(cls, n_robots: int) -> 'NavMemory':
         """Return the memory of ``n_robots`` robots that have not moved yet."""
         return cls(np.zeros(n_robots, dtype=np.int8), np.zeros(n_robots, dtype=bool),
-                   np.full((n_robots, 2), np.nan))
+                   np.full((n_robots, 2), np.nan), np.full((n_robots, 5), np.nan))
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the direction (all robots, or those where ``mask`` is True)."""
@@ -56,6 +95,7 @@ class NavMemory:
         self.direction[mask] = limit_cycle.NO_DIRECTION
         self.avoiding[mask] = False
         self.obstacle_xy[mask] = np.nan
+        self.obstacle[mask] = np.nan
 
 
 @dataclass(frozen=True)
@@ -143,7 +183,36 @@ def previous_direction(pose: np.ndarray, obstacle: np.ndarray, gains: NavGains,
     motion = np.where(cross > 0.0, limit_cycle.COUNTER_CLOCKWISE, limit_cycle.CLOCKWISE)
     switched = memory.avoiding & ~same & tangential
     direction = np.where(same, memory.direction, np.where(switched, motion, 0))
-    return direction.astype(np.int8), same | switched
+    conflict = conflicting_switch(obstacle, gains, memory) & ~same
+    direction = np.where(conflict, memory.direction, direction)
+    return direction.astype(np.int8), same | switched | conflict
+
+
+def conflicting_switch(obstacle: np.ndarray, gains: NavGains, memory: NavMemory) -> np.ndarray:
+    """R6: is this step a switch between two obstacles that leave no passable gap?
+
+    Between two convex bodies closer than ``2 (R_R + Margin)`` (a wedge, an
+    obstacle against a wall), only keeping the ROTATION SENSE of the
+    previous orbit (the paper's rule) leads out of the junction; R1's
+    motion sense and R4's wall direction may lead into it.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (W,)
+    """
+    if not gains.conflict_direction:
+        return np.zeros(obstacle.shape[0], dtype=bool)
+    prev = memory.obstacle
+    known = memory.avoiding & np.isfinite(prev).all(axis=1) & (memory.direction != 0)
+    if not known.any():
+        return known
+    idx = np.flatnonzero(known)
+    gap = conflicts.gap_estimate(prev[idx], obstacle[idx, None, :])[:, 0]
+    gap = np.minimum(gap, conflicts.gap_estimate(obstacle[idx], prev[idx, None, :])[:, 0])
+    moved = np.hypot(*(obstacle[idx, :2] - prev[idx, :2]).T) >= SAME_OBSTACLE
+    out = np.zeros(obstacle.shape[0], dtype=bool)
+    out[idx] = moved & (gap < 2.0 * gains.influence_growth)
+    return out
 
 
 def wall_direction(robot_xy: np.ndarray, wall: np.ndarray) -> np.ndarray:
@@ -166,7 +235,7 @@ def wall_direction(robot_xy: np.ndarray, wall: np.ndarray) -> np.ndarray:
     return (-np.sign(local[:, 0] * local[:, 1])).astype(np.int8)
 
 
-CLEARANCE_SAMPLES = 8
+CLEARANCE_SAMPLES = 12
 """R5: points per quadrant of the influence ellipse at which the clearance is checked."""
 
 CLEARANCE_ROUNDS = 3
@@ -180,7 +249,10 @@ def clearance_growth(obstacle: np.ndarray, clearance: float) -> np.ndarray:
     influence) comes closer than ``s`` to an elongated obstacle between its
     vertices. Here ``s`` is raised until the smallest true (Eberly) distance
     from the grown ellipse's sampled quadrant to the obstacle is
-    ``clearance``: ``s <- s + clearance - d_min``, a few rounds.
+    ``clearance``: ``s <- s + clearance - d_min``, a few rounds. For
+    ``A / B <= 8`` (the survey's obstacles) the clearance is kept within
+    0.2 mm; for much flatter ellipses (walls) the sampled quadrant misses
+    the minimum near the tips and a few mm are lost there.
 
     Parameters
     ----------
@@ -194,7 +266,7 @@ def clearance_growth(obstacle: np.ndarray, clearance: float) -> np.ndarray:
         ``s >= clearance`` [m] (= clearance for circles).
     """
     a, b = obstacle[:, 2:3], obstacle[:, 3:4]
-    t = np.linspace(0.0, 0.5 * np.pi, CLEARANCE_SAMPLES)
+    t = 0.5 * np.pi * np.linspace(0.0, 1.0, CLEARANCE_SAMPLES) ** 2     # dense at the tip
     local = np.zeros((obstacle.shape[0], 1, 5))
     local[..., 2], local[..., 3] = a, b
     s = np.full((obstacle.shape[0], 1), float(clearance))
@@ -237,7 +309,8 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
         pose[:, :2], target_xy, influence, gains.xi, kept, keep)
     if gains.wall_direction and wall is not None and wall.any():
         along = wall_direction(pose[:, :2], obstacle)
-        direction = np.where(wall & (along != 0), along, direction).astype(np.int8)
+        free = wall & (along != 0) & ~conflicting_switch(obstacle, gains, memory)
+        direction = np.where(free, along, direction).astype(np.int8)
     omega = obstacle[:, 4]
     local = to_frame(pose[:, :2], obstacle[:, :2], omega)
     heading = np.stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])], -1) * gains.v_nominal
@@ -345,6 +418,7 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     memory.direction[:] = direction
     memory.avoiding[:] = in_avoidance
     memory.obstacle_xy[:] = np.where(in_avoidance[:, None], avoided[:, :2], np.nan)
+    memory.obstacle[:] = np.where(in_avoidance[:, None], avoided, np.nan)
     nan = np.full(pose.shape[0], np.nan)
     return NavOutput(
         v=v, w=w, mode=mode, active=np.where(reached, -1, sel.active), direction=direction,

@@ -5,6 +5,13 @@ An obstacle is *constrained* when the segment from the robot to the target
 obstacle avoidance is active and the closest constrained obstacle (smallest
 robot-to-obstacle distance ``D_RO``, Eberly 2008) is the one avoided;
 otherwise the robot is attracted to the target.
+
+Deviation R3 (``handover`` argument, ``NavGains.handover``): obstacles
+closer than a hand-over distance are candidates too. Speed (no change of
+the result): ``D_RO`` is computed by Eberly only for the ``N_EXACT``
+candidates with the smallest :func:`lower_bound`; a row where a skipped
+candidate's bound is below the best exact distance is recomputed in full,
+so the argmin is the one a full computation gives.
 """
 from __future__ import annotations
 
