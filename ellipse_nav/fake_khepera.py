@@ -33,11 +33,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from geometry_msgs.msg import PoseArray, PoseStamped
@@ -48,6 +45,7 @@ from ellipse_nav.core import ellipse as ell
 from ellipse_nav.core import khepera as k3
 from ellipse_nav.core.world import World, world_from_dict
 from ellipse_nav.world_files import load_world
+from ellipse_nav.nav_common import run_node
 from ellipse_nav.params import ParamSpec, declare
 from ellipse_nav.serial_link import reduce_timer_slack
 
@@ -492,28 +490,7 @@ def main(args=None):
     # the serial thread must not wait up to 5 ms (the default) for the GIL while the
     # executor thread computes: hand it over every 0.5 ms
     sys.setswitchinterval(SWITCH_INTERVAL)
-    rclpy.init(args=args)
-    node = None
-    failed = False
-    try:
-        try:
-            node = FakeKheperaNode()
-        except ValueError as exc:   # a bad parameter or world file: say it, no traceback
-            print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
-            failed = True
-            return
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        if rclpy.ok():   # a publish racing the signal handler's shutdown is a normal end
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        if failed:
-            sys.exit(1)
+    run_node(FakeKheperaNode, args)
 
 
 if __name__ == '__main__':

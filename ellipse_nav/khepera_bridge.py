@@ -24,18 +24,16 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.duration import Duration
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Range
 
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import khepera as k3
+from ellipse_nav.nav_common import run_node
 from ellipse_nav.params import LiveSettings, ParamSpec
 from ellipse_nav.serial_link import (DriveConfig, LinkConfig, LinkStats, Sample, SerialLink,
                                      percentile_ms)
@@ -302,28 +300,7 @@ def main(args=None):
     # the serial thread must not wait up to 5 ms (the default) for the GIL while the
     # executor thread computes: hand it over every 0.5 ms
     sys.setswitchinterval(SWITCH_INTERVAL)
-    rclpy.init(args=args)
-    node = None
-    failed = False
-    try:
-        try:
-            node = KheperaBridgeNode()
-        except ValueError as exc:   # a bad parameter or world file: say it, no traceback
-            print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
-            failed = True
-            return
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        if rclpy.ok():   # a publish racing the signal handler's shutdown is a normal end
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        if failed:
-            sys.exit(1)
+    run_node(KheperaBridgeNode, args)
 
 
 if __name__ == '__main__':

@@ -181,19 +181,30 @@ class NavInputs:
 
 
 def run_node(factory, args=None) -> None:
-    """Jazzy main loop shared by the navigation nodes.
+    """Jazzy main loop shared by every node of the package.
 
     ``rclpy.init``, build the node, spin until Ctrl-C / SIGTERM, destroy it,
-    ``try_shutdown``. A publish that races with the signal handler's context
-    shutdown raises ``RCLError``; that is a normal end, not a crash.
+    ``try_shutdown``. A node whose parameters or files are invalid raises
+    ``ValueError`` in its constructor: that is printed as one ``[FATAL]``
+    line (no traceback) and the process exits 1, which ``bringup`` reports.
+    A publish that races with the signal handler's context shutdown raises
+    ``RCLError``; that is a normal end, not a crash.
     """
+    import sys
+
     import rclpy
     from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException
     rclpy.init(args=args)
     node = None
+    failed = False
     try:
-        node = factory()
+        try:
+            node = factory()
+        except ValueError as exc:
+            print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
+            failed = True
+            return
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -204,3 +215,5 @@ def run_node(factory, args=None) -> None:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        if failed:
+            sys.exit(1)

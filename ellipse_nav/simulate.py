@@ -16,7 +16,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 
 from ellipse_nav.core import simulation
 from ellipse_nav.core.control import NavGains

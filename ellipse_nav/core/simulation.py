@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Protocol, Sequence
 
 import numpy as np
