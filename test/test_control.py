@@ -81,7 +81,10 @@ def test_saturation_turns_non_finite_commands_into_a_stop():
 @pytest.mark.parametrize('change,needle', [
     (dict(mu=0.0), 'mu'), (dict(margin=-0.01), 'margin'), (dict(kp=-1.0), 'kp'),
     (dict(l1=0.06), 'l1'), (dict(xi=0.5), 'xi'), (dict(v_nominal=0.5), 'v_nominal'),
-    (dict(k_att=float('nan')), 'k_att'), (dict(robot_radius=0.0), 'robot_radius')])
+    (dict(k_att=float('nan')), 'k_att'), (dict(robot_radius=0.0), 'robot_radius'),
+    (dict(handover_distance=0.0), 'handover_distance'), (dict(slow_turn_floor=1.5), 'slow_turn_floor'),
+    (dict(slow_turn_floor=0.0), 'slow_turn_floor'), (dict(handover=1), 'handover'),
+    (dict(merge_max_axis=-1.0), 'merge_max_axis')])
 def test_invalid_gains_are_refused_with_the_field_named(change, needle):
     with pytest.raises(GainsError, match=needle):
         NavGains(**change)

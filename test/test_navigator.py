@@ -39,7 +39,7 @@ def test_free_line_means_attraction():
 
 
 PAPER = NavGains(switch_direction=False, merge_conflicts=False, handover=False,
-                 wall_direction=False, true_clearance=False)
+                 wall_direction=False, true_clearance=False, slow_turns=False)
 
 
 def test_obstacle_on_the_line_means_avoidance():
@@ -297,3 +297,17 @@ def test_true_clearance_growth_keeps_the_clearance_all_round(e):
     assert d == pytest.approx(G.influence_growth, abs=1e-3 if e[2] <= 8 * e[3] else 5e-3)
     if e[2] == e[3]:
         assert s == pytest.approx(G.influence_growth)
+
+
+def test_slow_turns_slow_down_only_with_a_large_heading_error():
+    obstacle = [[1.5, 0.05, 0.3, 0.1, 0.0]]
+    slow = NavGains(slow_turns=True)
+    first, _ = step([0.8, 0.0, 0.0], obstacle)
+    theta_d = first.theta_d[0]
+    aligned, _ = step([0.8, 0.0, theta_d], obstacle, gains=slow)
+    paper, _ = step([0.8, 0.0, theta_d], obstacle, gains=NavGains(slow_turns=False))
+    assert aligned.mode[0] == nav.MODE_AVOIDANCE
+    assert aligned.v[0] == pytest.approx(paper.v[0], rel=1e-3)
+    across, _ = step([0.8, 0.0, theta_d + np.pi / 2], obstacle, gains=slow)
+    assert across.mode[0] == nav.MODE_AVOIDANCE
+    assert 0.0 < across.v[0] <= slow.slow_turn_floor * slow.v_nominal + 1e-9

@@ -94,6 +94,13 @@ class NavGains:
         between them, the previous rotation sense is kept (the paper's
         rule, meant to lead out of the wedge), overriding R1 and R4. Off by
         default: measured worse (41 % vs 71 % reached on survey worlds 0-99).
+    slow_turns : bool
+        Deviation R7 (README): in avoidance the forward speed is
+        ``v_nominal max(cos theta_e, slow_turn_floor)`` (eq 12 keeps it
+        constant; its Lyapunov proof holds for any v > 0), so a robot with a
+        large heading error turns onto the orbit before drifting across it.
+    slow_turn_floor : float
+        Smallest fraction of ``v_nominal`` R7 allows, in (0, 1].
     """
 
     mu: float = 1.0
@@ -115,6 +122,8 @@ class NavGains:
     wall_direction: bool = True
     true_clearance: bool = True
     conflict_direction: bool = False
+    slow_turns: bool = True
+    slow_turn_floor: float = 0.3
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -127,12 +136,14 @@ class NavGains:
                 raise GainsError(f'{f.name} must be a finite number, got {value!r}')
         positive = ('mu', 'k_att', 'kp', 'l1', 'v_nominal', 'robot_radius',
                     'target_radius', 'max_wheel_speed', 'wheel_base', 'merge_max_axis',
-                    'handover_distance')
+                    'handover_distance', 'slow_turn_floor')
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise GainsError(f'{name} must be > 0, got {getattr(self, name)}')
         if self.margin < 0.0:
             raise GainsError(f'margin must be >= 0, got {self.margin}')
+        if self.slow_turn_floor > 1.0:
+            raise GainsError(f'slow_turn_floor must be in (0, 1], got {self.slow_turn_floor}')
         if self.xi < 0.0:
             raise GainsError(f'xi must be >= 0, got {self.xi}')
         if self.xi >= self.margin + self.robot_radius:

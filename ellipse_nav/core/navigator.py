@@ -31,6 +31,10 @@ by the caller, e.g. the simulator, as obstacles):
 - R6 ``conflict_direction`` (off by default, measured worse): on a switch
   between two obstacles with an impassable gap the previous rotation sense
   is kept.
+- R7 ``slow_turns``: in avoidance ``v = v_nominal max(cos theta_e,
+  slow_turn_floor)`` instead of the constant ``v_nominal`` of eq 12 (the
+  Lyapunov argument for theta_e holds for any v > 0): the robot turns onto
+  the orbit before it drifts across it.
 
 Cost: Algorithm 1 ranks candidates by cheap lower bounds and runs Eberly on
 the ``selection.N_EXACT`` best only (exactly the same choice, proven or
@@ -319,6 +323,11 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
         local, local_vel, a, b, direction, gains.mu)
     theta_d = wrap_angle(theta_local + omega)
     v, w, theta_e = control.orientation(pose, theta_d, theta_d_dot, gains)
+    if gains.slow_turns:
+        # R7: v = v_nominal max(cos theta_e, floor); theta_d' scales with the speed
+        scale = np.maximum(np.cos(theta_e), gains.slow_turn_floor)
+        v = v * scale
+        w = theta_d_dot * scale + gains.kp * theta_e
     orbit = np.stack([obstacle[:, 0], obstacle[:, 1], a, b, omega], -1)
     return v, w, theta_e, theta_d, direction, repulsive, orbit
 
