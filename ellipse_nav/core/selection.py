@@ -91,9 +91,7 @@ def select(robot_xy: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
         empty = np.zeros((w, 0))
         return Selection(empty.astype(bool), empty, np.full(w, -1, dtype=int))
     safe = np.where(valid[..., None], obstacles, _FAR_AWAY)
-    influence = ellipse.inflate(safe, growth)
-    crossing = ellipse.segment_intersects(influence, robot_xy[:, None, :], target_xy[:, None, :])
-    constrained = crossing & valid
+    constrained = _crossing(safe, valid, robot_xy, target_xy, growth)
     lower = np.where(valid, lower_bound(safe, robot_xy[:, None, :]), np.inf)
     maybe = constrained if handover is None else constrained | (valid & (lower < handover))
     d_ro = _exact_where_needed(safe, robot_xy, np.where(maybe, lower, np.inf), lower, n_exact)
@@ -101,6 +99,29 @@ def select(robot_xy: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
     ranked = np.where(candidate, d_ro, np.inf)
     active = np.where(candidate.any(axis=-1), np.argmin(ranked, axis=-1), -1)
     return Selection(constrained, d_ro, active)
+
+
+def _crossing(safe, valid, robot_xy, target_xy, growth):
+    """Which ellipses of influence the robot-target segments cross, shape (W, N).
+
+    The exact test runs only on the pairs whose bounding circle (radius
+    ``A + growth``) comes within reach of the segment: the others cannot
+    cross it.
+    """
+    p0, p1 = robot_xy[:, None, :], target_xy[:, None, :]
+    seg = p1 - p0
+    length2 = np.maximum(np.sum(seg * seg, axis=-1), 1e-18)
+    rel = safe[..., :2] - p0
+    t = np.clip(np.sum(rel * seg, axis=-1) / length2, 0.0, 1.0)
+    off = rel - t[..., None] * seg
+    reach = safe[..., 2] + growth
+    near = valid & (np.sum(off * off, axis=-1) <= reach * reach * (1.0 + 1e-9) + 1e-12)
+    out = np.zeros(valid.shape, dtype=bool)
+    w_idx, n_idx = np.nonzero(near)
+    if w_idx.size:
+        out[w_idx, n_idx] = ellipse.segment_intersects(
+            ellipse.inflate(safe[w_idx, n_idx], growth), robot_xy[w_idx], target_xy[w_idx])
+    return out
 
 
 def _exact_where_needed(safe, robot_xy, key, lower, k):
