@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from ellipse_nav.core import simulation as S
-from ellipse_nav.core.world import World, load_world, stack_worlds
+from ellipse_nav.core.world import World, stack_worlds
+from ellipse_nav.world_files import load_world
 from ellipse_nav.resources import config_path
 
 SEED = 7
@@ -252,3 +253,14 @@ def test_progress_callback_and_stacked_input():
     times = [c[0] for c in calls]
     assert times == sorted(times) and calls[-1][1] == 0 and all(c[2] == 2 for c in calls)
     assert calls[0][1] == 1                    # at t = 2 s one world (left_arena at 1.5 s) has ended
+
+
+def test_a_world_perceives_the_same_noise_alone_as_in_a_batch():
+    """Replaying one survey world alone must reproduce its run in the batch."""
+    names = ('default', 'wall', 'u_trap')
+    worlds = [load_world(config_path('worlds', f'{n}.yaml')) for n in names]
+    batch = S.simulate(worlds, S.EllipticMethod(), seed=4, record=True, t_max=6.0)
+    alone = S.simulate([worlds[1]], S.EllipticMethod(), seed=4, record=True, t_max=6.0)
+    np.testing.assert_array_equal(batch.trace.pose[:, 1], alone.trace.pose[:, 0])
+    other_seed = S.simulate([worlds[1]], S.EllipticMethod(), seed=5, record=True, t_max=6.0)
+    assert not np.array_equal(other_seed.trace.pose[:, 0], alone.trace.pose[:, 0])

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import time as _time
+import zlib
 from dataclasses import dataclass
 from typing import Callable, Protocol, Sequence
 
@@ -300,11 +301,43 @@ def obstacles_at(stacked: StackedWorlds, t: float, dt: float = 0.02) -> np.ndarr
     return obs
 
 
-def _noisy(obstacles, valid, sigma_pos, sigma_omega, rng):
-    """Perceived ellipses: true + zero-mean Gaussian noise, kept valid (A >= B > 0)."""
+class _WorldNoise:
+    """One noise stream per world, keyed by (seed, world name).
+
+    A world's draws do not depend on which other worlds share the batch, so a
+    world replayed alone (``benchmark run WORLD.yaml``) perceives exactly the
+    noise it perceived in the survey. Draws come in blocks of ``BLOCK`` steps
+    so that W generators cost W calls every ``BLOCK`` steps, not every step.
+    """
+
+    BLOCK = 32
+
+    def __init__(self, names, counts, n_max, seed):
+        base = np.random.SeedSequence(seed).entropy if seed is None else int(seed)
+        self._gens = [np.random.default_rng([base, zlib.crc32(str(n).encode())]) for n in names]
+        self._counts = np.asarray(counts, dtype=int)
+        self._buf = np.zeros((len(names), self.BLOCK, n_max, 5), dtype=np.float32)
+        self._filled = np.full(len(names), -1)       # block index held by each world
+
+    def draw(self, k: int, live: np.ndarray) -> np.ndarray:
+        """Standard normal draws of step ``k`` for worlds ``live``, shape (L, n_max, 5)."""
+        block = k // self.BLOCK
+        for i in live[self._filled[live] != block]:
+            n = self._counts[i]
+            self._buf[i, :, :n] = self._gens[i].standard_normal((self.BLOCK, n, 5),
+                                                                dtype=np.float32)
+            self._filled[i] = block
+        return self._buf[live, k % self.BLOCK]
+
+
+def _noisy(obstacles, valid, sigma_pos, sigma_omega, normal):
+    """Perceived ellipses: true + zero-mean Gaussian noise, kept valid (A >= B > 0).
+
+    ``normal`` holds standard normal draws of the same shape as ``obstacles``.
+    """
     if sigma_pos == 0 and sigma_omega == 0:
         return obstacles.copy()
-    out = rng.standard_normal(obstacles.shape, dtype=np.float32).astype(float)
+    out = normal.astype(float)
     out *= np.array([sigma_pos, sigma_pos, sigma_pos, sigma_pos, sigma_omega])
     out += obstacles
     np.maximum(out[..., 2:4], 1e-3, out=out[..., 2:4])
@@ -426,7 +459,9 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         Standard deviations of the ellipse-perception noise: position and
         semi-axes [m], omega [rad]. ``(0, 0)`` for perfect perception.
     seed : int or None
-        Seed of the noise generator (the run is deterministic for a seed).
+        Seed of the noise. Ellipse-perception noise is drawn per world from
+        (seed, world name), so a world gets the same noise alone as in any
+        batch; the IR mode's noise is shared by the batch.
     record : bool
         Keep the per-step :class:`Trace` (memory grows as T x W).
     stuck_time : float
@@ -476,6 +511,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     sw = worlds if isinstance(worlds, StackedWorlds) else stack_worlds(list(worlds))
     n_w = sw.n_worlds
     rng = np.random.default_rng(seed)
+    world_noise = _WorldNoise(sw.names, sw.valid.sum(axis=1), sw.obstacles.shape[1], seed)
     obstacles = sw.obstacles.copy()
     velocities = sw.velocities.copy()
     valid = sw.valid
@@ -550,7 +586,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
             live = live[keep]
         if ir_perception is None:
             pvalid = valid[live]
-            perceived = _noisy(obstacles[live], pvalid, sigma_pos, sigma_om, rng)
+            perceived = _noisy(obstacles[live], pvalid, sigma_pos, sigma_om,
+                               world_noise.draw(k, live))
         else:
             perceived, pvalid = ir_perception(t, pose, obstacles, valid, running)
             perceived, pvalid = perceived[live], pvalid[live]
