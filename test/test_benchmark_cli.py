@@ -7,7 +7,7 @@ import pytest
 
 from ellipse_nav.benchmark import cli
 from ellipse_nav.benchmark.survey import FIELDS
-from ellipse_nav.core.world import load_world
+from ellipse_nav.world_files import load_world
 
 METHODS = ['elliptic', 'apf']
 RECORD_FIELDS = ('outcome', 'time', 'path_length', 'shortest', 'min_clearance',

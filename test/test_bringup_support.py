@@ -61,7 +61,7 @@ def test_bad_world_is_a_usage_error(tmp_path, capsys):
 
 
 def test_sim_children_in_start_order_with_world_values():
-    from ellipse_nav.core.world import load_world
+    from ellipse_nav.world_files import load_world
     from ellipse_nav.resources import config_path
     args = bringup.build_parser().parse_args(['--sim', '--ns', 'k3_9'])
     args.world = config_path('worlds', 'wall.yaml')

@@ -12,7 +12,8 @@ from matplotlib.image import imread
 
 from ellipse_nav import plotting
 from ellipse_nav.core import simulation as S
-from ellipse_nav.core.world import World, load_world
+from ellipse_nav.core.world import World
+from ellipse_nav.world_files import load_world
 from ellipse_nav.resources import config_path
 
 AVOID_RGB = np.array([0xd6, 0x27, 0x28]) / 255.0

@@ -135,7 +135,7 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
     from ellipse_nav import plotting
     from ellipse_nav.benchmark.survey import make_method
     from ellipse_nav.core.simulation import simulate
-    from ellipse_nav.core.world import load_world
+    from ellipse_nav.world_files import load_world
     plt = _plt()
     failed = [w for w in data['worlds'] if w['methods'].get(method)
               and w['methods'][method]['outcome'] != 'reached' and w.get('file')]

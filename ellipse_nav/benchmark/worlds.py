@@ -16,7 +16,8 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from ellipse_nav.core import ellipse as _ellipse
-from ellipse_nav.core.world import World, WorldError, load_world, save_world
+from ellipse_nav.core.world import World, WorldError, save_world
+from ellipse_nav.world_files import load_world
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,7 +137,7 @@ def write_worlds(worlds: Iterable[World], directory: Path | str) -> Iterator[Wor
 
 
 def read_worlds(paths: Iterable[Path | str]) -> Iterator[World]:
-    """Load world files lazily (each validated by ``core.world.load_world``)."""
+    """Load world files lazily (each validated by ``world_files.load_world``)."""
     for path in paths:
         yield load_world(path)
 

@@ -1,17 +1,15 @@
-"""World files (docs ``benchmark.md`` format): load, validate, save, batch.
+"""Worlds (docs ``benchmark.md`` format): validate, format, save, batch.
 
 A world is an arena, a robot (pose and radius), a circular target and
 elliptic obstacles ``(h, k, A, B, omega)`` with optional constant
-velocities. The core may import only numpy and the standard library, so the
-YAML subset used by world files (block mappings and sequences, flow
-``{...}`` / ``[...]`` collections, plain or quoted scalars, ``#`` comments)
-is parsed here by :func:`parse_yaml_subset`; anything outside that subset is
-refused with the file, the line and the reason, never guessed.
+velocities. The core may import only numpy and the standard library, so
+reading YAML files is done outside it, by :mod:`ellipse_nav.world_files`,
+which hands the parsed data to :func:`world_from_dict` here; writing needs
+no parser (:func:`dump_world`).
 """
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -21,8 +19,8 @@ import numpy as np
 from ellipse_nav.core import ellipse as _ellipse
 
 __all__ = [
-    'WorldError', 'World', 'StackedWorlds', 'load_world', 'world_from_dict',
-    'world_to_dict', 'dump_world', 'save_world', 'stack_worlds', 'parse_yaml_subset',
+    'WorldError', 'World', 'StackedWorlds', 'world_from_dict',
+    'world_to_dict', 'dump_world', 'save_world', 'stack_worlds',
     'PAD_ELLIPSE',
 ]
 
@@ -313,34 +311,6 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
                  target_radius=target_radius, obstacles=obstacles, velocities=velocities)
 
 
-def load_world(path: str | Path) -> World:
-    """Read and validate a world file.
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-
-    Returns
-    -------
-    World
-
-    Raises
-    ------
-    WorldError
-        If the file cannot be read, is not valid world YAML, or fails
-        :func:`world_from_dict`; the message names the file.
-    """
-    src = str(path)
-    try:
-        text = Path(path).read_text(encoding='utf-8')
-    except OSError as exc:
-        raise WorldError(src, '', f'cannot read the file: {exc.strerror or exc}') from exc
-    data = parse_yaml_subset(text, src)
-    if data is None:
-        raise WorldError(src, '', 'the file is empty')
-    return world_from_dict(data, src)
-
-
 def _fmt(x: float) -> str:
     return repr(float(x)) if x != int(x) or abs(x) >= 1e15 else f'{float(x):.1f}'
 
@@ -398,274 +368,6 @@ def save_world(world: World, path: str | Path) -> Path:
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(dump_world(world), encoding='utf-8')
     return p
-
-
-# --------------------------------------------------------------------------
-# A strict YAML subset (stdlib only)
-# --------------------------------------------------------------------------
-
-_INT_RE = re.compile(r'^[-+]?[0-9]+$')
-_FLOAT_RE = re.compile(r'^[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?$')
-_SPECIAL = {'.inf': math.inf, '+.inf': math.inf, '-.inf': -math.inf, '.nan': math.nan,
-            'inf': math.inf, '+inf': math.inf, '-inf': -math.inf, 'nan': math.nan}
-
-
-class _Src:
-    def __init__(self, name: str):
-        self.name = name
-
-    def fail(self, line: int, reason: str):
-        raise WorldError(self.name, f'line {line}', reason)
-
-
-def _strip_comment(line: str) -> str:
-    quote = None
-    for i, ch in enumerate(line):
-        if quote:
-            if ch == quote:
-                quote = None
-        elif ch in '"\'':
-            quote = ch
-        elif ch == '#' and (i == 0 or line[i - 1] in ' \t'):
-            return line[:i].rstrip()
-    return line.rstrip()
-
-
-def _scalar(text: str, src: _Src, line: int) -> Any:
-    t = text.strip()
-    if t == '' or t in ('~', 'null', 'Null', 'NULL'):
-        return None
-    if t[0] in '"\'':
-        if len(t) < 2 or t[-1] != t[0]:
-            src.fail(line, f'unterminated quoted string {t!r}')
-        body = t[1:-1]
-        if t[0] == '"':
-            body = body.replace('\\"', '"').replace('\\\\', '\\')
-        else:
-            body = body.replace("''", "'")
-        return body
-    if t in ('true', 'True', 'TRUE'):
-        return True
-    if t in ('false', 'False', 'FALSE'):
-        return False
-    if _INT_RE.match(t):
-        return int(t)
-    if _FLOAT_RE.match(t):
-        return float(t)
-    if t.lower() in _SPECIAL:
-        return _SPECIAL[t.lower()]
-    if t[0] in '&*!|>%@`':
-        src.fail(line, f'YAML feature not supported in world files: {t!r}')
-    return t
-
-
-def _parse_flow(text: str, src: _Src, line: int) -> Any:
-    pos = 0
-
-    def skip():
-        nonlocal pos
-        while pos < len(text) and text[pos] in ' \t':
-            pos += 1
-
-    def value():
-        nonlocal pos
-        skip()
-        if pos >= len(text):
-            src.fail(line, 'unexpected end of a flow collection')
-        ch = text[pos]
-        if ch == '{':
-            pos += 1
-            out = {}
-            skip()
-            if pos < len(text) and text[pos] == '}':
-                pos += 1
-                return out
-            while True:
-                key = atom(':')
-                skip()
-                if pos >= len(text) or text[pos] != ':':
-                    src.fail(line, f'expected ":" after key {key!r} in {text!r}')
-                pos += 1
-                if key in out:
-                    src.fail(line, f'duplicate key {key!r}')
-                out[key] = value()
-                skip()
-                if pos < len(text) and text[pos] == ',':
-                    pos += 1
-                    continue
-                if pos < len(text) and text[pos] == '}':
-                    pos += 1
-                    return out
-                src.fail(line, f'expected "," or "}}" in {text!r}')
-        if ch == '[':
-            pos += 1
-            out = []
-            skip()
-            if pos < len(text) and text[pos] == ']':
-                pos += 1
-                return out
-            while True:
-                out.append(value())
-                skip()
-                if pos < len(text) and text[pos] == ',':
-                    pos += 1
-                    continue
-                if pos < len(text) and text[pos] == ']':
-                    pos += 1
-                    return out
-                src.fail(line, f'expected "," or "]" in {text!r}')
-        return atom(',]}')
-
-    def atom(stops):
-        nonlocal pos
-        skip()
-        start = pos
-        if pos < len(text) and text[pos] in '"\'':
-            q = text[pos]
-            pos += 1
-            while pos < len(text) and text[pos] != q:
-                pos += 2 if text[pos] == '\\' and q == '"' else 1
-            pos += 1
-            return _scalar(text[start:pos], src, line)
-        while pos < len(text) and text[pos] not in stops and not (
-                text[pos] == ':' and (pos + 1 >= len(text) or text[pos + 1] in ' \t,}]')):
-            pos += 1
-        return _scalar(text[start:pos], src, line)
-
-    result = value()
-    skip()
-    if pos != len(text):
-        src.fail(line, f'unexpected text after a flow collection: {text[pos:]!r}')
-    return result
-
-
-def _inline(text: str, src: _Src, line: int) -> Any:
-    t = text.strip()
-    if t.startswith(('{', '[')):
-        return _parse_flow(t, src, line)
-    return _scalar(t, src, line)
-
-
-def _split_key(text: str, src: _Src, line: int):
-    """Split ``key: rest`` (rest may be empty); return None if not a mapping line."""
-    if text[:1] in '"\'':
-        q = text[0]
-        end = text.find(q, 1)
-        if end < 0:
-            src.fail(line, 'unterminated quoted key')
-        key, rest = text[1:end], text[end + 1:]
-        if not rest.startswith(':'):
-            return None
-        return key, rest[1:]
-    m = re.match(r'^([^:{}\[\],#]+?):(\s|$)(.*)$', text)
-    if not m:
-        return None
-    return m.group(1).strip(), m.group(3)
-
-
-def parse_yaml_subset(text: str, source: str = '<text>') -> Any:
-    """Parse the YAML subset used by world files.
-
-    Supported: block mappings and block sequences nested by indentation
-    (spaces only), flow mappings ``{a: 1}`` and sequences ``[1, 2]`` on one
-    line, plain / single- / double-quoted scalars, ints, floats (also
-    ``.inf``/``nan`` so that validation can refuse them by field), booleans,
-    null, ``#`` comments and a leading ``---``.
-
-    Parameters
-    ----------
-    text : str
-    source : str
-        Name for error messages.
-
-    Returns
-    -------
-    object
-        dict / list / scalar, or None for an empty document.
-
-    Raises
-    ------
-    WorldError
-        On tabs, bad indentation, duplicate keys, or unsupported YAML, with
-        the line number.
-    """
-    src = _Src(source)
-    lines = []
-    for n, raw in enumerate(text.splitlines(), start=1):
-        if '\t' in raw[:len(raw) - len(raw.lstrip())]:
-            src.fail(n, 'tab in indentation; use spaces')
-        s = _strip_comment(raw)
-        if not s.strip() or (not lines and s.strip() == '---'):
-            continue
-        if s.strip() in ('---', '...'):
-            src.fail(n, 'one world per file: multiple YAML documents are not supported')
-        lines.append((n, len(s) - len(s.lstrip(' ')), s.strip()))
-    if not lines:
-        return None
-    value, idx = _block(lines, 0, lines[0][1], src)
-    if idx != len(lines):
-        src.fail(lines[idx][0], 'unexpected indentation')
-    return value
-
-
-def _block(lines, idx, indent, src):
-    n, ind, text = lines[idx]
-    if ind != indent:
-        src.fail(n, 'unexpected indentation')
-    if text == '-' or text.startswith('- '):
-        out = []
-        while idx < len(lines) and lines[idx][1] == indent and (
-                lines[idx][2] == '-' or lines[idx][2].startswith('- ')):
-            n, _, text = lines[idx]
-            rest = text[1:].strip()
-            idx += 1
-            if not rest:
-                if idx < len(lines) and lines[idx][1] > indent:
-                    item, idx = _block(lines, idx, lines[idx][1], src)
-                else:
-                    item = None
-            elif _split_key(rest, src, n) is not None and not rest.startswith(('{', '[')):
-                # "- key: value" starts a mapping indented at the dash + 2
-                sub = [(n, indent + 2, rest)]
-                j = idx
-                while j < len(lines) and lines[j][1] > indent:
-                    sub.append(lines[j])
-                    j += 1
-                item, used = _block(sub, 0, indent + 2, src)
-                if used != len(sub):
-                    src.fail(sub[used][0], 'unexpected indentation')
-                idx = j
-            else:
-                item = _inline(rest, src, n)
-            out.append(item)
-        if idx < len(lines) and lines[idx][1] >= indent:
-            if lines[idx][1] > indent:
-                src.fail(lines[idx][0], 'unexpected indentation')
-        return out, idx
-    if _split_key(text, src, n) is None:
-        if idx + 1 < len(lines) and lines[idx + 1][1] >= indent:
-            src.fail(lines[idx + 1][0], 'unexpected content after a scalar')
-        return _inline(text, src, n), idx + 1
-    out = {}
-    while idx < len(lines) and lines[idx][1] == indent:
-        n, _, text = lines[idx]
-        kv = _split_key(text, src, n)
-        if kv is None:
-            src.fail(n, f'expected "key: value", got {text!r}')
-        key, rest = kv
-        if key in out:
-            src.fail(n, f'duplicate key {key!r}')
-        idx += 1
-        if rest.strip():
-            out[key] = _inline(rest, src, n)
-        elif idx < len(lines) and (lines[idx][1] > indent or (
-                lines[idx][1] == indent and lines[idx][2].startswith('-'))):
-            out[key], idx = _block(lines, idx, lines[idx][1], src)
-        else:
-            out[key] = None
-    if idx < len(lines) and lines[idx][1] > indent:
-        src.fail(lines[idx][0], 'unexpected indentation')
-    return out, idx
 
 
 def iter_world_files(directory: str | Path) -> Iterable[Path]:
