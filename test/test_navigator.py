@@ -311,3 +311,18 @@ def test_slow_turns_slow_down_only_with_a_large_heading_error():
     across, _ = step([0.8, 0.0, theta_d + np.pi / 2], obstacle, gains=slow)
     assert across.mode[0] == nav.MODE_AVOIDANCE
     assert 0.0 < across.v[0] <= slow.slow_turn_floor * slow.v_nominal + 1e-9
+
+
+@pytest.mark.parametrize('robot', [[0.7, 0.3], [1.3, 0.3], [1.0, 0.6]])
+def test_wall_side_direction_leads_away_from_a_wall_the_obstacle_nearly_touches(robot):
+    walls = nav.arena_walls(np.array([0.0, 2.0, 0.0, 2.0]))
+    obstacle = np.array([1.0, 0.3, 0.2, 0.15, 0.0])            # 0.15 m above the bottom wall
+    obstacles = np.concatenate([obstacle[None], walls])[None]
+    robot = np.array([robot])
+    d = nav.away_from_walls(robot, obstacle[None], obstacles, np.ones((1, 5), bool), G)
+    r = robot[0] - obstacle[:2]
+    if abs(r[0]) < 1e-9:                 # straight above: radial to the wall, no preference
+        assert d[0] == 0
+        return
+    velocity = d[0] * np.array([r[1], -r[0]])       # rotation of the field (circle frame)
+    assert d[0] != 0 and velocity[1] > 0.0           # upwards, away from the bottom wall

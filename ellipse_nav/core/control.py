@@ -101,6 +101,11 @@ class NavGains:
         large heading error turns onto the orbit before drifting across it.
     slow_turn_floor : float
         Smallest fraction of ``v_nominal`` R7 allows, in (0, 1].
+    wall_side : bool
+        Deviation R8 (README): round an obstacle that leaves an impassable
+        gap (< ``2 (R_R + Margin)``) to a wall, the direction is the one
+        that passes on the side away from the wall. Off by default:
+        measured worse (64 % vs 73 % reached on survey worlds 0-99).
     """
 
     mu: float = 1.0
@@ -124,6 +129,7 @@ class NavGains:
     conflict_direction: bool = False
     slow_turns: bool = True
     slow_turn_floor: float = 0.3
+    wall_side: bool = False
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -35,6 +35,13 @@ by the caller, e.g. the simulator, as obstacles):
   slow_turn_floor)`` instead of the constant ``v_nominal`` of eq 12 (the
   Lyapunov argument for theta_e holds for any v > 0): the robot turns onto
   the orbit before it drifts across it.
+- R8 ``wall_side`` (off by default, measured worse): round an obstacle
+  that leaves an impassable gap to a wall, go on the side away from it.
+
+Measured on survey worlds 0-99 (seed 0, 97 solvable), reached / collision /
+left_arena / stuck: paper 33/65/1/1, +R1 52/47/1/0, +R2 66/25/9/0,
++R3 64/27/9/0, +R4 68/31/1/0, +R5 70/28/2/0, +R7 (default) 73/25/2/0;
+R6 on 41/51/3/5, R8 on 64/29/0/7; default with mu = 2: 81/19/0/0.
 
 Cost: Algorithm 1 ranks candidates by cheap lower bounds and runs Eberly on
 the ``selection.N_EXACT`` best only (exactly the same choice, proven or
@@ -281,6 +288,49 @@ def clearance_growth(obstacle: np.ndarray, clearance: float) -> np.ndarray:
     return s[:, 0]
 
 
+WALL_COLUMNS = 4
+"""R8: walls looked at per robot (the largest semi-major axes)."""
+
+
+def away_from_walls(robot_xy: np.ndarray, avoided: np.ndarray, obstacles: np.ndarray,
+                    valid: np.ndarray, gains: NavGains) -> np.ndarray:
+    """R8: the direction round ``avoided`` that passes on the side away from a wall.
+
+    When the avoided ellipse leaves less than ``2 (R_R + Margin)`` to a wall,
+    the gap is impassable; the rotation whose velocity at the robot points
+    away from that wall (``d = -sign(r_y n_x - r_x n_y)``, ``r`` the robot
+    relative to the centre, ``n`` the wall's normal towards it) goes round
+    the free side. 0 where no wall is that close or the motion is radial.
+
+    Returns
+    -------
+    numpy.ndarray of int8, shape (W,)
+    """
+    w, n = valid.shape
+    out = np.zeros(w, dtype=np.int8)
+    big = np.where(valid, obstacles[..., 2], -np.inf)
+    k = min(WALL_COLUMNS, n)
+    if k == 0:
+        return out
+    cols = np.argpartition(-big, k - 1, axis=1)[:, :k]
+    rows = np.arange(w)[:, None]
+    walls = obstacles[rows, cols]
+    is_wall = big[rows, cols] > gains.merge_max_axis
+    if not is_wall.any():
+        return out
+    gap = np.where(is_wall, conflicts.gap_estimate(avoided, walls), np.inf)
+    j = np.argmin(gap, axis=1)
+    close = gap[np.arange(w), j] < 2.0 * gains.influence_growth
+    wall = walls[np.arange(w), j]
+    minor = np.stack([-np.sin(wall[:, 4]), np.cos(wall[:, 4])], -1)
+    side = np.sign(np.sum((wall[:, :2] - avoided[:, :2]) * minor, axis=-1))
+    normal = minor * side[:, None]
+    r = robot_xy - avoided[:, :2]
+    cross = r[:, 1] * normal[:, 0] - r[:, 0] * normal[:, 1]
+    tangential = np.abs(cross) >= TANGENTIAL * np.hypot(*r.T)
+    return np.where(close & tangential, -np.sign(cross), 0).astype(np.int8)
+
+
 def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndarray,
                       gains: NavGains, memory: NavMemory, wall: np.ndarray | None = None
                       ) -> tuple[np.ndarray, ...]:
@@ -413,6 +463,19 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     wall = (sel.active >= 0) & (_pick(obstacles, sel.active)[:, 2] > gains.merge_max_axis)
     v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = avoidance_command(
         pose, target_xy, avoided, gains, memory, wall)
+    if gains.wall_side:
+        side = away_from_walls(pose[:, :2], avoided, obstacles, valid, gains)
+        flip = avoiding & ~wall & (side != 0) & (side != direction)
+        if flip.any():
+            memory_flip = NavMemory(np.where(flip, side, memory.direction).astype(np.int8),
+                                    memory.avoiding | flip, np.where(flip[:, None],
+                                    avoided[:, :2], memory.obstacle_xy), memory.obstacle)
+            again = avoidance_command(pose, target_xy, avoided, gains, memory_flip, wall)
+            v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = (
+                np.where(flip[:, None] if x.ndim == 2 else flip, x, y)
+                for x, y in zip(again, (v_av, w_av, theta_e, theta_d, direction, repulsive,
+                                        orbit)))
+            direction = direction.astype(np.int8)
 
     reached = np.hypot(*(pose[:, :2] - target_xy).T) <= gains.target_radius
     v = np.where(avoiding, v_av, v_att)
