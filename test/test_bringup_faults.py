@@ -97,12 +97,16 @@ class Mission:
         return {name: int(pid) for name, pid in
                 re.findall(r'\[bringup\] started (\w+) \(pid (\d+)\)', self.log())}
 
-    def last_wheel_command(self) -> tuple[int, int]:
-        """The last ``D,l<left>,l<right>`` the fake robot received."""
+    def wheel_commands(self) -> list[tuple[int, int]]:
+        """Every ``D,l<left>,l<right>`` the fake robot received, in order."""
         lines = [line.split(None, 1)[1] for line in self.trace.read_text().splitlines()
                  if ' D,' in line]
-        left, right = re.match(r'D,l?(-?\d+),l?(-?\d+)', lines[-1]).groups()
-        return int(left), int(right)
+        return [tuple(int(g) for g in re.match(r'D,l?(-?\d+),l?(-?\d+)', line).groups())
+                for line in lines]
+
+    def last_wheel_command(self) -> tuple[int, int]:
+        """The last ``D,l<left>,l<right>`` the fake robot received."""
+        return self.wheel_commands()[-1]
 
     def finish(self, timeout: float = 15.0) -> int | None:
         try:
@@ -212,11 +216,9 @@ def test_killing_one_node_stops_everything_with_wheels_at_zero(tmp_path):
     try:
         m.wait_moving(0.2)
         pids = m.child_pids()
-        with m.lock:
-            moving_cmds = [(v, w) for _, v, w in m.cmds]
-        # it was really driving (any command so far: the last few may be a
-        # stale-pose stop or a sharp turn at low speed)
-        assert any(abs(v) > 0.05 for v, _ in moving_cmds)
+        # it was really driving: the wheels got speeds (read at the serial port,
+        # which does not depend on this probe's discovery of cmd_vel)
+        assert any(left != 0 and right != 0 for left, right in m.wheel_commands())
         os.kill(pids['ellipse_estimator'], signal.SIGKILL)
         code = m.finish(15.0)
         text = m.log()
