@@ -13,6 +13,17 @@ navigation_controller:
     target_radius: 0.05  # R_T, radius of the target circle [m], range [0.001, 10.0]
     max_wheel_speed: 0.298  # largest wheel ground speed (Khepera III regulated limit 0.298) [m/s], range [0.001, 1.0]
     wheel_base: 0.0885  # axle length between the wheels [m], range [0.01, 1.0]
+    switch_direction: true  # R1: remember the avoidance direction per obstacle and keep the sense of rotation when switching (false: the paper)
+    merge_conflicts: true  # R2: avoid an obstacle together with the neighbours that leave less than 2 (R_R + Margin) (false: the paper)
+    merge_max_axis: 1.0  # obstacles with a longer semi-major axis are walls: never merged (R2) and followed towards their middle (R4) [m], range [0.001, 100.0]
+    handover: true  # R3: an obstacle closer than handover_distance competes in Algorithm 1 even if unconstrained (false: the paper)
+    handover_distance: 0.125  # R3 distance [m], range [0.0, 1.0]
+    wall_direction: true  # R4: round a wall, run towards its middle (false: the paper)
+    true_clearance: true  # R5: the orbit keeps a true distance R_R + Margin from the obstacle (false: the paper's grown semi-axes)
+    conflict_direction: false  # R6: keep the rotation sense between two obstacles with an impassable gap (measured worse; off)
+    slow_turns: true  # R7: in avoidance v = v_nominal max(cos theta_e, slow_turn_floor) (false: constant v, the paper)
+    slow_turn_floor: 0.3  # R7 smallest speed fraction, range [0.01, 1.0]
+    wall_side: false  # R8: round an obstacle jammed against a wall on the free side (measured worse; off)
     use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
     goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]
     goal_y: 2.7  # target centre y in frame_id [m], range [-1000.0, 1000.0]

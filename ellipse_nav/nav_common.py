@@ -52,8 +52,28 @@ GAIN_SPECS = (
     ParamSpec('max_wheel_speed', _G.max_wheel_speed, 'largest wheel ground speed (Khepera III '
               'regulated limit 0.298)', 'm/s', 1e-3, 1.0),
     ParamSpec('wheel_base', _G.wheel_base, 'axle length between the wheels', 'm', 0.01, 1.0),
+    ParamSpec('switch_direction', _G.switch_direction, 'R1: remember the avoidance direction '
+              'per obstacle and keep the sense of rotation when switching (false: the paper)'),
+    ParamSpec('merge_conflicts', _G.merge_conflicts, 'R2: avoid an obstacle together with the '
+              'neighbours that leave less than 2 (R_R + Margin) (false: the paper)'),
+    ParamSpec('merge_max_axis', _G.merge_max_axis, 'obstacles with a longer semi-major axis are '
+              'walls: never merged (R2) and followed towards their middle (R4)', 'm', 1e-3, 100.0),
+    ParamSpec('handover', _G.handover, 'R3: an obstacle closer than handover_distance competes '
+              'in Algorithm 1 even if unconstrained (false: the paper)'),
+    ParamSpec('handover_distance', _G.handover_distance, 'R3 distance', 'm', 0.0, 1.0),
+    ParamSpec('wall_direction', _G.wall_direction, 'R4: round a wall, run towards its middle '
+              '(false: the paper)'),
+    ParamSpec('true_clearance', _G.true_clearance, 'R5: the orbit keeps a true distance '
+              'R_R + Margin from the obstacle (false: the paper\'s grown semi-axes)'),
+    ParamSpec('conflict_direction', _G.conflict_direction, 'R6: keep the rotation sense between '
+              'two obstacles with an impassable gap (measured worse; off)'),
+    ParamSpec('slow_turns', _G.slow_turns, 'R7: in avoidance v = v_nominal max(cos theta_e, '
+              'slow_turn_floor) (false: constant v, the paper)'),
+    ParamSpec('slow_turn_floor', _G.slow_turn_floor, 'R7 smallest speed fraction', '', 0.01, 1.0),
+    ParamSpec('wall_side', _G.wall_side, 'R8: round an obstacle jammed against a wall on the '
+              'free side (measured worse; off)'),
 )
-"""Every number of :class:`NavGains`, as ROS parameters."""
+"""Every field of :class:`NavGains`, as ROS parameters (README: R1-R8 deviations)."""
 
 GOAL_SPECS = (
     ParamSpec('use_goal_parameters', True, 'take the target from goal_x/goal_y until a goal '
@@ -76,7 +96,8 @@ GAIN_NAMES = tuple(s.name for s in GAIN_SPECS)
 
 def build_gains(values: dict) -> NavGains:
     """Return the NavGains of a parameter dict (raises ``GainsError`` with a reason)."""
-    return NavGains(**{name: float(values[name]) for name in GAIN_NAMES})
+    return NavGains(**{name: values[name] if isinstance(values[name], bool)
+                       else float(values[name]) for name in GAIN_NAMES})
 
 
 @dataclass(frozen=True)
