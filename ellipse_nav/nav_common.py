@@ -170,13 +170,33 @@ class NavInputs:
         self.obstacles, self.obstacle_keys = conversions.marker_array_to_ellipses(msg)
         self.obstacles_time = now
 
-    def set_goal(self, msg: PoseStamped) -> bool:
-        """Store a goal message; return False if it is not finite."""
+    def set_goal(self, msg: PoseStamped, frame_id: str, logger) -> bool:
+        """Store a goal message if it is usable; say why not, or what the new goal is.
+
+        Parameters
+        ----------
+        msg : geometry_msgs.msg.PoseStamped
+        frame_id : str
+            The node's fixed frame; a goal in another frame is refused (an empty
+            frame_id is taken as this frame).
+        logger : rclpy logger
+            Where the refusal (error) or the new goal (info) is reported.
+
+        Returns
+        -------
+        bool
+            True if the goal was taken.
+        """
+        if msg.header.frame_id not in ('', frame_id):
+            logger.error(f'goal in frame "{msg.header.frame_id}" ignored: expected "{frame_id}"')
+            return False
         try:
             xy = conversions.pose_stamped_to_array(msg)[:2]
-        except ValueError:
+        except ValueError as exc:
+            logger.error(f'goal ignored: {exc}')
             return False
         self.goal_msg = (float(xy[0]), float(xy[1]))
+        logger.info(f'new goal ({self.goal_msg[0]:.3f}, {self.goal_msg[1]:.3f})')
         return True
 
     def goal(self, settings: NavSettings) -> tuple[float, float] | None:

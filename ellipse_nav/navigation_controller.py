@@ -91,15 +91,8 @@ class NavigationControllerNode(Node):
         self._inputs.set_obstacles(msg, time.monotonic())
 
     def _on_goal(self, msg: PoseStamped) -> None:
-        settings = self._live.current[0]
-        if msg.header.frame_id not in ('', settings.frame_id):
-            self.get_logger().error(
-                f'goal in frame "{msg.header.frame_id}" ignored: expected "{settings.frame_id}"')
-            return
-        if self._inputs.set_goal(msg):
+        if self._inputs.set_goal(msg, self._live.current[0].frame_id, self.get_logger()):
             self._memory.reset()
-            self.get_logger().info(f'new goal ({self._inputs.goal_msg[0]:.3f}, '
-                                   f'{self._inputs.goal_msg[1]:.3f})')
 
     # ---------------------------------------------------------------- the step
     def step(self) -> None:

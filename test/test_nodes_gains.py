@@ -50,3 +50,30 @@ def test_invalid_rule_settings_are_refused_and_change_nothing(node, name, value)
     result = node.set_parameters([Parameter(name, value=value)])[0]
     assert not result.successful and result.reason
     assert _gains(node) == before
+
+
+class _Log:
+    def __init__(self):
+        self.lines = []
+
+    def error(self, text):
+        self.lines.append(('error', text))
+
+    def info(self, text):
+        self.lines.append(('info', text))
+
+
+@pytest.mark.parametrize('frame,x,taken,level', [('world', 1.5, True, 'info'),
+                                                 ('', 1.5, True, 'info'),
+                                                 ('map', 1.5, False, 'error'),
+                                                 ('world', float('nan'), False, 'error')])
+def test_goal_messages_are_taken_or_refused_with_a_reason(frame, x, taken, level):
+    from geometry_msgs.msg import PoseStamped
+    from ellipse_nav.nav_common import NavInputs
+    inputs, log = NavInputs(), _Log()
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    msg.pose.position.x, msg.pose.position.y, msg.pose.orientation.w = x, 2.0, 1.0
+    assert inputs.set_goal(msg, 'world', log) is taken
+    assert inputs.goal_msg == ((1.5, 2.0) if taken else None)
+    assert [lvl for lvl, _ in log.lines] == [level]
