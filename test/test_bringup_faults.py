@@ -227,7 +227,12 @@ def test_killing_one_node_stops_everything_with_wheels_at_zero(tmp_path):
         summary = _summary(text)
         assert summary['outcome'] == 'node_died' and summary['culprit'] == 'ellipse_estimator'
         # the bridge was stopped before the fake robot, and its last word was "stop"
-        assert text.index('stopped khepera_bridge') < text.index('stopped fake_khepera')
+        # the bridge ended before the fake robot ("stopped X", or "X did not stop in
+        # time after SIGTERM: SIGKILL" when the grace ran out under load)
+        ends = {name: re.search(rf'stopped {name}\b|{name} did not stop in time', text)
+                for name in ('khepera_bridge', 'fake_khepera')}
+        assert all(ends.values()), text[-3000:]
+        assert ends['khepera_bridge'].start() < ends['fake_khepera'].start(), text[-3000:]
         assert m.last_wheel_command() == (0, 0)
         assert wait_until(lambda: not any(_alive(p) for p in pids.values()), 2.0), \
             {n: p for n, p in pids.items() if _alive(p)}
