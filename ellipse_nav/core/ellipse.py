@@ -37,11 +37,8 @@ __all__ = ['H', 'K', 'A', 'B', 'OMEGA', 'EllipseError', 'validate', 'canonical',
            'distance_only', 'segment_intersects', 'segment_hits_filled', 'ray_intersect',
            'inflate', 'bounding_circle', 'points_on']
 
-#: Most bisection steps (on a logarithmic scale) of the distance root search.
+#: Bisection steps (on a logarithmic scale) of the distance root search.
 _N_BISECT = 20
-#: The bisection stops once every bracket ``[lo, hi]`` has ``log(hi / lo)``
-#: below this; the Newton steps take it from there to rounding error.
-_BRACKET_LOG = 0.02
 #: Safeguarded Newton steps that polish the root after the bisection.
 _N_NEWTON = 4
 #: Below this z1 = y/B a point counts as on the major axis (exact formula there).
@@ -231,20 +228,6 @@ def implicit(e: np.ndarray, p: np.ndarray) -> np.ndarray:
     return (loc[..., 0] / e[..., A]) ** 2 + (loc[..., 1] / e[..., B]) ** 2
 
 
-def _bisection_steps(ratio: np.ndarray) -> int:
-    """Halvings of ``log(ratio)`` that bring every bracket below ``_BRACKET_LOG``.
-
-    Every element's ``log(ratio)`` is halved at each step, so the count
-    follows from the widest bracket; at most ``_N_BISECT`` (also for NaN).
-    """
-    if ratio.size == 0:
-        return 0
-    widest = float(np.log(np.max(ratio)))
-    if not widest < _BRACKET_LOG * 2.0 ** _N_BISECT:    # also NaN and inf
-        return _N_BISECT
-    return max(0, int(np.ceil(np.log2(max(widest, 1e-300) / _BRACKET_LOG))))
-
-
 def _closest_first_quadrant(y0, y1, e0, e1):
     """Closest point on ``(x/e0)^2 + (y/e1)^2 = 1`` to ``(y0, y1)``, all >= 0, e0 >= e1.
 
@@ -267,9 +250,7 @@ def _closest_first_quadrant(y0, y1, e0, e1):
     ratio = np.maximum(1.0, np.hypot(n0, z1s)) / lo    # the bracket is [lo, lo * ratio]
     u, t0, t1 = np.empty_like(lo), np.empty_like(lo), np.empty_like(lo)
     pos = np.empty(lo.shape, bool)
-    # points on the major axis get the exact formula below: their brackets do not count
-    steps = _bisection_steps(np.where(z1 > _TINY, ratio, 1.0))
-    for _ in range(steps):                  # geometric bisection: halve log(ratio)
+    for _ in range(_N_BISECT):              # geometric bisection: halve log(ratio)
         np.sqrt(ratio, out=ratio)
         np.multiply(lo, ratio, out=u)
         np.add(u, rm, out=t0)
