@@ -2,7 +2,7 @@
 # Defaults equal the code (test/test_nodes_config.py checks it).
 navigation_controller:
   ros__parameters:
-    mu: 1.0  # limit-cycle convergence rate mu (eqs 6-7) [1/s], range [0.001, 100.0]
+    mu: 3.0  # limit-cycle convergence rate mu (eqs 6-7) [1/s], range [0.001, 100.0]
     margin: 0.08  # Margin of the ellipse of influence (A_lc = A + R_R + Margin): perception, latency and motor-lag tolerance of the camera/odometry graph [m], range [0.0, 1.0]
     xi: 0.01  # xi: orbit shrink/grow in the attractive/repulsive phase (Algorithm 2), must be < margin + robot_radius [m], range [0.0, 1.0]
     k_att: 1.0  # attraction gain K (eq 4) [1/s], range [0.001, 100.0]

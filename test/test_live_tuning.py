@@ -17,6 +17,7 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from visualization_msgs.msg import MarkerArray
 
 from ellipse_nav import conversions, qos
+from ellipse_nav.core.control import NavGains
 from helpers_ros import NodeProcess, Probe, ros_env, wait_until
 
 DOMAIN = 41
@@ -112,7 +113,7 @@ def test_mu_changes_the_avoidance_command(harness):
     assert wait_until(lambda: len(harness.commands_after(t + 0.05)) >= 3, 5.0)
     w_after = harness.commands_after(t + 0.05)[:, 1]
     assert np.all(np.abs(w_after - w_before) > 1e-3), (w_before, w_after)
-    ok, reason, _ = harness.set('mu', 1.0)
+    ok, reason, _ = harness.set('mu', NavGains().mu)    # back to the default
     assert ok, reason
     harness.obstacles = np.zeros((0, 5))
 
@@ -144,7 +145,7 @@ def test_invalid_value_is_refused_and_changes_nothing(harness, name, value, why)
 def test_wrong_type_is_refused(harness):
     ok, reason, _ = harness.set('mu', 'fast')
     assert not ok and reason
-    assert harness.get('mu') == pytest.approx(1.0)
+    assert harness.get('mu') == pytest.approx(NavGains().mu)
 
 
 def test_read_only_rate_is_refused(harness):

@@ -108,7 +108,7 @@ class NavGains:
         measured worse (64 % vs 73 % reached on survey worlds 0-99).
     """
 
-    mu: float = 1.0
+    mu: float = 3.0
     margin: float = 0.06
     xi: float = 0.01
     k_att: float = 1.0
