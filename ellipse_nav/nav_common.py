@@ -72,8 +72,12 @@ GAIN_SPECS = (
     ParamSpec('slow_turn_floor', _G.slow_turn_floor, 'R7 smallest speed fraction', '', 0.01, 1.0),
     ParamSpec('wall_side', _G.wall_side, 'R8: round an obstacle jammed against a wall on the '
               'free side (measured worse; off)'),
+    ParamSpec('guard', _G.guard, 'R9: within guard_clearance of the nearest obstacle, never '
+              'move towards it, turn onto its tangent first (no collisions, more stuck; off)'),
+    ParamSpec('guard_clearance', _G.guard_clearance, 'R9 clearance of the robot disc', 'm',
+              0.001, 0.5),
 )
-"""Every field of :class:`NavGains`, as ROS parameters (README: R1-R8 deviations)."""
+"""Every field of :class:`NavGains`, as ROS parameters (README: R1-R9 deviations)."""
 
 GOAL_SPECS = (
     ParamSpec('use_goal_parameters', True, 'take the target from goal_x/goal_y until a goal '

@@ -326,3 +326,37 @@ def test_wall_side_direction_leads_away_from_a_wall_the_obstacle_nearly_touches(
         return
     velocity = d[0] * np.array([r[1], -r[0]])       # rotation of the field (circle frame)
     assert d[0] != 0 and velocity[1] > 0.0           # upwards, away from the bottom wall
+
+
+GUARDED = NavGains(guard=True)
+DISC = [0.5, 0.0, 0.2, 0.2, 0.0]       # a circle: its outward normal is the radius
+
+
+@pytest.mark.parametrize('heading', [0.0, 0.3, -0.3])
+def test_guard_stops_a_robot_heading_into_a_close_obstacle(heading):
+    # robot disc 2 cm from the circle, heading into it (at 0 or +-0.3 rad off the radius)
+    pose = [0.5 - 0.2 - G.robot_radius - 0.02, 0.0, heading]
+    free, _ = step(pose, [DISC], gains=G)
+    guarded, _ = step(pose, [DISC], gains=GUARDED)
+    assert free.v[0] > 0.0
+    assert guarded.v[0] == 0.0
+    # it turns onto the tangent nearest its heading: left when pointing left of the radius
+    expect = np.sign(heading) if heading != 0.0 else np.sign(guarded.w[0])
+    assert guarded.w[0] != 0.0 and np.sign(guarded.w[0]) == expect
+
+
+@pytest.mark.parametrize('pose', [
+    [0.5 - 0.2 - G.robot_radius - 0.02, 0.0, np.pi],        # close, heading away
+    [0.5 - 0.2 - G.robot_radius - 0.02, 0.0, np.pi / 2],    # close, along the tangent
+    [0.5 - 0.2 - G.robot_radius - 0.10, 0.0, 0.0],          # heading at it, not close yet
+])
+def test_guard_leaves_other_commands_alone(pose):
+    free, _ = step(pose, [DISC], gains=G)
+    guarded, _ = step(pose, [DISC], gains=GUARDED)
+    assert guarded.v[0] == pytest.approx(free.v[0]) and guarded.w[0] == pytest.approx(free.w[0])
+
+
+def test_guard_with_no_obstacles_changes_nothing():
+    out, _ = step([0.0, 0.0, 0.0], np.zeros((0, 5)), gains=GUARDED)
+    free, _ = step([0.0, 0.0, 0.0], np.zeros((0, 5)), gains=G)
+    assert out.v[0] == pytest.approx(free.v[0]) and out.w[0] == pytest.approx(free.w[0])

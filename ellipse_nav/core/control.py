@@ -106,6 +106,15 @@ class NavGains:
         gap (< ``2 (R_R + Margin)``) to a wall, the direction is the one
         that passes on the side away from the wall. Off by default:
         measured worse (64 % vs 73 % reached on survey worlds 0-99).
+    guard : bool
+        Deviation R9 (README): within ``guard_clearance`` of its nearest
+        perceived obstacle the robot never moves towards it; it turns onto
+        that obstacle's tangent first. Off by default: on survey worlds
+        0-99 (97 solvable) it turns 12 collisions into 1, but 20 robots get
+        stuck (79 instead of 87 reached).
+    guard_clearance : float
+        R9's clearance between the robot disc and the perceived obstacle
+        [m], > 0.
     """
 
     mu: float = 3.0
@@ -130,6 +139,8 @@ class NavGains:
     slow_turns: bool = True
     slow_turn_floor: float = 0.3
     wall_side: bool = False
+    guard: bool = False
+    guard_clearance: float = 0.04
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -142,7 +153,7 @@ class NavGains:
                 raise GainsError(f'{f.name} must be a finite number, got {value!r}')
         positive = ('mu', 'k_att', 'kp', 'l1', 'v_nominal', 'robot_radius',
                     'target_radius', 'max_wheel_speed', 'wheel_base', 'merge_max_axis',
-                    'handover_distance', 'slow_turn_floor')
+                    'handover_distance', 'slow_turn_floor', 'guard_clearance')
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise GainsError(f'{name} must be > 0, got {getattr(self, name)}')

@@ -382,6 +382,60 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
     return v, w, theta_e, theta_d, direction, repulsive, orbit
 
 
+GUARD_TANGENT = 1e-6
+"""R9: a heading whose inward component (cosine) is below this counts as tangential."""
+
+
+def guard_command(pose: np.ndarray, v: np.ndarray, w: np.ndarray, obstacles: np.ndarray,
+                  distance: np.ndarray, gains: NavGains) -> tuple[np.ndarray, np.ndarray]:
+    """R9: never drive closer to a perceived obstacle once within ``guard_clearance``.
+
+    For a robot whose disc is within ``guard_clearance`` of its nearest
+    obstacle and whose heading has a component towards it, the forward
+    speed is zero and the robot turns (``Kp`` times the angle) towards the
+    tangent of that obstacle nearest its heading; the command is unchanged
+    elsewhere.
+
+    Parameters
+    ----------
+    pose : numpy.ndarray, shape (W, 3)
+    v, w : numpy.ndarray, shape (W,)
+        Saturated command [m/s], [rad/s].
+    obstacles : numpy.ndarray, shape (W, N, 5)
+    distance : numpy.ndarray, shape (W, N)
+        Robot-centre distances ``D_RO`` of Algorithm 1 [m] (exact for the
+        nearest ones, lower bounds elsewhere).
+    gains : NavGains
+
+    Returns
+    -------
+    (v, w) : tuple of numpy.ndarray, shape (W,)
+    """
+    if distance.shape[1] == 0:
+        return v, w
+    nearest = np.argmin(distance, axis=1)
+    d_near = distance[np.arange(distance.shape[0]), nearest]
+    idx = np.flatnonzero(d_near - gains.robot_radius < gains.guard_clearance)
+    if idx.size == 0:
+        return v, w
+    d, q = ellipse.distance(obstacles[idx, nearest[idx]], pose[idx, :2])
+    normal = (pose[idx, :2] - q) * np.sign(d)[:, None]        # outwards from the obstacle
+    normal /= np.maximum(np.hypot(normal[:, 0], normal[:, 1]), 1e-12)[:, None]
+    heading = np.stack([np.cos(pose[idx, 2]), np.sin(pose[idx, 2])], -1)
+    closing = np.sum(normal * heading, axis=1) < -GUARD_TANGENT
+    idx, normal, heading = idx[closing], normal[closing], heading[closing]
+    if idx.size == 0:
+        return v, w
+    tangent = np.stack([-normal[:, 1], normal[:, 0]], -1)
+    tangent *= np.where(np.sum(tangent * heading, axis=1) >= 0.0, 1.0, -1.0)[:, None]
+    error = wrap_angle(np.arctan2(tangent[:, 1], tangent[:, 0]) - pose[idx, 2])
+    v, w = v.copy(), w.copy()
+    v[idx] = 0.0
+    w[idx] = np.clip(gains.kp * error, -gains.max_wheel_speed * 2.0 / gains.wheel_base,
+                     gains.max_wheel_speed * 2.0 / gains.wheel_base)
+    return v, w
+
+
 def arena_walls(arena: np.ndarray, thickness: float = 0.05,
                 corner_gap: float = 0.01) -> np.ndarray:
     """The four walls of a rectangular arena as flat ellipses outside it.
@@ -481,6 +535,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     v = np.where(avoiding, v_av, v_att)
     w = np.where(avoiding, w_av, w_att)
     v, w, _ = control.saturate(v, w, gains)
+    if gains.guard:
+        v, w = guard_command(pose, v, w, obstacles, sel.distance, gains)
     v = np.where(reached, 0.0, v)
     w = np.where(reached, 0.0, w)
     mode = np.where(reached, MODE_REACHED, np.where(avoiding, MODE_AVOIDANCE, MODE_ATTRACTION))
