@@ -24,7 +24,7 @@ navigation_controller:
     slow_turns: true  # R7: in avoidance v = v_nominal max(cos theta_e, slow_turn_floor) (false: constant v, the paper)
     slow_turn_floor: 0.3  # R7 smallest speed fraction, range [0.01, 1.0]
     wall_side: false  # R8: round an obstacle jammed against a wall on the free side (measured worse; off)
-    guard: false  # R9: within guard_clearance of the nearest obstacle, never move towards it, turn onto its tangent first (no collisions, more stuck; off)
+    guard: false  # R9: within guard_clearance of the nearest obstacle, never move towards it, turn onto its tangent first (fewer collisions, more stuck; off)
     guard_clearance: 0.04  # R9 clearance of the robot disc [m], range [0.001, 0.5]
     use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
     goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]

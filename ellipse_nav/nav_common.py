@@ -73,7 +73,7 @@ GAIN_SPECS = (
     ParamSpec('wall_side', _G.wall_side, 'R8: round an obstacle jammed against a wall on the '
               'free side (measured worse; off)'),
     ParamSpec('guard', _G.guard, 'R9: within guard_clearance of the nearest obstacle, never '
-              'move towards it, turn onto its tangent first (no collisions, more stuck; off)'),
+              'move towards it, turn onto its tangent first (fewer collisions, more stuck; off)'),
     ParamSpec('guard_clearance', _G.guard_clearance, 'R9 clearance of the robot disc', 'm',
               0.001, 0.5),
 )

@@ -340,9 +340,58 @@ def test_guard_stops_a_robot_heading_into_a_close_obstacle(heading):
     guarded, _ = step(pose, [DISC], gains=GUARDED)
     assert free.v[0] > 0.0
     assert guarded.v[0] == 0.0
-    # it turns onto the tangent nearest its heading: left when pointing left of the radius
-    expect = np.sign(heading) if heading != 0.0 else np.sign(guarded.w[0])
-    assert guarded.w[0] != 0.0 and np.sign(guarded.w[0]) == expect
+    assert guarded.w[0] != 0.0
+    if heading != 0.0:   # it turns onto the tangent nearest its heading: left if left of the radius
+        assert np.sign(guarded.w[0]) == np.sign(heading)
+
+
+def test_guard_wraps_the_heading_and_guards_each_robot_of_a_batch():
+    x = 0.5 + 0.2 + G.robot_radius + 0.02          # 2 cm right of the disc
+    poses = np.array([[x, 0.0, np.pi - 0.3],        # heading into it, just below +pi
+                      [x, 0.0, -np.pi + 0.3],       # heading into it, just above -pi
+                      [x, 0.0, 0.3 + 2 * np.pi],    # heading away, theta beyond 2 pi
+                      [x + 0.2, 0.0, np.pi]])       # heading into it but 22 cm away
+    obstacles = np.broadcast_to(np.array(DISC), (4, 1, 5))
+    memory = nav.NavMemory.empty(4)
+    out = nav.navigation_step(poses, np.tile([[-3.0, 0.0]], (4, 1)), obstacles,
+                              np.ones((4, 1), bool), GUARDED, memory)
+    free = nav.navigation_step(poses, np.tile([[-3.0, 0.0]], (4, 1)), obstacles,
+                               np.ones((4, 1), bool), G, nav.NavMemory.empty(4))
+    assert out.v[0] == 0.0 and out.v[1] == 0.0
+    assert out.w[0] < 0.0 < out.w[1]                # towards the tangent nearer the heading
+    np.testing.assert_allclose(out.v[2:], free.v[2:])
+    np.testing.assert_allclose(out.w[2:], free.w[2:])
+
+
+@pytest.mark.parametrize('gap, guarded_expected', [(0.039, True), (0.041, False)])
+def test_guard_checks_the_exact_distance_not_the_selections_bound(gap, guarded_expected):
+    # Algorithm 1 hands over lower bounds for obstacles it did not rank (here: 0, valid);
+    # they only nominate obstacles, the exact Eberly distance decides
+    flat = np.array([[[0.5, 0.0, 0.4, 0.05, np.pi / 2]]])   # flat ellipse along y
+    pose = np.array([[0.5 - 0.05 - G.robot_radius - gap, 0.0, 0.3]])   # facing its flat side
+    v, w = nav.guard_command(pose, np.array([0.2]), np.array([0.1]), flat, np.zeros((1, 1)),
+                             GUARDED)
+    assert (v[0] == 0.0) == guarded_expected
+    assert (w[0] == 0.1) != guarded_expected
+
+
+def test_guard_follows_the_motion_when_reversing():
+    pose = np.array([[0.5 - 0.2 - G.robot_radius - 0.02, 0.0, np.pi]])   # back to the disc
+    into = nav.guard_command(pose, np.array([-0.1]), np.array([0.0]),
+                             np.array([[DISC]]), np.zeros((1, 1)), GUARDED)
+    away = nav.guard_command(pose, np.array([0.1]), np.array([0.0]),
+                             np.array([[DISC]]), np.zeros((1, 1)), GUARDED)
+    assert into[0][0] == 0.0 and into[1][0] != 0.0       # reversing into it: stopped, turning
+    assert away[0][0] == 0.1 and away[1][0] == 0.0       # driving away: unchanged
+
+
+def test_guard_pushes_a_robot_inside_an_obstacle_outwards():
+    pose = [0.5 - 0.15, 0.0, np.pi - 0.3]           # centre inside the disc, heading to its edge
+    out, _ = step(pose, [DISC], gains=GUARDED)
+    assert out.v[0] == pytest.approx(step(pose, [DISC], gains=G)[0].v[0])   # moving out: free
+    pose = [0.5 - 0.15, 0.0, 0.3]                   # inside, heading deeper
+    out, _ = step(pose, [DISC], gains=GUARDED)
+    assert out.v[0] == 0.0 and out.w[0] != 0.0
 
 
 @pytest.mark.parametrize('pose', [

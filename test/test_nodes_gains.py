@@ -1,4 +1,4 @@
-"""The method's deviations (R1-R8) are live ROS parameters of the controller."""
+"""The method's deviations (R1-R9) are live ROS parameters of the controller."""
 import os
 
 import pytest

@@ -62,7 +62,7 @@ def gap_estimate(base: np.ndarray, others: np.ndarray) -> np.ndarray:
     unit = towards / np.where(norm > 0.0, norm, 1.0)[..., None]
     facing = others[..., :2] + unit * _support_radius(others, unit)[..., None]
     _, nearest = ellipse.distance(others, np.broadcast_to(centre, others[..., :2].shape))
-    # both candidate points in one distance call: shape (W, N, 2)
+    # both candidate points in one distance call: points (W, N, 2, 2), distances (W, N, 2)
     pair = np.stack([facing, nearest], axis=-2)
     base_b = np.broadcast_to(base[:, None, None, :], pair.shape[:-1] + (5,))
     gap = ellipse.distance_only(base_b, pair).min(axis=-1)

@@ -93,7 +93,7 @@ class NavGains:
         obstacle and a wall) that leave less than ``2 (R_R + Margin)``
         between them, the previous rotation sense is kept (the paper's
         rule, meant to lead out of the wedge), overriding R1 and R4. Off by
-        default: measured worse (41 % vs 71 % reached on survey worlds 0-99).
+        default: measured worse (41 % vs 71 % reached on survey worlds 0-99, at mu = 1).
     slow_turns : bool
         Deviation R7 (README): in avoidance the forward speed is
         ``v_nominal max(cos theta_e, slow_turn_floor)`` (eq 12 keeps it
@@ -105,13 +105,13 @@ class NavGains:
         Deviation R8 (README): round an obstacle that leaves an impassable
         gap (< ``2 (R_R + Margin)``) to a wall, the direction is the one
         that passes on the side away from the wall. Off by default:
-        measured worse (64 % vs 73 % reached on survey worlds 0-99).
+        measured worse (64 % vs 73 % reached on survey worlds 0-99, at mu = 1).
     guard : bool
         Deviation R9 (README): within ``guard_clearance`` of its nearest
         perceived obstacle the robot never moves towards it; it turns onto
         that obstacle's tangent first. Off by default: on survey worlds
-        0-99 (97 solvable) it turns 12 collisions into 1, but 20 robots get
-        stuck (79 instead of 87 reached).
+        0-99 (97 solvable) it turns 12 collisions into 1, but 18 robots get
+        stuck (81 instead of 87 reached).
     guard_clearance : float
         R9's clearance between the robot disc and the perceived obstacle
         [m], > 0.

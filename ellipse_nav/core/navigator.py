@@ -37,11 +37,18 @@ by the caller, e.g. the simulator, as obstacles):
   the orbit before it drifts across it.
 - R8 ``wall_side`` (off by default, measured worse): round an obstacle
   that leaves an impassable gap to a wall, go on the side away from it.
+- R9 ``guard`` (off by default; fewer collisions, more stuck robots): within
+  ``guard_clearance`` of its nearest obstacle the robot never moves towards
+  it (:func:`guard_command`).
 
-Measured on survey worlds 0-99 (seed 0, 97 solvable), reached / collision /
-left_arena / stuck: paper 33/65/1/1, +R1 52/47/1/0, +R2 66/25/9/0,
-+R3 64/27/9/0, +R4 68/31/1/0, +R5 70/28/2/0, +R7 (default) 73/25/2/0;
-R6 on 41/51/3/5, R8 on 64/29/0/7; default with mu = 2: 81/19/0/0.
+Measured on survey worlds 0-99 (seed 0, 97 solvable) when each rule was
+added (mu = 1), reached / collision / left_arena / stuck: paper 33/65/1/1,
++R1 52/47/1/0, +R2 66/25/9/0, +R3 64/27/9/0, +R4 68/31/1/0, +R5 70/28/2/0,
++R7 73/25/2/0; R6 on 41/51/3/5, R8 on 64/29/0/7. With the final code: mu = 1
+70/29/1/0, mu = 3 (default) 87/12/0/0 (one of the 12 in an unsolvable
+world); R9 on at mu = 3 81/1/0/18 (failures in the 3 unsolvable worlds
+included). On the full 1000-world survey the default reaches 80.5 % of the
+988 solvable worlds.
 
 Cost: Algorithm 1 ranks candidates by cheap lower bounds and runs Eberly on
 the ``selection.N_EXACT`` best only (exactly the same choice, proven or
@@ -391,44 +398,59 @@ def guard_command(pose: np.ndarray, v: np.ndarray, w: np.ndarray, obstacles: np.
     """R9: never drive closer to a perceived obstacle once within ``guard_clearance``.
 
     For a robot whose disc is within ``guard_clearance`` of its nearest
-    obstacle and whose heading has a component towards it, the forward
-    speed is zero and the robot turns (``Kp`` times the angle) towards the
+    obstacle and whose motion (heading, reversed if ``v < 0``) has a
+    component towards it, the speed is zero and the robot turns (``Kp`` times the angle) towards the
     tangent of that obstacle nearest its heading; the command is unchanged
     elsewhere.
 
     Parameters
     ----------
     pose : numpy.ndarray, shape (W, 3)
+        Axle-centre poses ``(x, y, theta)`` [m, m, rad].
     v, w : numpy.ndarray, shape (W,)
         Saturated command [m/s], [rad/s].
     obstacles : numpy.ndarray, shape (W, N, 5)
+        Perceived ellipses ``(h, k, A, B, omega)`` (padding rows far away).
     distance : numpy.ndarray, shape (W, N)
-        Robot-centre distances ``D_RO`` of Algorithm 1 [m] (exact for the
-        nearest ones, lower bounds elsewhere).
+        Robot-centre distances ``D_RO`` of Algorithm 1 [m]: lower bounds
+        where not exact, so they only pick the obstacles to check exactly.
     gains : NavGains
 
     Returns
     -------
     (v, w) : tuple of numpy.ndarray, shape (W,)
+        ``w`` of a guarded robot is clipped to the turn-on-the-spot limit
+        ``2 max_wheel_speed / wheel_base``.
     """
     if distance.shape[1] == 0:
         return v, w
-    nearest = np.argmin(distance, axis=1)
-    d_near = distance[np.arange(distance.shape[0]), nearest]
-    idx = np.flatnonzero(d_near - gains.robot_radius < gains.guard_clearance)
+    bound = np.where(np.isnan(distance), -np.inf, distance)      # NaN: check it exactly
+    rows, cols = np.nonzero(bound - gains.robot_radius < gains.guard_clearance)
+    if rows.size == 0:
+        return v, w
+    d, q = ellipse.distance(obstacles[rows, cols], pose[rows, :2])
+    d = np.where(np.isnan(d), np.inf, d)
+    # per robot, the exactly nearest of the obstacles its bounds left in doubt
+    order = np.lexsort((d, rows))
+    rows, d, q = rows[order], d[order], q[order]
+    first = np.r_[True, rows[1:] != rows[:-1]]
+    rows, d, q = rows[first], d[first], q[first]
+    close = d - gains.robot_radius < gains.guard_clearance
+    idx, d, q = rows[close], d[close], q[close]
     if idx.size == 0:
         return v, w
-    d, q = ellipse.distance(obstacles[idx, nearest[idx]], pose[idx, :2])
     normal = (pose[idx, :2] - q) * np.sign(d)[:, None]        # outwards from the obstacle
     normal /= np.maximum(np.hypot(normal[:, 0], normal[:, 1]), 1e-12)[:, None]
-    heading = np.stack([np.cos(pose[idx, 2]), np.sin(pose[idx, 2])], -1)
+    # the direction of motion: the heading, reversed when v < 0 (none when v == 0)
+    heading = np.stack([np.cos(pose[idx, 2]), np.sin(pose[idx, 2])], -1) * np.sign(v[idx])[:, None]
     closing = np.sum(normal * heading, axis=1) < -GUARD_TANGENT
     idx, normal, heading = idx[closing], normal[closing], heading[closing]
     if idx.size == 0:
         return v, w
     tangent = np.stack([-normal[:, 1], normal[:, 0]], -1)
     tangent *= np.where(np.sum(tangent * heading, axis=1) >= 0.0, 1.0, -1.0)[:, None]
-    error = wrap_angle(np.arctan2(tangent[:, 1], tangent[:, 0]) - pose[idx, 2])
+    error = wrap_angle(np.arctan2(tangent[:, 1], tangent[:, 0]) - np.arctan2(heading[:, 1],
+                                                                            heading[:, 0]))
     v, w = v.copy(), w.copy()
     v[idx] = 0.0
     w[idx] = np.clip(gains.kp * error, -gains.max_wheel_speed * 2.0 / gains.wheel_base,
