@@ -108,7 +108,7 @@ def test_mu_changes_the_avoidance_command(harness):
     harness.obstacles = np.array([OBSTACLE])
     harness.settle(10)
     _, w_before = harness.settle()
-    ok, reason, t = harness.set('mu', 4.0)
+    ok, reason, t = harness.set('mu', 0.5)     # far from the default 3
     assert ok, reason
     assert wait_until(lambda: len(harness.commands_after(t + 0.05)) >= 3, 5.0)
     w_after = harness.commands_after(t + 0.05)[:, 1]
