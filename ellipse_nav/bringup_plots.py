@@ -46,7 +46,7 @@ def rows_to_result(rows: Sequence[tuple], world: Any, outcome: str = 'reached') 
     code = sim.OUTCOMES.index(outcome) if outcome in sim.OUTCOMES else sim.OUTCOMES.index('timeout')
     return sim.SimResult(
         names=[world.name], method='elliptic', outcome_code=np.array([code]),
-        time=np.array([t[-1] if n else math.nan]), path_length=np.array([length]),
+        time=np.array([mission_time(rows, t, outcome)]), path_length=np.array([length]),
         min_clearance=np.array([np.nanmin(clearance) if np.any(np.isfinite(clearance))
                                 else math.inf]),
         curvature_integral=np.array([math.nan]),
@@ -54,6 +54,24 @@ def rows_to_result(rows: Sequence[tuple], world: Any, outcome: str = 'reached') 
         compute_time=np.array([math.nan]), steps=np.array([n]),
         final_pose=data[-1:, 1:4] if n else np.zeros((1, 3)), trace=trace,
         perception='camera+IR (node graph)')
+
+
+def mission_time(rows: Sequence[tuple], t: np.ndarray, outcome: str) -> float:
+    """Seconds from the first driving mode to the end, as in bringup's JSON line.
+
+    The clock starts at the first ``attraction``/``avoidance`` row (before it
+    the nodes are still starting) and stops at the first ``reached`` row
+    after it when the outcome is ``reached``, else at the last row. NaN
+    without rows.
+    """
+    if len(t) == 0:
+        return math.nan
+    driving = [i for i, r in enumerate(rows) if r[7] in ('attraction', 'avoidance')]
+    start = driving[0] if driving else 0
+    end = len(t) - 1
+    if outcome == 'reached':
+        end = next((i for i in range(start, len(t)) if rows[i][7] == 'reached'), end)
+    return float(t[end] - t[start])
 
 
 def write_plots(directory: Path, rows: Sequence[tuple], world: Any, goal: np.ndarray,

@@ -118,3 +118,20 @@ def test_simulate_cli_bad_world_exits_2(tmp_path):
     assert proc.returncode == 2
     assert str(bad) in proc.stderr and 'robot.radius' in proc.stderr
     assert proc.stdout == ''
+
+
+def _monitor_row(t, mode, x=0.0):
+    # bringup_monitor.CSV_FIELDS: t, x, y, theta, est_x, est_y, est_theta, mode, v, w, v1, v2, clr
+    return (t, x, 0.0, 0.0, x, 0.0, 0.0, mode, 0.1, 0.0, 0.5, float('nan'), 0.2)
+
+
+def test_mission_plot_time_matches_the_json_clock():
+    """The plotted mission time starts at the first driving mode and ends at 'reached'."""
+    from ellipse_nav.bringup_plots import rows_to_result
+    world = load_world(config_path('worlds/default.yaml'))
+    rows = ([_monitor_row(0.0, 'stopped'), _monitor_row(4.0, 'stopped')]          # start-up
+            + [_monitor_row(4.5 + k, 'attraction', 0.1 * k) for k in range(10)]     # 4.5..13.5
+            + [_monitor_row(14.0, 'reached', 1.0), _monitor_row(15.0, 'reached', 1.0)])
+    assert rows_to_result(rows, world, 'reached').time[0] == pytest.approx(14.0 - 4.5)
+    assert rows_to_result(rows, world, 'timeout').time[0] == pytest.approx(15.0 - 4.5)
+    assert rows_to_result(rows[:2], world, 'timeout').time[0] == pytest.approx(4.0)
