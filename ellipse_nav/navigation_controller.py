@@ -67,6 +67,10 @@ class NavigationControllerNode(Node):
         self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, qos.LATCHED)
         self.create_subscription(PoseStamped, 'goal', self._on_goal, qos.COMMAND)
         self._timer = self.create_timer(self._period, self.step)
+        gains = self._live.current[0].gains
+        self.get_logger().info(
+            f'ready: control at {1.0 / self._period:.0f} Hz, mu {gains.mu}, margin '
+            f'{gains.margin} m; waiting for pose, obstacles and goal')
 
     @staticmethod
     def _build(values: dict):
