@@ -1,6 +1,7 @@
 """Markdown report and matplotlib plots of a survey (``DIR/results.json``)."""
 from __future__ import annotations
 
+import inspect
 import json
 import shutil
 from pathlib import Path
@@ -195,8 +196,12 @@ def paired_elongation(worlds: list) -> list:
 def _perception_text(opt: dict) -> str:
     """What the methods perceived, in words, for the report header."""
     if opt['perception'] == 'ir':
-        return ('the 9 body IR sensors ray-cast onto the true obstacles (simulate() defaults: '
-                '5 % reading noise, a scan every 0.1 s), hit points fitted and tracked per '
+        # the survey leaves these at simulate()'s defaults: quote them, do not copy them
+        from ellipse_nav.core.simulation import simulate
+        defaults = inspect.signature(simulate).parameters
+        return (f'the 9 body IR sensors ray-cast onto the true obstacles (simulate() defaults: '
+                f'{100 * defaults["ir_noise"].default:g} % reading noise, a scan every '
+                f'{defaults["ir_period"].default:g} s), hit points fitted and tracked per '
                 'world (WLS ellipses), and the arena walls')
     return f'true ellipses with noise sigma {opt["noise"][0]} m / {opt["noise"][1]} rad'
 
