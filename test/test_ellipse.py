@@ -308,6 +308,58 @@ def test_distance_broadcasts_and_distance_only_matches():
     assert np.array_equal(el.distance_only(e, p), d)
 
 
+def _cusp_points(rng, n):
+    """Points inside flat ellipses next to the evolute's cusp on the major axis.
+
+    There the fast Newton root search converges slowly and the bracketed
+    search must take over.
+    """
+    a = rng.uniform(0.5, 2.0, n)
+    b = a / rng.uniform(5.0, 60.0, n)
+    cusp = (a * a - b * b) / a
+    x = cusp * rng.uniform(0.97, 1.03, n)
+    y = b * 10.0 ** rng.uniform(-7.0, -2.0, n)
+    e = np.stack([np.zeros(n), np.zeros(n), a, b, np.zeros(n)], -1)
+    return e, np.stack([x, y], -1)
+
+
+def test_distance_near_the_evolute_cusp_against_sampling():
+    rng = np.random.default_rng(11)
+    e, p = _cusp_points(rng, 40)
+    d = el.distance_only(e, p)
+    for i in range(len(p)):
+        bf = _brute_distance(e[i], p[i])
+        spacing = e[i, A] * (T_DENSE[1] - T_DENSE[0])
+        assert abs(d[i]) <= bf + 1e-12 and bf - abs(d[i]) <= 0.5 * spacing + 1e-12
+
+
+def test_fast_root_agrees_with_the_bracketed_search_where_it_claims_convergence():
+    rng = np.random.default_rng(12)
+    n = 20000
+    e0 = rng.uniform(0.05, 0.3, n)
+    e1 = e0 / 10.0 ** rng.uniform(0.0, 2.0, n)
+    y0 = e0 * np.abs(rng.uniform(-2.0, 2.0, n))
+    y1 = e1 * np.abs(rng.uniform(-2.0, 2.0, n))
+    r0 = (e0 / e1) ** 2
+    n0, z1, rm = r0 * y0 / e0, y1 / e1, r0 - 1.0
+    u_fast, converged = el._root_newton(n0, z1, rm)
+    u_slow = el._root_bracketed(n0, z1, rm)
+    assert converged.mean() > 0.99             # the fast path is the common one
+    assert np.allclose(u_fast[converged], u_slow[converged], rtol=1e-13, atol=0.0)
+
+
+def test_a_points_distance_does_not_depend_on_its_batch():
+    """Cusp points force the slow search on part of a batch; the others must not change."""
+    rng = np.random.default_rng(13)
+    e_cusp, p_cusp = _cusp_points(rng, 5)
+    e = np.stack([rng.uniform(-1, 1, 30), rng.uniform(-1, 1, 30), rng.uniform(0.1, 0.5, 30),
+                  rng.uniform(0.02, 0.1, 30), rng.uniform(-3, 3, 30)], -1)
+    p = rng.uniform(-1.5, 1.5, (30, 2))
+    batch = el.distance_only(np.concatenate([e, e_cusp]), np.concatenate([p, p_cusp]))
+    alone = np.array([el.distance_only(e[i], p[i]) for i in range(30)])
+    assert np.array_equal(batch[:30], alone)
+
+
 def test_distance_tolerates_b_greater_than_a():
     e = np.array([0.0, 0.0, 1.0, 2.0, 0.3])
     p = np.array([[0.5, 3.0], [0.1, 0.2], [-2.0, 0.0]])

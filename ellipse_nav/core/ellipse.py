@@ -10,8 +10,9 @@ with ``p`` of shape ``(W, 1, 2)``.
 The distance to an ellipse follows D. Eberly, *Distance from a point to an
 ellipse, an ellipsoid, or a hyperellipsoid* (Geometric Tools, 2008, cited by
 Adouane et al. 2011): reflection to the first quadrant, the axis special
-cases, and a bracketed root search on the reduced function of the quartic,
-here run for a fixed number of iterations on whole arrays.
+cases, and the root of the reduced function of the quartic, here found on
+whole arrays by a few Newton steps on a fixed-point form, with Eberly's
+bracketed (bisection) search for the points that have not converged.
 
 Implicit form (eq 1 of Adouane, Benzerrouk, Martinet 2011)::
 
@@ -37,7 +38,11 @@ __all__ = ['H', 'K', 'A', 'B', 'OMEGA', 'EllipseError', 'validate', 'canonical',
            'distance_only', 'segment_intersects', 'segment_hits_filled', 'ray_intersect',
            'inflate', 'bounding_circle', 'points_on']
 
-#: Bisection steps (on a logarithmic scale) of the distance root search.
+#: Newton steps of the fast distance root search (:func:`_root_newton`).
+_N_FAST = 6
+#: Relative size of the last fast step below which the root counts as converged.
+_FAST_TOL = 1e-8
+#: Bisection steps (on a logarithmic scale) of the fallback root search.
 _N_BISECT = 20
 #: Safeguarded Newton steps that polish the root after the bisection.
 _N_NEWTON = 4
@@ -228,24 +233,49 @@ def implicit(e: np.ndarray, p: np.ndarray) -> np.ndarray:
     return (loc[..., 0] / e[..., A]) ** 2 + (loc[..., 1] / e[..., B]) ** 2
 
 
-def _closest_first_quadrant(y0, y1, e0, e1):
-    """Closest point on ``(x/e0)^2 + (y/e1)^2 = 1`` to ``(y0, y1)``, all >= 0, e0 >= e1.
+def _root_newton(n0, z1s, rm):
+    """Eberly's root ``u`` by ``_N_FAST`` Newton steps on a fixed-point form.
 
-    Returns ``(x0, x1, g)`` with ``g = (y0/e0)^2 + (y1/e1)^2 - 1``.
+    ``F(u) = 0`` is ``u = phi(u) = hypot(n0 u / (u + rm), z1)``; Newton on
+    ``phi(u) - u`` from the lower bound ``max(z1, hypot(n0, z1) - rm)`` and
+    clipped to the bracket (upper bound ``hypot(n0, z1)``) reaches machine
+    precision in 4-6 steps for points outside the ellipse and most inside
+    (exact in one step for a circle, where ``phi`` is constant).
+
+    Returns
+    -------
+    (u, converged) : tuple of numpy.ndarray
+        ``converged`` where the last step was below ``_FAST_TOL`` relative and
+        inside the bracket (quadratic convergence: the error is far smaller).
     """
-    z0, z1 = y0 / e0, y1 / e1
-    g = z0 * z0 + z1 * z1 - 1.0
-    r0 = (e0 / e1) ** 2
-    rm = r0 - 1.0
-    n0 = r0 * z0
-    # Eberly's reduced function in u = s + 1 (s = his root variable):
-    # F(u) = (n0 / (u + r0 - 1))^2 + (z1 / u)^2 - 1 with n0 = r0 z0, decreasing
-    # and convex on u > 0. F(z1) >= 0 and F(max(1, |(n0, z1)|)) <= 0, so that
-    # is the bracket, inside or outside. Using u rather than s keeps u exact
-    # when it is small (points close to the major axis); bisecting log u
-    # handles any dynamic range. On the major axis (z1 == 0 up to _TINY) the
-    # root search is run on a dummy z1 and replaced by the exact formula.
-    z1s = np.maximum(z1, _TINY)
+    hi = np.hypot(n0, z1s)
+    lo = np.maximum(z1s, hi - rm)
+    u, c = lo, n0 * rm
+    for _ in range(_N_FAST):
+        w0 = u + rm
+        q = n0 * u
+        q /= w0
+        phi = np.hypot(q, z1s)
+        w0 *= w0
+        w0 *= phi
+        slope = q * c
+        slope /= w0
+        slope -= 1.0
+        step = phi - u
+        step /= slope
+        u_new = u - step
+        u = np.minimum(np.maximum(u_new, lo), hi)
+    converged = (np.abs(step) <= _FAST_TOL * u) & (u == u_new)
+    return u, converged
+
+
+def _root_bracketed(n0, z1s, rm):
+    """Eberly's root ``u`` by geometric bisection then Newton (slow, always converges).
+
+    ``F(u) = (n0 / (u + rm))^2 + (z1 / u)^2 - 1`` is decreasing and convex on
+    ``u > 0``; ``F(z1) >= 0`` and ``F(max(1, |(n0, z1)|)) <= 0`` bracket the
+    root, inside or outside. Bisecting ``log u`` handles any dynamic range.
+    """
     lo = z1s.copy()
     ratio = np.maximum(1.0, np.hypot(n0, z1s)) / lo    # the bracket is [lo, lo * ratio]
     u, t0, t1 = np.empty_like(lo), np.empty_like(lo), np.empty_like(lo)
@@ -274,9 +304,37 @@ def _closest_first_quadrant(y0, y1, e0, e1):
         t0 += t1
         t0 -= 1.0
         u = np.clip(u - t0 / df, lo, hi)
+    return u
+
+
+def _closest_first_quadrant(y0, y1, e0, e1):
+    """Closest point on ``(x/e0)^2 + (y/e1)^2 = 1`` to ``(y0, y1)``, all >= 0, e0 >= e1.
+
+    Eberly's reduced function in ``u = s + 1`` (``s`` his root variable) is
+    ``F(u) = (n0 / (u + rm))^2 + (z1 / u)^2 - 1`` with ``z = y / e``,
+    ``r0 = (e0 / e1)^2``, ``rm = r0 - 1``, ``n0 = r0 z0``. Using ``u`` rather
+    than ``s`` keeps ``u`` exact when it is small (points close to the major
+    axis). The root comes from :func:`_root_newton`; the few points it does
+    not prove converged (near the evolute's cusp inside a flat ellipse) get
+    :func:`_root_bracketed`. Each point's result depends on that point only,
+    never on the rest of the batch. On the major axis (``z1 == 0`` up to
+    ``_TINY``) the exact formula replaces the root search.
+
+    Returns ``(x0, x1, g)`` with ``g = (y0/e0)^2 + (y1/e1)^2 - 1``.
+    """
+    z0, z1 = y0 / e0, y1 / e1
+    g = z0 * z0 + z1 * z1 - 1.0
+    r0 = (e0 / e1) ** 2
+    rm = r0 - 1.0
+    n0 = r0 * z0
+    z1s = np.maximum(z1, _TINY)
+    u, converged = _root_newton(n0, z1s, rm)
+    on_major = z1 <= _TINY
+    slow = np.flatnonzero(~converged & ~on_major)
+    if slow.size:
+        u[slow] = _root_bracketed(n0[slow], z1s[slow], rm[slow])
     x0 = r0 * y0 / (u + rm)
     x1 = e1 * (z1s / u)
-    on_major = z1 <= _TINY
     if on_major.any():
         # Eberly's y1 == 0 case: off-axis closest point inside the evolute.
         numer0, denom0 = e0 * y0, e0 * e0 - e1 * e1
