@@ -1,7 +1,8 @@
 """navigation_controller: Algorithm 2 and the two control laws -> ``cmd_vel``.
 
 Each step calls :func:`ellipse_nav.core.navigator.navigation_step` (the code
-the simulator and the benchmark run): Algorithm 1 (the same
+the simulator and the benchmark run; here with an ``ObstacleCache`` kept until
+the obstacles or gains change, which gives the same commands faster): Algorithm 1 (the same
 :func:`~ellipse_nav.core.selection.select` the ``action_selector`` runs on
 the same inputs, so both agree on the mode), Algorithm 2 with its direction
 memory, the attraction law (eqs 3-4) or the orientation law on the limit
@@ -53,6 +54,7 @@ class NavigationControllerNode(Node):
         self._inputs = NavInputs()
         self._reached = ReachedLatch()
         self._memory = navigator.NavMemory.empty(1)
+        self._cache: navigator.ObstacleCache | None = None    # R2/R5 work per obstacle set
         self._period = 1.0 / float(self.get_parameter('control_rate').value)
         self._stopped_reason: str | None = None
         self._orbit_shown = False
@@ -115,10 +117,12 @@ class NavigationControllerNode(Node):
         if self._reached.update(self._inputs.pose[:2], goal, settings):
             self._hold_at_target(settings, target)
             return
-        obstacles = self._inputs.obstacles
-        out = navigator.navigation_step(
-            self._inputs.pose[None], target[None], obstacles[None],
-            np.ones((1, len(obstacles)), dtype=bool), settings.gains, self._memory)
+        obstacles = self._inputs.obstacles[None]
+        valid = np.ones(obstacles.shape[:2], dtype=bool)
+        if self._cache is None or not self._cache.matches(obstacles, valid, settings.gains):
+            self._cache = navigator.ObstacleCache(obstacles, valid, settings.gains)
+        out = navigator.navigation_step(self._inputs.pose[None], target[None], obstacles, valid,
+                                        settings.gains, self._memory, self._cache)
         v, w = float(out.v[0]), float(out.w[0])
         if not (np.isfinite(v) and np.isfinite(w)):
             self.get_logger().error(f'navigator gave a non-finite command ({v}, {w}): '

@@ -118,3 +118,14 @@ def test_far_obstacles_do_not_change_the_merge():
                                            2 * G.influence_growth)
     assert m1[0] and m2[0]
     np.testing.assert_allclose(mixed, alone, atol=1e-12)
+
+
+def test_enclosing_ellipse_ignores_masked_padding_exactly():
+    """A group's ellipse must not depend on how long the batch pads its rows."""
+    rng = np.random.default_rng(31)
+    pts = rng.uniform(-1.0, 1.0, (4, 37, 2))
+    mask = np.ones((4, 37), dtype=bool)
+    padded = np.concatenate([pts, rng.uniform(-5.0, 5.0, (4, 91, 2))], axis=1)
+    pad_mask = np.concatenate([mask, np.zeros((4, 91), dtype=bool)], axis=1)
+    assert np.array_equal(conflicts.enclosing_ellipse(pts, mask),
+                          conflicts.enclosing_ellipse(padded, pad_mask))

@@ -409,3 +409,90 @@ def test_guard_with_no_obstacles_changes_nothing():
     out, _ = step([0.0, 0.0, 0.0], np.zeros((0, 5)), gains=GUARDED)
     free, _ = step([0.0, 0.0, 0.0], np.zeros((0, 5)), gains=G)
     assert out.v[0] == pytest.approx(free.v[0]) and out.w[0] == pytest.approx(free.w[0])
+
+
+def _cluttered(rng, w, n):
+    """Worlds of ``n`` obstacles in a 3 m square, many closer than 2 (R_R + Margin)."""
+    a = rng.uniform(0.05, 0.25, (w, n))
+    return np.stack([rng.uniform(0.4, 2.6, (w, n)), rng.uniform(0.4, 2.6, (w, n)), a,
+                     a * rng.uniform(0.15, 1.0, (w, n)), rng.uniform(-np.pi, np.pi, (w, n))], -1)
+
+
+def _fields(out):
+    return (out.v, out.w, out.mode, out.active, out.direction, out.repulsive, out.v1, out.v2,
+            out.theta_d, out.limit_cycle)
+
+
+@pytest.mark.parametrize('gains', [G, NavGains(true_clearance=False), NavGains(merge_conflicts=False),
+                                   NavGains(guard=True)], ids=['default', 'no_r5', 'no_r2', 'r9'])
+def test_obstacle_cache_gives_the_same_steps(gains):
+    rng = np.random.default_rng(21)
+    w, n = 60, 40
+    obstacles = _cluttered(rng, w, n)
+    valid = rng.uniform(size=(w, n)) < 0.9
+    poses = np.column_stack([rng.uniform(0, 3, w), rng.uniform(0, 3, w), rng.uniform(-4, 4, w)])
+    targets = rng.uniform(0, 3, (w, 2))
+    cache = nav.ObstacleCache(obstacles, valid, gains)
+    mem_a, mem_b = nav.NavMemory.empty(w), nav.NavMemory.empty(w)
+    merged = 0
+    for _ in range(3):          # a few steps, so the direction memory takes part too
+        a = nav.navigation_step(poses, targets, obstacles, valid, gains, mem_a)
+        b = nav.navigation_step(poses, targets, obstacles, valid, gains, mem_b, cache)
+        for x, y in zip(_fields(a), _fields(b)):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(mem_a.obstacle, mem_b.obstacle)
+        centre = a.limit_cycle[:, None, :2]
+        merged += int(np.sum(np.isfinite(centre[:, 0, 0])
+                             & (np.abs(centre - obstacles[..., :2]).sum(-1).min(-1) > 1e-9)))
+        poses = kinematics.integrate(poses, a.v, a.w, 0.05)
+    if gains.merge_conflicts:
+        assert merged > 0         # R2's virtual ellipses were exercised
+
+
+def test_obstacle_cache_drives_a_robot_like_the_plain_step():
+    rng = np.random.default_rng(22)
+    obstacles = _cluttered(rng, 1, 40)
+    valid = np.ones((1, 40), bool)
+    cache = nav.ObstacleCache(obstacles, valid, G)
+    target = np.array([[2.9, 2.9]])
+    pose_a = pose_b = np.array([[0.1, 0.1, 0.7]])
+    mem_a, mem_b = nav.NavMemory.empty(1), nav.NavMemory.empty(1)
+    for _ in range(1500):
+        a = nav.navigation_step(pose_a, target, obstacles, valid, G, mem_a)
+        b = nav.navigation_step(pose_b, target, obstacles, valid, G, mem_b, cache)
+        assert (a.v[0], a.w[0], a.mode[0]) == (b.v[0], b.w[0], b.mode[0])
+        if a.mode[0] == nav.MODE_REACHED:
+            break
+        pose_a = kinematics.integrate(pose_a, a.v, a.w, 0.02)
+        pose_b = kinematics.integrate(pose_b, b.v, b.w, 0.02)
+    assert np.array_equal(pose_a, pose_b)
+
+
+@pytest.mark.parametrize('n', [0, 1])
+def test_obstacle_cache_with_no_or_one_obstacle(n):
+    obstacles = np.tile([1.5, 0.0, 0.3, 0.1, 0.2], (1, n, 1))
+    valid = np.ones((1, n), bool)
+    pose = np.array([[0.0, 0.05, 0.0]])
+    a = nav.navigation_step(pose, TARGET, obstacles, valid, G, nav.NavMemory.empty(1))
+    b = nav.navigation_step(pose, TARGET, obstacles, valid, G, nav.NavMemory.empty(1),
+                            nav.ObstacleCache(obstacles, valid, G))
+    assert (a.v[0], a.w[0], a.mode[0]) == (b.v[0], b.w[0], b.mode[0])
+    assert a.mode[0] == (nav.MODE_AVOIDANCE if n else nav.MODE_ATTRACTION)
+
+
+def test_obstacle_cache_refuses_other_obstacles_or_gains():
+    rng = np.random.default_rng(23)
+    obstacles = _cluttered(rng, 1, 5)
+    valid = np.ones((1, 5), bool)
+    cache = nav.ObstacleCache(obstacles, valid, G)
+    pose, target = np.array([[0.1, 0.1, 0.0]]), np.array([[2.9, 2.9]])
+    moved = obstacles.copy()
+    moved[0, 2, 0] += 0.01
+    with pytest.raises(ValueError, match='ObstacleCache'):
+        nav.navigation_step(pose, target, moved, valid, G, nav.NavMemory.empty(1), cache)
+    with pytest.raises(ValueError, match='ObstacleCache'):
+        nav.navigation_step(pose, target, obstacles, valid, NavGains(margin=G.margin + 0.01),
+                            nav.NavMemory.empty(1), cache)
+    # gains the obstacle work does not depend on are fine
+    nav.navigation_step(pose, target, obstacles, valid, NavGains(mu=G.mu + 1.0),
+                        nav.NavMemory.empty(1), cache)

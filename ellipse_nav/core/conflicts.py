@@ -69,6 +69,15 @@ def gap_estimate(base: np.ndarray, others: np.ndarray) -> np.ndarray:
     return np.where(norm > 0.0, gap, -np.inf)
 
 
+def _sum_in_order(x: np.ndarray) -> np.ndarray:
+    """Sum over axis 1, term after term, so trailing zeros (masked padding) change nothing.
+
+    ``numpy.sum`` sums in blocks whose rounding depends on the row length,
+    so a group's ellipse would depend on the largest group in its batch.
+    """
+    return np.cumsum(x, axis=1)[:, -1]
+
+
 def enclosing_ellipse(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """An ellipse containing every masked point (principal axes, then scaled).
 
@@ -85,11 +94,11 @@ def enclosing_ellipse(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """
     m = mask.astype(float)
     count = m.sum(axis=1, keepdims=True)
-    centre = (points * m[..., None]).sum(axis=1) / count
+    centre = _sum_in_order(points * m[..., None]) / count
     d = (points - centre[:, None, :]) * m[..., None]
-    cxx = (d[..., 0] ** 2).sum(1)
-    cyy = (d[..., 1] ** 2).sum(1)
-    cxy = (d[..., 0] * d[..., 1]).sum(1)
+    cxx = _sum_in_order(d[..., 0] ** 2)
+    cyy = _sum_in_order(d[..., 1] ** 2)
+    cxy = _sum_in_order(d[..., 0] * d[..., 1])
     omega = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
     c, s = np.cos(omega), np.sin(omega)
     u = d[..., 0] * c[:, None] + d[..., 1] * s[:, None]
@@ -102,6 +111,63 @@ def enclosing_ellipse(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
     swap = b > a
     return np.stack([centre[:, 0], centre[:, 1], np.where(swap, b, a), np.where(swap, a, b),
                      np.where(swap, omega + 0.5 * np.pi, omega)], -1)
+
+
+def _grow_pass(obstacles: np.ndarray, mergeable: np.ndarray, members: np.ndarray,
+               current: np.ndarray, idx: np.ndarray, max_gap: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One pass of R2 for rows ``idx``: the group grown by its near neighbours.
+
+    Bounding circles give a lower bound of every gap: only the nearest
+    ``N_CANDIDATES`` that may be within ``max_gap`` get the gap estimate.
+
+    Returns
+    -------
+    (idx, group, virtual) : tuple
+        The rows that grew, their new member masks ``(len(idx), N)`` and the
+        ellipses enclosing the new groups ``(len(idx), 5)``.
+    """
+    cur = current[idx]
+    circle_gap = np.hypot(*(obstacles[idx, :, :2] - cur[:, None, :2]).transpose(2, 0, 1)) \
+        - obstacles[idx, :, 2] - cur[:, None, 2]
+    open_ = mergeable[idx] & ~members[idx] & (circle_gap < max_gap)
+    key = np.where(open_, circle_gap, np.inf)
+    k = min(N_CANDIDATES, key.shape[1])
+    cols = np.argpartition(key, k - 1, axis=1)[:, :k]
+    sub = np.arange(idx.size)[:, None]
+    gap = gap_estimate(cur, obstacles[idx[:, None], cols])
+    near = np.zeros((idx.size, key.shape[1]), dtype=bool)
+    near[sub, cols] = np.isfinite(key[sub, cols]) & (gap < max_gap)
+    grow = near.any(axis=1)
+    idx, near = idx[grow], near[grow]
+    if idx.size == 0:
+        return idx, near, np.zeros((0, 5))
+    group = members[idx] | near
+    m = min(int(group.sum(axis=1).max()), group.shape[1])
+    pick = np.argsort(~group, axis=1, kind='stable')[:, :m]      # members first
+    sub = np.arange(idx.size)[:, None]
+    t = np.linspace(0.0, 2.0 * np.pi, N_SAMPLES, endpoint=False)
+    pts = ellipse.points_on(obstacles[idx[:, None], pick][:, :, None, :], t[None, None, :])
+    mask = np.broadcast_to(group[sub, pick][:, :, None], pts.shape[:-1]).reshape(idx.size, -1)
+    return idx, group, enclosing_ellipse(pts.reshape(idx.size, -1, 2), mask)
+
+
+def _acceptable(virtual: np.ndarray, robot_xy: np.ndarray, target_xy: np.ndarray,
+                growth: float) -> np.ndarray:
+    """A merge must contain neither the robot nor, grown, the target."""
+    return (ellipse.implicit(virtual, robot_xy) > 1.0) \
+        & (ellipse.implicit(ellipse.inflate(virtual, growth), target_xy) > 1.0)
+
+
+def _start(obstacles, valid, active, mergeable):
+    """The avoided obstacle, its member mask and the rows R2 may grow."""
+    rows = np.arange(obstacles.shape[0])
+    mergeable = valid if mergeable is None else valid & mergeable
+    col = np.maximum(active, 0)
+    members = np.zeros(valid.shape, dtype=bool)
+    members[rows, col] = active >= 0
+    work = (active >= 0) & mergeable[rows, col] & (mergeable.sum(axis=1) > 1)
+    return obstacles[rows, col], members, work, mergeable
 
 
 def merge_neighbours(obstacles: np.ndarray, valid: np.ndarray, active: np.ndarray,
@@ -130,47 +196,15 @@ def merge_neighbours(obstacles: np.ndarray, valid: np.ndarray, active: np.ndarra
     (avoided, merged) : tuple
         The ellipse to avoid, shape (W, 5), and whether it is a merge, (W,).
     """
-    w = obstacles.shape[0]
-    rows = np.arange(w)
-    mergeable = valid if mergeable is None else valid & mergeable
-    base = obstacles[rows, np.maximum(active, 0)]
-    members = np.zeros(valid.shape, dtype=bool)
-    members[rows, np.maximum(active, 0)] = active >= 0
-    work = (active >= 0) & mergeable[rows, np.maximum(active, 0)] & (mergeable.sum(axis=1) > 1)
-    merged = np.zeros(w, dtype=bool)
+    base, members, work, mergeable = _start(obstacles, valid, active, mergeable)
+    merged = np.zeros(obstacles.shape[0], dtype=bool)
     current = base.copy()
-    t = np.linspace(0.0, 2.0 * np.pi, N_SAMPLES, endpoint=False)
-    reach = obstacles[..., 2]                       # bounding-circle radii (A >= B)
     for _ in range(PASSES):
         idx = np.flatnonzero(work)
         if idx.size == 0:
             break
-        # bounding circles give a lower bound of every gap: only the nearest
-        # N_CANDIDATES that may be within max_gap get the exact estimate
-        cur = current[idx]
-        circle_gap = np.hypot(*(obstacles[idx, :, :2] - cur[:, None, :2]).transpose(2, 0, 1)) \
-            - reach[idx] - cur[:, None, 2]
-        open_ = mergeable[idx] & ~members[idx] & (circle_gap < max_gap)
-        key = np.where(open_, circle_gap, np.inf)
-        k = min(N_CANDIDATES, key.shape[1])
-        cols = np.argpartition(key, k - 1, axis=1)[:, :k]
-        sub = np.arange(idx.size)[:, None]
-        gap = gap_estimate(cur, obstacles[idx[:, None], cols])
-        near = np.zeros((idx.size, key.shape[1]), dtype=bool)
-        near[sub, cols] = np.isfinite(key[sub, cols]) & (gap < max_gap)
-        grow = near.any(axis=1)
-        idx, near = idx[grow], near[grow]
-        if idx.size == 0:
-            break
-        group = members[idx] | near
-        m = min(int(group.sum(axis=1).max()), group.shape[1])
-        pick = np.argsort(~group, axis=1, kind='stable')[:, :m]      # members first
-        sub = np.arange(idx.size)[:, None]
-        pts = ellipse.points_on(obstacles[idx[:, None], pick][:, :, None, :], t[None, None, :])
-        mask = np.broadcast_to(group[sub, pick][:, :, None], pts.shape[:-1]).reshape(idx.size, -1)
-        virtual = enclosing_ellipse(pts.reshape(idx.size, -1, 2), mask)
-        ok = (ellipse.implicit(virtual, robot_xy[idx]) > 1.0) \
-            & (ellipse.implicit(ellipse.inflate(virtual, growth), target_xy[idx]) > 1.0)
+        idx, group, virtual = _grow_pass(obstacles, mergeable, members, current, idx, max_gap)
+        ok = _acceptable(virtual, robot_xy[idx], target_xy[idx], growth)
         idx, group, virtual = idx[ok], group[ok], virtual[ok]
         members[idx] = group
         current[idx] = virtual
@@ -178,3 +212,79 @@ def merge_neighbours(obstacles: np.ndarray, valid: np.ndarray, active: np.ndarra
         work[:] = False
         work[idx] = True
     return current, merged
+
+
+def merge_stages(obstacles: np.ndarray, valid: np.ndarray, max_gap: float,
+                 mergeable: np.ndarray | None = None, rows: np.ndarray | None = None,
+                 cols: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """R2's obstacle-only work for chosen avoided obstacles, to be reused.
+
+    :func:`merge_neighbours` depends on the robot and the target only
+    through its acceptance test; this runs its passes with obstacle
+    ``cols[i]`` of world ``rows[i]`` as the avoided one, accepting every
+    merge, so that :func:`merge_from_stages` can replay the acceptance on
+    each step.
+
+    Parameters
+    ----------
+    obstacles : array_like, shape (W, N, 5)
+    valid : array_like of bool, shape (W, N)
+    max_gap : float
+        [m], as for :func:`merge_neighbours`.
+    mergeable : array_like of bool, shape (W, N), optional
+    rows, cols : array_like of int, shape (M,), optional
+        The (world, avoided obstacle) pairs; default every pair.
+
+    Returns
+    -------
+    (stages, grew) : tuple
+        ``stages[i, k]`` (shape (M, PASSES + 1, 5)) is the ellipse after
+        ``k`` accepted passes (``k = 0``: the obstacle itself);
+        ``grew[i, k]`` (shape (M, PASSES)) whether pass ``k + 1`` found
+        neighbours.
+    """
+    w, n = valid.shape
+    if rows is None:
+        rows, cols = np.repeat(np.arange(w), n), np.tile(np.arange(n), w)
+    mergeable = valid if mergeable is None else valid & mergeable
+    sub = obstacles[rows]
+    base, members, work, mergeable_sub = _start(sub, valid[rows], cols, mergeable[rows])
+    current = base.copy()
+    stages = np.empty((rows.size, PASSES + 1, 5))
+    stages[:, 0] = base
+    grew = np.zeros((rows.size, PASSES), dtype=bool)
+    for k in range(PASSES):
+        idx = np.flatnonzero(work)
+        if idx.size:
+            idx, group, virtual = _grow_pass(sub, mergeable_sub, members, current, idx, max_gap)
+            members[idx] = group
+            current[idx] = virtual
+        grew[idx, k] = True
+        work[:] = False
+        work[idx] = True
+        stages[:, k + 1] = current
+    return stages, grew
+
+
+def merge_from_stages(stages: np.ndarray, grew: np.ndarray, active: np.ndarray,
+                      robot_xy: np.ndarray, target_xy: np.ndarray, growth: float
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`merge_neighbours` from :func:`merge_stages`: only the acceptance tests run.
+
+    Parameters
+    ----------
+    stages, grew : numpy.ndarray, shapes (W, PASSES + 1, 5), (W, PASSES)
+        From :func:`merge_stages` for each world's avoided obstacle.
+    active : array_like of int, shape (W,)
+    robot_xy, target_xy : array_like, shape (W, 2)
+    growth : float
+
+    Returns
+    -------
+    (avoided, stage) : tuple
+        The ellipse to avoid, shape (W, 5), and the number of accepted
+        passes, shape (W,) (``stage > 0``: a merge).
+    """
+    ok = grew & _acceptable(stages[:, 1:], robot_xy[:, None, :], target_xy[:, None, :], growth)
+    stage = np.where(np.asarray(active) >= 0, np.cumprod(ok, axis=1).sum(axis=1), 0)
+    return stages[np.arange(stages.shape[0]), stage], stage

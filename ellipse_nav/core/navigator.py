@@ -53,7 +53,9 @@ included). On the full 1000-world survey the default reaches 80.5 % of the
 Cost: Algorithm 1 ranks candidates by cheap lower bounds and runs Eberly on
 the ``selection.N_EXACT`` best only (exactly the same choice, proven or
 recomputed in full); R2 tests only the ``conflicts.N_CANDIDATES`` nearest
-bounding circles per pass.
+bounding circles per pass. With an :class:`ObstacleCache` (the node, whose
+obstacles change far less often than its poses) R2's passes and R5's growth
+run once per obstacle set and avoided obstacle, for the same result.
 """
 from __future__ import annotations
 
@@ -339,8 +341,8 @@ def away_from_walls(robot_xy: np.ndarray, avoided: np.ndarray, obstacles: np.nda
 
 
 def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndarray,
-                      gains: NavGains, memory: NavMemory, wall: np.ndarray | None = None
-                      ) -> tuple[np.ndarray, ...]:
+                      gains: NavGains, memory: NavMemory, wall: np.ndarray | None = None,
+                      growth: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """Algorithm 2 and the orientation law for each robot's avoided obstacle.
 
     Parameters
@@ -354,6 +356,8 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
         Direction memory of the previous step (read only here).
     wall : numpy.ndarray of bool, shape (W,), optional
         Robots whose avoided obstacle is a wall (R4 sets their direction).
+    growth : numpy.ndarray, shape (W,), optional
+        R5's :func:`clearance_growth` of ``obstacle`` if already known [m].
 
     Returns
     -------
@@ -361,8 +365,12 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
         Unsaturated command, heading error and set point [rad], direction,
         phase, and the orbit ``(W, 5)``.
     """
-    growth = (clearance_growth(obstacle, gains.influence_growth)[:, None]
-              if gains.true_clearance else gains.influence_growth)
+    if not gains.true_clearance:
+        growth = gains.influence_growth
+    elif growth is None:
+        growth = clearance_growth(obstacle, gains.influence_growth)[:, None]
+    else:
+        growth = np.asarray(growth, dtype=float).reshape(-1, 1)
     influence = np.concatenate(
         [obstacle[:, :2], obstacle[:, 2:4] + growth, obstacle[:, 4:]], axis=1)
     kept, keep = previous_direction(pose, obstacle, gains, memory)
@@ -494,8 +502,103 @@ def arena_walls(arena: np.ndarray, thickness: float = 0.05,
     return np.stack(walls, -2)
 
 
+class ObstacleCache:
+    """Obstacle-only work of past steps (R2's passes, R5's growth), kept for the next.
+
+    For obstacles that stay the same over many steps (a node between two
+    obstacle messages): :func:`navigation_step` given a cache returns
+    exactly what it returns without one, and computes R2's merge passes and
+    R5's growth only the first time an obstacle is the avoided one; later
+    steps only replay the tests that depend on the robot. Make a new cache
+    when the obstacles or the gains change (:meth:`matches` tells).
+
+    Parameters
+    ----------
+    obstacles : array_like, shape (W, N, 5)
+    valid : array_like of bool, shape (W, N)
+    gains : NavGains
+    """
+
+    def __init__(self, obstacles: np.ndarray, valid: np.ndarray, gains: NavGains) -> None:
+        valid = np.atleast_2d(np.asarray(valid, dtype=bool))
+        self.obstacles, self.valid = _padded(obstacles, valid, valid.shape)
+        self.key = _cache_key(gains)
+        w, n = self.valid.shape
+        passes = conflicts.PASSES
+        self._stages = np.tile(_PADDING, (w, n, passes + 1, 1))   # harmless until known
+        self._grew = np.zeros((w, n, passes), dtype=bool)
+        self._known = np.zeros((w, n), dtype=bool)
+        self._growth = np.full((w, n, passes + 1), np.nan)
+
+    def matches(self, obstacles: np.ndarray, valid: np.ndarray, gains: NavGains) -> bool:
+        """Was this made for these (padded) obstacles and these gains?"""
+        return (self.key == _cache_key(gains) and self.valid.shape == valid.shape
+                and np.array_equal(self.valid, valid)
+                and np.array_equal(self.obstacles, obstacles, equal_nan=True))
+
+    def merge(self, active: np.ndarray, gains: NavGains) -> tuple[np.ndarray, np.ndarray]:
+        """R2's passes for each world's avoided obstacle, shapes (W, PASSES + 1, 5), (W, PASSES)."""
+        rows = np.arange(self.valid.shape[0])
+        col = np.maximum(active, 0)
+        todo = np.flatnonzero((active >= 0) & ~self._known[rows, col])
+        if todo.size:
+            cols = col[todo]
+            if gains.merge_conflicts and self.valid.shape[1] > 1:
+                mergeable = self.valid & (self.obstacles[..., 2] <= gains.merge_max_axis)
+                stages, grew = conflicts.merge_stages(
+                    self.obstacles, self.valid, 2.0 * gains.influence_growth, mergeable,
+                    todo, cols)
+            else:
+                stages = np.repeat(self.obstacles[todo, cols][:, None], conflicts.PASSES + 1, 1)
+                grew = np.zeros((todo.size, conflicts.PASSES), dtype=bool)
+            self._stages[todo, cols], self._grew[todo, cols] = stages, grew
+            self._known[todo, cols] = True
+        return self._stages[rows, col], self._grew[rows, col]
+
+    def growth(self, active: np.ndarray, stage: np.ndarray, gains: NavGains) -> np.ndarray:
+        """R5's :func:`clearance_growth` of each world's avoided ellipse, shape (W,) [m]."""
+        rows = np.arange(self.valid.shape[0])
+        col = np.maximum(active, 0)
+        todo = np.flatnonzero((active >= 0) & np.isnan(self._growth[rows, col, stage]))
+        if todo.size:
+            self._growth[todo, col[todo], stage[todo]] = clearance_growth(
+                self._stages[todo, col[todo], stage[todo]], gains.influence_growth)
+        return np.where(active >= 0, self._growth[rows, col, stage], gains.influence_growth)
+
+
+def _cache_key(gains: NavGains) -> tuple:
+    """The gains the obstacle-only work depends on."""
+    return (gains.influence_growth, gains.merge_max_axis, gains.merge_conflicts,
+            gains.true_clearance)
+
+
+def _padded(obstacles, valid, shape):
+    obstacles = np.asarray(obstacles, dtype=float).reshape(shape[0], -1, 5)
+    valid = np.asarray(valid, dtype=bool).reshape(obstacles.shape[:2])
+    return np.where(valid[..., None], obstacles, _PADDING), valid
+
+
+def _avoided(obstacles, valid, sel, pose, target_xy, gains, cache):
+    """The ellipse each robot avoids (R2 applied), and its R5 growth when cached."""
+    if cache is not None and obstacles.shape[1] > 0:
+        stages, grew = cache.merge(sel.active, gains)
+        avoided, stage = conflicts.merge_from_stages(stages, grew, sel.active, pose[:, :2],
+                                                     target_xy, gains.influence_growth)
+        growth = cache.growth(sel.active, stage, gains) if gains.true_clearance else None
+    elif gains.merge_conflicts and obstacles.shape[1] > 1:
+        mergeable = valid & (obstacles[..., 2] <= gains.merge_max_axis)
+        avoided, _ = conflicts.merge_neighbours(
+            obstacles, valid, sel.active, pose[:, :2], target_xy, gains.influence_growth,
+            2.0 * gains.influence_growth, mergeable)
+        growth = None
+    else:
+        avoided, growth = _pick(obstacles, sel.active), None
+    return np.where((sel.active >= 0)[:, None], avoided, _PADDING), growth
+
+
 def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
-                    valid: np.ndarray, gains: NavGains, memory: NavMemory) -> NavOutput:
+                    valid: np.ndarray, gains: NavGains, memory: NavMemory,
+                    cache: ObstacleCache | None = None) -> NavOutput:
     """Compute one control step of the method for ``W`` robots.
 
     Parameters
@@ -512,33 +615,35 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     gains : NavGains
     memory : NavMemory
         Updated in place with this step's direction and controller.
+    cache : ObstacleCache, optional
+        Made for these obstacles and gains (updated in place): the same
+        result, faster when the obstacles stay the same over steps.
 
     Returns
     -------
     NavOutput
+
+    Raises
+    ------
+    ValueError
+        If ``cache`` was made for other obstacles or gains.
     """
     pose = np.asarray(pose, dtype=float).reshape(-1, 3)
     target_xy = np.broadcast_to(np.asarray(target_xy, dtype=float), (pose.shape[0], 2))
-    obstacles = np.asarray(obstacles, dtype=float).reshape(pose.shape[0], -1, 5)
-    valid = np.asarray(valid, dtype=bool).reshape(obstacles.shape[:2])
-    obstacles = np.where(valid[..., None], obstacles, _PADDING)
-    # walls (longer than merge_max_axis) are avoided on their own, never enclosed
-    mergeable = valid & (obstacles[..., 2] <= gains.merge_max_axis)
+    obstacles, valid = _padded(obstacles, valid, pose.shape)
+    if cache is not None and not cache.matches(obstacles, valid, gains):
+        raise ValueError('the obstacle cache was made for other obstacles or gains: '
+                         'make a new ObstacleCache')
 
     sel = selection.select(pose[:, :2], target_xy, obstacles, valid, gains.influence_growth,
                            gains.handover_distance if gains.handover else None)
     avoiding = sel.avoiding
     v_att, w_att = control.attraction(pose, target_xy, gains)
-    if gains.merge_conflicts and obstacles.shape[1] > 1:
-        avoided, _ = conflicts.merge_neighbours(
-            obstacles, valid, sel.active, pose[:, :2], target_xy, gains.influence_growth,
-            2.0 * gains.influence_growth, mergeable)
-        avoided = np.where((sel.active >= 0)[:, None], avoided, _PADDING)
-    else:
-        avoided = _pick(obstacles, sel.active)
+    # walls (longer than merge_max_axis) are avoided on their own, never enclosed
+    avoided, growth = _avoided(obstacles, valid, sel, pose, target_xy, gains, cache)
     wall = (sel.active >= 0) & (_pick(obstacles, sel.active)[:, 2] > gains.merge_max_axis)
     v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = avoidance_command(
-        pose, target_xy, avoided, gains, memory, wall)
+        pose, target_xy, avoided, gains, memory, wall, growth)
     if gains.wall_side:
         side = away_from_walls(pose[:, :2], avoided, obstacles, valid, gains)
         flip = avoiding & ~wall & (side != 0) & (side != direction)
@@ -546,7 +651,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
             memory_flip = NavMemory(np.where(flip, side, memory.direction).astype(np.int8),
                                     memory.avoiding | flip, np.where(flip[:, None],
                                     avoided[:, :2], memory.obstacle_xy), memory.obstacle)
-            again = avoidance_command(pose, target_xy, avoided, gains, memory_flip, wall)
+            again = avoidance_command(pose, target_xy, avoided, gains, memory_flip, wall,
+                                      growth)
             v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = (
                 np.where(flip[:, None] if x.ndim == 2 else flip, x, y)
                 for x, y in zip(again, (v_av, w_av, theta_e, theta_d, direction, repulsive,
