@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ellipse_nav.core import ellipse
+from ellipse_nav.core.geometry import norm2
 
 N_SAMPLES = 12
 """Boundary points per ellipse used to enclose a group."""
@@ -58,7 +59,7 @@ def gap_estimate(base: np.ndarray, others: np.ndarray) -> np.ndarray:
     """
     centre = base[:, None, :2]
     towards = centre - others[..., :2]
-    norm = np.hypot(towards[..., 0], towards[..., 1])
+    norm = norm2(towards[..., 0], towards[..., 1])
     unit = towards / np.where(norm > 0.0, norm, 1.0)[..., None]
     facing = others[..., :2] + unit * _support_radius(others, unit)[..., None]
     _, nearest = ellipse.distance(others, np.broadcast_to(centre, others[..., :2].shape))
@@ -128,7 +129,7 @@ def _grow_pass(obstacles: np.ndarray, mergeable: np.ndarray, members: np.ndarray
         ellipses enclosing the new groups ``(len(idx), 5)``.
     """
     cur = current[idx]
-    circle_gap = np.hypot(*(obstacles[idx, :, :2] - cur[:, None, :2]).transpose(2, 0, 1)) \
+    circle_gap = norm2(*(obstacles[idx, :, :2] - cur[:, None, :2]).transpose(2, 0, 1)) \
         - obstacles[idx, :, 2] - cur[:, None, 2]
     open_ = mergeable[idx] & ~members[idx] & (circle_gap < max_gap)
     key = np.where(open_, circle_gap, np.inf)

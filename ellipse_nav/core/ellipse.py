@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ellipse_nav.core.geometry import from_frame, rotate_vectors, to_frame, wrap_angle
+from ellipse_nav.core.geometry import from_frame, norm2, rotate_vectors, to_frame, wrap_angle
 
 H, K, A, B, OMEGA = range(5)
 
@@ -236,9 +236,9 @@ def implicit(e: np.ndarray, p: np.ndarray) -> np.ndarray:
 def _root_newton(n0, z1s, rm):
     """Eberly's root ``u`` by ``_N_FAST`` Newton steps on a fixed-point form.
 
-    ``F(u) = 0`` is ``u = phi(u) = hypot(n0 u / (u + rm), z1)``; Newton on
-    ``phi(u) - u`` from the lower bound ``max(z1, hypot(n0, z1) - rm)`` and
-    clipped to the bracket (upper bound ``hypot(n0, z1)``) reaches machine
+    ``F(u) = 0`` is ``u = phi(u) = |(n0 u / (u + rm), z1)|``; Newton on
+    ``phi(u) - u`` from the lower bound ``max(z1, |(n0, z1)| - rm)`` and
+    clipped to the bracket (upper bound ``|(n0, z1)|``) reaches machine
     precision in 4-6 steps for points outside the ellipse and most inside
     (exact in one step for a circle, where ``phi`` is constant).
 
@@ -248,14 +248,15 @@ def _root_newton(n0, z1s, rm):
         ``converged`` where the last step was below ``_FAST_TOL`` relative and
         inside the bracket (quadratic convergence: the error is far smaller).
     """
-    hi = np.hypot(n0, z1s)
+    z1sq = z1s * z1s
+    hi = np.sqrt(n0 * n0 + z1sq)
     lo = np.maximum(z1s, hi - rm)
     u, c = lo, n0 * rm
     for _ in range(_N_FAST):
         w0 = u + rm
         q = n0 * u
         q /= w0
-        phi = np.hypot(q, z1s)
+        phi = np.sqrt(q * q + z1sq)
         w0 *= w0
         w0 *= phi
         slope = q * c
@@ -371,7 +372,7 @@ def _closest_local(e: np.ndarray, p: np.ndarray):
         x0, x1, g = _closest_first_quadrant(np.abs(u0), np.abs(u1), a, b)
     x0 = np.copysign(x0, u0)
     x1 = np.copysign(x1, u1)
-    d = np.copysign(np.hypot(x0 - u0, x1 - u1), g)
+    d = np.copysign(norm2(x0 - u0, x1 - u1), g)
     if swap.any():
         x0, x1 = np.where(swap, x1, x0), np.where(swap, x0, x1)
     q = np.stack([x0, x1], axis=-1).reshape(shape + (2,))

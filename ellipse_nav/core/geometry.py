@@ -100,3 +100,22 @@ def rotate_vectors(vectors: np.ndarray, angle: np.ndarray | float) -> np.ndarray
     v = np.asarray(vectors, dtype=float)
     c, s = np.cos(angle), np.sin(angle)
     return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], -1)
+
+
+def norm2(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``sqrt(x^2 + y^2)``, several times faster than ``numpy.hypot`` on large arrays.
+
+    Without hypot's guard against overflow: for magnitudes below 1e150,
+    far beyond any length in metres here.
+
+    Parameters
+    ----------
+    x, y : array_like, broadcastable
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    return np.sqrt(x * x + y * y)

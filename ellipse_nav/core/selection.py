@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ellipse_nav.core import ellipse
+from ellipse_nav.core.geometry import norm2
 
 
 @dataclass(frozen=True)
@@ -172,7 +173,7 @@ def lower_bound(e: np.ndarray, p: np.ndarray) -> np.ndarray:
     loc = ellipse.to_local(e, p)
     x, y = np.abs(loc[..., 0]), np.abs(loc[..., 1])
     a, b = e[..., 2], e[..., 3]
-    return np.maximum(np.maximum(np.hypot(x, y) - a, x - a), y - b)
+    return np.maximum(np.maximum(norm2(x, y) - a, x - a), y - b)
 
 
 _FAR_AWAY = np.array([1e9, 1e9, 1.0, 1.0, 0.0])

@@ -26,7 +26,7 @@ import numpy as np
 from ellipse_nav.core import ellipse as _ellipse
 from ellipse_nav.core import ir as _ir
 from ellipse_nav.core import kinematics as _kin
-from ellipse_nav.core.geometry import wrap_angle
+from ellipse_nav.core.geometry import norm2, wrap_angle
 from ellipse_nav.core.world import PAD_ELLIPSE, StackedWorlds, World, stack_worlds
 
 __all__ = [
@@ -379,7 +379,7 @@ def nearest_distance(obstacles: np.ndarray, valid: np.ndarray, points: np.ndarra
     if n <= candidates:
         d = _ellipse.distance_only(obstacles, points[:, None, :])
         return np.where(valid, d, np.inf).min(axis=1)
-    r = np.hypot(obstacles[..., 0] - points[:, None, 0], obstacles[..., 1] - points[:, None, 1])
+    r = norm2(obstacles[..., 0] - points[:, None, 0], obstacles[..., 1] - points[:, None, 1])
     lower = np.where(valid, r - obstacles[..., 2], np.inf)
     order = np.argpartition(lower, candidates, axis=1)
     pick = order[:, :candidates]
