@@ -132,13 +132,16 @@ def _grow_pass(obstacles: np.ndarray, mergeable: np.ndarray, members: np.ndarray
     circle_gap = norm2(*(obstacles[idx, :, :2] - cur[:, None, :2]).transpose(2, 0, 1)) \
         - obstacles[idx, :, 2] - cur[:, None, 2]
     open_ = mergeable[idx] & ~members[idx] & (circle_gap < max_gap)
+    some = open_.any(axis=1)                  # rows with no candidate cannot grow
+    idx, cur, open_, circle_gap = idx[some], cur[some], open_[some], circle_gap[some]
     key = np.where(open_, circle_gap, np.inf)
     k = min(N_CANDIDATES, key.shape[1])
     cols = np.argpartition(key, k - 1, axis=1)[:, :k]
-    sub = np.arange(idx.size)[:, None]
-    gap = gap_estimate(cur, obstacles[idx[:, None], cols])
+    # the gap estimate only for the candidate pairs (r, c) that may be within max_gap
+    r, c = np.nonzero(np.isfinite(np.take_along_axis(key, cols, axis=1)))
+    gap = gap_estimate(cur[r], obstacles[idx[r], cols[r, c]][:, None, :])[:, 0]
     near = np.zeros((idx.size, key.shape[1]), dtype=bool)
-    near[sub, cols] = np.isfinite(key[sub, cols]) & (gap < max_gap)
+    near[r, cols[r, c]] = gap < max_gap
     grow = near.any(axis=1)
     idx, near = idx[grow], near[grow]
     if idx.size == 0:
