@@ -580,7 +580,8 @@ def _padded(obstacles, valid, shape):
 
 def _avoided(obstacles, valid, sel, pose, target_xy, gains, cache):
     """The ellipse each robot avoids (R2 applied), and its R5 growth when cached."""
-    if cache is not None and obstacles.shape[1] > 0:
+    cached = gains.merge_conflicts or gains.true_clearance    # otherwise nothing to reuse
+    if cache is not None and cached and obstacles.shape[1] > 0:
         stages, grew = cache.merge(sel.active, gains)
         avoided, stage = conflicts.merge_from_stages(stages, grew, sel.active, pose[:, :2],
                                                      target_xy, gains.influence_growth)
