@@ -95,3 +95,21 @@ def test_module_entry_point_prints_help():
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0
     assert '--runs' in out.stdout and '--perception' in out.stdout
+
+
+def test_jobs_split_the_chunks_over_workers_with_the_same_results(survey, tmp_path, capsys):
+    """Worker processes (oracle and simulation) must not change any world's result."""
+    rc = cli.main(['survey', '--runs', '4', '--obstacles', '8', '--seed', '2', '--methods',
+                   ','.join(METHODS), '--t-max', '30', '--out', str(tmp_path), '--gallery', '0',
+                   '--no-progress', '--jobs', '2', '--chunk', '3'])
+    assert rc == 0
+    assert 'with 2 jobs' in capsys.readouterr().out
+    one = [json.loads(line) for line in (survey / 'results.jsonl').read_text().splitlines()]
+    two = [json.loads(line) for line in (tmp_path / 'results.jsonl').read_text().splitlines()]
+    assert [w['world'] for w in two] == [w['world'] for w in one]       # world order kept
+    for a, b in zip(one, two):
+        assert a['oracle'] == b['oracle']
+        for m in METHODS:
+            assert {k: a['methods'][m][k] for k in RECORD_FIELDS} == \
+                {k: b['methods'][m][k] for k in RECORD_FIELDS}
+    assert len((tmp_path / 'oracle_cache.jsonl').read_text().splitlines()) == 4

@@ -49,7 +49,10 @@ def _add_run_options(p: argparse.ArgumentParser, default_methods: str) -> None:
                    default=(0.01, 0.05), help='ellipse-perception noise [m] [rad] (default 0.01 0.05)')
     p.add_argument('--sim-seed', type=int, default=0, help='seed of the perception noise')
     p.add_argument('--chunk', type=_positive_int, default=250,
-                   help='worlds stepped together per batch (memory ~ chunk)')
+                   help='worlds in memory at once, stepped as one batch (memory ~ chunk)')
+    p.add_argument('--jobs', type=_positive_int, default=1,
+                   help='worker processes; each chunk is split over them (e.g. the number '
+                        'of cores)')
     p.add_argument('--t-max', type=float, default=200.0, help='time limit per run [s]')
     p.add_argument('--oracle-grid', type=float, default=0.02, help='oracle grid pitch [m]')
     p.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
@@ -85,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _options(args) -> _survey.SurveyOptions:
     return _survey.SurveyOptions(methods=args.methods, perception=args.perception,
                                  noise=tuple(args.noise), seed=args.sim_seed, chunk=args.chunk,
-                                 t_max=args.t_max, oracle_h=args.oracle_grid)
+                                 t_max=args.t_max, oracle_h=args.oracle_grid, jobs=args.jobs)
 
 
 def _meta(args, options, timing, extra) -> dict:
@@ -95,8 +98,9 @@ def _meta(args, options, timing, extra) -> dict:
             'parameters': _survey.method_parameters(), 'timing': timing, **extra}
 
 
-def print_speed(timing: dict, dt: float, out=sys.stdout) -> None:
+def print_speed(timing: dict, dt: float, out=None) -> None:
     """Print wall time, sim-s per wall-s and us per robot-step per method, and peak RSS."""
+    out = sys.stdout if out is None else out
     for name, t in timing['methods'].items():
         wall = t['wall']
         rate = t['sim_seconds'] / wall if wall > 0 else float('nan')
@@ -107,10 +111,15 @@ def print_speed(timing: dict, dt: float, out=sys.stdout) -> None:
               f'({us_batch / 1000:.2f} ms per batch step)', file=out)
     print(f'oracle: {timing["oracle_wall"]:.1f} s wall (cached per world in oracle_cache.jsonl)',
           file=out)
-    print(f'total: {timing["wall"]:.1f} s wall, peak RSS {timing["peak_rss_mb"]:.0f} MB', file=out)
+    jobs = timing.get('jobs', 1)
+    workers = (f' (this process; largest of {jobs} workers {timing["worker_peak_rss_mb"]:.0f} MB)'
+               if jobs > 1 and timing.get('worker_peak_rss_mb') is not None else '')
+    print(f'total: {timing["wall"]:.1f} s wall with {jobs} job{"s" if jobs > 1 else ""}, '
+          f'peak RSS {timing["peak_rss_mb"]:.0f} MB{workers}', file=out)
 
 
-def _print_summary(summary: dict, out=sys.stdout) -> None:
+def _print_summary(summary: dict, out=None) -> None:
+    out = sys.stdout if out is None else out
     c = summary['counts']
     print(f'worlds {c["worlds"]}: solvable {c["path"]}, no_path {c["no_path"]}, marginal '
           f'{c["marginal"]}, tight (no path with R_R + Margin) {c["tight"]}', file=out)

@@ -293,8 +293,13 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
         lines.append(f'| {m} | {wall:.1f} | {t["robot_steps"]} | '
                      f'{t["sim_seconds"] / wall if wall else float("nan"):.0f} | '
                      f'{wall / t["robot_steps"] * 1e6 if t["robot_steps"] else float("nan"):.1f} |')
-    lines += ['', f'Oracle: {meta["timing"]["oracle_wall"]:.1f} s (0 when cached). Total '
-              f'{meta["timing"]["wall"]:.1f} s, peak RSS {meta["timing"]["peak_rss_mb"]:.0f} MB.', '']
+    timing = meta['timing']
+    jobs = timing.get('jobs', 1)
+    workers = (f', largest of {jobs} worker processes {timing["worker_peak_rss_mb"]:.0f} MB'
+               if jobs > 1 and timing.get('worker_peak_rss_mb') is not None else '')
+    lines += ['', f'Oracle: {timing["oracle_wall"]:.1f} s (0 when cached). Total '
+              f'{timing["wall"]:.1f} s with {jobs} job{"s" if jobs > 1 else ""}, peak RSS '
+              f'{timing["peak_rss_mb"]:.0f} MB{workers}.', '']
     if galleries:
         lines += ['## Failed runs', '']
         for m, (p, listed) in galleries.items():

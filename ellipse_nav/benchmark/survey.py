@@ -6,15 +6,24 @@ one batched :func:`ellipse_nav.core.simulation.simulate` call, and one JSON
 line per (world, method) is appended to ``DIR/results.jsonl``. Memory is
 bounded by the chunk size, not by the number of worlds; ``results.json`` is
 assembled from the JSONL file at the end, again streaming.
+
+With ``jobs > 1`` each chunk is split into ``jobs`` contiguous batches run
+in worker processes (the oracle too); the results are written in world
+order. In ellipse perception a world's result does not depend on its batch,
+so any ``chunk`` and ``jobs`` give the same results; the IR mode's noise is
+drawn per batch, so there they change the draws.
 """
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
+import multiprocessing
+import queue as _queue
 import resource
 import sys
 import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, TextIO
 
@@ -68,6 +77,7 @@ class SurveyOptions:
     t_max: float = 200.0
     oracle_h: float = 0.02
     margin: float = 0.06
+    jobs: int = 1
 
 
 class Progress:
@@ -121,28 +131,40 @@ class OracleCache:
                     self.table[rec['digest']] = rec
         self.seconds = 0.0
 
+    def missing(self, worlds: list) -> list[int]:
+        """Indices of the ``worlds`` without a stored verdict."""
+        return [i for i, w in enumerate(worlds) if digest(w) not in self.table]
+
+    def add(self, worlds: list, results: list) -> None:
+        """Store (and append to the file) the oracle ``results`` of ``worlds``."""
+        lines = []
+        for world, res in zip(worlds, results):
+            rec = {'digest': digest(world), 'h': self.h, 'margin': self.margin,
+                   **dataclasses.asdict(res)}
+            rec['shortest'] = _num(rec['shortest'])
+            self.table[rec['digest']] = rec
+            lines.append(json.dumps(rec))
+        if lines and self.path is not None:
+            with self.path.open('a') as f:
+                f.write('\n'.join(lines) + '\n')
+
     def get(self, worlds: list) -> list:
         """Verdicts for ``worlds`` (computing and storing the missing ones)."""
-        keys = [digest(w) for w in worlds]
-        todo = [i for i, k in enumerate(keys) if k not in self.table]
+        todo = self.missing(worlds)
         if todo:
             tic = time.perf_counter()
-            fresh = []
-            for k in range(0, len(todo), self.batch):   # bounded grid memory
-                fresh += _oracle.solve([worlds[i] for i in todo[k:k + self.batch]], h=self.h,
-                                       margin=self.margin)
+            fresh = solve_oracle([worlds[i] for i in todo], self.h, self.margin, self.batch)
             self.seconds += time.perf_counter() - tic
-            lines = []
-            for i, res in zip(todo, fresh):
-                rec = {'digest': keys[i], 'h': self.h, 'margin': self.margin,
-                       **dataclasses.asdict(res)}
-                rec['shortest'] = _num(rec['shortest'])
-                self.table[keys[i]] = rec
-                lines.append(json.dumps(rec))
-            if self.path is not None:
-                with self.path.open('a') as f:
-                    f.write('\n'.join(lines) + '\n')
-        return [self.table[k] for k in keys]
+            self.add([worlds[i] for i in todo], fresh)
+        return [self.table[digest(w)] for w in worlds]
+
+
+def solve_oracle(worlds: list, h: float, margin: float, batch: int = 50) -> list:
+    """The oracle's verdicts, ``batch`` worlds at a time (bounded grid memory)."""
+    out = []
+    for k in range(0, len(worlds), batch):
+        out += _oracle.solve(worlds[k:k + batch], h=h, margin=margin)
+    return out
 
 
 def _num(x) -> float | None:
@@ -167,6 +189,135 @@ class MethodTotals:
     batch_steps: int = 0
 
 
+_WORKER_QUEUE = None
+"""Progress queue of a worker process (set by its initializer)."""
+
+
+def _init_worker(progress_queue) -> None:
+    global _WORKER_QUEUE
+    _WORKER_QUEUE = progress_queue
+
+
+def _simulate_batch(batch: list, name: str, options: SurveyOptions, task: int = 0,
+                    report: Callable | None = None) -> tuple:
+    """Run method ``name`` on ``batch``; returns (metrics per world, robot steps, batch steps, peak kB).
+
+    Progress (worlds ended) goes to ``report(task, n)`` or, in a worker, to its queue.
+    """
+    send = report if report is not None else (
+        (lambda k, n: _WORKER_QUEUE.put((k, n))) if _WORKER_QUEUE is not None else None)
+
+    def cb(t, n_running, n_worlds):
+        if send is not None:
+            send(task, n_worlds - n_running)
+    res = simulate(batch, make_method(name), dt=options.dt, t_max=options.t_max,
+                   perception=options.perception, noise=tuple(options.noise), seed=options.seed,
+                   progress=cb)
+    metrics = [res.metrics(i) for i in range(len(batch))]
+    return (metrics, int(res.steps.sum()), int(res.steps.max()) if len(batch) else 0,
+            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
+def _oracle_batch(batch: list, options: SurveyOptions) -> tuple:
+    """The oracle on ``batch`` in a worker; returns (verdicts, seconds)."""
+    tic = time.perf_counter()
+    return solve_oracle(batch, options.oracle_h, options.margin), time.perf_counter() - tic
+
+
+def _split(chunk: list, parts: int) -> list[list]:
+    """``chunk`` in ``parts`` contiguous, nearly equal batches (none empty)."""
+    parts = max(1, min(parts, len(chunk)))
+    bounds = np.linspace(0, len(chunk), parts + 1).round().astype(int)
+    return [chunk[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+
+
+class _Runner:
+    """Runs one method on one chunk, in this process or split over a worker pool."""
+
+    def __init__(self, options: SurveyOptions, bar: Progress | None):
+        self.options, self.bar = options, bar
+        self.pool = None
+        self.queue = None
+        self.peak_kb = 0
+        if options.jobs > 1:
+            ctx = multiprocessing.get_context('spawn')    # no fork of a process with threads
+            self.queue = ctx.Manager().Queue()
+            self.pool = ProcessPoolExecutor(options.jobs, mp_context=ctx,
+                                            initializer=_init_worker, initargs=(self.queue,))
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
+
+    def oracle(self, cache: OracleCache, chunk: list) -> list:
+        """Verdicts for ``chunk``, the missing ones computed over the pool."""
+        if self.pool is None:
+            return cache.get(chunk)
+        todo = cache.missing(chunk)
+        if todo:
+            worlds = [chunk[i] for i in todo]
+            batches = _split(worlds, self.options.jobs)
+            results = list(self.pool.map(_oracle_batch, batches,
+                                         [self.options] * len(batches)))
+            cache.seconds += max(sec for _, sec in results)
+            cache.add(worlds, [v for verdicts, _ in results for v in verdicts])
+        return cache.get(chunk)
+
+    def simulate(self, chunk: list, name: str, base: float) -> tuple:
+        """``(metrics per world, robot steps, batch steps)`` of ``name`` on ``chunk``."""
+        def show(done):
+            if self.bar:
+                self.bar.show(base + done, f'{name}: {int(done)} of {len(chunk)} worlds ended')
+        if self.pool is None:
+            metrics, steps, batch_steps, kb = _simulate_batch(
+                chunk, name, self.options, report=lambda _task, n: show(n))
+            self.peak_kb = max(self.peak_kb, kb)
+            return metrics, steps, batch_steps
+        batches = _split(chunk, self.options.jobs)
+        futures = {self.pool.submit(_simulate_batch, b, name, self.options, k): k
+                   for k, b in enumerate(batches)}
+        ended = [0] * len(batches)
+        pending = set(futures)
+        while pending:
+            _, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            while True:
+                try:
+                    task, n = self.queue.get_nowait()
+                except _queue.Empty:
+                    break
+                ended[task] = max(ended[task], n)
+            show(sum(ended))
+        out = [f.result() for f in sorted(futures, key=futures.get)]
+        self.peak_kb = max([self.peak_kb] + [r[3] for r in out])
+        return ([m for r in out for m in r[0]], sum(r[1] for r in out),
+                max(r[2] for r in out))
+
+
+def _record(world, name: str, options: SurveyOptions, m: dict, verdict: dict) -> dict:
+    """One method's record of one world."""
+    shortest = verdict['shortest']
+    rec = {'world': world.name, 'method': name, 'perception': options.perception,
+           'sim_outcome': m['outcome'], 'outcome': classify(m['outcome'], verdict['status'])}
+    rec.update({k: m[k] for k in ('time', 'path_length', 'min_clearance', 'curvature_integral',
+                                  'angular_acceleration_integral', 'compute_time_per_step',
+                                  'steps')})
+    rec['shortest'] = shortest
+    rec['path_ratio'] = (m['path_length'] / shortest
+                         if m['outcome'] == 'reached' and shortest else None)
+    return rec
+
+
+def _world_line(world, verdict: dict, recs: list, world_files: Callable | None) -> str:
+    """The JSONL line of one world with every method's record."""
+    aspect = (_num(np.mean(world.obstacles[:, 3] / world.obstacles[:, 2]))
+              if world.n_obstacles else None)
+    return json.dumps({'world': world.name, 'file': world_files(world) if world_files else None,
+                       'n_obstacles': int(world.n_obstacles), 'mean_aspect': aspect,
+                       'oracle': {k: verdict[k] for k in ('status', 'margin_status', 'shortest',
+                                                          'straight', 'grid')},
+                       'methods': {r['method']: {k: r[k] for k in FIELDS} for r in recs}})
+
+
 def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int,
         progress: bool = True, world_files: Callable | None = None,
         stream: TextIO = sys.stderr) -> dict:
@@ -177,6 +328,7 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
     worlds : iterable of World
         Consumed lazily, ``options.chunk`` at a time.
     options : SurveyOptions
+        ``options.jobs > 1`` runs each chunk over that many worker processes.
     out_dir : pathlib.Path
     n_total : int
         Number of worlds (for the progress bar).
@@ -187,68 +339,48 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
     -------
     dict
         Timing: per method wall time, robot steps, simulated seconds,
-        the oracle time, the peak RSS.
+        the oracle time, the peak RSS of this process and of the largest
+        worker, the number of jobs.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     jsonl = out_dir / 'results.jsonl'
     jsonl.write_text('')
     cache = OracleCache(out_dir / 'oracle_cache.jsonl', options.oracle_h, options.margin)
     totals = {m: MethodTotals() for m in options.methods}
-    methods = {m: make_method(m) for m in options.methods}
     bar = Progress(n_total * len(options.methods), stream) if progress else None
+    runner = _Runner(options, bar)
     done = 0
     tic_all = time.perf_counter()
-    for chunk in chunks(worlds, options.chunk):
-        if bar:
-            bar.show(done, f'oracle on {len(chunk)} worlds', force=True)
-        verdicts = cache.get(chunk)
-        records = [[] for _ in chunk]
-        for name in options.methods:
-            def cb(t, n_running, n_worlds, _name=name, _base=done):
-                if bar:
-                    bar.show(_base + (n_worlds - n_running), f'{_name}: t={t:5.0f}s, '
-                             f'{n_running} running')
-            tic = time.perf_counter()
-            res = simulate(chunk, methods[name], dt=options.dt, t_max=options.t_max,
-                           perception=options.perception, noise=tuple(options.noise),
-                           seed=options.seed, progress=cb)
-            tot = totals[name]
-            tot.wall += time.perf_counter() - tic
-            tot.robot_steps += int(res.steps.sum())
-            tot.sim_seconds += float(res.steps.sum()) * options.dt
-            tot.batch_steps += int(res.steps.max()) if len(chunk) else 0
-            for i, world in enumerate(chunk):
-                m = res.metrics(i)
-                v = verdicts[i]
-                shortest = v['shortest']
-                rec = {'world': world.name, 'method': name, 'perception': options.perception,
-                       'sim_outcome': m['outcome'], 'outcome': classify(m['outcome'], v['status'])}
-                rec.update({k: m[k] for k in ('time', 'path_length', 'min_clearance',
-                                              'curvature_integral', 'angular_acceleration_integral',
-                                              'compute_time_per_step', 'steps')})
-                rec['shortest'] = shortest
-                rec['path_ratio'] = (m['path_length'] / shortest
-                                     if m['outcome'] == 'reached' and shortest else None)
-                records[i].append(rec)
-            done += len(chunk)
+    try:
+        for chunk in chunks(worlds, options.chunk):
             if bar:
-                bar.show(done, f'{name} done', force=True)
-        with jsonl.open('a') as f:
-            for world, v, recs in zip(chunk, verdicts, records):
-                f.write(json.dumps({'world': world.name,
-                                    'file': world_files(world) if world_files else None,
-                                    'n_obstacles': int(world.n_obstacles),
-                                    'mean_aspect': _num(np.mean(world.obstacles[:, 3] / world.obstacles[:, 2]))
-                                    if world.n_obstacles else None,
-                                    'oracle': {k: v[k] for k in ('status', 'margin_status', 'shortest',
-                                                                 'straight', 'grid')},
-                                    'methods': {r['method']: {k: r[k] for k in FIELDS} for r in recs}})
-                        + '\n')
+                bar.show(done, f'oracle on {len(chunk)} worlds', force=True)
+            verdicts = runner.oracle(cache, chunk)
+            records = [[] for _ in chunk]
+            for name in options.methods:
+                tic = time.perf_counter()
+                metrics, steps, batch_steps = runner.simulate(chunk, name, done)
+                tot = totals[name]
+                tot.wall += time.perf_counter() - tic
+                tot.robot_steps += steps
+                tot.sim_seconds += steps * options.dt
+                tot.batch_steps += batch_steps
+                for i, world in enumerate(chunk):
+                    records[i].append(_record(world, name, options, metrics[i], verdicts[i]))
+                done += len(chunk)
+                if bar:
+                    bar.show(done, f'{name} done', force=True)
+            with jsonl.open('a') as f:
+                for world, v, recs in zip(chunk, verdicts, records):
+                    f.write(_world_line(world, v, recs, world_files) + '\n')
+    finally:
+        runner.close()
     if bar:
         bar.close()
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {'wall': time.perf_counter() - tic_all, 'oracle_wall': cache.seconds,
-            'peak_rss_mb': peak_kb / 1024.0,
+            'peak_rss_mb': peak_kb / 1024.0, 'worker_peak_rss_mb': runner.peak_kb / 1024.0
+            if options.jobs > 1 else None, 'jobs': options.jobs,
             'methods': {m: dataclasses.asdict(t) for m, t in totals.items()}}
 
 
