@@ -24,8 +24,9 @@ navigation_controller:
     slow_turns: true  # R7: in avoidance v = v_nominal max(cos theta_e, slow_turn_floor) (false: constant v, the paper)
     slow_turn_floor: 0.3  # R7 smallest speed fraction, range [0.01, 1.0]
     wall_side: false  # R8: round an obstacle jammed against a wall on the free side (measured worse; off)
-    guard: false  # R9: within guard_clearance of the nearest obstacle, never move towards it, turn onto its tangent first (fewer collisions, more stuck; off)
-    guard_clearance: 0.04  # R9 clearance of the robot disc [m], range [0.001, 0.5]
+    guard: true  # R9: speed barrier, close on no obstacle faster than guard_rate (clearance - guard_clearance)
+    guard_clearance: 0.03  # R9 smallest clearance of the robot disc to a perceived obstacle [m], range [0.001, 0.5]
+    guard_rate: 2.0  # R9 barrier rate (larger: later braking) [1/s], range [0.01, 100.0]
     use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
     goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]
     goal_y: 2.7  # target centre y in frame_id [m], range [-1000.0, 1000.0]

@@ -72,10 +72,12 @@ GAIN_SPECS = (
     ParamSpec('slow_turn_floor', _G.slow_turn_floor, 'R7 smallest speed fraction', '', 0.01, 1.0),
     ParamSpec('wall_side', _G.wall_side, 'R8: round an obstacle jammed against a wall on the '
               'free side (measured worse; off)'),
-    ParamSpec('guard', _G.guard, 'R9: within guard_clearance of the nearest obstacle, never '
-              'move towards it, turn onto its tangent first (fewer collisions, more stuck; off)'),
-    ParamSpec('guard_clearance', _G.guard_clearance, 'R9 clearance of the robot disc', 'm',
-              0.001, 0.5),
+    ParamSpec('guard', _G.guard, 'R9: speed barrier, close on no obstacle faster than '
+              'guard_rate (clearance - guard_clearance)'),
+    ParamSpec('guard_clearance', _G.guard_clearance, 'R9 smallest clearance of the robot disc '
+              'to a perceived obstacle', 'm', 0.001, 0.5),
+    ParamSpec('guard_rate', _G.guard_rate, 'R9 barrier rate (larger: later braking)', '1/s',
+              0.01, 100.0),
 )
 """Every field of :class:`NavGains`, as ROS parameters (README: R1-R9 deviations)."""
 

@@ -329,20 +329,52 @@ def test_wall_side_direction_leads_away_from_a_wall_the_obstacle_nearly_touches(
 
 
 GUARDED = NavGains(guard=True)
+FREE = NavGains(guard=False)
 DISC = [0.5, 0.0, 0.2, 0.2, 0.0]       # a circle: its outward normal is the radius
 
 
+def _closing_limit(clearance, gains=GUARDED):
+    return gains.guard_rate * max(clearance - gains.guard_clearance, 0.0)
+
+
+def test_guard_is_on_by_default():
+    assert NavGains().guard
+
+
 @pytest.mark.parametrize('heading', [0.0, 0.3, -0.3])
-def test_guard_stops_a_robot_heading_into_a_close_obstacle(heading):
-    # robot disc 2 cm from the circle, heading into it (at 0 or +-0.3 rad off the radius)
+def test_guard_stops_closing_below_its_clearance_and_leaves_the_turn(heading):
+    # robot disc 2 cm from the circle (below guard_clearance), heading into it
     pose = [0.5 - 0.2 - G.robot_radius - 0.02, 0.0, heading]
-    free, _ = step(pose, [DISC], gains=G)
+    free, _ = step(pose, [DISC], gains=FREE)
     guarded, _ = step(pose, [DISC], gains=GUARDED)
     assert free.v[0] > 0.0
     assert guarded.v[0] == 0.0
-    assert guarded.w[0] != 0.0
-    if heading != 0.0:   # it turns onto the tangent nearest its heading: left if left of the radius
-        assert np.sign(guarded.w[0]) == np.sign(heading)
+    assert guarded.w[0] == pytest.approx(free.w[0])     # the nominal controller still turns it
+
+
+@pytest.mark.parametrize('clearance', [0.04, 0.06, 0.09])
+def test_guard_limits_the_closing_speed_to_the_barrier(clearance):
+    pose = [0.5 - 0.2 - G.robot_radius - clearance, 0.0, 0.0]      # straight at the disc
+    free, _ = step(pose, [DISC], gains=FREE)
+    guarded, _ = step(pose, [DISC], gains=GUARDED)
+    limit = _closing_limit(clearance)
+    assert guarded.v[0] == pytest.approx(min(free.v[0], limit), rel=1e-9, abs=1e-12)
+    if free.v[0] > limit:
+        assert guarded.v[0] < free.v[0]
+
+
+def test_guard_keeps_a_robot_driven_straight_at_an_obstacle_above_its_clearance():
+    pose = np.array([[0.5 - 0.2 - G.robot_radius - 0.3, 0.0, 0.0]])
+    v_cmd, w_cmd = np.array([G.max_wheel_speed]), np.array([0.0])
+    clearances = []
+    for _ in range(400):                                # 8 s at full speed into the disc
+        c = 0.5 - pose[0, 0] - 0.2 - G.robot_radius
+        clearances.append(c)
+        v, w = nav.guard_command(pose, v_cmd, w_cmd, np.array([[DISC]]),
+                                 np.array([[c + G.robot_radius]]), GUARDED)
+        pose = kinematics.integrate(pose, v, w, 0.02)
+    assert min(clearances) >= GUARDED.guard_clearance - 1e-9
+    assert clearances[-1] < GUARDED.guard_clearance + 0.002   # it did get there
 
 
 def test_guard_wraps_the_heading_and_guards_each_robot_of_a_batch():
@@ -350,29 +382,29 @@ def test_guard_wraps_the_heading_and_guards_each_robot_of_a_batch():
     poses = np.array([[x, 0.0, np.pi - 0.3],        # heading into it, just below +pi
                       [x, 0.0, -np.pi + 0.3],       # heading into it, just above -pi
                       [x, 0.0, 0.3 + 2 * np.pi],    # heading away, theta beyond 2 pi
-                      [x + 0.2, 0.0, np.pi]])       # heading into it but 22 cm away
+                      [x + 0.3, 0.0, np.pi]])       # heading into it but 32 cm away
     obstacles = np.broadcast_to(np.array(DISC), (4, 1, 5))
-    memory = nav.NavMemory.empty(4)
     out = nav.navigation_step(poses, np.tile([[-3.0, 0.0]], (4, 1)), obstacles,
-                              np.ones((4, 1), bool), GUARDED, memory)
+                              np.ones((4, 1), bool), GUARDED, nav.NavMemory.empty(4))
     free = nav.navigation_step(poses, np.tile([[-3.0, 0.0]], (4, 1)), obstacles,
-                               np.ones((4, 1), bool), G, nav.NavMemory.empty(4))
+                               np.ones((4, 1), bool), FREE, nav.NavMemory.empty(4))
     assert out.v[0] == 0.0 and out.v[1] == 0.0
-    assert out.w[0] < 0.0 < out.w[1]                # towards the tangent nearer the heading
+    np.testing.assert_allclose(out.w, free.w)
     np.testing.assert_allclose(out.v[2:], free.v[2:])
-    np.testing.assert_allclose(out.w[2:], free.w[2:])
 
 
-@pytest.mark.parametrize('gap, guarded_expected', [(0.039, True), (0.041, False)])
-def test_guard_checks_the_exact_distance_not_the_selections_bound(gap, guarded_expected):
+@pytest.mark.parametrize('gap', [0.029, 0.031])
+def test_guard_checks_the_exact_distance_not_the_selections_bound(gap):
     # Algorithm 1 hands over lower bounds for obstacles it did not rank (here: 0, valid);
     # they only nominate obstacles, the exact Eberly distance decides
     flat = np.array([[[0.5, 0.0, 0.4, 0.05, np.pi / 2]]])   # flat ellipse along y
     pose = np.array([[0.5 - 0.05 - G.robot_radius - gap, 0.0, 0.3]])   # facing its flat side
     v, w = nav.guard_command(pose, np.array([0.2]), np.array([0.1]), flat, np.zeros((1, 1)),
                              GUARDED)
-    assert (v[0] == 0.0) == guarded_expected
-    assert (w[0] == 0.1) != guarded_expected
+    closing = v[0] * np.cos(0.3)
+    assert closing == pytest.approx(_closing_limit(gap), abs=1e-12)
+    assert (v[0] == 0.0) == (gap < GUARDED.guard_clearance)
+    assert w[0] == 0.1
 
 
 def test_guard_follows_the_motion_when_reversing():
@@ -381,33 +413,49 @@ def test_guard_follows_the_motion_when_reversing():
                              np.array([[DISC]]), np.zeros((1, 1)), GUARDED)
     away = nav.guard_command(pose, np.array([0.1]), np.array([0.0]),
                              np.array([[DISC]]), np.zeros((1, 1)), GUARDED)
-    assert into[0][0] == 0.0 and into[1][0] != 0.0       # reversing into it: stopped, turning
+    assert into[0][0] == 0.0                             # reversing into it: stopped
     assert away[0][0] == 0.1 and away[1][0] == 0.0       # driving away: unchanged
 
 
-def test_guard_pushes_a_robot_inside_an_obstacle_outwards():
+def test_guard_takes_the_tightest_of_several_close_obstacles():
+    # two discs ahead, left and right; the robot closes on both, the nearer one binds
+    discs = np.array([[[0.0, 0.3, 0.2, 0.2, 0.0], [0.6, 0.3, 0.2, 0.2, 0.0]]])
+    pose = np.array([[0.28, 0.05, np.pi / 2]])
+    limits = []
+    for h, k in discs[0, :, :2]:
+        r = np.array([0.28 - h, 0.05 - k])
+        clearance = np.hypot(*r) - 0.2 - G.robot_radius
+        inward = -r[1] / np.hypot(*r)               # -(n . heading) per unit speed
+        limits.append(_closing_limit(clearance) / inward)
+    v, _ = nav.guard_command(pose, np.array([0.4]), np.array([0.0]), discs, np.zeros((1, 2)),
+                             GUARDED)
+    assert limits[0] < limits[1] < 0.4             # both bind alone, the left one more
+    assert v[0] == pytest.approx(limits[0], rel=1e-9)
+
+
+def test_guard_holds_a_robot_inside_an_obstacle():
     pose = [0.5 - 0.15, 0.0, np.pi - 0.3]           # centre inside the disc, heading to its edge
     out, _ = step(pose, [DISC], gains=GUARDED)
-    assert out.v[0] == pytest.approx(step(pose, [DISC], gains=G)[0].v[0])   # moving out: free
+    assert out.v[0] == pytest.approx(step(pose, [DISC], gains=FREE)[0].v[0])   # moving out: free
     pose = [0.5 - 0.15, 0.0, 0.3]                   # inside, heading deeper
     out, _ = step(pose, [DISC], gains=GUARDED)
-    assert out.v[0] == 0.0 and out.w[0] != 0.0
+    assert out.v[0] == 0.0
 
 
 @pytest.mark.parametrize('pose', [
     [0.5 - 0.2 - G.robot_radius - 0.02, 0.0, np.pi],        # close, heading away
     [0.5 - 0.2 - G.robot_radius - 0.02, 0.0, np.pi / 2],    # close, along the tangent
-    [0.5 - 0.2 - G.robot_radius - 0.10, 0.0, 0.0],          # heading at it, not close yet
+    [0.5 - 0.2 - G.robot_radius - 0.25, 0.0, 0.0],          # heading at it, far yet
 ])
 def test_guard_leaves_other_commands_alone(pose):
-    free, _ = step(pose, [DISC], gains=G)
+    free, _ = step(pose, [DISC], gains=FREE)
     guarded, _ = step(pose, [DISC], gains=GUARDED)
     assert guarded.v[0] == pytest.approx(free.v[0]) and guarded.w[0] == pytest.approx(free.w[0])
 
 
 def test_guard_with_no_obstacles_changes_nothing():
     out, _ = step([0.0, 0.0, 0.0], np.zeros((0, 5)), gains=GUARDED)
-    free, _ = step([0.0, 0.0, 0.0], np.zeros((0, 5)), gains=G)
+    free, _ = step([0.0, 0.0, 0.0], np.zeros((0, 5)), gains=FREE)
     assert out.v[0] == pytest.approx(free.v[0]) and out.w[0] == pytest.approx(free.w[0])
 
 
@@ -424,7 +472,7 @@ def _fields(out):
 
 
 @pytest.mark.parametrize('gains', [G, NavGains(true_clearance=False), NavGains(merge_conflicts=False),
-                                   NavGains(guard=True)], ids=['default', 'no_r5', 'no_r2', 'r9'])
+                                   NavGains(guard=False)], ids=['default', 'no_r5', 'no_r2', 'no_r9'])
 def test_obstacle_cache_gives_the_same_steps(gains):
     rng = np.random.default_rng(21)
     w, n = 60, 40

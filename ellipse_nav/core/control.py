@@ -107,14 +107,16 @@ class NavGains:
         that passes on the side away from the wall. Off by default:
         measured worse (64 % vs 73 % reached on survey worlds 0-99, at mu = 1).
     guard : bool
-        Deviation R9 (README): within ``guard_clearance`` of its nearest
-        perceived obstacle the robot never moves towards it; it turns onto
-        that obstacle's tangent first. Off by default: on survey worlds
-        0-99 (97 solvable) it turns 12 collisions into 1, but 18 robots get
-        stuck (81 instead of 87 reached).
+        Deviation R9 (README): a speed barrier; the robot closes on a
+        perceived obstacle at most at ``guard_rate (c - guard_clearance)``
+        for a disc clearance ``c``, so it never comes closer than
+        ``guard_clearance`` (see ``navigator.guard_command``).
     guard_clearance : float
-        R9's clearance between the robot disc and the perceived obstacle
-        [m], > 0.
+        R9's smallest clearance between the robot disc and a perceived
+        obstacle [m], > 0; about three standard deviations of the
+        perception noise.
+    guard_rate : float
+        R9's barrier rate [1/s], > 0: the larger, the later the braking.
     """
 
     mu: float = 3.0
@@ -139,8 +141,9 @@ class NavGains:
     slow_turns: bool = True
     slow_turn_floor: float = 0.3
     wall_side: bool = False
-    guard: bool = False
-    guard_clearance: float = 0.04
+    guard: bool = True
+    guard_clearance: float = 0.03
+    guard_rate: float = 2.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -153,7 +156,7 @@ class NavGains:
                 raise GainsError(f'{f.name} must be a finite number, got {value!r}')
         positive = ('mu', 'k_att', 'kp', 'l1', 'v_nominal', 'robot_radius',
                     'target_radius', 'max_wheel_speed', 'wheel_base', 'merge_max_axis',
-                    'handover_distance', 'slow_turn_floor', 'guard_clearance')
+                    'handover_distance', 'slow_turn_floor', 'guard_clearance', 'guard_rate')
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise GainsError(f'{name} must be > 0, got {getattr(self, name)}')

@@ -37,18 +37,18 @@ by the caller, e.g. the simulator, as obstacles):
   the orbit before it drifts across it.
 - R8 ``wall_side`` (off by default, measured worse): round an obstacle
   that leaves an impassable gap to a wall, go on the side away from it.
-- R9 ``guard`` (off by default; fewer collisions, more stuck robots): within
-  ``guard_clearance`` of its nearest obstacle the robot never moves towards
-  it (:func:`guard_command`).
+- R9 ``guard``: a speed barrier (:func:`guard_command`): the robot closes
+  on no perceived obstacle faster than ``guard_rate`` times its clearance
+  above ``guard_clearance``, so it never comes closer than that.
 
 Measured on survey worlds 0-99 (seed 0, 97 solvable) when each rule was
 added (mu = 1), reached / collision / left_arena / stuck: paper 33/65/1/1,
 +R1 52/47/1/0, +R2 66/25/9/0, +R3 64/27/9/0, +R4 68/31/1/0, +R5 70/28/2/0,
 +R7 73/25/2/0; R6 on 41/51/3/5, R8 on 64/29/0/7. With the final code: mu = 1
 70/29/1/0, mu = 3 (default) 87/12/0/0 (one of the 12 in an unsolvable
-world); R9 on at mu = 3 81/1/0/18 (failures in the 3 unsolvable worlds
-included). On the full 1000-world survey the default reaches 80.5 % of the
-988 solvable worlds.
+world); R9 (default) 86/0/0/14, failures in the 3 unsolvable worlds
+included (held out on worlds 100-199: 81/0/0/19 against 82/15/1/2 without
+it).
 
 Cost: Algorithm 1 ranks candidates by cheap lower bounds and runs Eberly on
 the ``selection.N_EXACT`` best only (exactly the same choice, proven or
@@ -65,7 +65,7 @@ import numpy as np
 
 from ellipse_nav.core import conflicts, control, ellipse, limit_cycle, selection
 from ellipse_nav.core.control import NavGains
-from ellipse_nav.core.geometry import rotate_vectors, to_frame, wrap_angle
+from ellipse_nav.core.geometry import norm2, rotate_vectors, to_frame, wrap_angle
 
 MODE_ATTRACTION = 0
 MODE_AVOIDANCE = 1
@@ -397,19 +397,22 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
     return v, w, theta_e, theta_d, direction, repulsive, orbit
 
 
-GUARD_TANGENT = 1e-6
-"""R9: a heading whose inward component (cosine) is below this counts as tangential."""
+GUARD_TANGENT = 1e-9
+"""R9: a closing speed this small [m/s] is motion along the tangent (rounding), never limited."""
 
 
 def guard_command(pose: np.ndarray, v: np.ndarray, w: np.ndarray, obstacles: np.ndarray,
                   distance: np.ndarray, gains: NavGains) -> tuple[np.ndarray, np.ndarray]:
-    """R9: never drive closer to a perceived obstacle once within ``guard_clearance``.
+    """R9: a speed barrier; no perceived obstacle is approached faster than its clearance allows.
 
-    For a robot whose disc is within ``guard_clearance`` of its nearest
-    obstacle and whose motion (heading, reversed if ``v < 0``) has a
-    component towards it, the speed is zero and the robot turns (``Kp`` times the angle) towards the
-    tangent of that obstacle nearest its heading; the command is unchanged
-    elsewhere.
+    For every obstacle, with ``c`` the clearance of the robot disc (exact
+    Eberly distance minus ``R_R``) and ``n`` its outward normal at the
+    closest point, the closing speed ``-v (n . heading)`` may not exceed
+    ``guard_rate * max(c - guard_clearance, 0)`` (a discrete control-barrier
+    filter: ``c`` decays at most exponentially towards ``guard_clearance``).
+    ``v`` is scaled down to the tightest of these limits; ``w`` is left to
+    the nominal controller, which keeps turning the robot onto its orbit.
+    Below ``guard_clearance`` the robot moves only away or along the tangent.
 
     Parameters
     ----------
@@ -421,49 +424,34 @@ def guard_command(pose: np.ndarray, v: np.ndarray, w: np.ndarray, obstacles: np.
         Perceived ellipses ``(h, k, A, B, omega)`` (padding rows far away).
     distance : numpy.ndarray, shape (W, N)
         Robot-centre distances ``D_RO`` of Algorithm 1 [m]: lower bounds
-        where not exact, so they only pick the obstacles to check exactly.
+        where not exact, so they only pick the obstacles to check exactly
+        (those where the limit can bind: ``c < guard_clearance + |v| / guard_rate``).
     gains : NavGains
 
     Returns
     -------
     (v, w) : tuple of numpy.ndarray, shape (W,)
-        ``w`` of a guarded robot is clipped to the turn-on-the-spot limit
-        ``2 max_wheel_speed / wheel_base``.
+        ``|v|`` never above the input's, same sign; ``w`` unchanged.
     """
     if distance.shape[1] == 0:
         return v, w
     bound = np.where(np.isnan(distance), -np.inf, distance)      # NaN: check it exactly
-    rows, cols = np.nonzero(bound - gains.robot_radius < gains.guard_clearance)
+    reach = gains.guard_clearance + np.abs(v) / gains.guard_rate
+    rows, cols = np.nonzero(bound - gains.robot_radius < reach[:, None])
     if rows.size == 0:
         return v, w
     d, q = ellipse.distance(obstacles[rows, cols], pose[rows, :2])
-    d = np.where(np.isnan(d), np.inf, d)
-    # per robot, the exactly nearest of the obstacles its bounds left in doubt
-    order = np.lexsort((d, rows))
-    rows, d, q = rows[order], d[order], q[order]
-    first = np.r_[True, rows[1:] != rows[:-1]]
-    rows, d, q = rows[first], d[first], q[first]
-    close = d - gains.robot_radius < gains.guard_clearance
-    idx, d, q = rows[close], d[close], q[close]
-    if idx.size == 0:
-        return v, w
-    normal = (pose[idx, :2] - q) * np.sign(d)[:, None]        # outwards from the obstacle
-    normal /= np.maximum(np.hypot(normal[:, 0], normal[:, 1]), 1e-12)[:, None]
-    # the direction of motion: the heading, reversed when v < 0 (none when v == 0)
-    heading = np.stack([np.cos(pose[idx, 2]), np.sin(pose[idx, 2])], -1) * np.sign(v[idx])[:, None]
-    closing = np.sum(normal * heading, axis=1) < -GUARD_TANGENT
-    idx, normal, heading = idx[closing], normal[closing], heading[closing]
-    if idx.size == 0:
-        return v, w
-    tangent = np.stack([-normal[:, 1], normal[:, 0]], -1)
-    tangent *= np.where(np.sum(tangent * heading, axis=1) >= 0.0, 1.0, -1.0)[:, None]
-    error = wrap_angle(np.arctan2(tangent[:, 1], tangent[:, 0]) - np.arctan2(heading[:, 1],
-                                                                            heading[:, 0]))
-    v, w = v.copy(), w.copy()
-    v[idx] = 0.0
-    w[idx] = np.clip(gains.kp * error, -gains.max_wheel_speed * 2.0 / gains.wheel_base,
-                     gains.max_wheel_speed * 2.0 / gains.wheel_base)
-    return v, w
+    known = np.isfinite(d)
+    rows, d, q = rows[known], d[known], q[known]
+    normal = (pose[rows, :2] - q) * np.sign(d)[:, None]        # outwards from the obstacle
+    normal /= np.maximum(norm2(normal[:, 0], normal[:, 1]), 1e-12)[:, None]
+    heading = np.stack([np.cos(pose[rows, 2]), np.sin(pose[rows, 2])], -1)
+    closing = -np.sum(normal * heading, axis=1) * v[rows]       # [m/s], > 0 towards it
+    allowed = gains.guard_rate * np.maximum(d - gains.robot_radius - gains.guard_clearance, 0.0)
+    factor = np.where(closing > allowed + GUARD_TANGENT, allowed / np.maximum(closing, 1e-12), 1.0)
+    scale = np.ones_like(v)
+    np.minimum.at(scale, rows, factor)
+    return v * scale, w
 
 
 def arena_walls(arena: np.ndarray, thickness: float = 0.05,
