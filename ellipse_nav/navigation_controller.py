@@ -76,6 +76,12 @@ class NavigationControllerNode(Node):
 
     @staticmethod
     def _build(values: dict):
+        # R9's barrier shrinks the clearance margin by (1 - guard_rate dt) a step: it must
+        # not overshoot within one control period
+        if float(values['guard_rate']) > float(values['control_rate']):
+            raise ValueError(f'guard_rate {values["guard_rate"]} 1/s must not exceed '
+                             f'control_rate {values["control_rate"]} Hz (the barrier would '
+                             f'overshoot within one step)')
         return (build_settings(values), float(values['limit_cycle_period']))
 
     def _on_settings(self, new) -> None:

@@ -52,6 +52,19 @@ def test_invalid_rule_settings_are_refused_and_change_nothing(node, name, value)
     assert _gains(node) == before
 
 
+def test_a_guard_rate_the_control_rate_cannot_follow_is_refused(node):
+    # the barrier's margin shrinks by (1 - guard_rate dt) a step: above control_rate it overshoots
+    before = _gains(node)
+    rate = node.get_parameter('control_rate').value
+    result = node.set_parameters([Parameter('guard_rate', value=rate * 1.5)])[0]
+    assert not result.successful and 'control_rate' in result.reason
+    assert _gains(node) == before
+    result = node.set_parameters([Parameter('guard_rate', value=rate * 0.5)])[0]
+    assert result.successful, result.reason
+    assert _gains(node).guard_rate == rate * 0.5
+    node.set_parameters([Parameter('guard_rate', value=before.guard_rate)])
+
+
 class _Log:
     def __init__(self):
         self.lines = []

@@ -237,17 +237,22 @@ class _Runner:
     def __init__(self, options: SurveyOptions, bar: Progress | None):
         self.options, self.bar = options, bar
         self.pool = None
+        self.manager = None
         self.queue = None
         self.peak_kb = 0
         if options.jobs > 1:
             ctx = multiprocessing.get_context('spawn')    # no fork of a process with threads
-            self.queue = ctx.Manager().Queue()
+            self.manager = ctx.Manager()
+            self.queue = self.manager.Queue()
             self.pool = ProcessPoolExecutor(options.jobs, mp_context=ctx,
                                             initializer=_init_worker, initargs=(self.queue,))
 
-    def close(self) -> None:
+    def close(self, cancel: bool = False) -> None:
+        """Stop the workers (``cancel``: drop batches not started yet) and the queue."""
         if self.pool is not None:
-            self.pool.shutdown()
+            self.pool.shutdown(cancel_futures=cancel)
+        if self.manager is not None:
+            self.manager.shutdown()
 
     def oracle(self, cache: OracleCache, chunk: list) -> list:
         """Verdicts for ``chunk``, the missing ones computed over the pool."""
@@ -373,8 +378,10 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
             with jsonl.open('a') as f:
                 for world, v, recs in zip(chunk, verdicts, records):
                     f.write(_world_line(world, v, recs, world_files) + '\n')
-    finally:
-        runner.close()
+    except BaseException:
+        runner.close(cancel=True)
+        raise
+    runner.close()
     if bar:
         bar.close()
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

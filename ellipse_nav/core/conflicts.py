@@ -248,6 +248,8 @@ def merge_stages(obstacles: np.ndarray, valid: np.ndarray, max_gap: float,
         neighbours.
     """
     w, n = valid.shape
+    if (rows is None) != (cols is None):
+        raise ValueError('merge_stages needs both rows and cols, or neither')
     if rows is None:
         rows, cols = np.repeat(np.arange(w), n), np.tile(np.arange(n), w)
     mergeable = valid if mergeable is None else valid & mergeable

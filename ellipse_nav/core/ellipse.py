@@ -246,7 +246,9 @@ def _root_newton(n0, z1s, rm):
     -------
     (u, converged) : tuple of numpy.ndarray
         ``converged`` where the last step was below ``_FAST_TOL`` relative and
-        inside the bracket (quadratic convergence: the error is far smaller).
+        inside the bracket: the error is then far smaller where the
+        convergence is quadratic, and about that step near the evolute's cusp
+        (sub-nanometre distances for metre-scale ellipses).
     """
     z1sq = z1s * z1s
     hi = np.sqrt(n0 * n0 + z1sq)

@@ -413,6 +413,9 @@ def guard_command(pose: np.ndarray, v: np.ndarray, w: np.ndarray, obstacles: np.
     ``v`` is scaled down to the tightest of these limits; ``w`` is left to
     the nominal controller, which keeps turning the robot onto its orbit.
     Below ``guard_clearance`` the robot moves only away or along the tangent.
+    The guarantee holds for a step ``dt <= 1 / guard_rate`` (the margin
+    shrinks by at most ``1 - guard_rate dt`` a step; the node refuses a
+    ``guard_rate`` above its ``control_rate``).
 
     Parameters
     ----------
@@ -526,6 +529,8 @@ class ObstacleCache:
 
     def merge(self, active: np.ndarray, gains: NavGains) -> tuple[np.ndarray, np.ndarray]:
         """R2's passes for each world's avoided obstacle, shapes (W, PASSES + 1, 5), (W, PASSES)."""
+        if self.valid.shape[1] == 0:
+            raise ValueError('no obstacles: nothing to merge')
         rows = np.arange(self.valid.shape[0])
         col = np.maximum(active, 0)
         todo = np.flatnonzero((active >= 0) & ~self._known[rows, col])
@@ -545,6 +550,8 @@ class ObstacleCache:
 
     def growth(self, active: np.ndarray, stage: np.ndarray, gains: NavGains) -> np.ndarray:
         """R5's :func:`clearance_growth` of each world's avoided ellipse, shape (W,) [m]."""
+        if self.valid.shape[1] == 0:
+            raise ValueError('no obstacles: no growth')
         rows = np.arange(self.valid.shape[0])
         col = np.maximum(active, 0)
         todo = np.flatnonzero((active >= 0) & np.isnan(self._growth[rows, col, stage]))
@@ -561,6 +568,7 @@ def _cache_key(gains: NavGains) -> tuple:
 
 
 def _padded(obstacles, valid, shape):
+    """Obstacles ``(W, N, 5)`` with invalid rows replaced by ``_PADDING``, and ``valid`` ``(W, N)``."""
     obstacles = np.asarray(obstacles, dtype=float).reshape(shape[0], -1, 5)
     valid = np.asarray(valid, dtype=bool).reshape(obstacles.shape[:2])
     return np.where(valid[..., None], obstacles, _PADDING), valid
