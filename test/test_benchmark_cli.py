@@ -2,6 +2,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -113,3 +114,21 @@ def test_jobs_split_the_chunks_over_workers_with_the_same_results(survey, tmp_pa
             assert {k: a['methods'][m][k] for k in RECORD_FIELDS} == \
                 {k: b['methods'][m][k] for k in RECORD_FIELDS}
     assert len((tmp_path / 'oracle_cache.jsonl').read_text().splitlines()) == 4
+
+
+def test_jobs_give_the_same_results_on_worlds_of_different_sizes(tmp_path, capsys):
+    """Batches pad to their largest world: the padding must not change any result."""
+    files = [str(p) for p in sorted(Path(__file__).parent.parent.glob('config/worlds/*.yaml'))]
+    sizes = {len(load_world(f).obstacles) for f in files}
+    assert len(sizes) > 1
+    runs = {}
+    for jobs in ('1', '2'):
+        rc = cli.main(['run', *files, '--methods', 'elliptic', '--t-max', '20', '--jobs', jobs,
+                       '--out', str(tmp_path / jobs), '--no-progress'])
+        assert rc == 0
+        runs[jobs] = [json.loads(line) for line in
+                      (tmp_path / jobs / 'results.jsonl').read_text().splitlines()]
+    assert [w['world'] for w in runs['1']] == [w['world'] for w in runs['2']]
+    for a, b in zip(runs['1'], runs['2']):
+        assert {k: a['methods']['elliptic'][k] for k in RECORD_FIELDS} == \
+            {k: b['methods']['elliptic'][k] for k in RECORD_FIELDS}
