@@ -252,9 +252,9 @@ def merge_stages(obstacles: np.ndarray, valid: np.ndarray, max_gap: float,
         raise ValueError('merge_stages needs both rows and cols, or neither')
     if rows is None:
         rows, cols = np.repeat(np.arange(w), n), np.tile(np.arange(n), w)
-    mergeable = valid if mergeable is None else valid & mergeable
     sub = obstacles[rows]
-    base, members, work, mergeable_sub = _start(sub, valid[rows], cols, mergeable[rows])
+    base, members, work, mergeable_sub = _start(
+        sub, valid[rows], cols, None if mergeable is None else mergeable[rows])
     current = base.copy()
     stages = np.empty((rows.size, PASSES + 1, 5))
     stages[:, 0] = base

@@ -537,9 +537,9 @@ class ObstacleCache:
         if todo.size:
             cols = col[todo]
             if gains.merge_conflicts and self.valid.shape[1] > 1:
-                mergeable = self.valid & (self.obstacles[..., 2] <= gains.merge_max_axis)
                 stages, grew = conflicts.merge_stages(
-                    self.obstacles, self.valid, 2.0 * gains.influence_growth, mergeable,
+                    self.obstacles, self.valid, 2.0 * gains.influence_growth,
+                    _mergeable(self.obstacles, gains),
                     todo, cols)
             else:
                 stages = np.repeat(self.obstacles[todo, cols][:, None], conflicts.PASSES + 1, 1)
@@ -559,6 +559,11 @@ class ObstacleCache:
             self._growth[todo, col[todo], stage[todo]] = clearance_growth(
                 self._stages[todo, col[todo], stage[todo]], gains.influence_growth)
         return np.where(active >= 0, self._growth[rows, col, stage], gains.influence_growth)
+
+
+def _mergeable(obstacles: np.ndarray, gains: NavGains) -> np.ndarray:
+    """Obstacles R2 may enclose, shape (W, N): walls (``A > merge_max_axis``) never are."""
+    return obstacles[..., 2] <= gains.merge_max_axis
 
 
 def _cache_key(gains: NavGains) -> tuple:
@@ -583,10 +588,9 @@ def _avoided(obstacles, valid, sel, pose, target_xy, gains, cache):
                                                      target_xy, gains.influence_growth)
         growth = cache.growth(sel.active, stage, gains) if gains.true_clearance else None
     elif gains.merge_conflicts and obstacles.shape[1] > 1:
-        mergeable = valid & (obstacles[..., 2] <= gains.merge_max_axis)
         avoided, _ = conflicts.merge_neighbours(
             obstacles, valid, sel.active, pose[:, :2], target_xy, gains.influence_growth,
-            2.0 * gains.influence_growth, mergeable)
+            2.0 * gains.influence_growth, _mergeable(obstacles, gains))
         growth = None
     else:
         avoided, growth = _pick(obstacles, sel.active), None
