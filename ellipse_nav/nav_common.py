@@ -78,8 +78,14 @@ GAIN_SPECS = (
               'to a perceived obstacle', 'm', 0.001, 0.5),
     ParamSpec('guard_rate', _G.guard_rate, 'R9 barrier rate (larger: later braking)', '1/s',
               0.01, 100.0),
+    ParamSpec('escape', _G.escape, 'R10: reverse the orbit direction when the R9 barrier '
+              'has held the robot for escape_time (false: never)'),
+    ParamSpec('escape_time', _G.escape_time, 'R10 holding time before the reversal, and how '
+              'long the avoided obstacle is then kept', 's', 0.05, 60.0),
+    ParamSpec('escape_scale', _G.escape_scale, 'R10: held when the barrier lets through less '
+              'than this fraction of the commanded speed', '', 0.01, 1.0),
 )
-"""Every field of :class:`NavGains`, as ROS parameters (README: R1-R9 deviations)."""
+"""Every field of :class:`NavGains`, as ROS parameters (README: R1-R10 deviations)."""
 
 GOAL_SPECS = (
     ParamSpec('use_goal_parameters', True, 'take the target from goal_x/goal_y until a goal '

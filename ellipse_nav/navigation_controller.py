@@ -55,6 +55,7 @@ class NavigationControllerNode(Node):
         self._reached = ReachedLatch()
         self._memory = navigator.NavMemory.empty(1)
         self._cache: navigator.ObstacleCache | None = None    # R2/R5 work per obstacle set
+        self._last_step: float | None = None                   # R10 counts time between steps
         self._period = 1.0 / float(self.get_parameter('control_rate').value)
         self._stopped_reason: str | None = None
         self._orbit_shown = False
@@ -128,7 +129,8 @@ class NavigationControllerNode(Node):
         if self._cache is None or not self._cache.matches(obstacles, valid, settings.gains):
             self._cache = navigator.ObstacleCache(obstacles, valid, settings.gains)
         out = navigator.navigation_step(self._inputs.pose[None], target[None], obstacles, valid,
-                                        settings.gains, self._memory, self._cache)
+                                        settings.gains, self._memory, self._cache,
+                                        dt=self._step_interval(now))
         v, w = float(out.v[0]), float(out.w[0])
         if not (np.isfinite(v) and np.isfinite(w)):
             self.get_logger().error(f'navigator gave a non-finite command ({v}, {w}): '
@@ -144,6 +146,18 @@ class NavigationControllerNode(Node):
             self._pub_mode.publish(conversions.make_string(
                 navigator.MODE_NAMES[int(out.mode[0])]))
         self._publish_telemetry(out, settings, orbit_period, now)
+
+    def _step_interval(self, now: float) -> float:
+        """Time since the previous navigated step [s], one period at most (R10's clock).
+
+        A step follows every pose and the timer, so the interval varies; a
+        gap (stale inputs, the target held) counts as one period, never as
+        holding time the robot did not spend held.
+        """
+        last, self._last_step = self._last_step, now
+        if last is None:
+            return self._period
+        return min(max(now - last, 0.0), self._period)
 
     def _hold_at_target(self, settings: NavSettings, target: np.ndarray) -> None:
         """At the target (with hysteresis): zero command, V1 telemetry, no orbit."""

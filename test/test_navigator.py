@@ -544,3 +544,123 @@ def test_obstacle_cache_refuses_other_obstacles_or_gains():
     # gains the obstacle work does not depend on are fine
     nav.navigation_step(pose, target, obstacles, valid, NavGains(mu=G.mu + 1.0),
                         nav.NavMemory.empty(1), cache)
+
+
+# ------------------------------------------------------------------ R10: escape from a wedge
+ESCAPE = NavGains(escape_time=0.3, escape_scale=0.25)
+
+
+def _escape(direction, v_command, v_guarded, memory, in_avoidance=True, dt=0.1):
+    n = memory.held.shape[0]
+    return nav.escape_direction(np.full(n, direction, np.int8), np.full(n, v_command),
+                                np.full(n, v_guarded), np.full(n, in_avoidance), dt, ESCAPE,
+                                memory)
+
+
+def test_escape_reverses_the_direction_after_escape_time_held():
+    memory = nav.NavMemory.empty(1)
+    for _ in range(2):            # 0.1 s, 0.2 s held: not yet
+        direction, flipped = _escape(1, 0.2, 0.01, memory)
+        assert direction[0] == 1 and not flipped[0]
+    direction, flipped = _escape(1, 0.2, 0.01, memory)      # 0.3 s
+    assert direction[0] == -1 and flipped[0]
+    assert memory.held[0] == 0.0                              # counting starts again
+
+
+@pytest.mark.parametrize('v_guarded, in_avoidance', [(0.06, True), (0.01, False)])
+def test_escape_restarts_its_count_when_let_through_or_not_avoiding(v_guarded, in_avoidance):
+    memory = nav.NavMemory.empty(1)
+    _escape(-1, 0.2, 0.01, memory)
+    _escape(-1, 0.2, 0.01, memory)
+    _escape(-1, 0.2, v_guarded, memory, in_avoidance)        # 0.06 > 0.25 * 0.2: let through
+    assert memory.held[0] == 0.0
+    direction, flipped = _escape(-1, 0.2, 0.01, memory)
+    assert direction[0] == -1 and not flipped[0]
+
+
+def test_escape_counts_each_robot_of_a_batch_on_its_own():
+    memory = nav.NavMemory.empty(3)
+    memory.held[:] = [0.25, 0.0, 0.25]
+    direction, flipped = nav.escape_direction(
+        np.array([1, -1, -1], np.int8), np.full(3, 0.2), np.array([0.0, 0.0, 0.2]),
+        np.ones(3, bool), 0.1, ESCAPE, memory)
+    assert direction.tolist() == [-1, -1, -1]
+    assert flipped.tolist() == [True, False, False]
+    assert memory.held == pytest.approx([0.0, 0.1, 0.0])
+
+
+def _wedge_selection(locked):
+    # robot between two circles, slightly closer to circle 0; circle 1 was avoided before
+    obstacles = np.array([[[0.5, 0.33, 0.3, 0.3, 0.0], [0.5, -0.33, 0.3, 0.3, 0.0]]])
+    robot = np.array([[0.2, 0.01]])
+    valid = np.ones((1, 2), bool)
+    sel = selection.select(robot, np.array([[2.0, 0.0]]), obstacles, valid, G.influence_growth,
+                           G.handover_distance)
+    memory = nav.NavMemory.empty(1)
+    memory.avoiding[:] = True
+    memory.active_xy[:] = [0.5, -0.33]
+    memory.locked[:] = locked
+    return sel, nav.keep_avoided(robot, obstacles, valid, sel, G, memory)
+
+
+def test_after_a_reversal_the_avoided_obstacle_is_kept_though_another_is_closer():
+    sel, kept = _wedge_selection(locked=0.5)
+    assert sel.active[0] == 0
+    assert kept.active[0] == 1
+    assert kept.distance[0, 1] == pytest.approx(
+        ellipse.distance_only(np.array([0.5, -0.33, 0.3, 0.3, 0.0]), np.array([0.2, 0.01])))
+
+
+def test_without_a_reversal_algorithm_1_chooses_as_before():
+    sel, kept = _wedge_selection(locked=0.0)
+    assert kept.active[0] == sel.active[0] == 0
+
+
+def test_a_kept_obstacle_must_still_be_a_candidate():
+    obstacles = np.array([[[0.5, 0.0, 0.2, 0.2, 0.0], [0.5, -2.0, 0.2, 0.2, 0.0]]])
+    robot, valid = np.array([[0.0, 0.0]]), np.ones((1, 2), bool)
+    sel = selection.select(robot, np.array([[2.0, 0.0]]), obstacles, valid, G.influence_growth,
+                           G.handover_distance)
+    memory = nav.NavMemory.empty(1)
+    memory.avoiding[:], memory.locked[:] = True, 0.5
+    memory.active_xy[:] = [0.5, -2.0]          # far away now: neither constrained nor close
+    assert nav.keep_avoided(robot, obstacles, valid, sel, G, memory).active[0] == 0
+
+
+def _wedge_world(start):
+    from ellipse_nav.core.world import World
+    # two circles 6 cm apart: the robot (0.13 m wide, R9 keeps 3 cm) cannot pass between
+    # them; it starts in the wedge, inside their enclosing ellipse, so R2 does not merge them
+    obstacles = np.array([[1.5, 0.33, 0.3, 0.3, 0.0], [1.5, -0.33, 0.3, 0.3, 0.0]])
+    return World('wedge', np.array([0.0, 4.0, -1.5, 1.5]), np.array([*start, 0.0]), 0.065,
+                 np.array([3.2, 0.0]), 0.05, obstacles, np.zeros((2, 2)))
+
+
+@pytest.mark.parametrize('noise', [(0.0, 0.0), (0.01, 0.05)])
+@pytest.mark.parametrize('start', [(1.2, 0.0), (1.25, 0.02)])
+def test_a_robot_driven_into_a_wedge_turns_round_and_reaches_the_target(noise, start):
+    from ellipse_nav.core import simulation
+    outcomes = {}
+    for escape in (True, False):
+        res = simulation.simulate([_wedge_world(start)],
+                                  simulation.EllipticMethod(NavGains(escape=escape)),
+                                  noise=noise, t_max=60.0, stuck_time=10.0)
+        outcomes[escape] = (res.outcome[0], res.min_clearance[0])
+    assert outcomes[False][0] == 'stuck'         # the wedge holds a robot without R10
+    assert outcomes[True][0] == 'reached'
+    assert outcomes[True][1] > 0.0
+
+
+def test_without_a_step_time_there_is_no_escape():
+    # the node and the simulator give dt; a caller that does not gets R1-R9 only
+    obstacles = np.array([[[1.5, 0.33, 0.3, 0.3, 0.0], [1.5, -0.33, 0.3, 0.3, 0.0]]])
+    valid = np.ones((1, 2), bool)
+    runs = []
+    for gains, dt in ((G, None), (NavGains(escape=False), 0.02)):
+        pose, memory = np.array([[1.2, 0.0, 0.0]]), nav.NavMemory.empty(1)
+        for _ in range(300):
+            out = nav.navigation_step(pose, np.array([[3.2, 0.0]]), obstacles, valid, gains,
+                                      memory, dt=dt)
+            pose = kinematics.integrate(pose, out.v, out.w, 0.02)
+        runs.append(pose.copy())
+    assert np.array_equal(runs[0], runs[1])

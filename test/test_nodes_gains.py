@@ -1,4 +1,4 @@
-"""The method's deviations (R1-R9) are live ROS parameters of the controller."""
+"""The method's deviations (R1-R10) are live ROS parameters of the controller."""
 import os
 
 import pytest
@@ -44,6 +44,7 @@ def test_a_rule_switched_off_live_reaches_the_gains(node):
 
 
 @pytest.mark.parametrize('name,value', [('slow_turn_floor', 0.0), ('handover_distance', -0.1),
+                                        ('escape_scale', 1.5), ('escape_time', 0.0),
                                         ('merge_max_axis', float('nan'))])
 def test_invalid_rule_settings_are_refused_and_change_nothing(node, name, value):
     before = _gains(node)
@@ -90,3 +91,12 @@ def test_goal_messages_are_taken_or_refused_with_a_reason(frame, x, taken, level
     assert inputs.set_goal(msg, 'world', log) is taken
     assert inputs.goal_msg == ((1.5, 2.0) if taken else None)
     assert [lvl for lvl, _ in log.lines] == [level]
+
+
+def test_r10_counts_the_time_between_steps_but_never_more_than_a_period(node):
+    # steps follow every pose and the timer; a gap (stale inputs) is not holding time
+    period = 1.0 / node.get_parameter('control_rate').value
+    node._last_step = None
+    assert node._step_interval(100.0) == pytest.approx(period)
+    assert node._step_interval(100.0 + 0.25 * period) == pytest.approx(0.25 * period)
+    assert node._step_interval(130.0) == pytest.approx(period)

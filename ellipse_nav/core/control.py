@@ -117,6 +117,20 @@ class NavGains:
         perception noise.
     guard_rate : float
         R9's barrier rate [1/s], > 0: the larger, the later the braking.
+    escape : bool
+        Deviation R10 (README): a robot in avoidance that R9's barrier holds
+        (it lets through less than ``escape_scale`` of the commanded forward
+        speed) for ``escape_time`` without a break reverses
+        its orbit direction and keeps the obstacle it avoids for
+        ``escape_time`` whatever the distances: the orbit led into a dead
+        end (a wedge between obstacles), the other way leads out. Needs R9
+        and the step ``dt`` (``navigation_step(..., dt=)``).
+    escape_time : float
+        R10's holding time before the reversal, and the time the avoided
+        obstacle is then kept [s], > 0.
+    escape_scale : float
+        R10: the barrier holds the robot when it lets through less than this
+        fraction of the commanded speed, in (0, 1].
     """
 
     mu: float = 3.0
@@ -144,6 +158,9 @@ class NavGains:
     guard: bool = True
     guard_clearance: float = 0.03
     guard_rate: float = 2.0
+    escape: bool = True
+    escape_time: float = 1.0
+    escape_scale: float = 0.25
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -156,12 +173,15 @@ class NavGains:
                 raise GainsError(f'{f.name} must be a finite number, got {value!r}')
         positive = ('mu', 'k_att', 'kp', 'l1', 'v_nominal', 'robot_radius',
                     'target_radius', 'max_wheel_speed', 'wheel_base', 'merge_max_axis',
-                    'handover_distance', 'slow_turn_floor', 'guard_clearance', 'guard_rate')
+                    'handover_distance', 'slow_turn_floor', 'guard_clearance', 'guard_rate',
+                    'escape_time', 'escape_scale')
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise GainsError(f'{name} must be > 0, got {getattr(self, name)}')
         if self.margin < 0.0:
             raise GainsError(f'margin must be >= 0, got {self.margin}')
+        if self.escape_scale > 1.0:
+            raise GainsError(f'escape_scale must be in (0, 1], got {self.escape_scale}')
         if self.slow_turn_floor > 1.0:
             raise GainsError(f'slow_turn_floor must be in (0, 1], got {self.slow_turn_floor}')
         if self.xi < 0.0:

@@ -48,7 +48,8 @@ added (mu = 1), reached / collision / left_arena / stuck: paper 33/65/1/1,
 70/29/1/0, mu = 3 (default) 87/12/0/0 (one of the 12 in an unsolvable
 world); R9 (default) 86/0/0/14, failures in the 3 unsolvable worlds
 included (held out on worlds 100-199: 81/0/0/19 against 82/15/1/2 without
-it).
+it); R10 (default) 90/0/0/10 (held out: 90/0/0/10; R10 without its hold on
+the obstacle while turning round: 87/0/0/13 and 83/0/0/17).
 
 Cost: Algorithm 1 ranks candidates by cheap lower bounds and runs Eberly on
 the ``selection.N_EXACT`` best only (exactly the same choice, proven or
@@ -91,22 +92,41 @@ class NavMemory:
     obstacle : numpy.ndarray, shape (W, 5)
         The whole ellipse avoided at the previous step (NaN rows if none),
         for R6's conflict test on a switch.
+    active_xy : numpy.ndarray, shape (W, 2)
+        Centre of the obstacle Algorithm 1 chose at the previous step, before
+        any merging (NaN if none), for R10.
+    held : numpy.ndarray, shape (W,)
+        How long R9's barrier has held the robot in avoidance without a
+        break [s], for R10's escape.
+    locked : numpy.ndarray, shape (W,)
+        Time left [s] during which R10 keeps the avoided obstacle whatever
+        the distances (after a reversal, while the robot turns round).
     """
 
     direction: np.ndarray
     avoiding: np.ndarray
     obstacle_xy: np.ndarray
     obstacle: np.ndarray | None = None
+    active_xy: np.ndarray | None = None
+    held: np.ndarray | None = None
+    locked: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        n = self.direction.shape[0]
         if self.obstacle is None:
-            self.obstacle = np.full((self.direction.shape[0], 5), np.nan)
+            self.obstacle = np.full((n, 5), np.nan)
+        if self.active_xy is None:
+            self.active_xy = np.full((n, 2), np.nan)
+        if self.held is None:
+            self.held = np.zeros(n)
+        if self.locked is None:
+            self.locked = np.zeros(n)
 
     @classmethod
     def empty(cls, n_robots: int) -> 'NavMemory':
         """Return the memory of ``n_robots`` robots that have not moved yet."""
         return cls(np.zeros(n_robots, dtype=np.int8), np.zeros(n_robots, dtype=bool),
-                   np.full((n_robots, 2), np.nan), np.full((n_robots, 5), np.nan))
+                   np.full((n_robots, 2), np.nan))
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the direction (all robots, or those where ``mask`` is True)."""
@@ -116,6 +136,9 @@ class NavMemory:
         self.avoiding[mask] = False
         self.obstacle_xy[mask] = np.nan
         self.obstacle[mask] = np.nan
+        self.active_xy[mask] = np.nan
+        self.held[mask] = 0.0
+        self.locked[mask] = 0.0
 
 
 @dataclass(frozen=True)
@@ -206,6 +229,96 @@ def previous_direction(pose: np.ndarray, obstacle: np.ndarray, gains: NavGains,
     conflict = conflicting_switch(obstacle, gains, memory) & ~same
     direction = np.where(conflict, memory.direction, direction)
     return direction.astype(np.int8), same | switched | conflict
+
+
+def keep_avoided(robot_xy: np.ndarray, obstacles: np.ndarray, valid: np.ndarray,
+                 sel: selection.Selection, gains: NavGains,
+                 memory: NavMemory) -> selection.Selection:
+    """R10: while a robot turns round after a reversal, Algorithm 1 keeps its obstacle.
+
+    Where ``memory.locked`` is running, the obstacle chosen at the previous
+    step (recognised by its centre, within ``SAME_OBSTACLE``: a tracker may
+    renumber) stays the active one as long as it is still a candidate
+    (constrained, or within R3's hand-over distance), however close the
+    other obstacle of the wedge is. Without it, perception noise between two
+    nearly equidistant obstacles hands the robot to the neighbour, whose
+    orbit (R1 keeps the sense of the motion, still into the wedge) undoes
+    the reversal.
+
+    Parameters
+    ----------
+    robot_xy : numpy.ndarray, shape (W, 2)
+    obstacles : numpy.ndarray, shape (W, N, 5)
+        Padded obstacles (invalid rows are far away).
+    valid : numpy.ndarray of bool, shape (W, N)
+    sel : selection.Selection
+        Algorithm 1's choice.
+    gains : NavGains
+    memory : NavMemory
+
+    Returns
+    -------
+    selection.Selection
+        ``sel`` with ``active`` (and the exact distance of a kept obstacle) changed.
+    """
+    prev = np.flatnonzero((memory.locked > 0.0) & memory.avoiding & sel.avoiding
+                          & np.isfinite(memory.active_xy[:, 0]))
+    if prev.size == 0 or obstacles.shape[1] == 0:
+        return sel
+    off = obstacles[prev, :, :2] - memory.active_xy[prev, None, :]
+    apart = np.where(valid[prev], norm2(off[..., 0], off[..., 1]), np.inf)
+    col = np.argmin(apart, axis=1)
+    moved = (apart[np.arange(prev.size), col] < SAME_OBSTACLE) & (col != sel.active[prev])
+    rows, col = prev[moved], col[moved]
+    if rows.size == 0:
+        return sel
+    d = ellipse.distance_only(obstacles[rows, col], robot_xy[rows])
+    keep = sel.constrained[rows, col] | (gains.handover & (d < gains.handover_distance))
+    active, distance = sel.active.copy(), sel.distance.copy()
+    active[rows[keep]] = col[keep]
+    distance[rows, col] = d
+    return selection.Selection(sel.constrained, distance, active)
+
+
+def escape_direction(direction: np.ndarray, v_command: np.ndarray, v_guarded: np.ndarray,
+                     in_avoidance: np.ndarray, dt: float, gains: NavGains,
+                     memory: NavMemory) -> tuple[np.ndarray, np.ndarray]:
+    """R10: the direction to remember, reversed where R9's barrier has held the robot.
+
+    A robot on an orbit that R9's barrier holds (it lets through less than
+    ``escape_scale`` of the commanded forward speed) is driving into a dead
+    end: a neighbour too close to the orbit, usually a wedge between two
+    obstacles that R2 could not enclose because the robot was already
+    between them. ``memory.held`` counts the time held without a break, and
+    at ``escape_time`` the orbit's direction is reversed: the robot turns
+    round and leaves the way it came. (A count that a step let through only
+    decreases, instead of resetting, measured worse: survey worlds 0-199,
+    179 against 180 reached of 196 solvable.)
+
+    Parameters
+    ----------
+    direction : numpy.ndarray of int8, shape (W,)
+        This step's orbit direction.
+    v_command, v_guarded : numpy.ndarray, shape (W,)
+        Forward speed before and after R9 [m/s].
+    in_avoidance : numpy.ndarray of bool, shape (W,)
+    dt : float
+        Step [s], > 0.
+    gains : NavGains
+    memory : NavMemory
+        ``held`` is updated in place.
+
+    Returns
+    -------
+    (direction, flipped) : tuple of numpy.ndarray, shape (W,)
+        The direction for the next step's memory, and where it was reversed.
+    """
+    blocked = np.abs(v_guarded) < gains.escape_scale * np.abs(v_command)
+    held = np.where(blocked, memory.held + dt, 0.0)
+    held = np.where(in_avoidance, held, 0.0)
+    flipped = held >= gains.escape_time * (1.0 - 1e-9)
+    memory.held[:] = np.where(flipped, 0.0, held)
+    return np.where(flipped, -direction, direction).astype(np.int8), flipped
 
 
 def conflicting_switch(obstacle: np.ndarray, gains: NavGains, memory: NavMemory) -> np.ndarray:
@@ -599,7 +712,8 @@ def _avoided(obstacles, valid, sel, pose, target_xy, gains, cache):
 
 def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
                     valid: np.ndarray, gains: NavGains, memory: NavMemory,
-                    cache: ObstacleCache | None = None) -> NavOutput:
+                    cache: ObstacleCache | None = None,
+                    dt: float | None = None) -> NavOutput:
     """Compute one control step of the method for ``W`` robots.
 
     Parameters
@@ -619,6 +733,9 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     cache : ObstacleCache, optional
         Made for these obstacles and gains (updated in place): the same
         result, faster when the obstacles stay the same over steps.
+    dt : float, optional
+        Time until the next step [s], > 0; R10 (``gains.escape``) counts
+        holding time with it and is not applied without it.
 
     Returns
     -------
@@ -638,6 +755,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
 
     sel = selection.select(pose[:, :2], target_xy, obstacles, valid, gains.influence_growth,
                            gains.handover_distance if gains.handover else None)
+    if gains.escape and memory.locked.any():
+        sel = keep_avoided(pose[:, :2], obstacles, valid, sel, gains, memory)
     avoiding = sel.avoiding
     v_att, w_att = control.attraction(pose, target_xy, gains)
     # walls (longer than merge_max_axis) are avoided on their own, never enclosed
@@ -664,6 +783,7 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     v = np.where(avoiding, v_av, v_att)
     w = np.where(avoiding, w_av, w_att)
     v, w, _ = control.saturate(v, w, gains)
+    v_command = v
     if gains.guard:
         v, w = guard_command(pose, v, w, obstacles, sel.distance, gains)
     v = np.where(reached, 0.0, v)
@@ -672,7 +792,15 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
 
     in_avoidance = avoiding & ~reached
     direction = np.where(in_avoidance, direction, limit_cycle.NO_DIRECTION).astype(np.int8)
-    memory.direction[:] = direction
+    if gains.escape and gains.guard and dt is not None:
+        memory.direction[:], flipped = escape_direction(direction, v_command, v, in_avoidance,
+                                                        dt, gains, memory)
+        memory.locked[:] = np.where(flipped, gains.escape_time,
+                                    np.maximum(memory.locked - dt, 0.0))
+    else:
+        memory.direction[:] = direction
+    memory.active_xy[:] = np.where(in_avoidance[:, None], _pick(obstacles, sel.active)[:, :2],
+                                   np.nan)
     memory.avoiding[:] = in_avoidance
     memory.obstacle_xy[:] = np.where(in_avoidance[:, None], avoided[:, :2], np.nan)
     memory.obstacle[:] = np.where(in_avoidance[:, None], avoided, np.nan)

@@ -135,7 +135,7 @@ class EllipticMethod:
         if self.memory is None or self.memory.direction.shape[0] != pose.shape[0]:
             self.reset(pose.shape[0])
         out = navigator.navigation_step(pose, target, self._perceive(obstacles), valid,
-                                        self.gains, self.memory)
+                                        self.gains, self.memory, dt=dt)
         self.last = out
         return MethodOutput(v=out.v, w=out.w, mode=out.mode, active=out.active,
                             v1=out.v1, v2=out.v2, direction=out.direction)
