@@ -132,3 +132,46 @@ def test_jobs_give_the_same_results_on_worlds_of_different_sizes(tmp_path, capsy
     for a, b in zip(runs['1'], runs['2']):
         assert {k: a['methods']['elliptic'][k] for k in RECORD_FIELDS} == \
             {k: b['methods']['elliptic'][k] for k in RECORD_FIELDS}
+
+
+def _workers(group: int) -> list[int]:
+    """Pool worker processes (not the resource tracker) in process group ``group``."""
+    pids = []
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            fields = stat.read_text().rsplit(')', 1)[1].split()
+            cmdline = (stat.parent / 'cmdline').read_bytes()
+        except (OSError, IndexError):
+            continue                                  # gone meanwhile
+        if int(fields[2]) == group and b'spawn_main' in cmdline:
+            pids.append(int(stat.parent.name))
+    return pids
+
+
+@pytest.mark.skipif(not Path('/proc/self/stat').exists(), reason='needs /proc (Linux)')
+def test_killing_a_survey_ends_its_workers(tmp_path):
+    """A survey killed by a signal must not leave its workers computing, orphaned."""
+    import os
+    import signal
+    import time
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'ellipse_nav.benchmark.cli', 'survey', '--runs', '40',
+         '--methods', 'dwa', '--jobs', '2', '--out', str(tmp_path), '--no-progress'],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while len(_workers(proc.pid)) < 2 and time.monotonic() < deadline:
+            assert proc.poll() is None, 'the survey ended before its workers started'
+            time.sleep(0.1)
+        assert len(_workers(proc.pid)) >= 2
+        proc.kill()                                   # no chance to shut the pool down
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 10.0
+        while _workers(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _workers(proc.pid) == []
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass

@@ -19,9 +19,11 @@ import dataclasses
 import json
 import math
 import multiprocessing
+import os
 import queue as _queue
 import resource
 import sys
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -193,9 +195,28 @@ _WORKER_QUEUE = None
 """Progress queue of a worker process (set by its initializer)."""
 
 
-def _init_worker(progress_queue) -> None:
+PARENT_CHECK = 0.5
+"""How often a worker checks that the survey process still runs [s]."""
+
+
+def _init_worker(progress_queue, parent: int) -> None:
+    """Keep the progress queue; exit as soon as the survey process ``parent`` is gone."""
     global _WORKER_QUEUE
     _WORKER_QUEUE = progress_queue
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True,
+                     name='exit-with-parent').start()
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Exit this worker when its parent dies (a killed survey must not leave its batches running).
+
+    A running batch cannot be cancelled through the pool, and a parent
+    killed by a signal never shuts it down: without this, its workers keep
+    computing for minutes, orphaned.
+    """
+    while os.getppid() == parent:
+        time.sleep(PARENT_CHECK)
+    os._exit(1)
 
 
 def _simulate_batch(batch: list, name: str, options: SurveyOptions, task: int = 0,
@@ -237,22 +258,22 @@ class _Runner:
     def __init__(self, options: SurveyOptions, bar: Progress | None):
         self.options, self.bar = options, bar
         self.pool = None
-        self.manager = None
         self.queue = None
         self.peak_kb = 0
         if options.jobs > 1:
             ctx = multiprocessing.get_context('spawn')    # no fork of a process with threads
-            self.manager = ctx.Manager()
-            self.queue = self.manager.Queue()
+            self.queue = ctx.Queue()                     # handed to the workers at start
             self.pool = ProcessPoolExecutor(options.jobs, mp_context=ctx,
-                                            initializer=_init_worker, initargs=(self.queue,))
+                                            initializer=_init_worker,
+                                            initargs=(self.queue, os.getpid()))
 
     def close(self, cancel: bool = False) -> None:
         """Stop the workers (``cancel``: drop batches not started yet) and the queue."""
         if self.pool is not None:
             self.pool.shutdown(cancel_futures=cancel)
-        if self.manager is not None:
-            self.manager.shutdown()
+        if self.queue is not None:
+            self.queue.close()
+            self.queue.join_thread()
 
     def oracle(self, cache: OracleCache, chunk: list) -> list:
         """Verdicts for ``chunk``, the missing ones computed over the pool."""
