@@ -17,6 +17,11 @@ Prints, for each obstacle count,
   ``cmd_vel``: the controller must command at least every control period
   (50 Hz); a gap above 1.5 periods counts as a miss.
 
+With ``--rules`` it prints instead, without ROS, the time of
+``navigator.navigation_step`` alone for each obstacle count and several
+rule sets (defaults, R2 off, R5 off, both off, the paper's rules), every
+step computed and with the node's ``ObstacleCache``.
+
 Use a ROS_DOMAIN_ID nobody else uses (``--domain``).
 """
 from __future__ import annotations
@@ -53,6 +58,50 @@ def percentiles(samples: list[float]) -> str:
     s = np.asarray(samples) * 1e3
     return (f'p50 {np.percentile(s, 50):.3f} ms  p99 {np.percentile(s, 99):.3f} ms  '
             f'max {s.max():.3f} ms  (n={len(s)})')
+
+
+RULE_SETS = {
+    'defaults': {},
+    'R2 off (merge_conflicts: false)': {'merge_conflicts': False},
+    'R5 off (true_clearance: false)': {'true_clearance': False},
+    'R2 and R5 off': {'merge_conflicts': False, 'true_clearance': False},
+    'paper rules (R1-R7, R10 off)': {'switch_direction': False, 'merge_conflicts': False,
+                                     'handover': False, 'wall_direction': False,
+                                     'true_clearance': False, 'slow_turns': False,
+                                     'escape': False},
+}
+"""Rule sets ``--rules`` times (NavGains overrides; R9 stays on in all)."""
+
+
+def navigator_step_times(n_obstacles: int, samples: int, overrides: dict,
+                         cached: bool) -> list[float]:
+    """Time of ``navigation_step`` alone on one robot moving past ``n_obstacles`` [s]."""
+    from ellipse_nav.core import control, navigator
+    gains = control.NavGains(**overrides)
+    obstacles = random_obstacles(n_obstacles)[None]
+    valid = np.ones(obstacles.shape[:2], dtype=bool)
+    target = np.array([[2.7, 2.7]])
+    memory = navigator.NavMemory.empty(1)
+    cache = navigator.ObstacleCache(obstacles, valid, gains) if cached else None
+    times = []
+    for i in range(samples + 20):                    # the first 20 warm up
+        pose = (START + [0.001 * (i % 50), 0.0, 0.0])[None]
+        tic = time.perf_counter()
+        navigator.navigation_step(pose, target, obstacles, valid, gains, memory, cache,
+                                  dt=0.02)
+        times.append(time.perf_counter() - tic)
+    return times[20:]
+
+
+def print_rules(obstacle_counts: list[int], samples: int) -> None:
+    """Print ``navigation_step`` times per rule set, computed and cached."""
+    for n in obstacle_counts:
+        for name, overrides in RULE_SETS.items():
+            for cached in (False, True):
+                label = 'with the obstacle cache' if cached else 'every step computed'
+                print(f'navigation_step {n:4d} obstacles, {name}, {label}: '
+                      f'{percentiles(navigator_step_times(n, samples, overrides, cached))}',
+                      flush=True)
 
 
 def step_times(n_obstacles: int, samples: int, domain: int) -> list[float]:
@@ -186,7 +235,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--obstacles', type=int, nargs='+', default=[10, 40, 160])
     p.add_argument('--samples', type=int, default=400)
     p.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '57')))
+    p.add_argument('--rules', action='store_true',
+                   help='time navigation_step alone per rule set (no ROS graph)')
     args = p.parse_args(argv)
+    if args.rules:
+        print(f'benchmark_graph --rules: {os.cpu_count()} CPUs, {args.samples} samples per case',
+              flush=True)
+        print_rules(args.obstacles, args.samples)
+        return 0
     os.environ['ROS_DOMAIN_ID'] = str(args.domain)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     print(f'benchmark_graph: ROS_DOMAIN_ID={args.domain}, {os.cpu_count()} CPUs, '

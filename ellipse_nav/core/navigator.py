@@ -761,7 +761,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     v_att, w_att = control.attraction(pose, target_xy, gains)
     # walls (longer than merge_max_axis) are avoided on their own, never enclosed
     avoided, growth = _avoided(obstacles, valid, sel, pose, target_xy, gains, cache)
-    wall = (sel.active >= 0) & (_pick(obstacles, sel.active)[:, 2] > gains.merge_max_axis)
+    chosen = _pick(obstacles, sel.active)                  # Algorithm 1's, before R2
+    wall = (sel.active >= 0) & (chosen[:, 2] > gains.merge_max_axis)
     v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = avoidance_command(
         pose, target_xy, avoided, gains, memory, wall, growth)
     if gains.wall_side:
@@ -799,8 +800,7 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
                                     np.maximum(memory.locked - dt, 0.0))
     else:
         memory.direction[:] = direction
-    memory.active_xy[:] = np.where(in_avoidance[:, None], _pick(obstacles, sel.active)[:, :2],
-                                   np.nan)
+    memory.active_xy[:] = np.where(in_avoidance[:, None], chosen[:, :2], np.nan)
     memory.avoiding[:] = in_avoidance
     memory.obstacle_xy[:] = np.where(in_avoidance[:, None], avoided[:, :2], np.nan)
     memory.obstacle[:] = np.where(in_avoidance[:, None], avoided, np.nan)
