@@ -175,3 +175,33 @@ def test_killing_a_survey_ends_its_workers(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+def _world(status, margin_status, **outcomes):
+    return {'oracle': {'status': status, 'margin_status': margin_status},
+            'methods': {m: {'outcome': o} for m, o in outcomes.items()}}
+
+
+def test_every_failure_is_counted_by_outcome_and_oracle_verdict():
+    from ellipse_nav.benchmark import report
+    worlds = [_world('path', 'path', elliptic='reached', apf='stuck'),
+              _world('path', 'no_path', elliptic='stuck', apf='stuck'),
+              _world('path', 'marginal', elliptic='collision', apf='reached'),
+              _world('no_path', 'no_path', elliptic='no_path', apf='no_path'),
+              _world('marginal', 'no_path', elliptic='stuck')]
+    assert report.failure_classes(worlds, 'elliptic') == {
+        'stuck': {'tight': 1, 'no_path': 1}, 'collision': {'tight': 1}, 'no_path': {'no_path': 1}}
+    assert report.failure_classes(worlds, 'apf') == {
+        'stuck': {'path': 1, 'tight': 1}, 'no_path': {'no_path': 1}}
+    assert report.failure_classes(worlds, 'dwa') == {}
+
+
+def test_the_report_counts_every_failure(survey):
+    data = json.loads((survey / 'results.json').read_text())
+    text = (survey / 'report.md').read_text()
+    assert '### Every failure, by outcome and world' in text
+    for m in METHODS:
+        failed = sum(w['methods'][m]['outcome'] != 'reached' for w in data['worlds'])
+        rows = [ln for ln in text.splitlines() if ln.startswith(f'| {m} | ')
+                and ln.count('|') == 7]
+        assert sum(int(ln.split('|')[-2]) for ln in rows) == failed

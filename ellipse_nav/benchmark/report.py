@@ -169,6 +169,49 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
                    w['oracle']['status'], w['oracle']['margin_status']) for w in failed]
 
 
+def failure_classes(worlds: list, method: str) -> dict:
+    """Every failed run of ``method`` counted by outcome and by what the oracle says of its world.
+
+    Returns
+    -------
+    dict
+        ``{outcome: {verdict: count}}`` over the runs not ``reached``; the
+        verdict is ``'no_path'`` (unsolvable), ``'tight'`` (solvable only
+        closer than R_R + Margin, or marginal with it) or ``'path'``.
+    """
+    out: dict = {}
+    for w in worlds:
+        r = w['methods'].get(method)
+        if not r or r['outcome'] == 'reached':
+            continue
+        oracle = w['oracle']
+        verdict = ('no_path' if oracle['status'] != 'path' else
+                   'path' if oracle['margin_status'] == 'path' else 'tight')
+        row = out.setdefault(r['outcome'], {})
+        row[verdict] = row.get(verdict, 0) + 1
+    return out
+
+
+FAILURE_VERDICTS = ('path', 'tight', 'no_path')
+"""Columns of the failure table: what the oracle says of the failed worlds."""
+
+
+def _failure_table(worlds: list, methods: list) -> list[str]:
+    """Markdown lines: every failure of every method, by outcome and oracle verdict."""
+    lines = ['### Every failure, by outcome and world', '',
+             'Runs not reached, by what the oracle says of the world: `path` (a path keeps '
+             'R_R + Margin of clearance), `tight` (paths only closer than that, or marginal), '
+             '`no_path` (unsolvable or undecided).', '',
+             '| method | outcome | ' + ' | '.join(FAILURE_VERDICTS) + ' | all |',
+             '|---|---|' + '---|' * (len(FAILURE_VERDICTS) + 1)]
+    for m in methods:
+        for outcome, row in sorted(failure_classes(worlds, m).items()):
+            lines.append(f'| {m} | {outcome} | '
+                         + ' | '.join(str(row.get(v, 0)) for v in FAILURE_VERDICTS)
+                         + f' | {sum(row.values())} |')
+    return lines + ['']
+
+
 def _pct(x):
     return 'n/a' if x is None else f'{100 * x:.1f} %'
 
@@ -266,8 +309,9 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
     for m in methods:
         oc = summary['methods'][m]['outcomes_all']
         lines.append(f'| {m} | ' + ' | '.join(str(oc.get(o, 0)) for o in OUTCOME_ORDER) + ' |')
-    lines += ['', '![outcomes](plots/outcomes.png)', '',
-              '## Path length, clearance, smoothness', '',
+    lines += ['', '![outcomes](plots/outcomes.png)', '']
+    lines += _failure_table(worlds, methods)
+    lines += ['## Path length, clearance, smoothness', '',
               '| method | mean time to target [s] | median curvature integral [1/m] | '
               'median (dw/dt)^2 integral | compute per step [us, amortised per world] |',
               '|---|---|---|---|---|']
