@@ -656,7 +656,7 @@ def test_without_a_step_time_there_is_no_escape():
     obstacles = np.array([[[1.5, 0.33, 0.3, 0.3, 0.0], [1.5, -0.33, 0.3, 0.3, 0.0]]])
     valid = np.ones((1, 2), bool)
     runs = []
-    for gains, dt in ((G, None), (NavGains(escape=False), 0.02)):
+    for gains, dt in ((G, None), (NavGains(escape=False), 0.02), (G, 0.02)):
         pose, memory = np.array([[1.2, 0.0, 0.0]]), nav.NavMemory.empty(1)
         for _ in range(300):
             out = nav.navigation_step(pose, np.array([[3.2, 0.0]]), obstacles, valid, gains,
@@ -664,3 +664,43 @@ def test_without_a_step_time_there_is_no_escape():
             pose = kinematics.integrate(pose, out.v, out.w, 0.02)
         runs.append(pose.copy())
     assert np.array_equal(runs[0], runs[1])
+    assert not np.allclose(runs[2], runs[0], atol=0.01)     # with dt, R10 acts in these 6 s
+
+
+def _held_memory():
+    memory = nav.NavMemory.empty(1)
+    memory.avoiding[:], memory.direction[:] = True, 1
+    memory.active_xy[:] = [1.5, -0.33]
+    memory.locked[:], memory.held[:] = 0.5, 0.5
+    return memory
+
+
+@pytest.mark.parametrize('gains, dt', [(NavGains(guard=False), 0.02), (G, None),
+                                       (NavGains(escape=False), 0.02)])
+def test_without_r10_a_running_hold_is_dropped_not_kept_for_ever(gains, dt):
+    # a hold set while R10 ran must not pin the obstacle once R9, dt or R10 are gone
+    obstacles = np.array([[[1.5, 0.33, 0.3, 0.3, 0.0], [1.5, -0.33, 0.3, 0.3, 0.0]]])
+    memory = _held_memory()
+    out = nav.navigation_step(np.array([[1.2, 0.02, 0.0]]), np.array([[3.2, 0.0]]), obstacles,
+                              np.ones((1, 2), bool), gains, memory, dt=dt)
+    assert out.active[0] == 0                       # Algorithm 1's choice: the closer circle
+    assert memory.locked[0] == 0.0 and memory.held[0] == 0.0
+
+
+def test_a_hold_lapses_when_avoidance_ends():
+    # the held obstacle is behind the robot: nothing is constrained, attraction runs
+    obstacles = np.array([[[1.5, -0.33, 0.3, 0.3, 0.0]]])
+    memory = _held_memory()
+    out = nav.navigation_step(np.array([[2.5, 0.0, 0.0]]), np.array([[3.2, 0.0]]), obstacles,
+                              np.ones((1, 1), bool), G, memory, dt=0.02)
+    assert out.mode[0] == nav.MODE_ATTRACTION
+    assert memory.locked[0] == 0.0
+
+
+def test_a_hold_runs_down_while_the_held_obstacle_stays_chosen():
+    obstacles = np.array([[[1.5, 0.33, 0.3, 0.3, 0.0], [1.5, -0.33, 0.3, 0.3, 0.0]]])
+    memory = _held_memory()
+    out = nav.navigation_step(np.array([[1.2, 0.02, 0.0]]), np.array([[3.2, 0.0]]), obstacles,
+                              np.ones((1, 2), bool), G, memory, dt=0.02)
+    assert out.active[0] == 1                       # kept, though circle 0 is closer
+    assert memory.locked[0] == pytest.approx(0.48)

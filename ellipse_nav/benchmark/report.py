@@ -176,8 +176,9 @@ def failure_classes(worlds: list, method: str) -> dict:
     -------
     dict
         ``{outcome: {verdict: count}}`` over the runs not ``reached``; the
-        verdict is ``'no_path'`` (unsolvable), ``'tight'`` (solvable only
-        closer than R_R + Margin, or marginal with it) or ``'path'``.
+        verdict is ``'no_path'`` (the oracle found no path or could not
+        decide: ``marginal``), ``'tight'`` (solvable only closer than
+        R_R + Margin, or marginal with it) or ``'path'``.
     """
     out: dict = {}
     for w in worlds:

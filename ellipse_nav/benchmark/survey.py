@@ -219,11 +219,12 @@ def _exit_with_parent(parent: int) -> None:
     os._exit(1)
 
 
-def _simulate_batch(batch: list, name: str, options: SurveyOptions, task: int = 0,
+def _simulate_batch(batch: list, name: str, options: SurveyOptions, task: tuple | int = 0,
                     report: Callable | None = None) -> tuple:
     """Run method ``name`` on ``batch``; returns (metrics per world, robot steps, batch steps, peak kB).
 
-    Progress (worlds ended) goes to ``report(task, n)`` or, in a worker, to its queue.
+    Progress (worlds ended) goes to ``report(task, n)`` or, in a worker, to its queue
+    (``task`` is then ``(call, batch)``, so the parent can drop late messages).
     """
     send = report if report is not None else (
         (lambda k, n: _WORKER_QUEUE.put((k, n))) if _WORKER_QUEUE is not None else None)
@@ -259,6 +260,7 @@ class _Runner:
         self.options, self.bar = options, bar
         self.pool = None
         self.queue = None
+        self.calls = 0
         self.peak_kb = 0
         if options.jobs > 1:
             ctx = multiprocessing.get_context('spawn')    # no fork of a process with threads
@@ -300,7 +302,8 @@ class _Runner:
             self.peak_kb = max(self.peak_kb, kb)
             return metrics, steps, batch_steps
         batches = _split(chunk, self.options.jobs)
-        futures = {self.pool.submit(_simulate_batch, b, name, self.options, k): k
+        self.calls += 1                 # a late message of an earlier call must not count here
+        futures = {self.pool.submit(_simulate_batch, b, name, self.options, (self.calls, k)): k
                    for k, b in enumerate(batches)}
         ended = [0] * len(batches)
         pending = set(futures)
@@ -308,10 +311,11 @@ class _Runner:
             _, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             while True:
                 try:
-                    task, n = self.queue.get_nowait()
+                    (call, task), n = self.queue.get_nowait()
                 except _queue.Empty:
                     break
-                ended[task] = max(ended[task], n)
+                if call == self.calls:
+                    ended[task] = max(ended[task], n)
             show(sum(ended))
         out = [f.result() for f in sorted(futures, key=futures.get)]
         self.peak_kb = max([self.peak_kb] + [r[3] for r in out])

@@ -248,8 +248,10 @@ def keep_avoided(robot_xy: np.ndarray, obstacles: np.ndarray, valid: np.ndarray,
     Parameters
     ----------
     robot_xy : numpy.ndarray, shape (W, 2)
+        Robot positions [m].
     obstacles : numpy.ndarray, shape (W, N, 5)
-        Padded obstacles (invalid rows are far away).
+        Padded obstacles ``(h, k, A, B, omega)`` [m, m, m, m, rad] (invalid
+        rows are far away).
     valid : numpy.ndarray of bool, shape (W, N)
     sel : selection.Selection
         Algorithm 1's choice.
@@ -278,6 +280,21 @@ def keep_avoided(robot_xy: np.ndarray, obstacles: np.ndarray, valid: np.ndarray,
     active[rows[keep]] = col[keep]
     distance[rows, col] = d
     return selection.Selection(sel.constrained, distance, active)
+
+
+def _hold_left(memory: NavMemory, chosen: np.ndarray, in_avoidance: np.ndarray,
+               flipped: np.ndarray, dt: float, gains: NavGains) -> np.ndarray:
+    """R10: time left of the hold on the avoided obstacle after this step [s], shape (W,).
+
+    A reversal starts a hold of ``escape_time``; it runs down by ``dt`` and
+    lapses at once when avoidance ends or Algorithm 1 chose another obstacle
+    than the held one (``chosen``, the row picked this step, against
+    ``memory.active_xy``, the previous step's).
+    """
+    off = chosen[:, :2] - memory.active_xy
+    same = norm2(off[:, 0], off[:, 1]) < SAME_OBSTACLE                  # False where NaN
+    left = np.where(in_avoidance & same, np.maximum(memory.locked - dt, 0.0), 0.0)
+    return np.where(flipped, gains.escape_time, left)
 
 
 def escape_direction(direction: np.ndarray, v_command: np.ndarray, v_guarded: np.ndarray,
@@ -734,8 +751,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
         Made for these obstacles and gains (updated in place): the same
         result, faster when the obstacles stay the same over steps.
     dt : float, optional
-        Time until the next step [s], > 0; R10 (``gains.escape``) counts
-        holding time with it and is not applied without it.
+        Step period [s] (the time since the previous step), > 0; R10
+        (``gains.escape``) counts holding time with it and is off without it.
 
     Returns
     -------
@@ -755,7 +772,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
 
     sel = selection.select(pose[:, :2], target_xy, obstacles, valid, gains.influence_growth,
                            gains.handover_distance if gains.handover else None)
-    if gains.escape and memory.locked.any():
+    escape = gains.escape and gains.guard and dt is not None      # R10 needs R9 and dt
+    if escape and memory.locked.any():
         sel = keep_avoided(pose[:, :2], obstacles, valid, sel, gains, memory)
     avoiding = sel.avoiding
     v_att, w_att = control.attraction(pose, target_xy, gains)
@@ -793,13 +811,14 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
 
     in_avoidance = avoiding & ~reached
     direction = np.where(in_avoidance, direction, limit_cycle.NO_DIRECTION).astype(np.int8)
-    if gains.escape and gains.guard and dt is not None:
+    if escape:
         memory.direction[:], flipped = escape_direction(direction, v_command, v, in_avoidance,
                                                         dt, gains, memory)
-        memory.locked[:] = np.where(flipped, gains.escape_time,
-                                    np.maximum(memory.locked - dt, 0.0))
+        memory.locked[:] = _hold_left(memory, chosen, in_avoidance, flipped, dt, gains)
     else:
         memory.direction[:] = direction
+        memory.held[:] = 0.0
+        memory.locked[:] = 0.0
     memory.active_xy[:] = np.where(in_avoidance[:, None], chosen[:, :2], np.nan)
     memory.avoiding[:] = in_avoidance
     memory.obstacle_xy[:] = np.where(in_avoidance[:, None], avoided[:, :2], np.nan)
