@@ -330,9 +330,8 @@ def escape_direction(direction: np.ndarray, v_command: np.ndarray, v_guarded: np
     (direction, flipped) : tuple of numpy.ndarray, shape (W,)
         The direction for the next step's memory, and where it was reversed.
     """
-    blocked = np.abs(v_guarded) < gains.escape_scale * np.abs(v_command)
+    blocked = in_avoidance & (np.abs(v_guarded) < gains.escape_scale * np.abs(v_command))
     held = np.where(blocked, memory.held + dt, 0.0)
-    held = np.where(in_avoidance, held, 0.0)
     flipped = held >= gains.escape_time * (1.0 - 1e-9)
     memory.held[:] = np.where(flipped, 0.0, held)
     return np.where(flipped, -direction, direction).astype(np.int8), flipped
