@@ -41,12 +41,29 @@ def test_gap_estimate_is_exact_for_circles():
 @settings(max_examples=40, deadline=None)
 def test_enclosing_ellipse_contains_every_member(members):
     members = np.array(members)
-    t = np.linspace(0, 2 * np.pi, conflicts.N_SAMPLES, endpoint=False)
-    pts = ellipse.points_on(members[:, None, :], t[None, :]).reshape(1, -1, 2)
-    hull = conflicts.enclosing_ellipse(pts, np.ones(pts.shape[:2], bool))[0]
+    hull = conflicts.enclosing_ellipse(members[None], np.ones((1, len(members)), bool))[0]
     assert hull[2] >= hull[3] > 0
     dense = ellipse.points_on(members[:, None, :], np.linspace(0, 2 * np.pi, 720)[None, :])
     assert ellipse.implicit(hull, dense.reshape(-1, 2)).max() <= 1.0 + 1e-9
+
+
+@given(st.lists(ELLIPSES, min_size=2, max_size=4))
+@settings(max_examples=40, deadline=None)
+def test_enclosing_ellipse_axes_are_those_of_the_member_samples(members):
+    """The closed-form moments give the principal axes of the sampled boundary points."""
+    members = np.array(members)
+    t = np.linspace(0, 2 * np.pi, conflicts.N_SAMPLES, endpoint=False)
+    pts = ellipse.points_on(members[:, None, :], t[None, :]).reshape(-1, 2)
+    d = pts - pts.mean(axis=0)
+    cov = d.T @ d
+    if abs(cov[0, 0] - cov[1, 1]) + abs(cov[0, 1]) < 1e-9 * np.trace(cov):
+        return                                   # isotropic samples: no principal axis
+    hull = conflicts.enclosing_ellipse(members[None], np.ones((1, len(members)), bool))[0]
+    np.testing.assert_allclose(hull[:2], pts.mean(axis=0), atol=1e-12)
+    major = np.linalg.eigh(cov)[1][:, 1]
+    axis = np.array([np.cos(hull[4]), np.sin(hull[4])])
+    if hull[2] > hull[3] * (1 + 1e-9):
+        assert abs(major @ axis) == pytest.approx(1.0, abs=1e-6)
 
 
 def test_neighbours_with_an_impassable_gap_are_avoided_together():
@@ -123,9 +140,14 @@ def test_far_obstacles_do_not_change_the_merge():
 def test_enclosing_ellipse_ignores_masked_padding_exactly():
     """A group's ellipse must not depend on how long the batch pads its rows."""
     rng = np.random.default_rng(31)
-    pts = rng.uniform(-1.0, 1.0, (4, 37, 2))
-    mask = np.ones((4, 37), dtype=bool)
-    padded = np.concatenate([pts, rng.uniform(-5.0, 5.0, (4, 91, 2))], axis=1)
-    pad_mask = np.concatenate([mask, np.zeros((4, 91), dtype=bool)], axis=1)
-    assert np.array_equal(conflicts.enclosing_ellipse(pts, mask),
+    def ellipses(n, spread):
+        a = rng.uniform(0.05, 0.4, (4, n))
+        return np.stack([rng.uniform(-spread, spread, (4, n)), rng.uniform(-spread, spread, (4, n)),
+                         a, a * rng.uniform(0.2, 1.0, (4, n)), rng.uniform(-np.pi, np.pi, (4, n))],
+                        axis=-1)
+    members = ellipses(7, 1.0)
+    mask = np.ones((4, 7), dtype=bool)
+    padded = np.concatenate([members, ellipses(19, 5.0)], axis=1)
+    pad_mask = np.concatenate([mask, np.zeros((4, 19), dtype=bool)], axis=1)
+    assert np.array_equal(conflicts.enclosing_ellipse(members, mask),
                           conflicts.enclosing_ellipse(padded, pad_mask))

@@ -79,14 +79,20 @@ def _sum_in_order(x: np.ndarray) -> np.ndarray:
     return np.cumsum(x, axis=1)[:, -1]
 
 
-def enclosing_ellipse(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """An ellipse containing every masked point (principal axes, then scaled).
+def enclosing_ellipse(members: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """An ellipse containing every masked member ellipse (principal axes, then scaled).
+
+    The axes are those of the second moments of ``N_SAMPLES`` equally spaced
+    boundary points of each member, taken in closed form (the samples of an
+    ellipse average to its centre, and their moments to ``d d^T +
+    (A^2 u u^T + B^2 v v^T) / 2`` about the group's centre); the scale makes
+    every sample fit, grown by 4 % for the chords between samples.
 
     Parameters
     ----------
-    points : array_like, shape (W, K, 2)
-    mask : array_like of bool, shape (W, K)
-        At least two distinct points per row.
+    members : array_like, shape (W, M, 5)
+    mask : array_like of bool, shape (W, M)
+        At least one member per row.
 
     Returns
     -------
@@ -94,20 +100,24 @@ def enclosing_ellipse(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
         ``(h, k, A, B, omega)`` with ``A >= B > 0``.
     """
     m = mask.astype(float)
-    count = m.sum(axis=1, keepdims=True)
-    centre = _sum_in_order(points * m[..., None]) / count
-    d = (points - centre[:, None, :]) * m[..., None]
-    cxx = _sum_in_order(d[..., 0] ** 2)
-    cyy = _sum_in_order(d[..., 1] ** 2)
-    cxy = _sum_in_order(d[..., 0] * d[..., 1])
+    centre = _sum_in_order(members[..., :2] * m[..., None]) / _sum_in_order(m)[:, None]
+    d = (members[..., :2] - centre[:, None, :]) * m[..., None]
+    cm, sm = np.cos(members[..., 4]), np.sin(members[..., 4])
+    a2, b2 = 0.5 * m * members[..., 2] ** 2, 0.5 * m * members[..., 3] ** 2
+    cxx = _sum_in_order(d[..., 0] ** 2 + a2 * cm * cm + b2 * sm * sm)
+    cyy = _sum_in_order(d[..., 1] ** 2 + a2 * sm * sm + b2 * cm * cm)
+    cxy = _sum_in_order(d[..., 0] * d[..., 1] + (a2 - b2) * cm * sm)
     omega = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
-    c, s = np.cos(omega), np.sin(omega)
-    u = d[..., 0] * c[:, None] + d[..., 1] * s[:, None]
-    v = -d[..., 0] * s[:, None] + d[..., 1] * c[:, None]
+    t = np.linspace(0.0, 2.0 * np.pi, N_SAMPLES, endpoint=False)
+    pts = ellipse.points_on(members[:, :, None, :], t[None, None, :]).reshape(m.shape[0], -1, 2)
+    pm = np.repeat(m, N_SAMPLES, axis=1)
+    c, s = np.cos(omega)[:, None], np.sin(omega)[:, None]
+    dx, dy = (pts[..., 0] - centre[:, :1]) * pm, (pts[..., 1] - centre[:, 1:]) * pm
+    u, v = dx * c + dy * s, dy * c - dx * s
     a0 = np.maximum(np.abs(u).max(1), 1e-6)
     b0 = np.maximum(np.abs(v).max(1), 1e-6)
-    scale = np.sqrt(((u / a0[:, None]) ** 2 + (v / b0[:, None]) ** 2) * m).max(1)
-    # 12 samples of a member leave chords; 4 % covers their sagitta
+    scale = np.sqrt(((u / a0[:, None]) ** 2 + (v / b0[:, None]) ** 2).max(1))
+    # N_SAMPLES points of a member leave chords; 4 % covers their sagitta
     a, b = 1.04 * scale * a0, 1.04 * scale * b0
     swap = b > a
     return np.stack([centre[:, 0], centre[:, 1], np.where(swap, b, a), np.where(swap, a, b),
@@ -150,10 +160,7 @@ def _grow_pass(obstacles: np.ndarray, mergeable: np.ndarray, members: np.ndarray
     m = min(int(group.sum(axis=1).max()), group.shape[1])
     pick = np.argsort(~group, axis=1, kind='stable')[:, :m]      # members first
     sub = np.arange(idx.size)[:, None]
-    t = np.linspace(0.0, 2.0 * np.pi, N_SAMPLES, endpoint=False)
-    pts = ellipse.points_on(obstacles[idx[:, None], pick][:, :, None, :], t[None, None, :])
-    mask = np.broadcast_to(group[sub, pick][:, :, None], pts.shape[:-1]).reshape(idx.size, -1)
-    return idx, group, enclosing_ellipse(pts.reshape(idx.size, -1, 2), mask)
+    return idx, group, enclosing_ellipse(obstacles[idx[:, None], pick], group[sub, pick])
 
 
 def _acceptable(virtual: np.ndarray, robot_xy: np.ndarray, target_xy: np.ndarray,
