@@ -49,7 +49,7 @@ SPECS = (
     ParamSpec('frame_id', 'world', 'fixed frame of pose and obstacles', read_only=True),
     ParamSpec('ir_sensors', list(core_ir.SENSOR_NAMES), 'body IR sensors subscribed as '
               'ir/<name>', read_only=True),
-    ParamSpec('ir_headings_deg', [float(v) for v in np.rad2deg(core_ir.SENSOR_HEADINGS)],
+    ParamSpec('ir_headings_deg', list(core_ir.SENSOR_HEADINGS_DEG),
               'heading of each sensor of ir_sensors in the robot frame', 'deg', read_only=True),
     ParamSpec('ir_mount_radius', float(core_ir.MOUNT_RADIUS), 'sensor distance from the robot '
               'centre', 'm', 0.0, 1.0),

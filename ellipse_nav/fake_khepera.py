@@ -42,6 +42,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ellipse as ell
+from ellipse_nav.core import ir as core_ir
 from ellipse_nav.core import khepera as k3
 from ellipse_nav.core.world import World, world_from_dict
 from ellipse_nav.world_files import load_world
@@ -265,7 +266,7 @@ class FakeKheperaNode(Node):
             max_speed=p['max_speed'], open_loop_max=p['open_loop_max'],
             dead_band=p['dead_band'], time_constant=p['time_constant'],
             strip_prefix=p['strip_width_prefix'])
-        self._calibration = k3.IrCalibration(p['ir_table_distances'], p['ir_table_readings'])
+        self._calibration = core_ir.Calibration(p['ir_table_distances'], p['ir_table_readings'])
         self._headings = np.radians(np.asarray(p['ir_headings_deg'], dtype=float))
         if self._headings.shape != (9,):
             raise ValueError(f'ir_headings_deg needs 9 values, got {len(self._headings)}')

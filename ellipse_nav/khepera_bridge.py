@@ -32,6 +32,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Range
 
 from ellipse_nav import conversions, qos
+from ellipse_nav.core import ir as core_ir
 from ellipse_nav.core import khepera as k3
 from ellipse_nav.nav_common import run_node
 from ellipse_nav.params import LiveSettings, ParamSpec
@@ -104,7 +105,7 @@ class BridgeSettings:
     """The live settings of the bridge (rebuilt on each valid parameter change)."""
 
     drive: DriveConfig
-    calibration: k3.IrCalibration
+    calibration: core_ir.Calibration
     ir_enabled: tuple[str, ...]
     ir_max_range: float
     ir_field_of_view: float
@@ -128,7 +129,7 @@ def build_settings(p: dict) -> BridgeSettings:
                          'values >= 0')
     return BridgeSettings(
         drive=DriveConfig(p['wheel_base'], p['max_speed'], p['dead_band'], p['cmd_timeout']),
-        calibration=k3.IrCalibration(p['ir_table_distances'], p['ir_table_readings']),
+        calibration=core_ir.Calibration(p['ir_table_distances'], p['ir_table_readings']),
         ir_enabled=tuple(p['ir_enabled']), ir_max_range=p['ir_max_range'],
         ir_field_of_view=p['ir_field_of_view'], cmd_limit_linear=p['cmd_limit_linear'],
         cmd_limit_angular=p['cmd_limit_angular'], pose_variance=pose_var,

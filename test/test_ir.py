@@ -121,15 +121,15 @@ def test_never_extrapolates():
     # weaker than the far end of the table: nothing seen
     assert np.all(ir.reading_to_range([10.9, 5.0, 0.0, -3.0, np.nan]) == np.inf)
     # stronger than the saturated entry: the table's nearest distance, not closer
-    assert np.all(ir.reading_to_range([3960.0, 4095.0, 1e6]) == cal.min_range)
-    assert np.all(ir.range_to_reading([0.0, 0.005]) == 3960.0)
+    assert np.all(ir.reading_to_range([3950.0, 4095.0, 1e6]) == cal.min_range)
+    assert np.all(ir.range_to_reading([0.0, 0.005]) == 3950.0)
     assert np.all(ir.range_to_reading([0.2501, 1.0, np.inf, np.nan]) == 0.0)
 
 
 def test_round_trip_over_the_table_range():
     d = np.geomspace(0.01, 0.25, 200)
     np.testing.assert_allclose(ir.reading_to_range(ir.range_to_reading(d)), d, rtol=1e-9)
-    r = np.geomspace(11, 3960, 200)
+    r = np.geomspace(11, 3950, 200)
     np.testing.assert_allclose(ir.range_to_reading(ir.reading_to_range(r)), r, rtol=1e-9)
 
 
@@ -143,6 +143,30 @@ def test_round_trip_over_the_table_range():
 def test_bad_tables_are_refused(d, r):
     with pytest.raises(ir.CalibrationError):
         ir.Calibration(d, r)
+
+
+def test_one_table_for_the_driver_the_fake_robot_and_the_simulator():
+    """khepera3.md: 3950 to 3983 under 1 cm; the driver's parameters default to this table."""
+    from ellipse_nav.core import khepera as k3
+    assert k3.IR_TABLE_DISTANCES == ir.DEFAULT_CALIBRATION.distances
+    assert k3.IR_TABLE_READINGS == ir.DEFAULT_CALIBRATION.readings
+    assert 3950.0 <= ir.DEFAULT_CALIBRATION.readings[0] <= 3983.0
+    assert k3.IR_NAMES[:9] == ir.SENSOR_NAMES
+
+
+def test_calibration_methods_are_the_conversions():
+    cal = ir.Calibration((0.01, 0.05, 0.2), (3000.0, 300.0, 20.0))
+    r = np.array([4000.0, 3000.0, 900.0, 300.0, 25.0, 19.0, np.nan])
+    np.testing.assert_array_equal(cal.distance(r), ir.reading_to_range(r, cal))
+    d = np.array([0.0, 0.01, 0.03, 0.2, 0.21, np.inf])
+    np.testing.assert_array_equal(cal.reading(d), ir.range_to_reading(d, cal))
+    # log-log linear: at the geometric-mean distance the reading is the geometric mean
+    assert cal.reading(np.sqrt(0.01 * 0.05)) == pytest.approx(np.sqrt(3000.0 * 300.0))
+
+
+def test_calibration_accepts_lists_as_ros_parameters_give_them():
+    cal = ir.Calibration([0.01, 0.1], [1000.0, 10.0])
+    assert cal.distances == (0.01, 0.1) and cal.max_range == 0.1
 
 
 def test_custom_table_is_used():

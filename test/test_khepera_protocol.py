@@ -193,41 +193,6 @@ def test_units_follow_the_firmware_version():
         k3.Units(0.0, 1.0)
 
 
-# ----------------------------------------------------------------------------- IR calibration
-
-
-def test_calibration_hits_the_table_and_interpolates_in_log_space():
-    cal = k3.IrCalibration()
-    np.testing.assert_allclose(cal.distance(k3.IR_TABLE_READINGS), k3.IR_TABLE_DISTANCES)
-    # log-log linear: at the geometric-mean distance the reading is the geometric mean
-    d = math.sqrt(0.0405 * 0.0585)
-    assert cal.reading(d) == pytest.approx(math.sqrt(653.0 * 284.0))
-    assert cal.distance(math.sqrt(653.0 * 284.0)) == pytest.approx(d)
-
-
-def test_calibration_never_extrapolates():
-    cal = k3.IrCalibration()
-    assert cal.distance(4095.0) == pytest.approx(0.01)     # saturated: nearest table entry
-    assert cal.distance(10.9) == math.inf                   # below the last entry: nothing seen
-    assert cal.distance(float('nan')) == math.inf
-    assert cal.reading(0.001) == pytest.approx(3950.0)
-    assert cal.reading(0.26) == 0.0 and cal.reading(math.inf) == 0.0
-
-
-@pytest.mark.parametrize('d,r', [([0.01], [100.0]), ([0.01, 0.02], [10.0, 20.0]),
-                                 ([0.02, 0.01], [20.0, 10.0]), ([0.0, 0.02], [20.0, 10.0]),
-                                 ([0.01, 0.02], [20.0, math.nan]), ([0.01, 0.02], [20.0])])
-def test_calibration_refuses_bad_tables(d, r):
-    with pytest.raises(ValueError):
-        k3.IrCalibration(d, r)
-
-
-@given(st.floats(0.01, 0.25))
-def test_calibration_round_trips(d):
-    cal = k3.IrCalibration()
-    assert cal.distance(cal.reading(d)) == pytest.approx(d, rel=1e-9)
-
-
 # ----------------------------------------------------------------------------- kinematics
 
 

@@ -22,7 +22,7 @@ from ellipse_nav.core import ellipse as _ellipse
 from ellipse_nav.core.geometry import wrap_angle
 
 __all__ = [
-    'SENSOR_NAMES', 'SENSOR_HEADINGS', 'MOUNT_RADIUS', 'CONE_ANGLE', 'N_SENSORS',
+    'SENSOR_NAMES', 'SENSOR_HEADINGS_DEG', 'SENSOR_HEADINGS', 'MOUNT_RADIUS', 'CONE_ANGLE', 'N_SENSORS',
     'CalibrationError', 'Calibration', 'DEFAULT_CALIBRATION', 'reading_to_range',
     'range_to_reading', 'sensor_poses', 'ray_cast', 'IRScan', 'scan', 'range_points',
 ]
@@ -30,9 +30,10 @@ __all__ = [
 #: Body sensor names in the order of the ``N`` reply (khepera3.md).
 SENSOR_NAMES = ('back_left', 'left_90', 'left_45', 'front_left', 'front_right',
                 'right_45', 'right_90', 'back_right', 'back')
-#: Sensor headings in the robot frame [rad] (0 = forward, positive = left).
-SENSOR_HEADINGS = np.deg2rad(np.array(
-    [128.0, 77.0, 43.0, 13.0, -13.0, -43.0, -77.0, -128.0, 180.0]))
+#: Sensor headings in the robot frame [deg] (0 = forward, positive = left).
+SENSOR_HEADINGS_DEG = (128.0, 77.0, 43.0, 13.0, -13.0, -43.0, -77.0, -128.0, 180.0)
+#: The same [rad].
+SENSOR_HEADINGS = np.deg2rad(np.array(SENSOR_HEADINGS_DEG))
 #: Distance of the sensors from the robot centre [m].
 MOUNT_RADIUS = 0.065
 #: Full opening angle of a sensor's cone [rad].
@@ -40,7 +41,7 @@ CONE_ANGLE = np.deg2rad(20.0)
 N_SENSORS = len(SENSOR_NAMES)
 
 _DEFAULT_DISTANCES = (0.01, 0.0225, 0.0405, 0.0585, 0.0855, 0.1035, 0.153, 0.25)
-_DEFAULT_READINGS = (3960.0, 1945.0, 653.0, 284.0, 101.0, 60.0, 23.0, 11.0)
+_DEFAULT_READINGS = (3950.0, 1945.0, 653.0, 284.0, 101.0, 60.0, 23.0, 11.0)
 
 
 class CalibrationError(ValueError):
@@ -93,6 +94,14 @@ class Calibration:
     def max_range(self) -> float:
         """Farthest tabulated distance [m]; beyond it nothing is seen."""
         return self.distances[-1]
+
+    def distance(self, reading) -> np.ndarray:
+        """Raw readings -> distances [m], shape of ``reading`` (:func:`reading_to_range`)."""
+        return reading_to_range(reading, self)
+
+    def reading(self, distance) -> np.ndarray:
+        """Distances [m] -> noise-free raw readings, shape of ``distance`` (:func:`range_to_reading`)."""
+        return range_to_reading(distance, self)
 
 
 DEFAULT_CALIBRATION = Calibration()

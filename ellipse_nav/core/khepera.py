@@ -10,8 +10,8 @@ nodes that use it.
   resynchronised at the next line ending after garbage or a partial line.
 - Anything malformed raises :class:`ProtocolError` (a ``ValueError``) that
   carries the offending bytes; no other exception escapes the codec.
-- :class:`IrCalibration`: reading <-> distance, log-log interpolation of a
-  monotonic table, never extrapolated.
+- The IR layout and calibration table are those of :mod:`ellipse_nav.core.ir`
+  (one table for the driver, the fake robot and the simulator).
 - :func:`twist_to_wheels`, :func:`wheels_to_twist`, :func:`limit_wheels`,
   :func:`encoder_delta`, :func:`integrate_odometry`.
 - :class:`FirmwareModel`: the robot side, used by the fake Khepera (speed
@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
+
+from ellipse_nav.core import ir as _ir
 
 INT8 = (0, 255)
 INT16 = (-32768, 32767)
@@ -54,15 +56,14 @@ ERROR_REPLY = b'$\r\n'
 MAX_LINE = 160  # bytes; longer than any reply (g is about 110)
 _INT = re.compile(rb'[+-]?[0-9]{1,10}\Z')
 
-#: IR value order in ``n``/``o`` replies (khepera3.md).
-IR_NAMES = ('back_left', 'left_90', 'left_45', 'front_left', 'front_right',
-            'right_45', 'right_90', 'back_right', 'back', 'ground_right', 'ground_left')
+#: IR value order in ``n``/``o`` replies (khepera3.md): the 9 body sensors, then the ground pair.
+IR_NAMES = _ir.SENSOR_NAMES + ('ground_right', 'ground_left')
 #: Headings of the 9 body sensors [deg], REP-103 (khepera3.md).
-IR_HEADINGS_DEG = (128.0, 77.0, 43.0, 13.0, -13.0, -43.0, -77.0, -128.0, 180.0)
-IR_RADIUS = 0.065  # m, sensor distance from the centre
+IR_HEADINGS_DEG = _ir.SENSOR_HEADINGS_DEG
+IR_RADIUS = _ir.MOUNT_RADIUS  # m, sensor distance from the centre
 #: Calibration table (distance [m], reading) from khepera3.md, white obstacle.
-IR_TABLE_DISTANCES = (0.01, 0.0225, 0.0405, 0.0585, 0.0855, 0.1035, 0.153, 0.25)
-IR_TABLE_READINGS = (3950.0, 1945.0, 653.0, 284.0, 101.0, 60.0, 23.0, 11.0)
+IR_TABLE_DISTANCES = _ir.DEFAULT_CALIBRATION.distances
+IR_TABLE_READINGS = _ir.DEFAULT_CALIBRATION.readings
 
 WHEEL_BASE = 0.0885          # m
 WHEEL_DIAMETER = 0.041       # m
@@ -317,78 +318,6 @@ class LineFramer:
     def pending(self) -> int:
         """Bytes of the partial line held."""
         return len(self._buffer)
-
-
-# --------------------------------------------------------------------------- IR calibration
-
-class IrCalibration:
-    """Reading <-> distance from a monotonic table, interpolated in log-log space.
-
-    Parameters
-    ----------
-    distances : sequence of float, shape (K,)
-        Strictly increasing distances [m], K >= 2.
-    readings : sequence of float, shape (K,)
-        Strictly decreasing positive readings at those distances.
-
-    Raises
-    ------
-    ValueError
-        Shapes differ, fewer than 2 rows, not strictly monotonic, non-positive
-        or non-finite values.
-    """
-
-    def __init__(self, distances: Sequence[float] = IR_TABLE_DISTANCES,
-                 readings: Sequence[float] = IR_TABLE_READINGS):
-        d = np.asarray(distances, dtype=float)
-        r = np.asarray(readings, dtype=float)
-        if d.ndim != 1 or d.shape != r.shape or d.size < 2:
-            raise ValueError(f'IR table needs two equal 1-D arrays of >= 2 rows, '
-                             f'got shapes {d.shape} and {r.shape}')
-        if not (np.all(np.isfinite(d)) and np.all(np.isfinite(r)) and np.all(d > 0)
-                and np.all(r > 0)):
-            raise ValueError('IR table values must be finite and positive')
-        if not (np.all(np.diff(d) > 0) and np.all(np.diff(r) < 0)):
-            raise ValueError('IR table: distances must increase and readings decrease strictly')
-        self.distances, self.readings = d, r
-        self._log_d, self._log_r = np.log(d), np.log(r)
-
-    @property
-    def min_range(self) -> float:
-        """Nearest distance of the table [m]: readings above saturation map here."""
-        return float(self.distances[0])
-
-    @property
-    def max_range(self) -> float:
-        """Farthest distance of the table [m]."""
-        return float(self.distances[-1])
-
-    def distance(self, reading: np.ndarray | float) -> np.ndarray:
-        """Readings -> distances [m], shape of ``reading``.
-
-        At or above the table's highest reading: ``min_range`` (saturated).
-        Below the table's lowest reading (or NaN): ``+inf`` (nothing seen).
-        """
-        r = np.asarray(reading, dtype=float)
-        out = np.full(r.shape, np.inf)
-        inside = r >= self.readings[-1]
-        lr = np.log(np.clip(r[inside], self.readings[-1], self.readings[0]))
-        # np.interp needs increasing x: log readings reversed
-        out[inside] = np.exp(np.interp(lr, self._log_r[::-1], self._log_d[::-1]))
-        return out
-
-    def reading(self, distance: np.ndarray | float) -> np.ndarray:
-        """Distances [m] -> noise-free readings, shape of ``distance``.
-
-        Nearer than ``min_range``: the saturated top reading; beyond
-        ``max_range`` (or inf/NaN): 0 (the sensor sees nothing).
-        """
-        d = np.asarray(distance, dtype=float)
-        out = np.zeros(d.shape)
-        inside = d <= self.distances[-1]
-        ld = np.log(np.clip(d[inside], self.distances[0], self.distances[-1]))
-        out[inside] = np.exp(np.interp(ld, self._log_d, self._log_r))
-        return out
 
 
 # --------------------------------------------------------------------------- kinematics
