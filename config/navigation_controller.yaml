@@ -30,6 +30,7 @@ navigation_controller:
     escape: true  # R10: reverse the orbit direction when the R9 barrier has held the robot for escape_time (false: never)
     escape_time: 1.0  # R10 holding time before the reversal, and how long the avoided obstacle is then kept [s], range [0.05, 60.0]
     escape_scale: 0.25  # R10: held when the barrier lets through less than this fraction of the commanded speed, range [0.01, 1.0]
+    range_guard: true  # R11: the R9 barrier on the raw ir/* ranges too (an obstacle the estimator misplaces or has not fitted still stops the robot)
     use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
     goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]
     goal_y: 2.7  # target centre y in frame_id [m], range [-1000.0, 1000.0]
@@ -37,5 +38,9 @@ navigation_controller:
     pose_timeout: 0.3  # pose older than this: stop (mode stopped) [s], range [0.01, 10.0]
     obstacles_timeout: 1.0  # obstacles older than this: stop (mode stopped) [s], range [0.01, 60.0]
     frame_id: "world"  # fixed frame of pose, obstacles and goal, read-only
+    ir_sensors: ["back_left", "left_90", "left_45", "front_left", "front_right", "right_45", "right_90", "back_right", "back"]  # body IR sensors subscribed as ir/<name>, read-only
+    ir_headings_deg: [128.0, 77.0, 43.0, 13.0, -13.0, -43.0, -77.0, -128.0, 180.0]  # heading of each sensor of ir_sensors in the robot frame [deg], read-only
+    ir_mount_radius: 0.065  # sensor distance from the robot centre [m], range [0.0, 1.0]
+    range_timeout: 0.3  # older IR ranges are ignored [s], range [0.01, 10.0]
     control_rate: 50.0  # control rate (a step also runs on every pose) [Hz], range [1.0, 500.0], read-only
     limit_cycle_period: 0.2  # nav/limit_cycle is re-published at most this often [s], range [0.0, 10.0]

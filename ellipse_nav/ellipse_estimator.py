@@ -30,14 +30,13 @@ import time
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from sensor_msgs.msg import Range
 from visualization_msgs.msg import MarkerArray
 
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ellipse as ell
 from ellipse_nav.core import ir as core_ir
 from ellipse_nav.core.tracking import ObstacleTracker
-from ellipse_nav.nav_common import run_node
+from ellipse_nav.nav_common import IR_SPECS, RangeInputs, run_node
 from ellipse_nav.params import LiveSettings, ParamSpec
 
 MAP_ID_BASE = 100000
@@ -47,15 +46,9 @@ SPECS = (
     ParamSpec('rate', 20.0, 'estimation and publication rate of obstacles', 'Hz', 0.5, 200.0,
               read_only=True),
     ParamSpec('frame_id', 'world', 'fixed frame of pose and obstacles', read_only=True),
-    ParamSpec('ir_sensors', list(core_ir.SENSOR_NAMES), 'body IR sensors subscribed as '
-              'ir/<name>', read_only=True),
-    ParamSpec('ir_headings_deg', list(core_ir.SENSOR_HEADINGS_DEG),
-              'heading of each sensor of ir_sensors in the robot frame', 'deg', read_only=True),
-    ParamSpec('ir_mount_radius', float(core_ir.MOUNT_RADIUS), 'sensor distance from the robot '
-              'centre', 'm', 0.0, 1.0),
+    *IR_SPECS,
     ParamSpec('ir_max_range', 0.12, 'farther ranges are ignored (outside the useful range)',
               'm', 0.01, 2.0),
-    ParamSpec('range_timeout', 0.3, 'older IR ranges are ignored', 's', 0.01, 10.0),
     ParamSpec('pose_timeout', 0.3, 'older pose: IR points are not placed in the world', 's',
               0.01, 10.0),
     ParamSpec('camera_timeout', 10.0, 'camera obstacles are kept at their last seen place '
@@ -92,13 +85,7 @@ class EllipseEstimatorNode(Node):
         super().__init__('ellipse_estimator', **kwargs)
         self._live = LiveSettings(self, SPECS, self._build)
         values = self._live.current
-        self._names = list(values['ir_sensors'])
-        self._headings = np.deg2rad(np.asarray(values['ir_headings_deg'], dtype=float))
-        if self._headings.shape != (len(self._names),):
-            raise ValueError(f'ir_headings_deg has {self._headings.size} values for '
-                             f'{len(self._names)} sensors')
-        self._ranges = np.full(len(self._names), math.inf)
-        self._range_times = np.full(len(self._names), -math.inf)
+        self._ir = RangeInputs(values['ir_sensors'], values['ir_headings_deg'])
         self._pose: np.ndarray | None = None
         self._pose_time = -math.inf
         self._camera = np.zeros((0, 5))
@@ -116,13 +103,11 @@ class EllipseEstimatorNode(Node):
                                         daemon=True)
         self._worker.start()
         self._pub = self.create_publisher(MarkerArray, 'obstacles', qos.LATCHED)
-        for i, name in enumerate(self._names):
-            self.create_subscription(Range, f'ir/{name}',
-                                     lambda msg, i=i: self._on_range(i, msg), qos.SENSOR)
+        self._ir.subscribe(self, qos.SENSOR)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
         self.create_subscription(MarkerArray, 'obstacles/camera', self._on_camera, qos.LATCHED)
         self.create_timer(1.0 / float(values['rate']), self._step)
-        self.get_logger().info(f'{len(self._names)} IR sensors, {len(self._map)} map obstacles')
+        self.get_logger().info(f'{len(self._ir.names)} IR sensors, {len(self._map)} map obstacles')
 
     @staticmethod
     def _build(values: dict) -> dict:
@@ -133,10 +118,6 @@ class EllipseEstimatorNode(Node):
             return np.zeros((0, 5))
         from ellipse_nav.world_files import load_world
         return np.asarray(load_world(path).obstacles, dtype=float).reshape(-1, 5)
-
-    def _on_range(self, index: int, msg: Range) -> None:
-        self._ranges[index] = conversions.range_to_distance(msg)
-        self._range_times[index] = time.monotonic()
 
     def _on_pose(self, msg: PoseStamped) -> None:
         try:
@@ -154,10 +135,11 @@ class EllipseEstimatorNode(Node):
         """World IR hit points and their sensor positions, shapes (M, 2), (M, 2)."""
         if self._pose is None or now - self._pose_time > values['pose_timeout']:
             return np.zeros((0, 2)), np.zeros((0, 2))
-        fresh = (now - self._range_times <= values['range_timeout']) \
-            & np.isfinite(self._ranges) & (self._ranges <= values['ir_max_range'])
-        xy, heading = core_ir.sensor_poses(self._pose, values['ir_mount_radius'], self._headings)
-        points = core_ir.range_points(xy, heading, np.where(fresh, self._ranges, np.inf))
+        ranges = self._ir.fresh(now, values['range_timeout'])
+        ranges = np.where(ranges <= values['ir_max_range'], ranges, np.inf)
+        xy, heading = core_ir.sensor_poses(self._pose, values['ir_mount_radius'],
+                                           self._ir.headings)
+        points = core_ir.range_points(xy, heading, ranges)
         ok = np.isfinite(points[:, 0])
         return points[ok], xy[ok]
 

@@ -4,19 +4,24 @@ Both nodes run the same core code on the same inputs (the controller calls
 :func:`ellipse_nav.core.navigator.navigation_step`, which runs Algorithm 1
 through :func:`ellipse_nav.core.selection.select`; the selector calls
 ``select`` itself), so their modes agree. This module holds the parameter
-specs they share (so both declare the same names, ranges and defaults) and
-:class:`NavInputs`, the latest pose / obstacles / goal with their freshness.
+specs they share (so both declare the same names, ranges and defaults),
+:class:`NavInputs`, the latest pose / obstacles / goal with their freshness,
+and the body IR sensors (:data:`IR_SPECS`, :class:`RangeInputs`) that the
+controller's R11 and the ellipse_estimator both read.
 """
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import Range
 from visualization_msgs.msg import MarkerArray
 
 from ellipse_nav import conversions
+from ellipse_nav.core import ir as core_ir
 from ellipse_nav.core.control import NavGains
 from ellipse_nav.params import ParamSpec
 
@@ -84,8 +89,21 @@ GAIN_SPECS = (
               'long the avoided obstacle is then kept', 's', 0.05, 60.0),
     ParamSpec('escape_scale', _G.escape_scale, 'R10: held when the barrier lets through less '
               'than this fraction of the commanded speed', '', 0.01, 1.0),
+    ParamSpec('range_guard', _G.range_guard, 'R11: the R9 barrier on the raw ir/* ranges too '
+              '(an obstacle the estimator misplaces or has not fitted still stops the robot)'),
 )
-"""Every field of :class:`NavGains`, as ROS parameters (README: R1-R10 deviations)."""
+"""Every field of :class:`NavGains`, as ROS parameters (README: R1-R11 deviations)."""
+
+IR_SPECS = (
+    ParamSpec('ir_sensors', list(core_ir.SENSOR_NAMES), 'body IR sensors subscribed as '
+              'ir/<name>', read_only=True),
+    ParamSpec('ir_headings_deg', list(core_ir.SENSOR_HEADINGS_DEG),
+              'heading of each sensor of ir_sensors in the robot frame', 'deg', read_only=True),
+    ParamSpec('ir_mount_radius', float(core_ir.MOUNT_RADIUS), 'sensor distance from the robot '
+              'centre', 'm', 0.0, 1.0),
+    ParamSpec('range_timeout', 0.3, 'older IR ranges are ignored', 's', 0.01, 10.0),
+)
+"""The body IR sensors as the ellipse_estimator and the navigation_controller (R11) read them."""
 
 GOAL_SPECS = (
     ParamSpec('use_goal_parameters', True, 'take the target from goal_x/goal_y until a goal '
@@ -155,6 +173,48 @@ class ReachedLatch:
         elif d > radius + settings.reached_hysteresis:
             self.reached = False
         return self.reached
+
+
+class RangeInputs:
+    """The latest range of each body IR sensor (``ir/<name>``) with its arrival time.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Sensor names, as in the ``ir_sensors`` parameter.
+    headings_deg : sequence of float
+        Their headings in the robot frame [deg], one per name.
+
+    Raises
+    ------
+    ValueError
+        If the two lists differ in length.
+    """
+
+    def __init__(self, names, headings_deg) -> None:
+        self.names = [str(n) for n in names]
+        self.headings = np.deg2rad(np.asarray(headings_deg, dtype=float).reshape(-1))
+        if self.headings.shape != (len(self.names),):
+            raise ValueError(f'ir_headings_deg has {self.headings.size} values for '
+                             f'{len(self.names)} sensors')
+        self.ranges = np.full(len(self.names), math.inf)
+        self.times = np.full(len(self.names), -math.inf)
+
+    def subscribe(self, node, qos_profile) -> None:
+        """Subscribe ``node`` to every ``ir/<name>``."""
+        for i, name in enumerate(self.names):
+            node.create_subscription(Range, f'ir/{name}',
+                                     lambda msg, i=i: self.set(i, msg, time.monotonic()),
+                                     qos_profile)
+
+    def set(self, index: int, msg: Range, now: float) -> None:
+        """Store sensor ``index``'s reading, received at ``now`` [s, monotonic]."""
+        self.ranges[index] = conversions.range_to_distance(msg)
+        self.times[index] = now
+
+    def fresh(self, now: float, timeout: float) -> np.ndarray:
+        """Ranges [m] of shape (S,), ``+inf`` where older than ``timeout`` [s] or never received."""
+        return np.where(now - self.times <= timeout, self.ranges, math.inf)
 
 
 class NavInputs:

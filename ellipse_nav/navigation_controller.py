@@ -19,6 +19,10 @@ Publishes ``cmd_vel`` (Twist), ``nav/lyapunov/attraction`` (V1, every step),
 ``nav/lyapunov/avoidance`` (V2, in avoidance), ``nav/limit_cycle`` (Marker,
 LINE_STRIP of the orbit followed, DELETE when none) and ``nav/mode`` only on
 its own transitions into and out of ``stopped``.
+
+It also reads the body IR sensors (``ir/<name>``, sensor-data QoS): R11
+applies the R9 speed barrier to their fresh ranges, so an obstacle that the
+estimator misplaces or has not fitted yet still stops the robot.
 """
 from __future__ import annotations
 
@@ -32,11 +36,12 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import control, navigator
-from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_SPECS, GOAL_SPECS, NavInputs,
-                                    NavSettings, ReachedLatch, build_settings, run_node)
+from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_SPECS, GOAL_SPECS, IR_SPECS,
+                                    NavInputs, NavSettings, RangeInputs, ReachedLatch,
+                                    build_settings, run_node)
 from ellipse_nav.params import LiveSettings, ParamSpec
 
-SPECS = GAIN_SPECS + GOAL_SPECS + FRESHNESS_SPECS + (
+SPECS = GAIN_SPECS + GOAL_SPECS + FRESHNESS_SPECS + IR_SPECS + (
     ParamSpec('control_rate', 50.0, 'control rate (a step also runs on every pose)', 'Hz',
               1.0, 500.0, read_only=True),
     ParamSpec('limit_cycle_period', 0.2, 'nav/limit_cycle is re-published at most this often',
@@ -52,6 +57,8 @@ class NavigationControllerNode(Node):
         self._live = LiveSettings(self, SPECS, self._build, self._on_settings)
         self._last_goal_params = self._live.current[0].goal
         self._inputs = NavInputs()
+        self._ir = RangeInputs(self.get_parameter('ir_sensors').value,
+                               self.get_parameter('ir_headings_deg').value)
         self._reached = ReachedLatch()
         self._memory = navigator.NavMemory.empty(1)
         self._cache: navigator.ObstacleCache | None = None    # R2/R5 work per obstacle set
@@ -69,6 +76,7 @@ class NavigationControllerNode(Node):
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
         self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, qos.LATCHED)
         self.create_subscription(PoseStamped, 'goal', self._on_goal, qos.COMMAND)
+        self._ir.subscribe(self, qos.SENSOR)           # R11: the raw ranges guard the speed
         self._timer = self.create_timer(self._period, self.step)
         gains = self._live.current[0].gains
         self.get_logger().info(
@@ -83,7 +91,8 @@ class NavigationControllerNode(Node):
             raise ValueError(f'guard_rate {values["guard_rate"]} 1/s must not exceed '
                              f'control_rate {values["control_rate"]} Hz (the barrier would '
                              f'overshoot within one step)')
-        return (build_settings(values), float(values['limit_cycle_period']))
+        return (build_settings(values), float(values['limit_cycle_period']),
+                (float(values['range_timeout']), float(values['ir_mount_radius'])))
 
     def _on_settings(self, new) -> None:
         settings: NavSettings = new[0]
@@ -114,7 +123,7 @@ class NavigationControllerNode(Node):
             return
         start = time.perf_counter()
         now = time.monotonic()
-        settings, orbit_period = self._live.current
+        settings, orbit_period, (range_timeout, mount_radius) = self._live.current
         reason = self._inputs.stale_reason(settings, now)
         if reason is not None:
             self._stop(reason, settings)
@@ -128,9 +137,11 @@ class NavigationControllerNode(Node):
         valid = np.ones(obstacles.shape[:2], dtype=bool)
         if self._cache is None or not self._cache.matches(obstacles, valid, settings.gains):
             self._cache = navigator.ObstacleCache(obstacles, valid, settings.gains)
+        ranges = navigator.RangeScan(self._ir.fresh(now, range_timeout)[None],
+                                     self._ir.headings, mount_radius)
         out = navigator.navigation_step(self._inputs.pose[None], target[None], obstacles, valid,
                                         settings.gains, self._memory, self._cache,
-                                        dt=self._step_interval(now))
+                                        dt=self._step_interval(now), ranges=ranges)
         v, w = float(out.v[0]), float(out.w[0])
         if not (np.isfinite(v) and np.isfinite(w)):
             self.get_logger().error(f'navigator gave a non-finite command ({v}, {w}): '

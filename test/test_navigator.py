@@ -704,3 +704,60 @@ def test_a_hold_runs_down_while_the_held_obstacle_stays_chosen():
                               np.ones((1, 2), bool), G, memory, dt=0.02)
     assert out.active[0] == 1                       # kept, though circle 0 is closer
     assert memory.locked[0] == pytest.approx(0.48)
+
+
+# --- R11: R9's barrier on the raw range readings --------------------------------------------
+
+HEADINGS = np.deg2rad([128.0, 77.0, 43.0, 13.0, -13.0, -43.0, -77.0, -128.0, 180.0])
+
+
+def _scan(ranges, mount=G.robot_radius):
+    return nav.RangeScan(np.atleast_2d(np.asarray(ranges, dtype=float)), HEADINGS, mount)
+
+
+def _one_sensor(k, r):
+    ranges = np.full(9, np.inf)
+    ranges[k] = r
+    return ranges
+
+
+@pytest.mark.parametrize('r', [0.035, 0.05, 0.08])
+def test_range_guard_limits_the_closing_speed_along_a_sensor_axis(r):
+    v = np.array([0.2])
+    out = nav.range_guard_command(v, _scan(_one_sensor(3, r)), G)      # front_left, 13 deg
+    closing_limit = G.guard_rate * (r - G.guard_clearance)
+    assert out[0] * np.cos(np.deg2rad(13.0)) == pytest.approx(min(0.2 * np.cos(np.deg2rad(13.0)),
+                                                                   closing_limit), rel=1e-9)
+
+
+def test_range_guard_counts_the_mount_radius_against_the_robot_radius():
+    # sensors 1 cm inside the disc: a reading of 5 cm is 4 cm of clearance
+    out = nav.range_guard_command(np.array([0.2]), _scan(_one_sensor(8, 0.05),
+                                                         mount=G.robot_radius - 0.01), G)
+    assert out[0] == 0.2                                                 # behind: forward is free
+    out = nav.range_guard_command(np.array([-0.2]), _scan(_one_sensor(8, 0.05),
+                                                          mount=G.robot_radius - 0.01), G)
+    assert out[0] == pytest.approx(-G.guard_rate * (0.04 - G.guard_clearance))
+
+
+def test_range_guard_ignores_what_is_behind_or_not_seen_and_stops_when_too_close():
+    v = np.array([0.2, 0.2, 0.2, 0.2])
+    ranges = np.stack([_one_sensor(8, 0.01), _one_sensor(3, np.nan), np.full(9, np.inf),
+                       _one_sensor(4, -np.inf)])
+    out = nav.range_guard_command(v, _scan(ranges), G)
+    assert out.tolist() == [0.2, 0.2, 0.2, 0.0]     # REP-117: -inf is an obstacle too close
+
+
+def test_range_guard_in_the_step_stops_a_robot_at_an_obstacle_perception_missed():
+    # nothing perceived: attraction drives straight on; the front sensors see a wall at 2 cm
+    pose, target = np.array([[0.0, 0.0, 0.0]]), np.array([[2.0, 0.0]])
+    none, valid = np.zeros((1, 0, 5)), np.zeros((1, 0), bool)
+    scan = _scan(np.where(np.cos(HEADINGS) > 0.9, 0.02, np.inf))
+    free = nav.navigation_step(pose, target, none, valid, G, nav.NavMemory.empty(1), dt=0.02)
+    held = nav.navigation_step(pose, target, none, valid, G, nav.NavMemory.empty(1), dt=0.02,
+                               ranges=scan)
+    off = nav.navigation_step(pose, target, none, valid, NavGains(range_guard=False),
+                              nav.NavMemory.empty(1), dt=0.02, ranges=scan)
+    assert free.v[0] > 0.1 and off.v[0] == free.v[0]
+    assert held.v[0] == 0.0
+    assert held.w[0] == free.w[0]

@@ -242,3 +242,50 @@ def test_controller_stops_on_stale_pose_and_resumes():
         stop.set()
         thread.join(2.0)
         rig.close()
+
+
+def test_controller_range_guard_stops_at_what_only_the_ir_sensors_see():
+    # R11: no obstacle on `obstacles`, but the two front sensors see something 2 cm away
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from ellipse_nav.navigation_controller import NavigationControllerNode
+    rig = Rig(NavigationControllerNode, {'goal_x': 2.0, 'goal_y': 0.3})
+    pose = [np.array([0.3, 0.3, 0.0])]
+    rig.listen(Twist, 'cmd_vel', qos.COMMAND)
+    stop, _, thread = _feeder(rig, pose, [np.zeros((0, 5))])
+    front = [rig.node.create_publisher(Range, f'ir/{name}', qos.SENSOR)
+             for name in ('front_left', 'front_right')]
+    seeing = threading.Event()
+    def feed_ir():
+        while not stop.is_set():
+            if seeing.is_set():
+                for pub, name in zip(front, ('front_left', 'front_right')):
+                    pub.publish(conversions.make_range(0.02, f'ir_{name}', rig.stamp(),
+                                                       min_range=0.01, max_range=0.25,
+                                                       field_of_view=0.35))
+            time.sleep(0.02)
+    ir_thread = threading.Thread(target=feed_ir, daemon=True)
+    ir_thread.start()
+    try:
+        assert wait_until(lambda: all(p.get_subscription_count() > 0 for p in front), 10.0)
+        assert wait_until(lambda: rig.last('cmd_vel') is not None
+                          and rig.last('cmd_vel').linear.x > 0.1, 10.0)
+        seeing.set()
+        assert wait_until(lambda: rig.last('cmd_vel').linear.x == 0.0, 2.0)
+        seeing.clear()                                   # stale after range_timeout (0.3 s)
+        assert wait_until(lambda: rig.last('cmd_vel').linear.x > 0.1, 2.0)
+        # switched off live: the same readings no longer hold the robot
+        client = rig.node.create_client(SetParameters, 'navigation_controller/set_parameters')
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(SetParameters.Request(parameters=[
+            Parameter('range_guard', Parameter.Type.BOOL, False).to_parameter_msg()]))
+        assert wait_until(future.done, 5.0) and future.result().results[0].successful
+        seeing.set()
+        t0 = time.monotonic()
+        time.sleep(0.3)
+        assert all(m.linear.x > 0.1 for m in rig.since('cmd_vel', t0 + 0.1))
+    finally:
+        stop.set()
+        thread.join(2.0)
+        ir_thread.join(2.0)
+        rig.close()

@@ -206,6 +206,34 @@ def test_ir_perception_sees_a_wall_ahead():
     assert spy.n_valid >= 1                    # ... but the IR pipeline did report the wall
 
 
+def test_range_guard_stops_the_robot_at_an_obstacle_the_tracker_has_not_fitted_yet():
+    # survey world 99 (seed 0) starts 8 cm from an obstacle: turning towards the target the
+    # robot touches it (at 0.46 s) before the tracker, which needs 5 hits, has fitted it
+    from ellipse_nav.benchmark.worlds import random_world
+    from ellipse_nav.core.control import NavGains
+    w = random_world(99, 0)
+    runs = {rg: S.simulate([w], S.EllipticMethod(NavGains(range_guard=rg)), perception='ir',
+                           t_max=3.0)
+            for rg in (False, True)}
+    assert runs[False].outcome == ['collision']
+    assert runs[True].outcome != ['collision']
+    assert runs[True].min_clearance[0] > 0.0
+    assert runs[True].path_length[0] > 0.1          # it moved on, not just stopped
+
+
+def test_ellipse_perception_passes_no_ranges():
+    seen = []
+    class Spy(S.EllipticMethod):
+        def step(self, pose, target, obstacles, valid, dt, ranges=None):
+            seen.append(ranges)
+            return super().step(pose, target, obstacles, valid, dt, ranges=ranges)
+    S.simulate([_w(start=(1.0, 0.0))], Spy(), t_max=0.1)
+    S.simulate([_w(start=(1.0, 0.0))], Spy(), perception='ir', t_max=0.1)
+    n = len(seen) // 2
+    assert all(r is None for r in seen[:n])
+    assert all(r.ranges.shape == (1, 9) for r in seen[n:])
+
+
 def test_nearest_distance_matches_the_full_eberly_minimum():
     from ellipse_nav.core import ellipse as E
     rng = np.random.default_rng(5)

@@ -131,6 +131,12 @@ class NavGains:
     escape_scale : float
         R10: the barrier holds the robot when it lets through less than this
         fraction of the commanded speed, in (0, 1].
+    range_guard : bool
+        Deviation R11 (README): R9's barrier also on the raw range readings
+        of the body sensors, when the caller passes them
+        (``navigation_step(..., ranges=)``): an obstacle that perception
+        places wrongly, or has not fitted yet, still stops the robot. Same
+        ``guard_clearance`` and ``guard_rate``; needs R9.
     """
 
     mu: float = 3.0
@@ -161,6 +167,7 @@ class NavGains:
     escape: bool = True
     escape_time: float = 1.0
     escape_scale: float = 0.25
+    range_guard: bool = True
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -40,6 +40,12 @@ by the caller, e.g. the simulator, as obstacles):
 - R9 ``guard``: a speed barrier (:func:`guard_command`): the robot closes
   on no perceived obstacle faster than ``guard_rate`` times its clearance
   above ``guard_clearance``, so it never comes closer than that.
+- R10 ``escape``: a robot that R9 holds for ``escape_time`` reverses its
+  orbit (:func:`escape_direction`).
+- R11 ``range_guard``: R9's barrier on the raw readings of the range
+  sensors too, when the caller has them (:class:`RangeScan`,
+  :func:`range_guard_command`), so that an obstacle perception misplaces
+  still stops the robot.
 
 Measured on survey worlds 0-99 (seed 0, 97 solvable) when each rule was
 added (mu = 1), reached / collision / left_arena / stuck: paper 33/65/1/1,
@@ -139,6 +145,26 @@ class NavMemory:
         self.active_xy[mask] = np.nan
         self.held[mask] = 0.0
         self.locked[mask] = 0.0
+
+
+@dataclass(frozen=True)
+class RangeScan:
+    """The latest raw readings of the robot's range sensors, for R11.
+
+    Attributes
+    ----------
+    ranges : numpy.ndarray, shape (W, S)
+        Distance from each sensor to what it sees [m]; ``+inf`` (or NaN) for
+        nothing in range or no fresh reading, ``-inf`` for too close (REP-117).
+    headings : numpy.ndarray, shape (S,)
+        Sensor axes in the robot frame [rad] (0 = forward, positive = left).
+    mount_radius : float
+        Distance of the sensors from the robot centre [m].
+    """
+
+    ranges: np.ndarray
+    headings: np.ndarray
+    mount_radius: float
 
 
 @dataclass(frozen=True)
@@ -586,6 +612,43 @@ def guard_command(pose: np.ndarray, v: np.ndarray, w: np.ndarray, obstacles: np.
     return v * scale, w
 
 
+def range_guard_command(v: np.ndarray, scan: RangeScan, gains: NavGains) -> np.ndarray:
+    """R11: R9's barrier on raw range readings; the forward speed is scaled down to fit.
+
+    A sensor at heading ``phi`` that sees something at range ``r`` puts it
+    at a disc clearance ``c = r + mount_radius - R_R`` along its axis, which
+    the robot closes at ``v cos(phi)``; as in R9 that may not exceed
+    ``guard_rate * max(c - guard_clearance, 0)``. Turning is left free (it
+    does not change the distance to the robot's centre), so the robot can
+    still turn away. The reading is taken as the surface facing the sensor:
+    conservative for the sensor's own axis, blind between the cones.
+
+    Parameters
+    ----------
+    v : numpy.ndarray, shape (W,)
+        Forward speed [m/s].
+    scan : RangeScan
+        ``ranges`` of shape (W, S).
+    gains : NavGains
+
+    Returns
+    -------
+    numpy.ndarray, shape (W,)
+        ``|v|`` never above the input's, same sign.
+    """
+    ranges = np.asarray(scan.ranges, dtype=float).reshape(v.shape[0], -1)
+    ranges = np.where(ranges == -np.inf, 0.0, ranges)        # REP-117: -inf is too close
+    seen = np.isfinite(ranges)
+    if not seen.any():
+        return v
+    clearance = np.where(seen, ranges, np.inf) + scan.mount_radius - gains.robot_radius
+    closing = np.cos(np.asarray(scan.headings, dtype=float))[None, :] * v[:, None]
+    allowed = gains.guard_rate * np.maximum(clearance - gains.guard_clearance, 0.0)
+    factor = np.where(seen & (closing > allowed + GUARD_TANGENT),
+                      allowed / np.maximum(closing, 1e-12), 1.0)
+    return v * factor.min(axis=1)
+
+
 def arena_walls(arena: np.ndarray, thickness: float = 0.05,
                 corner_gap: float = 0.01) -> np.ndarray:
     """The four walls of a rectangular arena as flat ellipses outside it.
@@ -729,7 +792,7 @@ def _avoided(obstacles, valid, sel, pose, target_xy, gains, cache):
 def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
                     valid: np.ndarray, gains: NavGains, memory: NavMemory,
                     cache: ObstacleCache | None = None,
-                    dt: float | None = None) -> NavOutput:
+                    dt: float | None = None, ranges: RangeScan | None = None) -> NavOutput:
     """Compute one control step of the method for ``W`` robots.
 
     Parameters
@@ -752,6 +815,9 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     dt : float, optional
         Step period [s] (the time since the previous step), > 0; R10
         (``gains.escape``) counts holding time with it and is off without it.
+    ranges : RangeScan, optional
+        The latest raw range readings: R11 (``gains.range_guard``, with R9)
+        applies R9's barrier to them too; R10 counts that as held as well.
 
     Returns
     -------
@@ -804,6 +870,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     v_command = v
     if gains.guard:
         v, w = guard_command(pose, v, w, obstacles, sel.distance, gains)
+        if gains.range_guard and ranges is not None:
+            v = range_guard_command(v, ranges, gains)
     v = np.where(reached, 0.0, v)
     w = np.where(reached, 0.0, w)
     mode = np.where(reached, MODE_REACHED, np.where(avoiding, MODE_AVOIDANCE, MODE_ATTRACTION))

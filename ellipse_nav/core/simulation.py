@@ -92,6 +92,8 @@ class Method(Protocol):
 
     # Optional: ``keep(mask)`` -- forget the worlds where mask (shape (W,)) is False;
     # later steps receive only the others. The simulator then stops stepping ended worlds.
+    # Optional: ``uses_ranges = True`` -- in the IR mode ``step`` also gets
+    # ``ranges=navigator.RangeScan`` (the latest raw scan, shape (W, 9)).
 
 
 class EllipticMethod:
@@ -104,6 +106,8 @@ class EllipticMethod:
     """
 
     name = 'elliptic'
+    uses_ranges = True
+    """simulate() passes the IR mode's raw ranges (``ranges=``, for R11)."""
 
     def __init__(self, gains=None):
         from ellipse_nav.core import control
@@ -130,12 +134,12 @@ class EllipticMethod:
     def _perceive(self, obstacles: np.ndarray) -> np.ndarray:
         return obstacles
 
-    def step(self, pose, target, obstacles, valid, dt) -> MethodOutput:
+    def step(self, pose, target, obstacles, valid, dt, ranges=None) -> MethodOutput:
         from ellipse_nav.core import navigator
         if self.memory is None or self.memory.direction.shape[0] != pose.shape[0]:
             self.reset(pose.shape[0])
         out = navigator.navigation_step(pose, target, self._perceive(obstacles), valid,
-                                        self.gains, self.memory, dt=dt)
+                                        self.gains, self.memory, dt=dt, ranges=ranges)
         self.last = out
         return MethodOutput(v=out.v, w=out.w, mode=out.mode, active=out.active,
                             v1=out.v1, v2=out.v2, direction=out.direction)
@@ -407,12 +411,14 @@ class _IRPerception:
         self.next_time = 0.0
         self.obstacles = np.tile(PAD_ELLIPSE, (n_worlds, max_tracks, 1))
         self.valid = np.zeros((n_worlds, max_tracks), dtype=bool)
+        self.ranges = np.full((n_worlds, _ir.N_SENSORS), np.inf)   # latest scan, for R11
 
     def __call__(self, t, pose, true_obstacles, true_valid, running):
         if t + 1e-9 < self.next_time:
             return self.obstacles, self.valid
         self.next_time = t + self.period
         sc = _ir.scan(pose, true_obstacles, true_valid, noise=self.noise, rng=self.rng)
+        self.ranges = sc.ranges
         pts = _ir.range_points(sc.sensor_xy, sc.sensor_heading, sc.ranges)
         for i in np.flatnonzero(running):
             ok = np.isfinite(pts[i, :, 0])
@@ -574,6 +580,9 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         wall_rows = arena_walls(arena)
     next_progress = progress_every
     t = 0.0
+    pass_ranges = ir_perception is not None and getattr(method, 'uses_ranges', False)
+    if pass_ranges:
+        from ellipse_nav.core.navigator import RangeScan
     live = np.arange(n_w)          # the worlds the method is stepped for (compacted when it can)
     can_keep = callable(getattr(method, 'keep', None))
     for k in range(n_steps):
@@ -594,8 +603,12 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         if wall_rows is not None:
             perceived = np.concatenate([perceived, wall_rows[live]], axis=1)
             pvalid = np.concatenate([pvalid, np.ones(wall_rows[live].shape[:2], bool)], axis=1)
+        extra = {}
+        if pass_ranges:
+            extra['ranges'] = RangeScan(ir_perception.ranges[live], _ir.SENSOR_HEADINGS,
+                                        _ir.MOUNT_RADIUS)
         tic = _time.perf_counter()
-        out = method.step(pose[live], target[live], perceived, pvalid, dt)
+        out = method.step(pose[live], target[live], perceived, pvalid, dt, **extra)
         elapsed = _time.perf_counter() - tic
         v = np.zeros(n_w)
         w = np.zeros(n_w)
