@@ -55,7 +55,9 @@ added (mu = 1), reached / collision / left_arena / stuck: paper 33/65/1/1,
 world); R9 (default) 86/0/0/14, failures in the 3 unsolvable worlds
 included (held out on worlds 100-199: 81/0/0/19 against 82/15/1/2 without
 it); R10 (default) 90/0/0/10 (held out: 90/0/0/10; R10 without its hold on
-the obstacle while turning round: 87/0/0/13 and 83/0/0/17).
+the obstacle while turning round: 87/0/0/13 and 83/0/0/17). R11 acts only
+with raw ranges (the IR mode): one job, IR, 65/0/0/35 against 63/13/0/24
+without it.
 
 Cost: Algorithm 1 ranks candidates by cheap lower bounds and runs Eberly on
 the ``selection.N_EXACT`` best only (exactly the same choice, proven or
