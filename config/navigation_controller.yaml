@@ -30,7 +30,7 @@ navigation_controller:
     escape: true  # R10: reverse the orbit direction when the R9 barrier has held the robot for escape_time (false: never)
     escape_time: 1.0  # R10 holding time before the reversal, and how long the avoided obstacle is then kept [s], range [0.05, 60.0]
     escape_scale: 0.25  # R10: held when the barrier lets through less than this fraction of the commanded speed, range [0.01, 1.0]
-    range_guard: true  # R11: the R9 barrier on the raw ir/* ranges too (an obstacle the estimator misplaces or has not fitted still stops the robot)
+    range_guard: true  # R11 (with guard): the R9 barrier on the raw ir/* ranges too (an obstacle the estimator misplaces or has not fitted still stops the robot)
     use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
     goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]
     goal_y: 2.7  # target centre y in frame_id [m], range [-1000.0, 1000.0]

@@ -14,9 +14,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
+from rclpy.exceptions import NameValidationException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Range
 from visualization_msgs.msg import MarkerArray
 
@@ -89,8 +93,9 @@ GAIN_SPECS = (
               'long the avoided obstacle is then kept', 's', 0.05, 60.0),
     ParamSpec('escape_scale', _G.escape_scale, 'R10: held when the barrier lets through less '
               'than this fraction of the commanded speed', '', 0.01, 1.0),
-    ParamSpec('range_guard', _G.range_guard, 'R11: the R9 barrier on the raw ir/* ranges too '
-              '(an obstacle the estimator misplaces or has not fitted still stops the robot)'),
+    ParamSpec('range_guard', _G.range_guard, 'R11 (with guard): the R9 barrier on the raw '
+              'ir/* ranges too (an obstacle the estimator misplaces or has not fitted still '
+              'stops the robot)'),
 )
 """Every field of :class:`NavGains`, as ROS parameters (README: R1-R11 deviations)."""
 
@@ -191,7 +196,7 @@ class RangeInputs:
         If the two lists differ in length.
     """
 
-    def __init__(self, names, headings_deg) -> None:
+    def __init__(self, names: Sequence[str], headings_deg: Sequence[float]) -> None:
         self.names = [str(n) for n in names]
         self.headings = np.deg2rad(np.asarray(headings_deg, dtype=float).reshape(-1))
         if self.headings.shape != (len(self.names),):
@@ -200,12 +205,22 @@ class RangeInputs:
         self.ranges = np.full(len(self.names), math.inf)
         self.times = np.full(len(self.names), -math.inf)
 
-    def subscribe(self, node, qos_profile) -> None:
-        """Subscribe ``node`` to every ``ir/<name>``."""
+    def subscribe(self, node: Node, qos_profile: QoSProfile) -> None:
+        """Subscribe ``node`` to every ``ir/<name>``.
+
+        Raises
+        ------
+        ValueError
+            If a name does not make a valid topic name.
+        """
         for i, name in enumerate(self.names):
-            node.create_subscription(Range, f'ir/{name}',
-                                     lambda msg, i=i: self.set(i, msg, time.monotonic()),
-                                     qos_profile)
+            try:
+                node.create_subscription(Range, f'ir/{name}',
+                                         lambda msg, i=i: self.set(i, msg, time.monotonic()),
+                                         qos_profile)
+            except NameValidationException as exc:
+                raise ValueError(f'ir_sensors: {name!r} does not make a topic name: '
+                                 f'{exc}') from None
 
     def set(self, index: int, msg: Range, now: float) -> None:
         """Store sensor ``index``'s reading, received at ``now`` [s, monotonic]."""

@@ -91,6 +91,12 @@ class NavigationControllerNode(Node):
             raise ValueError(f'guard_rate {values["guard_rate"]} 1/s must not exceed '
                              f'control_rate {values["control_rate"]} Hz (the barrier would '
                              f'overshoot within one step)')
+        # R11 holds a reading until the next: the robot may move on it for up to range_timeout
+        if values['range_guard'] and values['guard'] \
+                and float(values['guard_rate']) * float(values['range_timeout']) > 1.0:
+            raise ValueError(f'range_timeout {values["range_timeout"]} s must not exceed '
+                             f'1 / guard_rate = {1.0 / float(values["guard_rate"]):.3g} s with '
+                             f'range_guard on (a held reading would let the barrier overshoot)')
         return (build_settings(values), float(values['limit_cycle_period']),
                 (float(values['range_timeout']), float(values['ir_mount_radius'])))
 

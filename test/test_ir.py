@@ -145,13 +145,16 @@ def test_bad_tables_are_refused(d, r):
         ir.Calibration(d, r)
 
 
-def test_one_table_for_the_driver_the_fake_robot_and_the_simulator():
-    """khepera3.md: 3950 to 3983 under 1 cm; the driver's parameters default to this table."""
-    from ellipse_nav.core import khepera as k3
-    assert k3.IR_TABLE_DISTANCES == ir.DEFAULT_CALIBRATION.distances
-    assert k3.IR_TABLE_READINGS == ir.DEFAULT_CALIBRATION.readings
+@pytest.mark.parametrize('node', ['khepera_bridge', 'fake_khepera'])
+def test_one_table_for_the_driver_the_fake_robot_and_the_simulator(node):
+    """khepera3.md: 3950 to 3983 under 1 cm; the shipped robot configs use the simulator's table."""
+    import yaml
+    from ellipse_nav.resources import config_path
+    with open(config_path(f'{node}.yaml'), encoding='utf-8') as stream:
+        params = yaml.safe_load(stream)[node]['ros__parameters']
+    assert tuple(params['ir_table_distances']) == ir.DEFAULT_CALIBRATION.distances
+    assert tuple(params['ir_table_readings']) == ir.DEFAULT_CALIBRATION.readings
     assert 3950.0 <= ir.DEFAULT_CALIBRATION.readings[0] <= 3983.0
-    assert k3.IR_NAMES[:9] == ir.SENSOR_NAMES
 
 
 def test_calibration_methods_are_the_conversions():

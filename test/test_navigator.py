@@ -761,3 +761,18 @@ def test_range_guard_in_the_step_stops_a_robot_at_an_obstacle_perception_missed(
     assert free.v[0] > 0.1 and off.v[0] == free.v[0]
     assert held.v[0] == 0.0
     assert held.w[0] == free.w[0]
+
+
+@pytest.mark.parametrize('ranges, headings', [(np.ones((1, 1)), HEADINGS), (np.ones(9), HEADINGS),
+                                              (np.ones((1, 9)), np.r_[HEADINGS[:8], np.nan])])
+def test_a_range_scan_of_the_wrong_shape_is_refused(ranges, headings):
+    with pytest.raises(ValueError):
+        nav.RangeScan(ranges, headings, 0.065)
+
+
+def test_range_guard_refuses_a_scan_of_another_batch_and_passes_an_empty_one():
+    with pytest.raises(ValueError, match='robots'):
+        nav.range_guard_command(np.array([0.2, 0.2, 0.2]), _scan(_one_sensor(3, 0.05)), G)
+    empty = nav.range_guard_command(np.zeros(0), nav.RangeScan(np.zeros((0, 9)), HEADINGS,
+                                                               0.065), G)
+    assert empty.shape == (0,)

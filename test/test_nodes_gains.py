@@ -1,4 +1,4 @@
-"""The method's deviations (R1-R10) are live ROS parameters of the controller."""
+"""The method's deviations (R1-R11) are live ROS parameters of the controller."""
 import os
 
 import pytest
@@ -60,10 +60,27 @@ def test_a_guard_rate_the_control_rate_cannot_follow_is_refused(node):
     result = node.set_parameters([Parameter('guard_rate', value=rate * 1.5)])[0]
     assert not result.successful and 'control_rate' in result.reason
     assert _gains(node) == before
-    result = node.set_parameters([Parameter('guard_rate', value=rate * 0.5)])[0]
+    # below it (and within 1 / range_timeout, see the next test) it is taken
+    result = node.set_parameters([Parameter('guard_rate', value=3.0)])[0]
     assert result.successful, result.reason
-    assert _gains(node).guard_rate == rate * 0.5
+    assert _gains(node).guard_rate == 3.0
     node.set_parameters([Parameter('guard_rate', value=before.guard_rate)])
+
+
+def test_a_range_timeout_the_barrier_cannot_hold_is_refused(node):
+    # R11 holds a reading until the next: over range_timeout the robot closes at most
+    # guard_rate (c - guard_clearance) range_timeout, which must stay below the margin
+    before = _gains(node)
+    timeout = node.get_parameter('range_timeout').value
+    result = node.set_parameters([Parameter('guard_rate', value=1.5 / timeout)])[0]
+    assert not result.successful and 'range_timeout' in result.reason
+    assert _gains(node) == before
+    assert node.set_parameters([Parameter('range_guard', value=False)])[0].successful
+    result = node.set_parameters([Parameter('guard_rate', value=1.5 / timeout)])[0]
+    assert result.successful, result.reason               # no ranges read: no such limit
+    node.set_parameters([Parameter('guard_rate', value=before.guard_rate)])
+    node.set_parameters([Parameter('range_guard', value=True)])
+    assert _gains(node) == before
 
 
 class _Log:

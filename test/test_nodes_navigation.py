@@ -282,7 +282,7 @@ def test_controller_range_guard_stops_at_what_only_the_ir_sensors_see():
         assert wait_until(future.done, 5.0) and future.result().results[0].successful
         seeing.set()
         t0 = time.monotonic()
-        time.sleep(0.3)
+        assert wait_until(lambda: len(rig.since('cmd_vel', t0 + 0.1)) >= 10, 5.0)
         assert all(m.linear.x > 0.1 for m in rig.since('cmd_vel', t0 + 0.1))
     finally:
         stop.set()

@@ -207,31 +207,34 @@ def test_ir_perception_sees_a_wall_ahead():
 
 
 def test_range_guard_stops_the_robot_at_an_obstacle_the_tracker_has_not_fitted_yet():
-    # survey world 99 (seed 0) starts 8 cm from an obstacle: turning towards the target the
-    # robot touches it (at 0.46 s) before the tracker, which needs 5 hits, has fitted it
-    from ellipse_nav.benchmark.worlds import random_world
+    # a disc 5 cm ahead of the robot: the two front sensors give 2 hits a scan (10 Hz) and the
+    # tracker fits after 5 hits, at the third scan (0.2 s), by when the robot driving at
+    # 0.2 m/s has closed the 5 cm; R11 brakes on the raw ranges from the first scan on
     from ellipse_nav.core.control import NavGains
-    w = random_world(99, 0)
+    w = _w([[0.3 + 0.065 + 0.05 + 0.08, 0.0, 0.08, 0.08, 0.0]], start=(0.3, 0.0))
     runs = {rg: S.simulate([w], S.EllipticMethod(NavGains(range_guard=rg)), perception='ir',
-                           t_max=3.0)
+                           t_max=4.0)
             for rg in (False, True)}
     assert runs[False].outcome == ['collision']
     assert runs[True].outcome != ['collision']
-    assert runs[True].min_clearance[0] > 0.0
-    assert runs[True].path_length[0] > 0.1          # it moved on, not just stopped
+    assert runs[True].min_clearance[0] > 0.02
+    assert runs[True].path_length[0] > 0.1          # and it goes round, once the disc is fitted
 
 
 def test_ellipse_perception_passes_no_ranges():
-    seen = []
     class Spy(S.EllipticMethod):
+        def __init__(self):
+            super().__init__()
+            self.seen = []
+
         def step(self, pose, target, obstacles, valid, dt, ranges=None):
-            seen.append(ranges)
+            self.seen.append(ranges)
             return super().step(pose, target, obstacles, valid, dt, ranges=ranges)
-    S.simulate([_w(start=(1.0, 0.0))], Spy(), t_max=0.1)
-    S.simulate([_w(start=(1.0, 0.0))], Spy(), perception='ir', t_max=0.1)
-    n = len(seen) // 2
-    assert all(r is None for r in seen[:n])
-    assert all(r.ranges.shape == (1, 9) for r in seen[n:])
+    ellipse_mode, ir_mode = Spy(), Spy()
+    S.simulate([_w(start=(1.0, 0.0))], ellipse_mode, t_max=0.1)
+    S.simulate([_w(start=(1.0, 0.0))], ir_mode, perception='ir', t_max=0.1)
+    assert ellipse_mode.seen and all(r is None for r in ellipse_mode.seen)
+    assert ir_mode.seen and all(r.ranges.shape == (1, 9) for r in ir_mode.seen)
 
 
 def test_nearest_distance_matches_the_full_eberly_minimum():

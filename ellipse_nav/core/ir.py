@@ -95,11 +95,11 @@ class Calibration:
         """Farthest tabulated distance [m]; beyond it nothing is seen."""
         return self.distances[-1]
 
-    def distance(self, reading) -> np.ndarray:
+    def distance(self, reading: np.ndarray | float) -> np.ndarray:
         """Raw readings -> distances [m], shape of ``reading`` (:func:`reading_to_range`)."""
         return reading_to_range(reading, self)
 
-    def reading(self, distance) -> np.ndarray:
+    def reading(self, distance: np.ndarray | float) -> np.ndarray:
         """Distances [m] -> noise-free raw readings, shape of ``distance`` (:func:`range_to_reading`)."""
         return range_to_reading(distance, self)
 

@@ -168,6 +168,19 @@ class RangeScan:
     headings: np.ndarray
     mount_radius: float
 
+    def __post_init__(self) -> None:
+        ranges = np.asarray(self.ranges, dtype=float)
+        headings = np.asarray(self.headings, dtype=float)
+        if headings.ndim != 1 or not np.all(np.isfinite(headings)):
+            raise ValueError(f'RangeScan headings must be finite, shape (S,), got {headings}')
+        if ranges.ndim != 2 or ranges.shape[1] != headings.size:
+            raise ValueError(f'RangeScan ranges must have shape (W, {headings.size}), '
+                             f'got {ranges.shape}')
+        if not (np.isfinite(self.mount_radius) and self.mount_radius >= 0.0):
+            raise ValueError(f'RangeScan mount_radius must be >= 0, got {self.mount_radius}')
+        object.__setattr__(self, 'ranges', ranges)
+        object.__setattr__(self, 'headings', headings)
+
 
 @dataclass(frozen=True)
 class NavOutput:
@@ -622,8 +635,13 @@ def range_guard_command(v: np.ndarray, scan: RangeScan, gains: NavGains) -> np.n
     the robot closes at ``v cos(phi)``; as in R9 that may not exceed
     ``guard_rate * max(c - guard_clearance, 0)``. Turning is left free (it
     does not change the distance to the robot's centre), so the robot can
-    still turn away. The reading is taken as the surface facing the sensor:
-    conservative for the sensor's own axis, blind between the cones.
+    still turn away. The reading is taken as a point on the sensor's axis:
+    exact for a surface facing the sensor, optimistic for a slanted one
+    (the nearest point of a wall at 45 deg is closer than the reading), and
+    blind between the cones; it adds to R9, which brakes on the fitted
+    ellipses. A reading is held until the next one: the guarantee needs
+    ``guard_rate`` times the reading's age <= 1 (the node refuses a
+    ``range_timeout`` above ``1 / guard_rate``).
 
     Parameters
     ----------
@@ -637,8 +655,18 @@ def range_guard_command(v: np.ndarray, scan: RangeScan, gains: NavGains) -> np.n
     -------
     numpy.ndarray, shape (W,)
         ``|v|`` never above the input's, same sign.
+
+    Raises
+    ------
+    ValueError
+        If ``scan`` holds another number of robots than ``v``.
     """
-    ranges = np.asarray(scan.ranges, dtype=float).reshape(v.shape[0], -1)
+    if scan.ranges.shape[0] != v.shape[0]:
+        raise ValueError(f'RangeScan holds {scan.ranges.shape[0]} robots, the step '
+                         f'{v.shape[0]}')
+    if v.size == 0:
+        return v
+    ranges = scan.ranges
     ranges = np.where(ranges == -np.inf, 0.0, ranges)        # REP-117: -inf is too close
     seen = np.isfinite(ranges)
     if not seen.any():

@@ -134,7 +134,8 @@ class EllipticMethod:
     def _perceive(self, obstacles: np.ndarray) -> np.ndarray:
         return obstacles
 
-    def step(self, pose, target, obstacles, valid, dt, ranges=None) -> MethodOutput:
+    def step(self, pose, target, obstacles, valid, dt,
+             ranges: 'navigator.RangeScan | None' = None) -> MethodOutput:
         from ellipse_nav.core import navigator
         if self.memory is None or self.memory.direction.shape[0] != pose.shape[0]:
             self.reset(pose.shape[0])
