@@ -289,3 +289,19 @@ def test_controller_range_guard_stops_at_what_only_the_ir_sensors_see():
         thread.join(2.0)
         ir_thread.join(2.0)
         rig.close()
+
+
+def test_an_ir_sensor_name_that_makes_no_topic_is_a_clear_error():
+    from ellipse_nav.nav_common import RangeInputs
+    os.environ.update({k: v for k, v in ros_env(DOMAIN).items() if k.startswith('ROS_')})
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    node = rclpy.create_node('ir_names_probe', context=ctx)
+    try:
+        with pytest.raises(ValueError, match='front left'):
+            RangeInputs(['front left'], [0.0]).subscribe(node, qos.SENSOR)
+        with pytest.raises(ValueError, match='2 sensors'):
+            RangeInputs(['a', 'b'], [0.0])
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
