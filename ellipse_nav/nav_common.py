@@ -193,7 +193,7 @@ class RangeInputs:
     Raises
     ------
     ValueError
-        If the two lists differ in length.
+        If the two lists differ in length or a heading is not finite.
     """
 
     def __init__(self, names: Sequence[str], headings_deg: Sequence[float]) -> None:
@@ -202,6 +202,8 @@ class RangeInputs:
         if self.headings.shape != (len(self.names),):
             raise ValueError(f'ir_headings_deg has {self.headings.size} values for '
                              f'{len(self.names)} sensors')
+        if not np.all(np.isfinite(self.headings)):
+            raise ValueError(f'ir_headings_deg must be finite, got {list(headings_deg)}')
         self.ranges = np.full(len(self.names), math.inf)
         self.times = np.full(len(self.names), -math.inf)
 

@@ -302,6 +302,8 @@ def test_an_ir_sensor_name_that_makes_no_topic_is_a_clear_error():
             RangeInputs(['front left'], [0.0]).subscribe(node, qos.SENSOR)
         with pytest.raises(ValueError, match='2 sensors'):
             RangeInputs(['a', 'b'], [0.0])
+        with pytest.raises(ValueError, match='finite'):
+            RangeInputs(['a'], [float('nan')])     # would make every control step fail
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
