@@ -152,3 +152,14 @@ def test_enclosing_ellipse_ignores_masked_padding_exactly():
     pad_mask = np.concatenate([mask, np.zeros((4, 19), dtype=bool)], axis=1)
     assert np.array_equal(conflicts.enclosing_ellipse(members, mask),
                           conflicts.enclosing_ellipse(padded, pad_mask))
+
+
+@given(st.lists(ELLIPSES, min_size=1, max_size=4))
+@settings(max_examples=40, deadline=None)
+def test_enclosing_ellipse_is_scaled_to_its_outermost_sample(members):
+    """Some member sample lies on the hull shrunk by the 4 % chord allowance, none outside it."""
+    members = np.array(members)
+    hull = conflicts.enclosing_ellipse(members[None], np.ones((1, len(members)), bool))[0]
+    t = np.linspace(0, 2 * np.pi, conflicts.N_SAMPLES, endpoint=False)
+    samples = ellipse.points_on(members[:, None, :], t[None, :]).reshape(-1, 2)
+    assert ellipse.implicit(hull, samples).max() == pytest.approx(1.0 / 1.04 ** 2, rel=1e-9)

@@ -510,3 +510,28 @@ def test_inflate_bounding_circle_points_on():
     assert np.allclose(el.implicit(e[:, None, :], pts), 1.0)
     # the circle encloses the ellipse: no boundary point is outside it
     assert np.all(el.implicit(bc[:, None, :], pts) <= 1.0 + 1e-12)
+
+
+def test_distance_local_is_distance_only_of_the_centred_ellipse():
+    """Points given in the ellipse frame: the distance of ``(0, 0, a, b, 0)``, circles and B > A too."""
+    rng = np.random.default_rng(41)
+    n = 400
+    a = rng.uniform(0.01, 1.0, n)
+    b = np.concatenate([a[:100], a[100:300] * rng.uniform(0.02, 1.0, 200),   # a = b, a > b
+                        a[300:] * rng.uniform(1.0, 3.0, 100)])                # B > A
+    p = rng.normal(scale=0.8, size=(n, 2))
+    p[:20] = 0.0                                              # the centre
+    p[20:40, 1] = 0.0                                         # on the major axis
+    e = np.stack([np.zeros(n), np.zeros(n), a, b, np.zeros(n)], -1)
+    np.testing.assert_allclose(el.distance_local(a, b, p), el.distance_only(e, p),
+                               rtol=0, atol=1e-15)
+    quadrant = np.abs(p)                                      # x, y >= 0: the very same bits
+    assert np.array_equal(el.distance_local(a, b, quadrant), el.distance_only(e, quadrant))
+
+
+def test_distance_local_broadcasts_axes_over_points():
+    a, b = np.array([[0.3], [0.2]]), np.array([[0.1], [0.2]])
+    p = np.array([[[0.5, 0.0], [0.0, 0.4], [0.0, 0.0]]] * 2)
+    d = el.distance_local(a, b, p)
+    assert d.shape == (2, 3)
+    np.testing.assert_allclose(d, [[0.2, 0.3, -0.1], [0.3, 0.2, -0.2]], atol=1e-12)

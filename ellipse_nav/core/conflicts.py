@@ -108,12 +108,7 @@ def enclosing_ellipse(members: np.ndarray, mask: np.ndarray) -> np.ndarray:
     cyy = _sum_in_order(d[..., 1] ** 2 + a2 * sm * sm + b2 * cm * cm)
     cxy = _sum_in_order(d[..., 0] * d[..., 1] + (a2 - b2) * cm * sm)
     omega = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
-    t = np.linspace(0.0, 2.0 * np.pi, N_SAMPLES, endpoint=False)
-    pts = ellipse.points_on(members[:, :, None, :], t[None, None, :]).reshape(m.shape[0], -1, 2)
-    pm = np.repeat(m, N_SAMPLES, axis=1)
-    c, s = np.cos(omega)[:, None], np.sin(omega)[:, None]
-    dx, dy = (pts[..., 0] - centre[:, :1]) * pm, (pts[..., 1] - centre[:, 1:]) * pm
-    u, v = dx * c + dy * s, dy * c - dx * s
+    u, v = _samples_in_frame(members, m, d, cm, sm, omega)
     a0 = np.maximum(np.abs(u).max(1), 1e-6)
     b0 = np.maximum(np.abs(v).max(1), 1e-6)
     scale = np.sqrt(((u / a0[:, None]) ** 2 + (v / b0[:, None]) ** 2).max(1))
@@ -122,6 +117,32 @@ def enclosing_ellipse(members: np.ndarray, mask: np.ndarray) -> np.ndarray:
     swap = b > a
     return np.stack([centre[:, 0], centre[:, 1], np.where(swap, b, a), np.where(swap, a, b),
                      np.where(swap, omega + 0.5 * np.pi, omega)], -1)
+
+
+_COS_T = np.cos(np.linspace(0.0, 2.0 * np.pi, N_SAMPLES, endpoint=False))
+_SIN_T = np.sin(np.linspace(0.0, 2.0 * np.pi, N_SAMPLES, endpoint=False))
+
+
+def _samples_in_frame(members, m, d, cm, sm, omega):
+    """The members' boundary samples in the frame at the centre rotated by ``omega``.
+
+    Sample ``t`` of member ``j`` is ``d_j + R(omega_j - omega) (A_j cos t, B_j sin t)``
+    there, so only per-member coefficients (shape (W, M)) meet the ``N_SAMPLES``
+    angles; masked members give ``(0, 0)``.
+
+    Returns
+    -------
+    (u, v) : tuple of numpy.ndarray, shapes (W, M * N_SAMPLES)
+        [m].
+    """
+    c, s = np.cos(omega)[:, None], np.sin(omega)[:, None]
+    du, dv = d[..., 0] * c + d[..., 1] * s, d[..., 1] * c - d[..., 0] * s
+    cd, sd = cm * c + sm * s, sm * c - cm * s          # cos, sin of omega_j - omega
+    a, b = m * members[..., 2], m * members[..., 3]
+    w = members.shape[0]
+    u = (du[..., None] + (a * cd)[..., None] * _COS_T - (b * sd)[..., None] * _SIN_T)
+    v = (dv[..., None] + (a * sd)[..., None] * _COS_T + (b * cd)[..., None] * _SIN_T)
+    return u.reshape(w, -1), v.reshape(w, -1)
 
 
 def _grow_pass(obstacles: np.ndarray, mergeable: np.ndarray, members: np.ndarray,

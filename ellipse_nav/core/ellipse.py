@@ -29,13 +29,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ellipse_nav.core.geometry import from_frame, norm2, rotate_vectors, to_frame, wrap_angle
+from ellipse_nav.core.geometry import (dot2, from_frame, norm2, rotate_vectors, to_frame,
+                                        wrap_angle)
 
 H, K, A, B, OMEGA = range(5)
 
 __all__ = ['H', 'K', 'A', 'B', 'OMEGA', 'EllipseError', 'validate', 'canonical',
            'params_to_coeffs', 'coeffs_to_params', 'to_local', 'implicit', 'distance',
-           'distance_only', 'segment_intersects', 'segment_hits_filled', 'ray_intersect',
+           'distance_only', 'distance_local', 'segment_intersects', 'segment_hits_filled', 'ray_intersect',
            'inflate', 'bounding_circle', 'points_on']
 
 #: Newton steps of the fast distance root search (:func:`_root_newton`).
@@ -362,9 +363,19 @@ def _closest_local(e: np.ndarray, p: np.ndarray):
     e = _as_ellipses(e)
     loc = to_local(e, p)
     shape = loc.shape[:-1]
+    d, x0, x1 = _closest_in_frame(e[..., A], e[..., B], loc, shape)
+    q = np.stack([x0, x1], axis=-1).reshape(shape + (2,))
+    return d.reshape(shape), q, e
+
+
+def _closest_in_frame(a, b, loc, shape):
+    """Eberly on points ``loc`` (..., 2) already in the frame of ellipses with semi-axes ``a``, ``b``.
+
+    Returns flat ``(d, x0, x1)``: signed distance and closest point, ``shape`` raveled.
+    """
     # flat contiguous copies: the loops below run much faster than on strided views
-    a = np.broadcast_to(e[..., A], shape).ravel()
-    b = np.broadcast_to(e[..., B], shape).ravel()
+    a = np.broadcast_to(a, shape).ravel()
+    b = np.broadcast_to(b, shape).ravel()
     u0, u1 = loc[..., 0].ravel(), loc[..., 1].ravel()
     swap = b > a                              # tolerate B > A: swap the roles
     if swap.any():
@@ -377,8 +388,32 @@ def _closest_local(e: np.ndarray, p: np.ndarray):
     d = np.copysign(norm2(x0 - u0, x1 - u1), g)
     if swap.any():
         x0, x1 = np.where(swap, x1, x0), np.where(swap, x0, x1)
-    q = np.stack([x0, x1], axis=-1).reshape(shape + (2,))
-    return d.reshape(shape), q, e
+    return d, x0, x1
+
+
+def distance_local(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Signed distance from points given in the ellipse's own frame (centre 0, x on ``A``).
+
+    :func:`distance_only` without the change of frame: the same result for an
+    ellipse ``(0, 0, a, b, 0)``.
+
+    Parameters
+    ----------
+    a, b : array_like, shape (...)
+        Semi-axes [m], broadcast against ``p[..., 0]``.
+    p : array_like, shape (..., 2)
+        Points in the ellipse frame [m].
+
+    Returns
+    -------
+    numpy.ndarray, shape (...)
+        Signed distance [m], negative inside.
+    """
+    p = _as_points(p)
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    shape = np.broadcast_shapes(a.shape, b.shape, p.shape[:-1])
+    loc = np.broadcast_to(p, shape + (2,))
+    return _closest_in_frame(a, b, loc, shape)[0].reshape(shape)
 
 
 def distance(e: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -437,15 +472,15 @@ def _segment_quadratic(e, p0, p1):
 def _segment_extremes(e, p0, p1):
     """Min and max over t in [0, 1] of ``|u0 + t du|^2 - 1``."""
     u0, du = _segment_quadratic(e, p0, p1)
-    dd = np.sum(du * du, axis=-1)
-    ud = np.sum(u0 * du, axis=-1)
+    dd = dot2(du, du)
+    ud = dot2(u0, du)
     with np.errstate(divide='ignore', invalid='ignore'):
         t = np.clip(np.where(dd > 0.0, -ud / np.where(dd > 0.0, dd, 1.0), 0.0), 0.0, 1.0)
     um = u0 + t[..., None] * du
-    f_min = np.sum(um * um, axis=-1) - 1.0
-    f0 = np.sum(u0 * u0, axis=-1) - 1.0
+    f_min = dot2(um, um) - 1.0
+    f0 = dot2(u0, u0) - 1.0
     u1 = u0 + du
-    f1 = np.sum(u1 * u1, axis=-1) - 1.0
+    f1 = dot2(u1, u1) - 1.0
     return f_min, np.maximum(f0, f1)
 
 
@@ -524,9 +559,9 @@ def ray_intersect(e: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> n
     scale = np.stack([e[..., A], e[..., B]], axis=-1)
     u0 = to_local(e, origin) / scale
     du = rotate_vectors(dirn, -e[..., OMEGA]) / scale
-    qa = np.sum(du * du, axis=-1)
-    qb = np.sum(u0 * du, axis=-1)
-    qc = np.sum(u0 * u0, axis=-1) - 1.0
+    qa = dot2(du, du)
+    qb = dot2(u0, du)
+    qc = dot2(u0, u0) - 1.0
     disc = qb * qb - qa * qc
     root = np.sqrt(np.maximum(disc, 0.0))
     with np.errstate(divide='ignore', invalid='ignore'):

@@ -119,3 +119,20 @@ def norm2(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
     return np.sqrt(x * x + y * y)
+
+
+def dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot products of 2-vectors, ``a[..., 0] b[..., 0] + a[..., 1] b[..., 1]``.
+
+    The same bits as ``numpy.sum(a * b, axis=-1)``, without a reduction over
+    an axis of length 2 (numpy's slowest case).
+
+    Parameters
+    ----------
+    a, b : numpy.ndarray, shape (..., 2), broadcastable
+
+    Returns
+    -------
+    numpy.ndarray, shape (...)
+    """
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]

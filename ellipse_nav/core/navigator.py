@@ -457,12 +457,10 @@ def clearance_growth(obstacle: np.ndarray, clearance: float) -> np.ndarray:
     """
     a, b = obstacle[:, 2:3], obstacle[:, 3:4]
     t = 0.5 * np.pi * np.linspace(0.0, 1.0, CLEARANCE_SAMPLES) ** 2     # dense at the tip
-    local = np.zeros((obstacle.shape[0], 1, 5))
-    local[..., 2], local[..., 3] = a, b
     s = np.full((obstacle.shape[0], 1), float(clearance))
     for _ in range(CLEARANCE_ROUNDS):
         pts = np.stack([(a + s) * np.cos(t), (b + s) * np.sin(t)], -1)
-        d_min = ellipse.distance_only(local, pts).min(axis=1, keepdims=True)
+        d_min = ellipse.distance_local(a, b, pts).min(axis=1, keepdims=True)
         s = np.maximum(s + clearance - d_min, clearance)
     return s[:, 0]
 
@@ -809,13 +807,18 @@ def _avoided(obstacles, valid, sel, pose, target_xy, gains, cache):
         avoided, stage = conflicts.merge_from_stages(stages, grew, sel.active, pose[:, :2],
                                                      target_xy, gains.influence_growth)
         growth = cache.growth(sel.active, stage, gains) if gains.true_clearance else None
-    elif gains.merge_conflicts and obstacles.shape[1] > 1:
-        avoided, _ = conflicts.merge_neighbours(
-            obstacles, valid, sel.active, pose[:, :2], target_xy, gains.influence_growth,
-            2.0 * gains.influence_growth, _mergeable(obstacles, gains))
-        growth = None
     else:
-        avoided, growth = _pick(obstacles, sel.active), None
+        if gains.merge_conflicts and obstacles.shape[1] > 1:
+            avoided, _ = conflicts.merge_neighbours(
+                obstacles, valid, sel.active, pose[:, :2], target_xy, gains.influence_growth,
+                2.0 * gains.influence_growth, _mergeable(obstacles, gains))
+        else:
+            avoided = _pick(obstacles, sel.active)
+        growth = None
+        if gains.true_clearance:          # R5 for the avoiding robots only
+            growth = np.full(pose.shape[0], gains.influence_growth)
+            rows = np.flatnonzero(sel.active >= 0)
+            growth[rows] = clearance_growth(avoided[rows], gains.influence_growth)
     return np.where((sel.active >= 0)[:, None], avoided, _PADDING), growth
 
 

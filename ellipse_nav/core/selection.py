@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ellipse_nav.core import ellipse
-from ellipse_nav.core.geometry import norm2
+from ellipse_nav.core.geometry import dot2, norm2
 
 
 @dataclass(frozen=True)
@@ -111,12 +111,12 @@ def _crossing(safe, valid, robot_xy, target_xy, growth):
     """
     p0, p1 = robot_xy[:, None, :], target_xy[:, None, :]
     seg = p1 - p0
-    length2 = np.maximum(np.sum(seg * seg, axis=-1), 1e-18)
+    length2 = np.maximum(dot2(seg, seg), 1e-18)
     rel = safe[..., :2] - p0
-    t = np.clip(np.sum(rel * seg, axis=-1) / length2, 0.0, 1.0)
+    t = np.clip(dot2(rel, seg) / length2, 0.0, 1.0)
     off = rel - t[..., None] * seg
     reach = safe[..., 2] + growth
-    near = valid & (np.sum(off * off, axis=-1) <= reach * reach * (1.0 + 1e-9) + 1e-12)
+    near = valid & (dot2(off, off) <= reach * reach * (1.0 + 1e-9) + 1e-12)
     out = np.zeros(valid.shape, dtype=bool)
     w_idx, n_idx = np.nonzero(near)
     if w_idx.size:
@@ -128,25 +128,35 @@ def _crossing(safe, valid, robot_xy, target_xy, growth):
 def _exact_where_needed(safe, robot_xy, key, lower, k):
     """``D_RO``: exact for the ``k`` smallest ``key`` per row, ``lower`` elsewhere.
 
-    A row where the ``k``-th smallest key is below the smallest exact
-    distance found might hide a closer candidate: it is computed in full.
+    Only finite keys get the exact distance. A row where the ``k``-th
+    smallest key is below the smallest exact distance found might hide a
+    closer candidate: it is computed in full.
     """
     w, n = key.shape
     if n <= k:
-        return np.where(np.isfinite(key), ellipse.distance_only(safe, robot_xy[:, None, :]),
-                        lower)
+        return _exact_at(safe, robot_xy, key, lower, np.arange(w)[:, None], np.arange(n)[None])
     idx = np.argpartition(key, k - 1, axis=1)[:, :k]
     rows = np.arange(w)[:, None]
-    d_k = ellipse.distance_only(safe[rows, idx], robot_xy[:, None, :])
-    d_k = np.where(np.isfinite(key[rows, idx]), d_k, np.inf)
+    d_k = _exact_at(safe, robot_xy, key, np.full(idx.shape, np.inf), rows, idx)
     out = lower.copy()
     out[rows, idx] = np.where(np.isfinite(d_k), d_k, lower[rows, idx])
     rest = np.where(np.isfinite(key), key, np.inf)
     rest[rows, idx] = np.inf
     unsure = np.flatnonzero(rest.min(axis=1) < d_k.min(axis=1))
     if unsure.size:
-        full = ellipse.distance_only(safe[unsure], robot_xy[unsure, None, :])
-        out[unsure] = np.where(np.isfinite(key[unsure]), full, lower[unsure])
+        out[unsure] = _exact_at(safe[unsure], robot_xy[unsure], key[unsure], lower[unsure],
+                                np.arange(unsure.size)[:, None], np.arange(n)[None])
+    return out
+
+
+def _exact_at(safe, robot_xy, key, fill, rows, cols):
+    """Eberly ``D_RO`` at ``(rows, cols)`` (broadcast) where ``key`` is finite, ``fill`` elsewhere."""
+    rows, cols = np.broadcast_arrays(rows, cols)
+    out = np.array(np.broadcast_to(fill, rows.shape), dtype=float)
+    i, j = np.nonzero(np.isfinite(key[rows, cols]))
+    if i.size:
+        r = rows[i, j]
+        out[i, j] = ellipse.distance_only(safe[r, cols[i, j]], robot_xy[r])
     return out
 
 
