@@ -456,7 +456,10 @@ def distance_only(e: np.ndarray, p: np.ndarray) -> np.ndarray:
     numpy.ndarray, shape (...)
         Signed distance [m], negative inside.
     """
-    return _closest_local(e, p)[0]
+    e = _as_ellipses(e)
+    loc = to_local(e, p)
+    shape = loc.shape[:-1]
+    return _closest_in_frame(e[..., A], e[..., B], loc, shape)[0].reshape(shape)
 
 
 def _segment_quadratic(e, p0, p1):
@@ -464,8 +467,9 @@ def _segment_quadratic(e, p0, p1):
     e = _as_ellipses(e)
     p0, p1 = _as_points(p0, 'p0'), _as_points(p1, 'p1')
     scale = np.stack([e[..., A], e[..., B]], axis=-1)
-    u0 = to_local(e, p0) / scale
-    du = to_local(e, p1) / scale - u0
+    both = to_local(e[..., None, :], np.stack(np.broadcast_arrays(p0, p1), axis=-2))
+    u0 = both[..., 0, :] / scale
+    du = both[..., 1, :] / scale - u0
     return u0, du
 
 
