@@ -84,10 +84,17 @@ def test_saturation_turns_non_finite_commands_into_a_stop():
     (dict(k_att=float('nan')), 'k_att'), (dict(robot_radius=0.0), 'robot_radius'),
     (dict(handover_distance=0.0), 'handover_distance'), (dict(slow_turn_floor=1.5), 'slow_turn_floor'),
     (dict(slow_turn_floor=0.0), 'slow_turn_floor'), (dict(handover=1), 'handover'),
-    (dict(merge_max_axis=-1.0), 'merge_max_axis')])
+    (dict(merge_max_axis=-1.0), 'merge_max_axis'), (dict(margin=0.04), 'handover_distance')])
 def test_invalid_gains_are_refused_with_the_field_named(change, needle):
     with pytest.raises(GainsError, match=needle):
         NavGains(**change)
+
+
+def test_handover_distance_may_exceed_the_influence_growth_only_without_handover():
+    # above R_R + Margin a lone circle's repulsive orbit (R_R + Margin + xi) never lets go
+    assert NavGains(margin=0.04, handover=False).handover_distance > 0.065 + 0.04
+    assert NavGains(margin=0.04, handover_distance=0.105).handover_distance == 0.105
+    assert G.handover_distance <= G.influence_growth + 1e-12
 
 
 def test_default_gains_follow_the_paper_constraints():

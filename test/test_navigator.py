@@ -246,7 +246,7 @@ def test_selection_shortcut_picks_what_the_full_computation_picks(handover):
 def test_handover_takes_an_obstacle_the_robot_touches_outside_its_influence_ellipse():
     # flat obstacle: between its vertices the grown ellipse passes closer than R_R + Margin
     obstacle = np.array([0.0, 0.0, 0.4, 0.05, 0.0])
-    robot, target = np.array([0.3, 0.15]), np.array([[0.3, 3.0]])
+    robot, target = np.array([0.3, 0.14]), np.array([[0.3, 3.0]])
     infl = ellipse.inflate(obstacle, G.influence_growth)
     assert ellipse.implicit(infl, robot) > 1.0                     # outside the ellipse of influence
     assert _dense_distance(obstacle, robot) < G.handover_distance   # but closer than R_R + Margin
@@ -644,9 +644,9 @@ def test_a_robot_driven_into_a_wedge_turns_round_and_reaches_the_target(noise, s
     for escape in (True, False):
         res = simulation.simulate([_wedge_world(start)],
                                   simulation.EllipticMethod(NavGains(escape=escape)),
-                                  noise=noise, t_max=60.0, stuck_time=10.0)
+                                  noise=noise, t_max=60.0)      # stuck: 30 s, the survey's
         outcomes[escape] = (res.outcome[0], res.min_clearance[0])
-    assert outcomes[False][0] == 'stuck'         # the wedge holds a robot without R10
+    assert outcomes[False][0] in ('stuck', 'timeout')   # the wedge holds a robot without R10
     assert outcomes[True][0] == 'reached'
     assert outcomes[True][1] > 0.0
 

@@ -34,7 +34,10 @@ class NavGains:
     mu : float
         Limit-cycle convergence rate (eqs 6-7) [1/s], > 0.
     margin : float
-        Safety margin of the ellipse of influence [m], >= 0.
+        Safety margin of the ellipse of influence [m], >= 0. 0.05 here (the
+        simulator and the survey): with R9's barrier keeping the clearance,
+        0.06 gave longer paths for no more worlds reached (README); the node
+        graph's default is 0.08 (docs/usage.md).
     xi : float
         Shrink/grow of the orbit in the attractive/repulsive phase
         (Algorithm 2) [m], 0 <= xi < margin + robot_radius.
@@ -74,8 +77,10 @@ class NavGains:
         it (with R1's smooth direction) instead of running into it while it
         follows a farther obstacle's orbit. False: the paper.
     handover_distance : float
-        ``D_RO`` below which R3 hands over [m], > 0; the default is the
-        default ``R_R + Margin`` (the robot touches the ellipse of influence).
+        ``D_RO`` below which R3 hands over [m], > 0 and, with ``handover``,
+        at most ``R_R + Margin``: a circle's repulsive orbit lies at
+        ``R_R + Margin + xi``, and a larger hand-over distance would keep the
+        robot on it for ever. The default is the default ``R_R + Margin``.
     wall_direction : bool
         Deviation R4 (README): around a wall (semi-major axis above
         ``merge_max_axis``) the orbit direction always leads along the wall
@@ -140,7 +145,7 @@ class NavGains:
     """
 
     mu: float = 3.0
-    margin: float = 0.06
+    margin: float = 0.05
     xi: float = 0.01
     k_att: float = 1.0
     kp: float = 5.0
@@ -154,7 +159,7 @@ class NavGains:
     merge_conflicts: bool = True
     merge_max_axis: float = 1.0
     handover: bool = True
-    handover_distance: float = 0.125
+    handover_distance: float = 0.115
     wall_direction: bool = True
     true_clearance: bool = True
     conflict_direction: bool = False
@@ -197,6 +202,10 @@ class NavGains:
             raise GainsError(f'xi={self.xi} must be < margin + robot_radius '
                              f'({self.margin + self.robot_radius}): the attractive orbit '
                              f'would cut into the obstacle')
+        if self.handover and self.handover_distance > self.margin + self.robot_radius + 1e-12:
+            raise GainsError(f'handover_distance={self.handover_distance} must be <= margin + '
+                             f'robot_radius ({self.margin + self.robot_radius}) with handover on: '
+                             f'the robot would never leave the orbit of a lone circle')
         if self.l1 > self.target_radius:
             raise GainsError(f'l1={self.l1} must be <= target_radius={self.target_radius} '
                              f'(eq 3: otherwise the axle centre may never enter the target)')

@@ -26,7 +26,7 @@ by the caller, e.g. the simulator, as obstacles):
 - R5 ``true_clearance``: the orbit's ellipse grows the semi-axes by the
   ``s`` that keeps a TRUE distance ``R_R + Margin`` from the obstacle
   (:func:`clearance_growth`); ``A + R_R + Margin`` cuts closer between the
-  vertices of a flat ellipse (0.125 m nominal, 0.098 m actual for
+  vertices of a flat ellipse (0.115 m nominal, 0.089 m actual for
   A = 0.4, B = 0.05), which gave grazing collisions.
 - R6 ``conflict_direction`` (off by default, measured worse): on a switch
   between two obstacles with an impassable gap the previous rotation sense
