@@ -72,6 +72,8 @@ class ActionSelectorNode(Node):
         full['l1'] = min(defaults.l1, float(values['target_radius']))
         full['xi'] = min(defaults.xi, 0.5 * (float(values['margin'])
                                              + float(values['robot_radius'])))
+        full['handover_distance'] = min(defaults.handover_distance,
+                                        float(values['margin']) + float(values['robot_radius']))
         return (build_settings(full), float(values['heartbeat_period']))
 
     def _on_settings(self, new) -> None:

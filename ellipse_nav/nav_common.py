@@ -32,7 +32,7 @@ from ellipse_nav.params import ParamSpec
 _G = NavGains()
 
 GRAPH_MARGIN = 0.08
-"""Margin of the node graph [m], 2 cm more than the simulator's NavGains default.
+"""Margin of the node graph [m], 3 cm more than the simulator's NavGains default.
 
 The paper's Margin is the tolerance for perception error and control
 accuracy. The graph sees the robot through a 30 Hz camera (2 mm, 0.01 rad

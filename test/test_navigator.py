@@ -645,9 +645,12 @@ def test_a_robot_driven_into_a_wedge_turns_round_and_reaches_the_target(noise, s
         res = simulation.simulate([_wedge_world(start)],
                                   simulation.EllipticMethod(NavGains(escape=escape)),
                                   noise=noise, t_max=60.0)      # stuck: 30 s, the survey's
-        outcomes[escape] = (res.outcome[0], res.min_clearance[0])
-    assert outcomes[False][0] in ('stuck', 'timeout')   # the wedge holds a robot without R10
-    assert outcomes[True][0] == 'reached'
+        outcomes[escape] = (res.outcome[0], res.min_clearance[0], res.final_pose[0], res.time[0])
+    # without R10 the wedge holds the robot: it ends between the two circles
+    held = outcomes[False]
+    assert held[0] in ('stuck', 'timeout')
+    assert 1.1 < held[2][0] < 1.5 and abs(held[2][1]) < 0.15
+    assert outcomes[True][0] == 'reached' and outcomes[True][3] < 40.0
     assert outcomes[True][1] > 0.0
 
 

@@ -117,3 +117,12 @@ def test_r10_counts_the_time_between_steps_but_never_more_than_a_period(node):
     assert node._step_interval(100.0) == pytest.approx(period)
     assert node._step_interval(100.0 + 0.25 * period) == pytest.approx(0.25 * period)
     assert node._step_interval(130.0) == pytest.approx(period)
+
+
+def test_the_selector_keeps_r3_within_a_smaller_margin_and_robot():
+    """It fills R3's distance from the defaults: a small margin or robot must not be refused."""
+    from ellipse_nav.action_selector import SPECS, ActionSelectorNode
+    values = {spec.name: spec.default for spec in SPECS}
+    values.update(margin=0.02, robot_radius=0.04)
+    settings, _ = ActionSelectorNode._build(values)
+    assert settings.gains.handover_distance == pytest.approx(0.06)

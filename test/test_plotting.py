@@ -109,6 +109,19 @@ def test_simulate_cli_end_to_end(tmp_path):
     assert len(rows) - 1 == result['steps'] + 1
 
 
+def test_simulate_cli_runs_a_robot_smaller_than_the_hand_over_distance(tmp_path):
+    # R_R + Margin = 0.09 < NavGains' hand-over distance 0.115: the CLI must fit R3 to it
+    small = tmp_path / 'small.yaml'
+    small.write_text('name: small\narena: [0, 1.5, 0, 1.5]\n'
+                     'robot: {x: 0.3, y: 0.3, theta: 0, radius: 0.04}\n'
+                     'target: {x: 1.2, y: 1.2, radius: 0.05}\n')
+    proc = subprocess.run(_simulate_cmd() + ['--world', str(small), '--out', str(tmp_path / 'o')],
+                          capture_output=True, text=True, timeout=240,
+                          env={**os.environ, 'MPLBACKEND': 'Agg'})
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout.splitlines()[-1])['outcome'] == 'reached'
+
+
 def test_simulate_cli_bad_world_exits_2(tmp_path):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('name: x\narena: [0, 1, 0, 1]\nrobot: {x: 0.5, y: 0.5, theta: 0, radius: -1}\n'

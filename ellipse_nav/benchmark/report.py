@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ellipse_nav.core.control import NavGains
+
 OUTCOME_ORDER = ('reached', 'no_path', 'collision', 'left_arena', 'stuck', 'timeout')
 OUTCOME_COLOURS = {'reached': '#2ca02c', 'no_path': '#7f7f7f', 'collision': '#d62728',
                    'left_arena': '#9467bd', 'stuck': '#ff7f0e', 'timeout': '#8c564b'}
@@ -113,7 +115,7 @@ def plot_runs(worlds, options, out_dir: Path, labels=None) -> list:
                        seed=options.seed, record=True)
         for i, world in enumerate(worlds):
             fig, ax = plt.subplots(figsize=(5, 5))
-            plotting.draw_world(ax, world, influence=world.robot_radius + 0.06,
+            plotting.draw_world(ax, world, influence=world.robot_radius + NavGains().margin,
                                 circular=(name == 'circular'))
             plotting.draw_path(ax, res.trace.path(i)[:, :2], res.trace.mode[:, i])
             ax.set_title(f'{world.name} {name}: {res.outcome[i]}'
@@ -154,7 +156,8 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
     for ax in axes.flat[len(worlds):]:
         ax.axis('off')
     for i, (ax, w, rec) in enumerate(zip(axes.flat, worlds, failed)):
-        plotting.draw_world(ax, w, influence=w.robot_radius + 0.06, circular=(method == 'circular'))
+        plotting.draw_world(ax, w, influence=w.robot_radius + NavGains().margin,
+                            circular=(method == 'circular'))
         plotting.draw_path(ax, res.trace.path(i)[:, :2], res.trace.mode[:, i], lw=1.2)
         r = rec['methods'][method]
         ax.set_title(f'{w.name}\nsurvey: {r["outcome"]} at {r["time"]:.1f} s; replay: '
