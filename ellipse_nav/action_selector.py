@@ -63,17 +63,12 @@ class ActionSelectorNode(Node):
 
     @staticmethod
     def _build(values: dict):
-        defaults = NavGains()
+        # gains the selector does not use must not make its own values invalid
+        fitted = NavGains.fitted(**{name: float(values[name]) for name in SELECTOR_GAIN_NAMES})
         full = dict(values)
         for name in GAIN_NAMES:
             if name not in SELECTOR_GAIN_NAMES:
-                full[name] = getattr(defaults, name)
-        # Gains the selector does not use must not make its own values invalid.
-        full['l1'] = min(defaults.l1, float(values['target_radius']))
-        full['xi'] = min(defaults.xi, 0.5 * (float(values['margin'])
-                                             + float(values['robot_radius'])))
-        full['handover_distance'] = min(defaults.handover_distance,
-                                        float(values['margin']) + float(values['robot_radius']))
+                full[name] = getattr(fitted, name)
         return (build_settings(full), float(values['heartbeat_period']))
 
     def _on_settings(self, new) -> None:

@@ -69,11 +69,8 @@ def main(argv=None) -> int:
     world_file = args.world if args.world is not None else config_path('worlds', 'default.yaml')
     try:
         world = load_world(world_file)
-        default = NavGains()
-        gains = NavGains(robot_radius=world.robot_radius, target_radius=world.target_radius,
-                         l1=min(default.l1, world.target_radius),
-                         handover_distance=min(default.handover_distance,
-                                               world.robot_radius + default.margin))
+        gains = NavGains.fitted(robot_radius=world.robot_radius,
+                                target_radius=world.target_radius, margin=NavGains().margin)
         method = METHODS[args.method](gains)
         result = simulation.simulate([world], method, dt=args.dt, t_max=args.t_max,
                                      perception=args.perception, noise=tuple(args.noise),

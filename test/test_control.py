@@ -97,6 +97,18 @@ def test_handover_distance_may_exceed_the_influence_growth_only_without_handover
     assert G.handover_distance <= G.influence_growth + 1e-12
 
 
+def test_fitted_gains_lower_only_what_the_robot_target_and_margin_bound():
+    small = NavGains.fitted(robot_radius=0.04, target_radius=0.01, margin=0.0)
+    assert (small.l1, small.xi, small.handover_distance) == pytest.approx((0.01, 0.01, 0.04))
+    assert small.mu == G.mu and small.kp == G.kp
+    assert NavGains.fitted(robot_radius=G.robot_radius, target_radius=G.target_radius,
+                           margin=G.margin) == G
+    assert NavGains.fitted(robot_radius=0.04, target_radius=0.05, margin=0.0, handover=False,
+                           handover_distance=0.3).handover_distance == 0.3
+    with pytest.raises(GainsError, match='margin'):
+        NavGains.fitted(robot_radius=0.04, target_radius=0.05, margin=-1.0)
+
+
 def test_default_gains_follow_the_paper_constraints():
     assert G.l1 <= G.target_radius
     assert G.xi < G.margin        # xi << Margin (Algorithm 2)

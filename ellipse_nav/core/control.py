@@ -213,6 +213,38 @@ class NavGains:
             raise GainsError(f'v_nominal={self.v_nominal} exceeds max_wheel_speed='
                              f'{self.max_wheel_speed}')
 
+    @classmethod
+    def fitted(cls, *, robot_radius: float, target_radius: float, margin: float,
+               **overrides) -> 'NavGains':
+        """The defaults, with the gains bounded by the robot, target and margin kept valid.
+
+        ``l1 <= target_radius``, ``xi <= (margin + robot_radius) / 2`` and R3's
+        ``handover_distance <= robot_radius + margin`` are lowered to fit; for a
+        caller that sets only these three (a world's robot, a node that uses no
+        other gain).
+
+        Parameters
+        ----------
+        robot_radius, target_radius, margin : float
+            [m].
+        **overrides
+            Any other fields, passed on unchanged.
+
+        Raises
+        ------
+        GainsError
+            If the values themselves are invalid.
+        """
+        d = cls()
+        growth, fit = float(margin) + float(robot_radius), {}
+        if float(target_radius) > 0.0:         # else the validation names target_radius
+            fit['l1'] = min(d.l1, float(target_radius))
+        if growth > 0.0 and float(margin) >= 0.0:       # else it names margin
+            fit['xi'] = min(d.xi, 0.5 * growth)
+            fit['handover_distance'] = min(d.handover_distance, growth)
+        return cls(**{**fit, **overrides, 'robot_radius': robot_radius,
+                      'target_radius': target_radius, 'margin': margin})
+
     @property
     def influence_growth(self) -> float:
         """``R_R + Margin``: how much the ellipse of influence adds to each semi-axis [m]."""
