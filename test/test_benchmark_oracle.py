@@ -8,6 +8,7 @@ import pytest
 from ellipse_nav.benchmark import oracle
 from ellipse_nav.benchmark.worlds import SurveyConfig, random_world, survey_worlds
 from ellipse_nav.core import ellipse as core_ellipse
+from ellipse_nav.core import grid
 from ellipse_nav.core.world import World
 
 R_R = 0.065
@@ -38,7 +39,7 @@ def test_point_ellipse_distance_matches_sampling_inside_and_outside():
     e = np.stack([rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), a, b, rng.uniform(-4, 4, n)], -1)
     p = e[:, :2] + rng.uniform(-0.7, 0.7, (n, 2))
     p[:5] = e[:5, :2]                                 # centres: deepest inside
-    d, q = oracle.point_ellipse_distance(e, p)
+    d, q = grid.point_ellipse_distance(e, p)
     ref = np.array([sampled_distance(e[i], p[i]) for i in range(n)])
     assert np.max(np.abs(np.abs(d) - ref)) < 2e-5
     inside = core_ellipse.implicit(e, p) < 1.0
@@ -52,7 +53,7 @@ def test_clearance_field_is_the_true_distance_not_the_grown_ellipse():
     # benchmark.md: A = 0.5, B = 0.05 grown by r = 0.065 passes within 0.044 m
     # of the obstacle; the field must report the true distance there.
     e = np.array([[2.5, 2.5, 0.5, 0.05, 0.0]])
-    field = oracle.clearance_field(e[None], np.ones((1, 1), bool), np.array([0., 5., 0., 5.]),
+    field = grid.clearance_field(e[None], np.ones((1, 1), bool), np.array([0., 5., 0., 5.]),
                                    0.02, 0.3)[0]
     ys, xs = np.mgrid[0:250, 0:250]
     cx, cy = (xs + 0.5) * 0.02, (ys + 0.5) * 0.02
@@ -90,7 +91,7 @@ def test_grid_distances_equal_dijkstra_with_16_connectivity(density):
     free = rng.random((3, 31, 29)) >= density
     src = np.array([[0, 0], [15, 14], [30, 28]])
     free[np.arange(3), src[:, 0], src[:, 1]] = True
-    got = oracle.grid_distances(free, src, 0.1)
+    got = grid.grid_distances(free, src, 0.1)
     for w in range(3):
         ref = dijkstra(free[w], tuple(src[w]), 0.1)
         assert np.array_equal(np.isfinite(ref), np.isfinite(got[w]))

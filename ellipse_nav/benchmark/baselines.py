@@ -21,7 +21,7 @@ import dataclasses
 
 import numpy as np
 
-from ellipse_nav.benchmark.oracle import point_ellipse_distance
+from ellipse_nav.core.grid import point_ellipse_distance
 from ellipse_nav.core import control, kinematics
 from ellipse_nav.core.geometry import wrap_angle
 from ellipse_nav.core.simulation import MODE_ATTRACTION, MODE_AVOIDANCE, MethodOutput
