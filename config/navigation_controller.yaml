@@ -31,6 +31,13 @@ navigation_controller:
     escape_time: 1.0  # R10 holding time before the reversal, and how long the avoided obstacle is then kept [s], range [0.05, 60.0]
     escape_scale: 0.25  # R10: held when the barrier lets through less than this fraction of the commanded speed, range [0.01, 1.0]
     range_guard: true  # R11 (with guard): the R9 barrier on the raw ir/* ranges too (an obstacle the estimator misplaces or has not fitted still stops the robot)
+    replan: true  # R12: plan a grid path on the obstacles after a stall and move the target along it (false: the reactive rules alone)
+    replan_after: 2.0  # R12: time without progress before a plan [s], range [0.5, 600.0]
+    replan_progress: 0.02  # R12: gain towards the goal that counts as progress [m], range [0.0, 1.0]
+    replan_lookahead: 0.4  # R12: the target runs this far ahead along the path [m], range [0.05, 5.0]
+    replan_pitch: 0.04  # R12: grid pitch of the plan [m], range [0.01, 0.5]
+    replan_clearance: 0.05  # R12: clearance a path keeps beyond R_R [m], range [0.0, 1.0]
+    replan_min_clearance: 0.01  # R12: the clearance of the second try and near the robot, <= replan_clearance [m], range [0.0, 1.0]
     use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
     goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]
     goal_y: 2.7  # target centre y in frame_id [m], range [-1000.0, 1000.0]

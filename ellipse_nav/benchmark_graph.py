@@ -15,7 +15,12 @@ Prints, for each obstacle count,
   so this is the real end-to-end DDS + Python cost);
 - ``rate``: with poses at 30 Hz (the camera) the gaps between consecutive
   ``cmd_vel``: the controller must command at least every control period
-  (50 Hz); a gap above 1.5 periods counts as a miss.
+  (50 Hz); a gap above 1.5 periods counts as a miss;
+- ``plan``: one R12 plan (``planner.plan_paths``, from the start to the
+  goal round the same obstacles), which the controller computes inside one
+  step whenever the robot has made no progress for ``replan_after``. The
+  benchmark's robot never moves, so such steps also fall within the
+  ``latency`` and ``rate`` samples (about one per ``replan_after``).
 
 With ``--rules`` it prints instead, without ROS, the time of
 ``navigator.navigation_step`` alone for each obstacle count and several
@@ -102,6 +107,22 @@ def print_rules(obstacle_counts: list[int], samples: int) -> None:
                 print(f'navigation_step {n:4d} obstacles, {name}, {label}: '
                       f'{percentiles(navigator_step_times(n, samples, overrides, cached))}',
                       flush=True)
+
+
+def plan_times(n_obstacles: int, samples: int = 20) -> list[float]:
+    """Time of one R12 plan (``planner.plan_paths``) round ``n_obstacles`` obstacles [s]."""
+    from ellipse_nav.core import control, planner
+    gains, options = control.NavGains(), planner.ReplanOptions()
+    obstacles = random_obstacles(n_obstacles)[None]
+    valid = np.ones(obstacles.shape[:2], dtype=bool)
+    times = []
+    for i in range(samples + 2):                     # the first 2 warm up
+        start = (START[:2] + [0.001 * i, 0.0])[None]
+        tic = time.perf_counter()
+        planner.plan_paths(start, np.array([[2.7, 2.7]]), obstacles, valid, gains.robot_radius,
+                           options)
+        times.append(time.perf_counter() - tic)
+    return times[2:]
 
 
 def step_times(n_obstacles: int, samples: int, domain: int) -> list[float]:
@@ -250,6 +271,8 @@ def main(argv: list[str] | None = None) -> int:
     for n in args.obstacles:
         print(f'step     {n:4d} obstacles: {percentiles(step_times(n, args.samples, args.domain))}',
               flush=True)
+    for n in args.obstacles:
+        print(f'plan     {n:4d} obstacles: {percentiles(plan_times(n))}', flush=True)
     exe = Path(sys.executable).parent / 'navigation_controller'
     log = open(os.devnull, 'wb')
     proc = subprocess.Popen([str(exe)], stdout=log, stderr=subprocess.STDOUT,

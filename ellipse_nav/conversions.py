@@ -245,6 +245,7 @@ _COLOURS = {
     'sim': ColorRGBA(r=0.2, g=0.2, b=0.2, a=0.8),
     'influence': ColorRGBA(r=0.9, g=0.1, b=0.1, a=0.25),
     'limit_cycle': ColorRGBA(r=0.1, g=0.8, b=0.2, a=0.9),
+    'plan': ColorRGBA(r=0.2, g=0.3, b=0.9, a=0.9),
 }
 
 
@@ -356,6 +357,20 @@ def ellipse_outline_marker(ellipse: Sequence[float], marker_id: int, ns: str, fr
     m.scale.x = float(line_width)
     m.color = _COLOURS['limit_cycle']
     m.points = [Point(x=float(x), y=float(y), z=0.0) for x, y in zip(xs, ys)]
+    return m
+
+
+def path_marker(points: np.ndarray, marker_id: int, ns: str, frame_id: str, stamp: Time,
+                line_width: float = 0.01) -> Marker:
+    """Return a LINE_STRIP marker through ``points`` (shape (P, 2) [m]; R12's plan)."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    _check_finite(pts.ravel(), 'path')
+    m = Marker(header=header(frame_id, stamp), ns=ns, id=int(marker_id),
+               type=Marker.LINE_STRIP, action=Marker.ADD)
+    m.pose.orientation.w = 1.0
+    m.scale.x = float(line_width)
+    m.color = _COLOURS['plan']
+    m.points = [Point(x=float(x), y=float(y), z=0.0) for x, y in pts]
     return m
 
 

@@ -23,6 +23,12 @@ its own transitions into and out of ``stopped``.
 It also reads the body IR sensors (``ir/<name>``, sensor-data QoS): R11
 applies the R9 speed barrier to their fresh ranges, so an obstacle that the
 estimator misplaces or has not fitted yet still stops the robot.
+
+R12 (``replan``, :mod:`ellipse_nav.core.planner`): after ``replan_after``
+seconds without progress towards the goal, a grid path on the obstacles
+received is planned (tens of ms, once per stall, in this step) and the
+navigator's target runs ``replan_lookahead`` ahead along it; the path is
+published on ``nav/plan`` (Marker LINE_STRIP, DELETE when dropped).
 """
 from __future__ import annotations
 
@@ -35,18 +41,48 @@ from std_msgs.msg import Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ellipse_nav import conversions, qos
-from ellipse_nav.core import control, navigator
+from ellipse_nav.core import control, navigator, planner
 from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_SPECS, GOAL_SPECS, IR_SPECS,
                                     NavInputs, NavSettings, RangeInputs, ReachedLatch,
                                     build_settings, run_node)
 from ellipse_nav.params import LiveSettings, ParamSpec
 
-SPECS = GAIN_SPECS + GOAL_SPECS + FRESHNESS_SPECS + IR_SPECS + (
+_R = planner.ReplanOptions()
+REPLAN_SPECS = (
+    ParamSpec('replan', True, 'R12: plan a grid path on the obstacles after a stall and move '
+              'the target along it (false: the reactive rules alone)'),
+    ParamSpec('replan_after', _R.after, 'R12: time without progress before a plan', 's',
+              0.5, 600.0),
+    ParamSpec('replan_progress', _R.progress, 'R12: gain towards the goal that counts as '
+              'progress', 'm', 0.0, 1.0),
+    ParamSpec('replan_lookahead', _R.lookahead, 'R12: the target runs this far ahead along '
+              'the path', 'm', 0.05, 5.0),
+    ParamSpec('replan_pitch', _R.pitch, 'R12: grid pitch of the plan', 'm', 0.01, 0.5),
+    ParamSpec('replan_clearance', _R.clearance, 'R12: clearance a path keeps beyond R_R',
+              'm', 0.0, 1.0),
+    ParamSpec('replan_min_clearance', _R.min_clearance, 'R12: the clearance of the second '
+              'try and near the robot, <= replan_clearance', 'm', 0.0, 1.0),
+)
+SPECS = GAIN_SPECS + GOAL_SPECS + FRESHNESS_SPECS + IR_SPECS + REPLAN_SPECS + (
     ParamSpec('control_rate', 50.0, 'control rate (a step also runs on every pose)', 'Hz',
               1.0, 500.0, read_only=True),
     ParamSpec('limit_cycle_period', 0.2, 'nav/limit_cycle is re-published at most this often',
               's', 0.0, 10.0),
 )
+
+
+def _replan_options(values: dict) -> planner.ReplanOptions | None:
+    """R12's options from the parameters, None when off (raises ValueError with a reason)."""
+    if not values['replan']:
+        return None
+    if float(values['replan_min_clearance']) > float(values['replan_clearance']):
+        raise ValueError(f'replan_min_clearance {values["replan_min_clearance"]} m must not '
+                         f'exceed replan_clearance {values["replan_clearance"]} m')
+    return planner.ReplanOptions(
+        after=float(values['replan_after']), progress=float(values['replan_progress']),
+        lookahead=float(values['replan_lookahead']), pitch=float(values['replan_pitch']),
+        clearance=float(values['replan_clearance']),
+        min_clearance=float(values['replan_min_clearance']))
 
 
 class NavigationControllerNode(Node):
@@ -62,6 +98,9 @@ class NavigationControllerNode(Node):
         self._reached = ReachedLatch()
         self._memory = navigator.NavMemory.empty(1)
         self._cache: navigator.ObstacleCache | None = None    # R2/R5 work per obstacle set
+        self._replanner: planner.Replanner | None = None      # R12, made on the first step
+        self._plans_seen = 0                                   # R12 plans already shown
+        self._plan_visible = False                             # a path is on nav/plan
         self._last_step: float | None = None                   # R10 counts time between steps
         self._period = 1.0 / float(self.get_parameter('control_rate').value)
         self._stopped_reason: str | None = None
@@ -73,6 +112,7 @@ class NavigationControllerNode(Node):
         self._pub_v2 = self.create_publisher(Float64, 'nav/lyapunov/avoidance', qos.TELEMETRY)
         self._pub_orbit = self.create_publisher(Marker, 'nav/limit_cycle', qos.LATCHED)
         self._pub_mode = self.create_publisher(String, 'nav/mode', qos.LATCHED)
+        self._pub_plan = self.create_publisher(Marker, 'nav/plan', qos.LATCHED)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
         self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, qos.LATCHED)
         self.create_subscription(PoseStamped, 'goal', self._on_goal, qos.COMMAND)
@@ -98,7 +138,8 @@ class NavigationControllerNode(Node):
                              f'1 / guard_rate = {1.0 / float(values["guard_rate"]):.3g} s with '
                              f'range_guard on (a held reading would let the barrier overshoot)')
         return (build_settings(values), float(values['limit_cycle_period']),
-                (float(values['range_timeout']), float(values['ir_mount_radius'])))
+                (float(values['range_timeout']), float(values['ir_mount_radius'])),
+                _replan_options(values))
 
     def _on_settings(self, new) -> None:
         settings: NavSettings = new[0]
@@ -121,6 +162,7 @@ class NavigationControllerNode(Node):
     def _on_goal(self, msg: PoseStamped) -> None:
         if self._inputs.set_goal(msg, self._live.current[0].frame_id, self.get_logger()):
             self._memory.reset()
+            self._forget_plan()
 
     # ---------------------------------------------------------------- the step
     def step(self) -> None:
@@ -129,7 +171,7 @@ class NavigationControllerNode(Node):
             return
         start = time.perf_counter()
         now = time.monotonic()
-        settings, orbit_period, (range_timeout, mount_radius) = self._live.current
+        settings, orbit_period, (range_timeout, mount_radius), replan = self._live.current
         reason = self._inputs.stale_reason(settings, now)
         if reason is not None:
             self._stop(reason, settings)
@@ -145,9 +187,11 @@ class NavigationControllerNode(Node):
             self._cache = navigator.ObstacleCache(obstacles, valid, settings.gains)
         ranges = navigator.RangeScan(self._ir.fresh(now, range_timeout)[None],
                                      self._ir.headings, mount_radius)
-        out = navigator.navigation_step(self._inputs.pose[None], target[None], obstacles, valid,
-                                        settings.gains, self._memory, self._cache,
-                                        dt=self._step_interval(now), ranges=ranges)
+        dt = self._step_interval(now)
+        nav_target = self._sub_target(replan, settings, target, obstacles, valid, dt)
+        out = navigator.navigation_step(self._inputs.pose[None], nav_target[None], obstacles,
+                                        valid, settings.gains, self._memory, self._cache,
+                                        dt=dt, ranges=ranges)
         v, w = float(out.v[0]), float(out.w[0])
         if not (np.isfinite(v) and np.isfinite(w)):
             self.get_logger().error(f'navigator gave a non-finite command ({v}, {w}): '
@@ -163,6 +207,48 @@ class NavigationControllerNode(Node):
             self._pub_mode.publish(conversions.make_string(
                 navigator.MODE_NAMES[int(out.mode[0])]))
         self._publish_telemetry(out, settings, orbit_period, now)
+
+    def _sub_target(self, replan, settings: NavSettings, target: np.ndarray,
+                    obstacles: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
+        """R12: the target for the navigator this step (the goal itself when R12 is off)."""
+        if replan is None:
+            self._forget_plan()
+            return target
+        r_r = settings.gains.robot_radius
+        if self._replanner is None or self._replanner.options != replan \
+                or self._replanner.robot_radius != r_r:
+            self._forget_plan()
+            self._replanner = planner.Replanner(1, replan, r_r)
+        rp = self._replanner
+        sub = rp.sub_targets(self._inputs.pose[None], target[None], obstacles, valid, dt)[0]
+        if rp.plans[0] != self._plans_seen:
+            self._plans_seen = int(rp.plans[0])
+            path = rp.paths[0]
+            if path is None:
+                self.get_logger().warn('R12: no path to the goal on the obstacles known')
+                self._hide_plan(settings.frame_id)
+            else:
+                self.get_logger().info(
+                    f'R12: no progress for {replan.after:g} s: following a '
+                    f'{float(rp.arc[0][-1]):.2f} m path ({len(path)} points)')
+                self._pub_plan.publish(conversions.path_marker(
+                    path, 0, 'plan', settings.frame_id, self.get_clock().now().to_msg()))
+                self._plan_visible = True
+        elif rp.paths[0] is None:
+            self._hide_plan(settings.frame_id)         # the rest of the path was in reach
+        return sub
+
+    def _hide_plan(self, frame_id: str) -> None:
+        if self._plan_visible:
+            self._pub_plan.publish(conversions.delete_marker(
+                'plan', 0, frame_id, self.get_clock().now().to_msg()))
+            self._plan_visible = False
+
+    def _forget_plan(self) -> None:
+        """Drop R12's state (new goal, stop, target reached) and hide its path."""
+        self._replanner = None
+        self._plans_seen = 0
+        self._hide_plan(self._live.current[0].frame_id)
 
     def _step_interval(self, now: float) -> float:
         """Time since the previous navigated step [s], one period at most (R10's clock).
@@ -183,6 +269,7 @@ class NavigationControllerNode(Node):
             self._stopped_reason = None
             self._pub_mode.publish(conversions.make_string('reached'))
         self._memory.reset()
+        self._forget_plan()
         self._hide_orbit(settings)
         v1 = control.lyapunov_attraction(self._inputs.pose[None], target[None],
                                          settings.gains.l1)
@@ -194,6 +281,7 @@ class NavigationControllerNode(Node):
             self.get_logger().warn(f'stopping: {reason}')
             self._pub_mode.publish(conversions.make_string('stopped'))
             self._memory.reset()
+            self._forget_plan()
             self._hide_orbit(settings)
         self._stopped_reason = reason
 

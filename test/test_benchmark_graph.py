@@ -20,3 +20,8 @@ def test_rules_prints_every_rule_set_computed_and_cached(capsys):
 def test_the_navigator_timing_uses_every_sample_after_the_warm_up():
     times = benchmark_graph.navigator_step_times(4, 7, {}, cached=True)
     assert len(times) == 7 and all(t > 0.0 for t in times)
+
+
+def test_plan_times_are_one_sample_per_plan_after_the_warm_up():
+    times = benchmark_graph.plan_times(12, samples=3)
+    assert len(times) == 3 and all(t > 0.0 for t in times)

@@ -126,3 +126,51 @@ def test_the_selector_keeps_r3_within_a_smaller_margin_and_robot():
     values.update(margin=0.02, robot_radius=0.04)
     settings, _ = ActionSelectorNode._build(values)
     assert settings.gains.handover_distance == pytest.approx(0.06)
+
+
+def _replan(node):
+    return node._live.current[3]
+
+
+def test_replan_options_follow_their_parameters_and_defaults(node):
+    from ellipse_nav.core.planner import ReplanOptions
+    assert _replan(node) == ReplanOptions()
+    result = node.set_parameters([Parameter('replan_after', value=2.5)])[0]
+    assert result.successful, result.reason
+    assert _replan(node).after == 2.5
+    assert node.set_parameters([Parameter('replan', value=False)])[0].successful
+    assert _replan(node) is None
+    node.set_parameters([Parameter('replan', value=True),
+                         Parameter('replan_after', value=ReplanOptions().after)])
+    assert _replan(node) == ReplanOptions()
+
+
+def test_a_fallback_clearance_above_the_clearance_is_refused(node):
+    before = _replan(node)
+    result = node.set_parameters([Parameter('replan_min_clearance', value=0.2)])[0]
+    assert not result.successful and 'replan_clearance' in result.reason
+    assert _replan(node) == before
+
+
+def test_a_stalled_robot_gets_a_moving_target_and_a_plan_on_nav_plan(node):
+    # a disc between robot and goal, the robot standing still: after replan_after the
+    # navigator's target is no longer the goal but a point lookahead ahead on the plan
+    import numpy as np
+    from ellipse_nav.core.planner import ReplanOptions
+    opts = ReplanOptions(after=0.5)
+    sent = []
+    node._pub_plan.publish = sent.append                  # no subscriber needed to see it
+    settings = node._live.current[0]
+    target = np.array(settings.goal, dtype=float)
+    node._inputs.pose = np.array([target[0] - 1.0, target[1], 0.0])
+    obstacles = np.array([[[target[0] - 0.5, target[1], 0.2, 0.2, 0.0]]])
+    valid = np.ones((1, 1), bool)
+    subs = [node._sub_target(opts, settings, target, obstacles, valid, 0.1) for _ in range(8)]
+    assert all(np.allclose(s, target) for s in subs[:5])          # t < 0.5 s: the goal
+    assert not np.allclose(subs[-1], target)
+    assert np.hypot(*(subs[-1] - node._inputs.pose[:2])) == pytest.approx(
+        opts.lookahead, abs=opts.pitch)
+    assert len(sent) == 1 and len(sent[0].points) > 10 and sent[0].ns == 'plan'
+    node._forget_plan()                                            # a new goal, a stop
+    assert len(sent) == 2 and sent[1].action == sent[1].DELETE
+    assert node._replanner is None

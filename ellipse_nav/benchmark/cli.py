@@ -56,6 +56,9 @@ def _add_run_options(p: argparse.ArgumentParser, default_methods: str) -> None:
     p.add_argument('--t-max', type=float, default=200.0, help='time limit per run [s]')
     p.add_argument('--oracle-grid', type=float, default=0.02, help='oracle grid pitch [m]')
     p.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
+    p.add_argument('--no-replan', action='store_true',
+                   help='elliptic and circular without R12 (the grid plan after a stall): '
+                        'the reactive rules alone')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -88,14 +91,16 @@ def build_parser() -> argparse.ArgumentParser:
 def _options(args) -> _survey.SurveyOptions:
     return _survey.SurveyOptions(methods=args.methods, perception=args.perception,
                                  noise=tuple(args.noise), seed=args.sim_seed, chunk=args.chunk,
-                                 t_max=args.t_max, oracle_h=args.oracle_grid, jobs=args.jobs)
+                                 t_max=args.t_max, oracle_h=args.oracle_grid, jobs=args.jobs,
+                                 replan=not args.no_replan)
 
 
 def _meta(args, options, timing, extra) -> dict:
     return {'command': 'benchmark ' + ' '.join(sys.argv[1:]), 'date': time.strftime('%Y-%m-%d %H:%M:%S'),
             'python': platform.python_version(), 'machine': platform.machine(),
             'options': {**options.__dict__, 'methods': list(options.methods)},
-            'parameters': _survey.method_parameters(), 'timing': timing, **extra}
+            'parameters': _survey.method_parameters(replan=options.replan), 'timing': timing,
+            **extra}
 
 
 def print_speed(timing: dict, dt: float, out=None) -> None:

@@ -110,7 +110,8 @@ def plot_runs(worlds, options, out_dir: Path, labels=None) -> list:
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for name in options.methods:
-        res = simulate(list(worlds), make_method(name), dt=options.dt, t_max=options.t_max,
+        res = simulate(list(worlds), make_method(name, replan=options.replan), dt=options.dt,
+                       t_max=options.t_max,
                        perception=options.perception, noise=tuple(options.noise),
                        seed=options.seed, record=True)
         for i, world in enumerate(worlds):
@@ -147,7 +148,9 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
         return None, []
     worlds = [load_world(out_dir / w['file']) for w in failed]
     opt = data['meta']['options']
-    res = simulate(worlds, make_method(method), dt=opt['dt'], t_max=opt['t_max'],
+    # results written before R12 existed have no 'replan' option: they ran without it
+    res = simulate(worlds, make_method(method, replan=opt.get('replan', False)), dt=opt['dt'],
+                   t_max=opt['t_max'],
                    perception=opt['perception'], noise=tuple(opt['noise']), seed=opt['seed'],
                    record=True)
     cols = min(4, len(worlds))

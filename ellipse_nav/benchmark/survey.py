@@ -35,6 +35,7 @@ from ellipse_nav.benchmark import oracle as _oracle
 from ellipse_nav.benchmark.baselines import ApfMethod, ApfParams, DwaMethod, DwaParams
 from ellipse_nav.benchmark.worlds import chunks, digest
 from ellipse_nav.core import control
+from ellipse_nav.core.planner import ReplanOptions
 from ellipse_nav.core.simulation import CircularMethod, EllipticMethod, simulate
 
 METHODS = ('elliptic', 'circular', 'apf', 'dwa')
@@ -43,13 +44,18 @@ FIELDS = ('outcome', 'sim_outcome', 'time', 'path_length', 'shortest', 'path_rat
           'compute_time_per_step', 'steps')
 
 
-def make_method(name: str, gains: control.NavGains | None = None):
-    """Build a method by name (``elliptic``, ``circular``, ``apf``, ``dwa``)."""
+def make_method(name: str, gains: control.NavGains | None = None, replan: bool = True):
+    """Build a method by name (``elliptic``, ``circular``, ``apf``, ``dwa``).
+
+    ``replan``: R12 (:mod:`ellipse_nav.core.planner`) with its default options
+    for the two limit-cycle methods; False gives them the reactive rules alone.
+    """
     gains = control.NavGains() if gains is None else gains
+    options = ReplanOptions() if replan else None
     if name == 'elliptic':
-        return EllipticMethod(gains)
+        return EllipticMethod(gains, options)
     if name == 'circular':
-        return CircularMethod(gains)
+        return CircularMethod(gains, options)
     if name == 'apf':
         return ApfMethod(gains)
     if name == 'dwa':
@@ -57,10 +63,11 @@ def make_method(name: str, gains: control.NavGains | None = None):
     raise ValueError(f'unknown method {name!r}; choose from {", ".join(METHODS)}')
 
 
-def method_parameters(gains: control.NavGains | None = None) -> dict:
+def method_parameters(gains: control.NavGains | None = None, replan: bool = True) -> dict:
     """Every method's parameters, for the report."""
     gains = control.NavGains() if gains is None else gains
     g = dataclasses.asdict(gains)
+    g['replan'] = dataclasses.asdict(ReplanOptions()) if replan else False
     return {'elliptic': g, 'circular': g, 'apf': dataclasses.asdict(ApfParams()),
             'dwa': dataclasses.asdict(DwaParams()), 'robot limits (all)':
             {k: g[k] for k in ('v_nominal', 'max_wheel_speed', 'wheel_base', 'robot_radius')}}
@@ -80,6 +87,7 @@ class SurveyOptions:
     oracle_h: float = 0.02
     margin: float = 0.06
     jobs: int = 1
+    replan: bool = True
 
 
 class Progress:
@@ -232,7 +240,8 @@ def _simulate_batch(batch: list, name: str, options: SurveyOptions, task: tuple 
     def cb(t, n_running, n_worlds):
         if send is not None:
             send(task, n_worlds - n_running)
-    res = simulate(batch, make_method(name), dt=options.dt, t_max=options.t_max,
+    res = simulate(batch, make_method(name, replan=options.replan), dt=options.dt,
+                   t_max=options.t_max,
                    perception=options.perception, noise=tuple(options.noise), seed=options.seed,
                    progress=cb)
     metrics = [res.metrics(i) for i in range(len(batch))]

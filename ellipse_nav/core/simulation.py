@@ -103,21 +103,29 @@ class EllipticMethod:
     ----------
     gains : control.NavGains, optional
         Defaults to ``NavGains()``.
+    replan : planner.ReplanOptions, optional
+        R12: plan a grid path on the perceived obstacles when a robot stalls
+        and move its target along it (:mod:`ellipse_nav.core.planner`); off
+        when None.
     """
 
     name = 'elliptic'
     uses_ranges = True
     """simulate() passes the IR mode's raw ranges (``ranges=``, for R11)."""
 
-    def __init__(self, gains=None):
+    def __init__(self, gains=None, replan=None):
         from ellipse_nav.core import control
         self.gains = control.NavGains() if gains is None else gains
+        self.replan = replan
         self.memory = None
+        self.replanner = None
 
     def reset(self, n_worlds: int) -> None:
-        from ellipse_nav.core import navigator
+        from ellipse_nav.core import navigator, planner
         self.memory = navigator.NavMemory.empty(n_worlds)
         self.last = None
+        self.replanner = None if self.replan is None else planner.Replanner(
+            n_worlds, self.replan, self.gains.robot_radius)
 
     def keep(self, mask: np.ndarray) -> None:
         """Forget the worlds where ``mask`` is False; later steps get only the others."""
@@ -125,6 +133,8 @@ class EllipticMethod:
         mem = self.memory
         if mem is None:
             return
+        if self.replanner is not None:
+            self.replanner.keep(m)
         n_old = m.shape[0]
         parts = {f.name: getattr(mem, f.name) for f in dataclasses.fields(mem)}
         self.memory = type(mem)(**{
@@ -139,7 +149,10 @@ class EllipticMethod:
         from ellipse_nav.core import navigator
         if self.memory is None or self.memory.direction.shape[0] != pose.shape[0]:
             self.reset(pose.shape[0])
-        out = navigator.navigation_step(pose, target, self._perceive(obstacles), valid,
+        perceived = self._perceive(obstacles)
+        if self.replanner is not None:
+            target = self.replanner.sub_targets(pose, target, perceived, valid, dt)
+        out = navigator.navigation_step(pose, target, perceived, valid,
                                         self.gains, self.memory, dt=dt, ranges=ranges)
         self.last = out
         return MethodOutput(v=out.v, w=out.w, mode=out.mode, active=out.active,

@@ -1,0 +1,200 @@
+"""R12: grid paths on perceived obstacles, and the replanner that moves the target along them."""
+import numpy as np
+import pytest
+
+from ellipse_nav.core import ellipse, planner
+from ellipse_nav.core.planner import ReplanOptions, Replanner, plan_paths
+from ellipse_nav.core.simulation import EllipticMethod, simulate
+from ellipse_nav.core.world import World
+
+R_R = 0.065
+OPT = ReplanOptions()
+
+
+def _disc(x, y, r):
+    return [x, y, r, r, 0.0]
+
+
+def _ring(centre, radius, r, gap_at=None, gap=0.0):
+    """Discs of radius ``r`` on a circle round ``centre``, touching, with one gap of ``gap`` m."""
+    n = int(np.ceil(2 * np.pi * radius / (1.8 * r)))
+    angles = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    if gap_at is not None:
+        half = np.arcsin((gap / 2 + r) / radius)       # the angle that leaves ``gap`` free
+        keep = np.abs(np.angle(np.exp(1j * (angles - gap_at)))) >= half
+        angles = angles[keep]
+        angles = np.concatenate([angles, [gap_at - half, gap_at + half]])
+    return np.array([_disc(centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a), r)
+                     for a in angles])
+
+
+def _plan(obstacles, start=(0.0, 0.0), goal=(2.0, 0.0), options=OPT):
+    obstacles = np.asarray(obstacles, float).reshape(1, -1, 5)
+    return plan_paths(np.array([start]), np.array([goal]), obstacles,
+                      np.ones(obstacles.shape[:2], bool), R_R, options)[0]
+
+
+def _clearance(path, obstacles):
+    d = ellipse.distance_only(np.asarray(obstacles)[None], path[:, None, :])
+    return d.min(axis=1) - R_R
+
+
+@pytest.mark.parametrize('obstacle', [_disc(1.0, 0.0, 0.3),                 # a = b
+                                      [1.0, 0.05, 0.45, 0.12, np.pi / 2 - 1e-9]])  # flat, tilted
+def test_a_path_goes_round_an_obstacle_keeping_the_clearance(obstacle):
+    path = _plan([obstacle])
+    assert path is not None
+    assert np.allclose(path[0], [0.0, 0.0]) and np.allclose(path[-1], [2.0, 0.0])
+    inner = path[1:-1]
+    far = np.hypot(*inner.T) > OPT.escape_radius + OPT.pitch      # outside the start's escape zone
+    assert far.any()
+    # cell centres keep R_R + clearance (up to the distance's rounding)
+    assert _clearance(inner[far], [obstacle]).min() >= OPT.clearance - 1e-6
+    length = np.sum(np.hypot(*np.diff(path, axis=0).T))
+    assert 2.0 < length < 2.0 * 1.6                        # round it, not far round it
+    steps = np.hypot(*np.diff(path[1:-1], axis=0).T)
+    assert steps.max() <= OPT.pitch * np.sqrt(5) + 1e-9     # 16-connected cell moves
+
+
+def test_no_obstacle_gives_a_straight_path():
+    path = _plan(np.zeros((0, 5)), goal=(1.0, 1.0))
+    assert path is not None
+    d = np.abs(path[:, 0] - path[:, 1]) / np.sqrt(2)         # distance to the diagonal
+    assert d.max() <= OPT.pitch
+    assert np.sum(np.hypot(*np.diff(path, axis=0).T)) < np.sqrt(2) * 1.1
+
+
+def test_an_enclosed_goal_has_no_path():
+    assert _plan(_ring((2.0, 0.0), 0.6, 0.15)) is None
+
+
+def test_a_gap_too_narrow_for_the_clearance_is_used_at_the_fallback_clearance():
+    # one gap between 2 (R_R + min_clearance) and 2 (R_R + clearance): only the second try passes
+    gap = 2 * (R_R + 0.04)
+    ring = _ring((2.0, 0.0), 0.6, 0.15, gap_at=np.pi, gap=gap)
+    assert _plan(ring) is not None
+    strict = ReplanOptions(min_clearance=OPT.clearance)
+    assert _plan(ring, options=strict) is None
+    loose = _plan(ring, options=ReplanOptions(min_clearance=0.02))
+    assert _clearance(loose[1:-1], ring).min() >= 0.02 - 1e-6
+
+
+def test_a_batch_gets_each_robot_its_own_path():
+    obstacles = np.array([[_disc(1.0, 0.0, 0.3)], [_disc(5.0, 5.0, 0.3)]])
+    paths = plan_paths(np.array([[0.0, 0.0], [3.0, 1.0]]), np.array([[2.0, 0.0], [3.0, 3.0]]),
+                       obstacles, np.ones((2, 1), bool), R_R, OPT)
+    assert np.allclose(paths[1][0], [3.0, 1.0]) and np.allclose(paths[1][-1], [3.0, 3.0])
+    assert np.abs(paths[1][:, 0] - 3.0).max() <= OPT.pitch       # straight: its obstacle is far
+    assert np.abs(paths[0][:, 1]).max() > 0.3                      # round the disc
+    # each on its own grid: the same path as planned alone
+    assert np.array_equal(paths[0], _plan([_disc(1.0, 0.0, 0.3)]))
+    alone = plan_paths(np.array([[3.0, 1.0]]), np.array([[3.0, 3.0]]), obstacles[1:],
+                       np.ones((1, 1), bool), R_R, OPT)[0]
+    assert np.array_equal(paths[1], alone)
+
+
+def test_no_robot_no_path():
+    assert plan_paths(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 1, 5)),
+                      np.zeros((0, 1), bool), R_R, OPT) == []
+
+
+@pytest.mark.parametrize('bad', [dict(after=0.0), dict(lookahead=-1.0), dict(pitch=0.0),
+                                 dict(min_clearance=0.1, clearance=0.05), dict(pad=np.inf),
+                                 dict(progress=np.nan)])
+def test_bad_options_are_refused(bad):
+    with pytest.raises(ValueError):
+        ReplanOptions(**bad)
+
+
+def _drive(replanner, poses, obstacles, target=(2.0, 0.0), dt=0.5):
+    obstacles = np.asarray(obstacles, float).reshape(1, -1, 5)
+    valid = np.ones(obstacles.shape[:2], bool)
+    return [replanner.sub_targets(np.array([[*p, 0.0]]), np.array([target]), obstacles, valid,
+                                  dt)[0] for p in poses]
+
+
+def test_the_target_moves_only_after_the_robot_stalls():
+    rp = Replanner(1, ReplanOptions(after=2.0), R_R)
+    obstacle = [_disc(1.0, 0.0, 0.3)]
+    subs = _drive(rp, [(0.0, 0.0)] * 4, obstacle)          # t = 0, 0.5, 1, 1.5: no plan yet
+    assert all(np.allclose(s, [2.0, 0.0]) for s in subs) and rp.plans[0] == 0
+    sub = _drive(rp, [(0.0, 0.0)], obstacle)[0]              # t = 2: stalled for 2 s
+    assert rp.plans[0] == 1 and rp.following()[0]
+    assert np.hypot(*sub) == pytest.approx(OPT.lookahead, abs=OPT.pitch)
+    assert abs(sub[1]) > 0.0                                 # heading round the disc already
+
+
+_U_TRAP = [[0.5, 0.0, 0.65, 0.05, np.pi / 2],          # the bottom of the U, facing the goal
+           [0.0, 0.6, 0.55, 0.05, 0.0], [0.0, -0.6, 0.55, 0.05, 0.0]]   # its arms
+
+
+def test_progress_along_the_path_postpones_a_new_plan_and_its_end_gives_the_target():
+    # out of a U open away from the goal: the path first leads away from it, so only
+    # the progress along the path (not towards the goal) keeps a new plan away
+    rp = Replanner(1, ReplanOptions(after=2.0), R_R)
+    obstacle = _U_TRAP
+    _drive(rp, [(0.0, 0.0)] * 5, obstacle)
+    assert rp.paths[0][:, 0].min() < -0.5                   # out through the open side
+    path = rp.paths[0].copy()
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    # walk the path in 0.1 m steps every 0.5 s: far slower than `after` allows without progress
+    along = [path[np.searchsorted(arc, s)] for s in np.arange(0.1, arc[-1], 0.1)]
+    subs = _drive(rp, along, obstacle)
+    assert rp.plans[0] == 1                                  # never stalled again
+    assert np.allclose(subs[-1], [2.0, 0.0]) and not rp.following()[0]
+    # the sub-target runs about `lookahead` ahead along the path (never further in a line)
+    gaps = [np.hypot(*(s - p)) for s, p in zip(subs, along) if not np.allclose(s, [2.0, 0.0])]
+    assert len(gaps) > 5
+    assert max(gaps) <= OPT.lookahead + 1e-9 and min(gaps) >= 0.5 * OPT.lookahead
+
+
+def test_a_stall_on_the_path_plans_again_from_where_the_robot_is():
+    rp = Replanner(1, ReplanOptions(after=2.0), R_R)
+    obstacle = [_disc(1.0, 0.0, 0.3)]
+    _drive(rp, [(0.0, 0.0)] * 5, obstacle)
+    _drive(rp, [(0.0, -0.5)] * 5, obstacle)                  # pushed aside, held there 2.5 s
+    assert rp.plans[0] == 2
+    assert np.allclose(rp.paths[0][0], [0.0, -0.5])
+
+
+def test_keep_drops_the_forgotten_robots():
+    rp = Replanner(3, ReplanOptions(after=1.0), R_R)
+    obstacles = np.tile(np.array(_disc(1.0, 0.0, 0.3)), (3, 1, 1))
+    pose = np.array([[0.0, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, -0.1, 0.0]])
+    for _ in range(3):
+        rp.sub_targets(pose, np.tile([2.0, 0.0], (3, 1)), obstacles, np.ones((3, 1), bool), 0.5)
+    first = rp.paths[2].copy()
+    rp.keep(np.array([False, True, True]))
+    assert len(rp.paths) == 2 and rp.best.shape == (2,) and rp.plans.shape == (2,)
+    assert np.array_equal(rp.paths[1], first)
+
+
+def _bay():
+    """A bay open away from the target, the robot inside it: discs 0.26 m apart (no way through)."""
+    r, obstacles = 0.15, []
+    for y in np.arange(1.6, 3.41, 0.26):
+        obstacles.append(_disc(2.8, y, r))
+    for x in np.arange(1.8, 2.8, 0.26):
+        obstacles += [_disc(x, 1.6, r), _disc(x, 3.4, r)]
+    obstacles = np.array(obstacles)
+    return World('bay', np.array([0.0, 5.0, 0.0, 5.0]), np.array([2.2, 2.5, 0.0]), R_R,
+                 np.array([4.2, 2.5]), 0.05, obstacles, np.zeros((len(obstacles), 2)))
+
+
+def test_a_robot_held_in_a_bay_is_led_out_by_the_plan():
+    world = _bay()
+    outcomes = {}
+    for replan in (None, OPT):
+        res = simulate([world], EllipticMethod(replan=replan), noise=(0.01, 0.05), t_max=90.0)
+        outcomes[replan is not None] = (res.outcome[0], res.min_clearance[0], res.final_pose[0])
+    stuck = outcomes[False]
+    assert stuck[0] == 'stuck' and 1.8 < stuck[2][0] < 2.8 and 1.6 < stuck[2][1] < 3.4
+    assert outcomes[True][0] == 'reached' and outcomes[True][1] > 0.0
+
+
+def test_the_simulator_method_forgets_ended_worlds_in_its_replanner():
+    m = EllipticMethod(replan=OPT)
+    m.reset(3)
+    m.keep(np.array([True, False, True]))
+    assert len(m.replanner.paths) == 2 and m.replanner.best.shape == (2,)
+    assert planner.Replanner(0, OPT, R_R).following().shape == (0,)
