@@ -62,6 +62,8 @@ REPLAN_SPECS = (
               'm', 0.0, 1.0),
     ParamSpec('replan_min_clearance', _R.min_clearance, 'R12: the clearance of the second '
               'try and near the robot, <= replan_clearance', 'm', 0.0, 1.0),
+    ParamSpec('replan_reuse', _R.reuse, 'R12: a stall off the path reuses grid distances '
+              'younger than this (0: always plan afresh)', 's', 0.0, 600.0),
 )
 SPECS = GAIN_SPECS + GOAL_SPECS + FRESHNESS_SPECS + IR_SPECS + REPLAN_SPECS + (
     ParamSpec('control_rate', 50.0, 'control rate (a step also runs on every pose)', 'Hz',
@@ -82,7 +84,8 @@ def _replan_options(values: dict) -> planner.ReplanOptions | None:
         after=float(values['replan_after']), progress=float(values['replan_progress']),
         lookahead=float(values['replan_lookahead']), pitch=float(values['replan_pitch']),
         clearance=float(values['replan_clearance']),
-        min_clearance=float(values['replan_min_clearance']))
+        min_clearance=float(values['replan_min_clearance']),
+        reuse=float(values['replan_reuse']))
 
 
 class NavigationControllerNode(Node):

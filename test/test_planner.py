@@ -198,3 +198,67 @@ def test_the_simulator_method_forgets_ended_worlds_in_its_replanner():
     m.keep(np.array([True, False, True]))
     assert len(m.replanner.paths) == 2 and m.replanner.best.shape == (2,)
     assert planner.Replanner(0, OPT, R_R).following().shape == (0,)
+
+
+def test_a_stall_off_the_path_reuses_the_grid_made_for_the_same_target_and_obstacles(
+        monkeypatch):
+    calls = []
+    real = planner.goal_field
+    monkeypatch.setattr(planner, 'goal_field', lambda *a, **k: calls.append(1) or real(*a, **k))
+    disc = _disc(1.0, 0.0, 0.3)
+    rp = Replanner(1, ReplanOptions(after=1.0, reuse=10.0), R_R)
+
+    def stall_off_path(obstacles, target=(2.0, 0.0), at=(-0.3, 0.0)):
+        rp.paths[0] = rp.arc[0] = None                          # as when the rest was in reach
+        _drive(rp, [at] * 2, obstacles, target)
+
+    _drive(rp, [(0.0, 0.0)] * 3, [disc])                       # t = 1: the first plan
+    assert rp.plans[0] == 1 and len(calls) == 1
+    stall_off_path([disc])
+    assert rp.plans[0] == 2 and len(calls) == 1                # the same grid, a new start
+    assert np.allclose(rp.paths[0][0], [-0.3, 0.0]) and np.allclose(rp.paths[0][-1], [2, 0])
+    stall_off_path([[1.0 + 0.02, -0.03, 0.3 + 0.01, 0.3, 0.0]])  # the disc seen again, noisy
+    assert rp.plans[0] == 3 and len(calls) == 1
+    _drive(rp, [(-0.3, 0.0)] * 2, [disc])                      # a stall on the path: afresh
+    assert rp.plans[0] == 4 and len(calls) == 2
+    stall_off_path([disc, _disc(0.5, 0.6, 0.1)])               # a new obstacle
+    assert len(calls) == 3
+    stall_off_path([disc, _disc(0.5, 0.7, 0.1)])               # it moved (a fit improved)
+    assert len(calls) == 4
+    stall_off_path([disc, _disc(0.5, 0.7, 0.1)], target=(2.0, 0.5))   # another target
+    assert len(calls) == 5
+    rp.t += 20.0                                                # the grid is too old now
+    stall_off_path([disc, _disc(0.5, 0.7, 0.1)], target=(2.0, 0.5))
+    assert len(calls) == 6
+    fresh = Replanner(1, ReplanOptions(after=1.0, reuse=0.0), R_R)
+    _drive(fresh, [(0.0, 0.0)] * 3, [disc])
+    fresh.paths[0] = fresh.arc[0] = None
+    _drive(fresh, [(-0.3, 0.0)] * 2, [disc])
+    assert fresh.plans[0] == 2 and len(calls) == 8             # reuse 0: every plan afresh
+
+
+def test_a_robot_with_no_way_out_is_not_planned_for_again_and_again(monkeypatch):
+    calls = []
+    real = planner.goal_field
+    monkeypatch.setattr(planner, 'goal_field', lambda *a, **k: calls.append(1) or real(*a, **k))
+    ring = _ring((2.0, 0.0), 0.6, 0.15)                         # the goal walled in
+    rp = Replanner(1, ReplanOptions(after=1.0), R_R)
+    _drive(rp, [(0.0, 0.0)] * 11, ring)                        # plans at t = 1, 2, 3, 4, 5
+    assert rp.plans[0] == 5 and not rp.following()[0]
+    assert len(calls) == 1                                      # one grid: no way from here
+    _drive(rp, [(0.0, 1.0)] * 2, ring)                         # elsewhere: a new grid
+    assert len(calls) == 2
+
+
+def test_a_start_closer_than_the_clearance_leaves_by_the_best_loose_cell_nearby():
+    disc = _disc(1.0, 0.0, 0.3)
+    field = planner.goal_field(np.array([0.0, 0.0]), np.array([2.0, 0.0]),
+                               np.array([disc]), np.ones(1, bool), R_R, OPT)
+    near = np.array([1.0, -0.3 - R_R - 0.03])             # 3 cm from the disc, below it
+    path = field.path_from(near)
+    assert np.allclose(path[0], near) and np.allclose(path[-1], [2.0, 0.0])
+    assert np.hypot(*(path[1] - near)) <= OPT.escape_radius
+    assert _clearance(path[1:2], [disc])[0] >= OPT.min_clearance - 1e-6
+    assert path[:, 1].max() < 0.1                            # on its side: not over the top
+    assert field.path_from(np.array([9.0, 9.0])) is None   # off the grid
+    assert field.path_from(np.array([1.0, 0.0])) is None   # inside the disc: nothing in reach

@@ -32,6 +32,10 @@ _MOVES = np.array([(0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (
                    (1, 2), (1, -2), (-1, 2), (-1, -2), (2, 1), (2, -1), (-2, 1), (-2, -1)])
 _MOVE_LENGTH = np.hypot(_MOVES[:, 0], _MOVES[:, 1])
 
+REUSE_TOLERANCE = 0.05
+"""[m]: an obstacle whose centre and semi-axes are this close to one a grid was made for
+is that obstacle again (five noise sigmas of the survey's perception)."""
+
 
 @dataclass(frozen=True)
 class ReplanOptions:
@@ -58,6 +62,15 @@ class ReplanOptions:
         [m], >= 0.
     pad : float
         The grid covers the box of robot and target grown by this [m], > 0.
+    reuse : float
+        A robot that stalls off its path reuses its last grid distances if
+        they are younger than this [s] and were made for the same target and
+        for every obstacle perceived now (each within ``REUSE_TOLERANCE`` of
+        one of them, as the same obstacle seen again with noise); a stall on
+        a path plans afresh (with the noise of that step: a passage closed
+        in one draw may be open in the next), and so does a start the old
+        grid cannot serve, unless that grid was made from there and had no
+        path either. >= 0 (0: always plan afresh).
     """
 
     after: float = 2.0
@@ -68,13 +81,104 @@ class ReplanOptions:
     min_clearance: float = 0.01
     escape_radius: float = 0.3
     pad: float = 1.0
+    reuse: float = 30.0
 
     def __post_init__(self) -> None:
         ok = (self.after > 0 and self.progress >= 0 and self.lookahead > 0 and self.pitch > 0
               and 0 <= self.min_clearance <= self.clearance and self.escape_radius >= 0
-              and self.pad > 0)
+              and self.pad > 0 and self.reuse >= 0)
         if not ok or not all(math.isfinite(float(v)) for v in vars(self).values()):
             raise ValueError(f'invalid ReplanOptions: {self}')
+
+
+@dataclass(frozen=True)
+class GoalField:
+    """Grid path lengths to one goal, from which paths start anywhere on the grid.
+
+    Attributes
+    ----------
+    dist : numpy.ndarray, shape (ny, nx)
+        Path length from each cell centre to the goal's cell [m], inf where
+        blocked or cut off.
+    origin : numpy.ndarray, shape (2,)
+        World position of the grid's corner [m]; cell ``(j, i)`` is centred at
+        ``origin + ((i + 0.5) h, (j + 0.5) h)``.
+    pitch : float
+        ``h`` [m].
+    goal : numpy.ndarray, shape (2,)
+        [m].
+    obstacles : numpy.ndarray, shape (M, 5)
+        The valid obstacles it was made for.
+    loose : numpy.ndarray of bool, shape (ny, nx)
+        Cells with ``R_R + min_clearance`` of clearance: a start off the
+        free cells reaches the nearest of them within ``escape_radius``.
+    escape_radius : float
+        [m].
+    """
+
+    dist: np.ndarray
+    origin: np.ndarray
+    pitch: float
+    goal: np.ndarray
+    obstacles: np.ndarray
+    loose: np.ndarray
+    escape_radius: float
+
+    def made_for(self, goal: np.ndarray, obstacles: np.ndarray, valid: np.ndarray) -> bool:
+        """Whether this grid holds for ``goal`` and the valid ``obstacles`` (N, 5) now.
+
+        The same goal, and every obstacle within ``REUSE_TOLERANCE`` (centre
+        and semi-axes) of one the grid was made for.
+        """
+        if not np.array_equal(self.goal, goal):
+            return False
+        now = np.asarray(obstacles, float)[np.asarray(valid, bool)]
+        if now.shape[0] == 0:
+            return True
+        if self.obstacles.shape[0] == 0:
+            return False
+        off = np.abs(now[:, None, :4] - self.obstacles[None, :, :4]).max(axis=-1)
+        return bool((off.min(axis=1) <= REUSE_TOLERANCE).all())
+
+    def path_from(self, start: np.ndarray) -> np.ndarray | None:
+        """The path from ``start`` (shape (2,) [m]) to the goal, shape (P, 2), or None.
+
+        From a start whose cell is cut off (closer to an obstacle than the
+        clearance, as on an orbit), the path first goes to the loose cell
+        within ``escape_radius`` that is nearest the goal along the grid
+        plus the straight way there. None when the start is off the grid or
+        no such cell exists.
+        """
+        h, (ny, nx) = self.pitch, self.dist.shape
+        start = np.asarray(start, float)
+        ij = np.floor((start - self.origin) / h).astype(int)
+        if not (0 <= ij[0] < nx and 0 <= ij[1] < ny):
+            return None
+        cell = ij[::-1]
+        escaped = not np.isfinite(self.dist[cell[0], cell[1]])
+        if escaped:
+            cell = self._escape_cell(start)
+            if cell is None:
+                return None
+        pts = (_descend(self.dist, cell, h)[:, ::-1] + 0.5) * h + self.origin
+        # the start's own cell is replaced by the start, an escape cell is kept
+        return np.vstack([start, pts[:-1] if escaped else pts[1:-1], self.goal])
+
+    def _escape_cell(self, start: np.ndarray) -> np.ndarray | None:
+        """The reachable loose cell within ``escape_radius`` of ``start`` best for the goal."""
+        h, r = self.pitch, self.escape_radius
+        lo = np.maximum(np.floor((start - r - self.origin) / h).astype(int), 0)
+        hi = np.minimum(np.floor((start + r - self.origin) / h).astype(int) + 1,
+                        self.dist.shape[::-1])
+        sub = self.dist[lo[1]:hi[1], lo[0]:hi[0]]
+        jj, ii = np.mgrid[lo[1]:hi[1], lo[0]:hi[0]]
+        cx, cy = self.origin[0] + (ii + 0.5) * h, self.origin[1] + (jj + 0.5) * h
+        gap = np.hypot(cx - start[0], cy - start[1])
+        ok = np.isfinite(sub) & self.loose[lo[1]:hi[1], lo[0]:hi[0]] & (gap <= r)
+        if not ok.any():
+            return None
+        k = np.argmin(np.where(ok, sub + gap, np.inf))
+        return np.array([jj.flat[k], ii.flat[k]])
 
 
 def plan_paths(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid: np.ndarray,
@@ -101,35 +205,51 @@ def plan_paths(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     """
     start, goal = np.asarray(start, float).reshape(-1, 2), np.asarray(goal, float).reshape(-1, 2)
     obstacles, valid = np.asarray(obstacles, float), np.asarray(valid, bool)
-    # one robot at a time, on a grid of its own: a path never depends on the rest of the
-    # batch (the survey gives the same results for any chunk and job count)
-    return [_plan_one(start[i:i + 1], goal[i:i + 1], obstacles[i:i + 1], valid[i:i + 1],
-                      robot_radius, options) for i in range(start.shape[0])]
+    return [goal_field(start[i], goal[i], obstacles[i], valid[i], robot_radius,
+                       options).path_from(start[i]) for i in range(start.shape[0])]
 
 
-def _plan_one(start, goal, obstacles, valid, robot_radius, options):
-    """:func:`plan_paths` for one robot (arrays with a leading axis of 1)."""
-    for clearance in (options.clearance, options.min_clearance):
-        path = _plan_batch(start, goal, obstacles, valid, robot_radius, clearance, options)[0]
-        if path is not None or options.min_clearance == options.clearance:
-            return path
-    return None
+def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid: np.ndarray,
+               robot_radius: float, options: ReplanOptions) -> GoalField:
+    """The grid distances to ``goal``, made so that ``start`` has a path if one passes.
 
+    One robot, on a grid of its own (the box of ``start`` and ``goal`` grown
+    by ``options.pad``), so a path never depends on the rest of a batch.
+    Free cells keep ``R_R + clearance`` of true distance; when ``start``
+    cannot reach the goal so, the grid of the second try (``R_R +
+    min_clearance``) is returned, whether ``start`` reaches the goal on it
+    or not (:meth:`GoalField.path_from` tells). Cells within
+    ``escape_radius`` of the start need only ``min_clearance``.
 
-def _plan_batch(start, goal, obstacles, valid, robot_radius, clearance, options) -> list:
-    """One try of :func:`plan_paths` at ``clearance``, the batch on one grid shape.
-
-    The grid's extent is the largest of the batch, so a path depends on the
-    batch: :func:`plan_paths` calls it one robot at a time.
+    Parameters
+    ----------
+    start, goal : array_like, shape (2,)
+        [m].
+    obstacles : array_like, shape (N, 5)
+    valid : array_like of bool, shape (N,)
+    robot_radius : float
+        ``R_R`` [m].
+    options : ReplanOptions
     """
+    start, goal = np.asarray(start, float), np.asarray(goal, float)
+    obstacles, valid = np.asarray(obstacles, float)[None], np.asarray(valid, bool)[None]
+    field = _make_field(start, goal, obstacles, valid, robot_radius, options.clearance, options)
+    if field.path_from(start) is None and options.min_clearance < options.clearance:
+        field = _make_field(start, goal, obstacles, valid, robot_radius, options.min_clearance,
+                            options)
+    return field
+
+
+def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options) -> GoalField:
+    """:func:`goal_field` at one clearance (``obstacles`` (1, N, 5), ``valid`` (1, N))."""
     h = options.pitch
     origin = np.minimum(start, goal) - options.pad
-    extent = (np.abs(start - goal) + 2.0 * options.pad).max(axis=0)
+    extent = np.abs(start - goal) + 2.0 * options.pad
     arena = np.array([0.0, extent[0], 0.0, extent[1]])
-    local = np.array(obstacles, dtype=float)
-    local[..., :2] -= origin[:, None, :]
+    local = obstacles.copy()
+    local[..., :2] -= origin
     need = robot_radius + clearance
-    field = grid.clearance_field(local, valid, arena, h, need + 2.0 * h)
+    field = grid.clearance_field(local, valid, arena, h, need + 2.0 * h)[0]
     nx, ny = grid.grid_shape(arena, h)
     s_cell = grid.cell_of(start - origin, arena, h, nx, ny)
     g_cell = grid.cell_of(goal - origin, arena, h, nx, ny)
@@ -137,24 +257,12 @@ def _plan_batch(start, goal, obstacles, valid, robot_radius, clearance, options)
     loose = field >= robot_radius + options.min_clearance
     free = field >= need
     for cell, radius in ((s_cell, options.escape_radius), (g_cell, 2.0 * h)):
-        c = (cell[:, ::-1] + 0.5) * h                       # (W, 2) x, y of the cell centre
-        near = np.hypot(centres[None, ..., 0] - c[:, None, None, 0],
-                        centres[None, ..., 1] - c[:, None, None, 1]) <= radius
-        free |= near & loose
-    rows = np.arange(start.shape[0])
-    free[rows, s_cell[:, 0], s_cell[:, 1]] = True
-    free[rows, g_cell[:, 0], g_cell[:, 1]] = True
-    dist = grid.grid_distances(free, g_cell, h)
-    out = []
-    for i in rows:
-        if not np.isfinite(dist[i, s_cell[i, 0], s_cell[i, 1]]):
-            out.append(None)
-            continue
-        cells = _descend(dist[i], s_cell[i], h)
-        pts = (cells[:, ::-1] + 0.5) * h + origin[i]
-        out.append(np.vstack([start[i], pts[1:-1], goal[i]]) if len(pts) > 2
-                   else np.vstack([start[i], goal[i]]))
-    return out
+        c = (cell[::-1] + 0.5) * h                           # x, y of the cell centre
+        free |= loose & (np.hypot(centres[..., 0] - c[0], centres[..., 1] - c[1]) <= radius)
+    free[s_cell[0], s_cell[1]] = free[g_cell[0], g_cell[1]] = True
+    dist = grid.grid_distances(free[None], g_cell[None], h)[0]
+    return GoalField(dist, origin, h, goal.copy(), obstacles[0][valid[0]].copy(), loose,
+                     options.escape_radius)
 
 
 def _centres(nx: int, ny: int, h: float) -> np.ndarray:
@@ -206,6 +314,9 @@ class Replanner:
         self.index = np.zeros(n_robots, dtype=int)  # path point reached
         self.best_arc = np.zeros(n_robots)          # farthest arc length reached [m]
         self.plans = np.zeros(n_robots, dtype=int)  # plans made so far, per robot
+        self.fields: list = [None] * n_robots       # the last GoalField, for reuse
+        self.field_t = np.zeros(n_robots)           # when it was computed [s]
+        self.field_start = np.zeros((n_robots, 2))  # from where [m]
 
     def keep(self, mask: np.ndarray) -> None:
         """Forget the robots where ``mask`` is False."""
@@ -215,6 +326,8 @@ class Replanner:
         keep = np.flatnonzero(m)
         self.paths = [self.paths[i] for i in keep]
         self.arc = [self.arc[i] for i in keep]
+        self.fields = [self.fields[i] for i in keep]
+        self.field_t, self.field_start = self.field_t[m], self.field_start[m]
 
     def following(self) -> np.ndarray:
         """Which robots follow a path, shape (W,) bool."""
@@ -248,25 +361,34 @@ class Replanner:
         for i in np.flatnonzero(self.following()):
             out[i] = self._carrot(i, xy[i], target[i], t)
         stalled = np.flatnonzero(t - self.best_t >= opt.after)
-        if stalled.size:
-            self._plan(stalled, xy, target, obstacles, valid, t)
-            for i in stalled:
-                out[i] = self._carrot(i, xy[i], target[i], t) if self.paths[i] is not None \
-                    else target[i]
+        for i in stalled:
+            self._plan(i, xy[i], target[i], obstacles, valid, t)
+            out[i] = self._carrot(i, xy[i], target[i], t) if self.paths[i] is not None \
+                else target[i]
         return out
 
-    def _plan(self, rows, xy, target, obstacles, valid, t) -> None:
-        """New paths for ``rows``; their progress clocks restart either way."""
-        found = plan_paths(xy[rows], target[rows], np.asarray(obstacles)[rows],
-                           np.asarray(valid)[rows], self.robot_radius, self.options)
-        for i, path in zip(rows, found):
-            self.plans[i] += 1
-            self.best_t[i] = t
-            self.paths[i] = path
-            self.index[i] = 0
-            self.best_arc[i] = 0.0
-            self.arc[i] = None if path is None else np.concatenate(
-                [[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    def _plan(self, i, xy, target, obstacles, valid, t) -> None:
+        """A new path for robot ``i``; its progress clock restarts either way."""
+        opt, field = self.options, self.fields[i]
+        obstacles, valid = np.asarray(obstacles)[i], np.asarray(valid)[i]
+        same = field is not None and t - self.field_t[i] <= opt.reuse \
+            and field.made_for(target, obstacles, valid)
+        path = None
+        if same and self.paths[i] is None:
+            path = field.path_from(xy)                # off its path, the same room: that grid
+        cut_off = same and self.paths[i] is None and path is None and \
+            np.hypot(*(xy - self.field_start[i])) <= REUSE_TOLERANCE
+        if path is None and not cut_off:              # a stall on the path, or a new room
+            field = goal_field(xy, target, obstacles, valid, self.robot_radius, opt)
+            self.fields[i], self.field_t[i], self.field_start[i] = field, t, xy
+            path = field.path_from(xy)
+        self.plans[i] += 1
+        self.best_t[i] = t
+        self.paths[i] = path
+        self.index[i] = 0
+        self.best_arc[i] = 0.0
+        self.arc[i] = None if path is None else np.concatenate(
+            [[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
 
     def _carrot(self, i: int, xy: np.ndarray, target: np.ndarray, t: float) -> np.ndarray:
         """Robot ``i``'s sub-target on its path; the path is dropped near its end."""
