@@ -104,6 +104,7 @@ class NavigationControllerNode(Node):
         self._replanner: planner.Replanner | None = None      # R12, made on the first step
         self._plans_seen = 0                                   # R12 plans already shown
         self._plan_visible = False                             # a path is on nav/plan
+        self._no_path_said = False                             # R12's warning, said once
         self._last_step: float | None = None                   # R10 counts time between steps
         self._period = 1.0 / float(self.get_parameter('control_rate').value)
         self._stopped_reason: str | None = None
@@ -149,6 +150,7 @@ class NavigationControllerNode(Node):
         if settings.goal != self._last_goal_params:
             self._inputs.goal_msg = None  # a new goal parameter is the latest command
             self._last_goal_params = settings.goal
+            self._forget_plan()           # R12's path led to the old goal
         self.get_logger().info('parameters changed: used from the next step on')
 
     # ---------------------------------------------------------------- inputs
@@ -226,19 +228,23 @@ class NavigationControllerNode(Node):
         sub = rp.sub_targets(self._inputs.pose[None], target[None], obstacles, valid, dt)[0]
         if rp.plans[0] != self._plans_seen:
             self._plans_seen = int(rp.plans[0])
-            path = rp.paths[0]
+            path = rp.planned[0]                       # as planned (it may be done already)
             if path is None:
-                self.get_logger().warn('R12: no path to the goal on the obstacles known')
+                if not self._no_path_said:             # once until a path is found again
+                    self.get_logger().warn('R12: no path to the goal on the obstacles known')
+                    self._no_path_said = True
                 self._hide_plan(settings.frame_id)
             else:
+                self._no_path_said = False
                 self.get_logger().info(
                     f'R12: no progress for {replan.after:g} s: following a '
-                    f'{float(rp.arc[0][-1]):.2f} m path ({len(path)} points)')
+                    f'{float(np.sum(np.hypot(*np.diff(path, axis=0).T))):.2f} m path '
+                    f'({len(path)} points)')
                 self._pub_plan.publish(conversions.path_marker(
                     path, 0, 'plan', settings.frame_id, self.get_clock().now().to_msg()))
                 self._plan_visible = True
-        elif rp.paths[0] is None:
-            self._hide_plan(settings.frame_id)         # the rest of the path was in reach
+        if rp.paths[0] is None:
+            self._hide_plan(settings.frame_id)         # done (the rest in reach) or none
         return sub
 
     def _hide_plan(self, frame_id: str) -> None:
@@ -251,6 +257,7 @@ class NavigationControllerNode(Node):
         """Drop R12's state (new goal, stop, target reached) and hide its path."""
         self._replanner = None
         self._plans_seen = 0
+        self._no_path_said = False
         self._hide_plan(self._live.current[0].frame_id)
 
     def _step_interval(self, now: float) -> float:

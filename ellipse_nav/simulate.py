@@ -19,6 +19,7 @@ from pathlib import Path
 
 from ellipse_nav.core import simulation
 from ellipse_nav.core.control import NavGains
+from ellipse_nav.core.planner import ReplanOptions
 from ellipse_nav.core.world import WorldError
 from ellipse_nav.world_files import load_world
 from ellipse_nav.resources import config_path
@@ -44,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--t-max', type=float, default=200.0, help='time limit [s] (default 200)')
     p.add_argument('--noise', type=float, nargs=2, metavar=('POS', 'OMEGA'), default=(0.01, 0.05),
                    help='ellipse perception noise: sigma of position/axes [m] and omega [rad]')
+    p.add_argument('--no-replan', action='store_true',
+                   help='without R12 (the grid plan after a stall): the reactive rules alone')
     return p
 
 
@@ -71,7 +74,7 @@ def main(argv=None) -> int:
         world = load_world(world_file)
         gains = NavGains.fitted(robot_radius=world.robot_radius,
                                 target_radius=world.target_radius, margin=NavGains().margin)
-        method = METHODS[args.method](gains)
+        method = METHODS[args.method](gains, None if args.no_replan else ReplanOptions())
         result = simulation.simulate([world], method, dt=args.dt, t_max=args.t_max,
                                      perception=args.perception, noise=tuple(args.noise),
                                      seed=args.seed, record=True)

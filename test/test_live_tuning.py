@@ -80,7 +80,10 @@ class Harness:
 
 @pytest.fixture(scope='module')
 def harness(tmp_path_factory):
-    proc = NodeProcess(['navigation_controller'], ENV, tmp_path_factory.mktemp('logs'))
+    # the harness's robot never moves: R12 would plan after replan_after and move the
+    # navigator's target, so the commands would change with time, not with the parameters
+    proc = NodeProcess(['navigation_controller', '--ros-args', '-p', 'replan:=false'], ENV,
+                       tmp_path_factory.mktemp('logs'))
     probe = Probe('live_tuning_probe', DOMAIN)
     h = Harness(probe)
     assert probe.wait_matched(h.pose_pub, 15.0), proc.log()

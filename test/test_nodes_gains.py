@@ -174,3 +174,23 @@ def test_a_stalled_robot_gets_a_moving_target_and_a_plan_on_nav_plan(node):
     node._forget_plan()                                            # a new goal, a stop
     assert len(sent) == 2 and sent[1].action == sent[1].DELETE
     assert node._replanner is None
+
+
+def test_a_new_goal_parameter_drops_the_plan_to_the_old_goal(node):
+    import numpy as np
+    from ellipse_nav.core.planner import ReplanOptions
+    opts = ReplanOptions(after=0.5)
+    sent = []
+    node._pub_plan.publish = sent.append
+    settings = node._live.current[0]
+    target = np.array(settings.goal, dtype=float)
+    node._inputs.pose = np.array([target[0] - 1.0, target[1], 0.0])
+    obstacles = np.array([[[target[0] - 0.5, target[1], 0.2, 0.2, 0.0]]])
+    for _ in range(8):
+        node._sub_target(opts, settings, target, obstacles, np.ones((1, 1), bool), 0.1)
+    assert node._replanner.following()[0] and len(sent) == 1
+    result = node.set_parameters([Parameter('goal_x', value=float(target[0]) + 0.3)])[0]
+    assert result.successful, result.reason
+    assert node._replanner is None
+    assert len(sent) == 2 and sent[1].action == sent[1].DELETE
+    node.set_parameters([Parameter('goal_x', value=float(target[0]))])

@@ -121,7 +121,7 @@ def test_the_target_moves_only_after_the_robot_stalls():
     sub = _drive(rp, [(0.0, 0.0)], obstacle)[0]              # t = 2: stalled for 2 s
     assert rp.plans[0] == 1 and rp.following()[0]
     assert np.hypot(*sub) == pytest.approx(OPT.lookahead, abs=OPT.pitch)
-    assert abs(sub[1]) > 0.0                                 # heading round the disc already
+    assert abs(sub[1]) > 0.1                                 # heading round the disc already
 
 
 _U_TRAP = [[0.5, 0.0, 0.65, 0.05, np.pi / 2],          # the bottom of the U, facing the goal
@@ -163,10 +163,16 @@ def test_keep_drops_the_forgotten_robots():
     pose = np.array([[0.0, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, -0.1, 0.0]])
     for _ in range(3):
         rp.sub_targets(pose, np.tile([2.0, 0.0], (3, 1)), obstacles, np.ones((3, 1), bool), 0.5)
-    first = rp.paths[2].copy()
+    before = {k: (list(v) if isinstance(v, list) else v.copy()) for k, v in vars(rp).items()
+              if isinstance(v, (list, np.ndarray))}
+    assert len(before) == 11                                 # every per-robot field below
     rp.keep(np.array([False, True, True]))
-    assert len(rp.paths) == 2 and rp.best.shape == (2,) and rp.plans.shape == (2,)
-    assert np.array_equal(rp.paths[1], first)
+    for name, old in before.items():
+        new = getattr(rp, name)
+        assert len(new) == 2, name
+        for k in (0, 1):
+            a, b = new[k], old[k + 1]
+            assert (a is b) if not isinstance(old, np.ndarray) else np.array_equal(a, b), name
 
 
 def _bay():
@@ -262,3 +268,55 @@ def test_a_start_closer_than_the_clearance_leaves_by_the_best_loose_cell_nearby(
     assert path[:, 1].max() < 0.1                            # on its side: not over the top
     assert field.path_from(np.array([9.0, 9.0])) is None   # off the grid
     assert field.path_from(np.array([1.0, 0.0])) is None   # inside the disc: nothing in reach
+
+
+def test_an_escape_never_jumps_through_a_thin_wall():
+    # a 6 cm wall, the robot 2 cm inside the clearance band on its left: the best cell for
+    # the goal lies across the wall, but the way there is blocked
+    wall = [1.0, 0.0, 0.6, 0.03, np.pi / 2]
+    field = planner.goal_field(np.array([0.3, 0.0]), np.array([2.0, 0.0]), np.array([wall]),
+                               np.ones(1, bool), R_R, OPT)
+    near = np.array([1.0 - 0.03 - R_R - OPT.clearance + 0.02, 0.0])
+    path = field.path_from(near)
+    assert path is not None
+    assert path[1, 0] < 1.0                                 # the escape stays on its side
+    crossing = np.flatnonzero(np.diff(np.sign(path[:, 0] - 1.0)) != 0)
+    assert crossing.size and all(abs(path[k, 1]) > 0.6 for k in crossing)   # round the end
+    # walled in on the right: no way at all, not a jump across
+    room = np.array([wall, [1.8, 0.65, 0.8, 0.03, 0.0], [1.8, -0.65, 0.8, 0.03, 0.0],
+                     [2.6, 0.0, 0.7, 0.03, np.pi / 2]])
+    field = planner.goal_field(np.array([0.3, 0.0]), np.array([2.0, 0.0]), room,
+                               np.ones(4, bool), R_R, OPT)
+    assert field.path_from(near) is None and field.path_from(np.array([0.3, 0.0])) is None
+
+
+def test_a_far_goal_gets_coarser_cells_not_a_huge_grid():
+    field = planner.goal_field(np.array([0.0, 0.0]), np.array([1000.0, 0.0]), np.zeros((0, 5)),
+                               np.zeros(0, bool), R_R, OPT)
+    assert max(field.dist.shape) <= planner.MAX_CELLS
+    assert field.pitch == pytest.approx(1002.0 / planner.MAX_CELLS)
+    path = field.path_from(np.array([0.0, 0.0]))
+    assert np.allclose(path[-1], [1000.0, 0.0])
+
+
+def test_a_turned_elongated_obstacle_is_not_the_same_obstacle():
+    flat = np.array([[1.0, 0.0, 0.4, 0.05, 0.0]])
+    field = planner.goal_field(np.array([0.0, 0.0]), np.array([2.0, 0.0]), flat,
+                               np.ones(1, bool), R_R, OPT)
+    ok = np.ones(1, bool)
+    assert field.made_for(np.array([2.0, 0.0]), flat + [0.01, -0.01, 0.01, 0.0, 0.05], ok)
+    assert not field.made_for(np.array([2.0, 0.0]), flat + [0, 0, 0, 0, np.pi / 2], ok)
+    assert field.made_for(np.array([2.0, 0.0]), flat + [0, 0, 0, 0, np.pi], ok)   # symmetric
+    disc = np.array([[1.0, 0.0, 0.3, 0.3, 0.0]])
+    f2 = planner.goal_field(np.array([0.0, 0.0]), np.array([2.0, 0.0]), disc, ok, R_R, OPT)
+    assert f2.made_for(np.array([2.0, 0.0]), disc + [0, 0, 0, 0, 1.0], ok)     # a disc's turn
+
+
+def test_a_world_run_with_others_or_alone_ends_the_same_with_r12():
+    bay = _bay()
+    other = World('other', bay.arena, np.array([1.0, 1.0, 0.5]), R_R, np.array([4.0, 4.0]),
+                  0.05, bay.obstacles[:6], np.zeros((6, 2)))
+    both = simulate([other, bay], EllipticMethod(replan=OPT), noise=(0.01, 0.05), t_max=12.0)
+    alone = simulate([bay], EllipticMethod(replan=OPT), noise=(0.01, 0.05), t_max=12.0)
+    assert np.array_equal(both.final_pose[1], alone.final_pose[0])
+    assert both.path_length[1] == alone.path_length[0]

@@ -32,6 +32,9 @@ _MOVES = np.array([(0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (
                    (1, 2), (1, -2), (-1, 2), (-1, -2), (2, 1), (2, -1), (-2, 1), (-2, -1)])
 _MOVE_LENGTH = np.hypot(_MOVES[:, 0], _MOVES[:, 1])
 
+MAX_CELLS = 400
+"""Cells along the longer side of a grid at most (a 16 m box at 4 cm); beyond, coarser cells."""
+
 REUSE_TOLERANCE = 0.05
 """[m]: an obstacle whose centre and semi-axes are this close to one a grid was made for
 is that obstacle again (five noise sigmas of the survey's perception)."""
@@ -109,11 +112,12 @@ class GoalField:
         [m].
     obstacles : numpy.ndarray, shape (M, 5)
         The valid obstacles it was made for.
-    loose : numpy.ndarray of bool, shape (ny, nx)
-        Cells with ``R_R + min_clearance`` of clearance: a start off the
-        free cells reaches the nearest of them within ``escape_radius``.
-    escape_radius : float
-        [m].
+    clearance : numpy.ndarray, shape (ny, nx)
+        True clearance of each cell centre beyond ``R_R`` [m] (clipped above;
+        negative inside an obstacle).
+    min_clearance, escape_radius : float
+        A start off the free cells leaves by a cell with ``min_clearance``
+        within ``escape_radius``, on a straight way that touches nothing [m].
     """
 
     dist: np.ndarray
@@ -121,7 +125,8 @@ class GoalField:
     pitch: float
     goal: np.ndarray
     obstacles: np.ndarray
-    loose: np.ndarray
+    clearance: np.ndarray
+    min_clearance: float
     escape_radius: float
 
     def made_for(self, goal: np.ndarray, obstacles: np.ndarray, valid: np.ndarray) -> bool:
@@ -137,8 +142,12 @@ class GoalField:
             return True
         if self.obstacles.shape[0] == 0:
             return False
-        off = np.abs(now[:, None, :4] - self.obstacles[None, :, :4]).max(axis=-1)
-        return bool((off.min(axis=1) <= REUSE_TOLERANCE).all())
+        old = self.obstacles[None]
+        off = np.abs(now[:, None, :4] - old[..., :4]).max(axis=-1)
+        # a turn by d omega moves the boundary by up to about (A - B) |sin d omega|
+        turn = (old[..., 2] - old[..., 3]) * np.abs(np.sin(now[:, None, 4] - old[..., 4]))
+        same = (off <= REUSE_TOLERANCE) & (turn <= 2.0 * REUSE_TOLERANCE)
+        return bool(same.any(axis=1).all())
 
     def path_from(self, start: np.ndarray) -> np.ndarray | None:
         """The path from ``start`` (shape (2,) [m]) to the goal, shape (P, 2), or None.
@@ -160,24 +169,42 @@ class GoalField:
             cell = self._escape_cell(start)
             if cell is None:
                 return None
-        pts = (_descend(self.dist, cell, h)[:, ::-1] + 0.5) * h + self.origin
+        cells = _descend(self.dist, cell, h)
+        if self.dist[cells[-1, 0], cells[-1, 1]] > 0.0:
+            return None                              # the descent stopped short (cannot happen)
+        pts = (cells[:, ::-1] + 0.5) * h + self.origin
         # the start's own cell is replaced by the start, an escape cell is kept
         return np.vstack([start, pts[:-1] if escaped else pts[1:-1], self.goal])
 
     def _escape_cell(self, start: np.ndarray) -> np.ndarray | None:
-        """The reachable loose cell within ``escape_radius`` of ``start`` best for the goal."""
+        """The cell within ``escape_radius`` of ``start`` best for the goal, reached straight.
+
+        Candidates keep ``min_clearance`` and reach the goal; the best of
+        ``grid distance + straight distance`` whose straight way from
+        ``start`` passes no cell closer than ``R_R`` to an obstacle (sampled
+        every half cell) is taken. None if there is none.
+        """
         h, r = self.pitch, self.escape_radius
         lo = np.maximum(np.floor((start - r - self.origin) / h).astype(int), 0)
         hi = np.minimum(np.floor((start + r - self.origin) / h).astype(int) + 1,
                         self.dist.shape[::-1])
-        sub = self.dist[lo[1]:hi[1], lo[0]:hi[0]]
         jj, ii = np.mgrid[lo[1]:hi[1], lo[0]:hi[0]]
         cx, cy = self.origin[0] + (ii + 0.5) * h, self.origin[1] + (jj + 0.5) * h
         gap = np.hypot(cx - start[0], cy - start[1])
-        ok = np.isfinite(sub) & self.loose[lo[1]:hi[1], lo[0]:hi[0]] & (gap <= r)
-        if not ok.any():
+        sub = self.dist[jj, ii]
+        ok = np.isfinite(sub) & (self.clearance[jj, ii] >= self.min_clearance) & (gap <= r)
+        order = np.argsort(np.where(ok, sub + gap, np.inf), axis=None)[:int(ok.sum())]
+        if order.size == 0:
             return None
-        k = np.argmin(np.where(ok, sub + gap, np.inf))
+        f = np.linspace(0.0, 1.0, int(np.ceil(2.0 * r / h)) + 2)
+        px = start[0] + f[None, :] * (cx.flat[order][:, None] - start[0])
+        py = start[1] + f[None, :] * (cy.flat[order][:, None] - start[1])
+        pi = np.clip(np.floor((px - self.origin[0]) / h).astype(int), 0, self.dist.shape[1] - 1)
+        pj = np.clip(np.floor((py - self.origin[1]) / h).astype(int), 0, self.dist.shape[0] - 1)
+        clear = (self.clearance[pj, pi] >= 0.0).all(axis=1)
+        if not clear.any():
+            return None
+        k = order[int(np.argmax(clear))]
         return np.array([jj.flat[k], ii.flat[k]])
 
 
@@ -242,9 +269,9 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
 
 def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options) -> GoalField:
     """:func:`goal_field` at one clearance (``obstacles`` (1, N, 5), ``valid`` (1, N))."""
-    h = options.pitch
     origin = np.minimum(start, goal) - options.pad
     extent = np.abs(start - goal) + 2.0 * options.pad
+    h = max(options.pitch, float(extent.max()) / MAX_CELLS)    # far goals: coarser cells
     arena = np.array([0.0, extent[0], 0.0, extent[1]])
     local = obstacles.copy()
     local[..., :2] -= origin
@@ -261,8 +288,8 @@ def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options)
         free |= loose & (np.hypot(centres[..., 0] - c[0], centres[..., 1] - c[1]) <= radius)
     free[s_cell[0], s_cell[1]] = free[g_cell[0], g_cell[1]] = True
     dist = grid.grid_distances(free[None], g_cell[None], h)[0]
-    return GoalField(dist, origin, h, goal.copy(), obstacles[0][valid[0]].copy(), loose,
-                     options.escape_radius)
+    return GoalField(dist, origin, h, goal.copy(), obstacles[0][valid[0]].copy(),
+                     field - robot_radius, options.min_clearance, options.escape_radius)
 
 
 def _centres(nx: int, ny: int, h: float) -> np.ndarray:
@@ -317,6 +344,7 @@ class Replanner:
         self.fields: list = [None] * n_robots       # the last GoalField, for reuse
         self.field_t = np.zeros(n_robots)           # when it was computed [s]
         self.field_start = np.zeros((n_robots, 2))  # from where [m]
+        self.planned: list = [None] * n_robots      # the last plan's path as made (or None)
 
     def keep(self, mask: np.ndarray) -> None:
         """Forget the robots where ``mask`` is False."""
@@ -328,6 +356,7 @@ class Replanner:
         self.arc = [self.arc[i] for i in keep]
         self.fields = [self.fields[i] for i in keep]
         self.field_t, self.field_start = self.field_t[m], self.field_start[m]
+        self.planned = [self.planned[i] for i in keep]
 
     def following(self) -> np.ndarray:
         """Which robots follow a path, shape (W,) bool."""
@@ -384,7 +413,7 @@ class Replanner:
             path = field.path_from(xy)
         self.plans[i] += 1
         self.best_t[i] = t
-        self.paths[i] = path
+        self.paths[i] = self.planned[i] = path
         self.index[i] = 0
         self.best_arc[i] = 0.0
         self.arc[i] = None if path is None else np.concatenate(
