@@ -125,13 +125,15 @@ def plan_times(n_obstacles: int, samples: int = 20) -> list[float]:
     return times[2:]
 
 
-def step_times(n_obstacles: int, samples: int, domain: int) -> list[float]:
+def step_times(n_obstacles: int, samples: int, domain: int,
+               replan: bool = True) -> list[float]:
     """Time of ``NavigationControllerNode.step`` with ``n_obstacles`` obstacles [s]."""
     import rclpy
     from ellipse_nav.navigation_controller import NavigationControllerNode
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain, args=[])
-    node = NavigationControllerNode(context=ctx)
+    node = NavigationControllerNode(context=ctx, parameter_overrides=[
+        rclpy.parameter.Parameter('replan', value=replan)])
     try:
         obstacles = random_obstacles(n_obstacles)
         node._inputs.obstacles = obstacles
@@ -256,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--obstacles', type=int, nargs='+', default=[10, 40, 160])
     p.add_argument('--samples', type=int, default=400)
     p.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '57')))
+    p.add_argument('--no-replan', action='store_true',
+                   help='the controller without R12 (its robot never moves, so R12 plans '
+                        'every replan_after seconds)')
     p.add_argument('--rules', action='store_true',
                    help='time navigation_step alone per rule set (no ROS graph)')
     args = p.parse_args(argv)
@@ -269,13 +274,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f'benchmark_graph: ROS_DOMAIN_ID={args.domain}, {os.cpu_count()} CPUs, '
           f'{args.samples} samples per case', flush=True)
     for n in args.obstacles:
-        print(f'step     {n:4d} obstacles: {percentiles(step_times(n, args.samples, args.domain))}',
-              flush=True)
+        times = step_times(n, args.samples, args.domain, not args.no_replan)
+        print(f'step     {n:4d} obstacles: {percentiles(times)}', flush=True)
     for n in args.obstacles:
         print(f'plan     {n:4d} obstacles: {percentiles(plan_times(n))}', flush=True)
     exe = Path(sys.executable).parent / 'navigation_controller'
     log = open(os.devnull, 'wb')
-    proc = subprocess.Popen([str(exe)], stdout=log, stderr=subprocess.STDOUT,
+    extra = ['--ros-args', '-p', 'replan:=false'] if args.no_replan else []
+    proc = subprocess.Popen([str(exe), *extra], stdout=log, stderr=subprocess.STDOUT,
                             start_new_session=True, env=dict(os.environ))
     client = _Client(args.domain)
     try:

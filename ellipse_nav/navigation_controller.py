@@ -26,13 +26,17 @@ estimator misplaces or has not fitted yet still stops the robot.
 
 R12 (``replan``, :mod:`ellipse_nav.core.planner`): after ``replan_after``
 seconds without progress towards the goal, a grid path on the obstacles
-received is planned (tens of ms, once per stall, in this step) and the
-navigator's target runs ``replan_lookahead`` ahead along it; the path is
-published on ``nav/plan`` (Marker LINE_STRIP, DELETE when dropped).
+received is planned and the navigator's target runs ``replan_lookahead``
+ahead along it; the path is published on ``nav/plan`` (Marker LINE_STRIP,
+DELETE when dropped). A new grid (tens of ms) is computed in a worker
+thread, never in the control step: the steps go on towards the old target
+meanwhile and the first step after it is done takes the path up.
 """
 from __future__ import annotations
 
+import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, Twist
@@ -46,6 +50,9 @@ from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_SPECS, GOAL_SPECS, IR_
                                     NavInputs, NavSettings, RangeInputs, ReachedLatch,
                                     build_settings, run_node)
 from ellipse_nav.params import LiveSettings, ParamSpec
+
+GIL_SWITCH_INTERVAL = 0.0005
+"""[s]: how long a thread may hold the GIL while another waits (Python's default: 5 ms)."""
 
 _R = planner.ReplanOptions()
 REPLAN_SPECS = (
@@ -105,6 +112,11 @@ class NavigationControllerNode(Node):
         self._plans_seen = 0                                   # R12 plans already shown
         self._plan_visible = False                             # a path is on nav/plan
         self._no_path_said = False                             # R12's warning, said once
+        self._grids = ThreadPoolExecutor(1, thread_name_prefix='r12_grid')
+        # the grid thread holds the GIL between numpy calls: hand it back to the control
+        # step more often than the default 5 ms (this process runs this node only)
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
+        self._job = None                                       # (future, replanner, at, t)
         self._last_step: float | None = None                   # R10 counts time between steps
         self._period = 1.0 / float(self.get_parameter('control_rate').value)
         self._stopped_reason: str | None = None
@@ -225,7 +237,9 @@ class NavigationControllerNode(Node):
             self._forget_plan()
             self._replanner = planner.Replanner(1, replan, r_r)
         rp = self._replanner
-        sub = rp.sub_targets(self._inputs.pose[None], target[None], obstacles, valid, dt)[0]
+        self._take_grid(rp, settings)
+        sub = rp.sub_targets(self._inputs.pose[None], target[None], obstacles, valid, dt,
+                             make_grid=lambda *a: self._ask_grid(rp, replan, r_r, *a))[0]
         if rp.plans[0] != self._plans_seen:
             self._plans_seen = int(rp.plans[0])
             path = rp.planned[0]                       # as planned (it may be done already)
@@ -247,6 +261,30 @@ class NavigationControllerNode(Node):
             self._hide_plan(settings.frame_id)         # done (the rest in reach) or none
         return sub
 
+    def _ask_grid(self, rp, replan, r_r, i, xy, target, obstacles, valid, t):
+        """R12's ``make_grid``: start the grid in the worker thread; None (it comes later)."""
+        if self._job is None:
+            future = self._grids.submit(planner.goal_field, xy.copy(), target.copy(),
+                                        obstacles.copy(), valid.copy(), r_r, replan)
+            self._job = (future, rp, xy.copy(), t)
+        return None
+
+    def _take_grid(self, rp, settings: NavSettings) -> None:
+        """Hand a finished grid to the replanner that asked for it (a newer one drops it)."""
+        if self._job is None or not self._job[0].done():
+            return
+        future, asked_by, at, t = self._job
+        self._job = None
+        if asked_by is not rp:
+            return
+        try:
+            field = future.result()
+        except Exception as exc:  # noqa: BLE001 - a failed plan must not stop the controller
+            self.get_logger().error(f'R12: planning failed ({exc!r}); no plan this time')
+            rp.best_t[0] = rp.t            # try again after replan_after
+            return
+        rp.adopt(0, field, at, t, self._inputs.pose[:2])
+
     def _hide_plan(self, frame_id: str) -> None:
         if self._plan_visible:
             self._pub_plan.publish(conversions.delete_marker(
@@ -256,6 +294,7 @@ class NavigationControllerNode(Node):
     def _forget_plan(self) -> None:
         """Drop R12's state (new goal, stop, target reached) and hide its path."""
         self._replanner = None
+        self._job = None                   # a grid still being made is for the old state
         self._plans_seen = 0
         self._no_path_said = False
         self._hide_plan(self._live.current[0].frame_id)
@@ -322,6 +361,7 @@ class NavigationControllerNode(Node):
             self._pub_cmd.publish(conversions.array_to_twist((0.0, 0.0)))
         except Exception:  # noqa: BLE001 - the context may already be shut down
             pass
+        self._grids.shutdown(wait=False, cancel_futures=True)
         return super().destroy_node()
 
 

@@ -165,8 +165,13 @@ def test_a_stalled_robot_gets_a_moving_target_and_a_plan_on_nav_plan(node):
     node._inputs.pose = np.array([target[0] - 1.0, target[1], 0.0])
     obstacles = np.array([[[target[0] - 0.5, target[1], 0.2, 0.2, 0.0]]])
     valid = np.ones((1, 1), bool)
-    subs = [node._sub_target(opts, settings, target, obstacles, valid, 0.1) for _ in range(8)]
-    assert all(np.allclose(s, target) for s in subs[:5])          # t < 0.5 s: the goal
+    subs = [node._sub_target(opts, settings, target, obstacles, valid, 0.1) for _ in range(6)]
+    assert all(np.allclose(s, target) for s in subs)               # t <= 0.5 s: the goal
+    # t = 0.5 s: the grid is being made in the worker thread, not in this step
+    assert node._job is not None and node._replanner.plans[0] == 0
+    node._job[0].result(timeout=10.0)
+    subs.append(node._sub_target(opts, settings, target, obstacles, valid, 0.1))
+    assert node._job is None and node._replanner.following()[0]
     assert not np.allclose(subs[-1], target)
     assert np.hypot(*(subs[-1] - node._inputs.pose[:2])) == pytest.approx(
         opts.lookahead, abs=opts.pitch)
@@ -186,11 +191,32 @@ def test_a_new_goal_parameter_drops_the_plan_to_the_old_goal(node):
     target = np.array(settings.goal, dtype=float)
     node._inputs.pose = np.array([target[0] - 1.0, target[1], 0.0])
     obstacles = np.array([[[target[0] - 0.5, target[1], 0.2, 0.2, 0.0]]])
-    for _ in range(8):
+    for _ in range(6):
         node._sub_target(opts, settings, target, obstacles, np.ones((1, 1), bool), 0.1)
+    node._job[0].result(timeout=10.0)
+    node._sub_target(opts, settings, target, obstacles, np.ones((1, 1), bool), 0.1)
     assert node._replanner.following()[0] and len(sent) == 1
     result = node.set_parameters([Parameter('goal_x', value=float(target[0]) + 0.3)])[0]
     assert result.successful, result.reason
     assert node._replanner is None
     assert len(sent) == 2 and sent[1].action == sent[1].DELETE
     node.set_parameters([Parameter('goal_x', value=float(target[0]))])
+
+
+def test_a_grid_for_a_forgotten_plan_is_dropped(node):
+    import numpy as np
+    from ellipse_nav.core.planner import ReplanOptions
+    opts = ReplanOptions(after=0.1)
+    settings = node._live.current[0]
+    target = np.array(settings.goal, dtype=float)
+    node._inputs.pose = np.array([target[0] - 1.0, target[1], 0.0])
+    obstacles = np.array([[[target[0] - 0.5, target[1], 0.2, 0.2, 0.0]]])
+    valid = np.ones((1, 1), bool)
+    for _ in range(3):
+        node._sub_target(opts, settings, target, obstacles, valid, 0.1)
+    future = node._job[0]
+    node._forget_plan()                         # e.g. a new goal while the grid was made
+    future.result(timeout=10.0)
+    sub = node._sub_target(opts, settings, target, obstacles, valid, 0.1)
+    assert np.allclose(sub, target) and node._replanner.plans[0] == 0
+    node._forget_plan()

@@ -320,3 +320,26 @@ def test_a_world_run_with_others_or_alone_ends_the_same_with_r12():
     alone = simulate([bay], EllipticMethod(replan=OPT), noise=(0.01, 0.05), t_max=12.0)
     assert np.array_equal(both.final_pose[1], alone.final_pose[0])
     assert both.path_length[1] == alone.path_length[0]
+
+
+def test_a_grid_made_elsewhere_is_waited_for_then_adopted():
+    asked = []
+    rp = Replanner(1, ReplanOptions(after=1.0), R_R)
+    obstacle = np.array([_disc(1.0, 0.0, 0.3)])
+
+    def later(i, xy, target, obstacles, valid, t):
+        asked.append((i, xy.copy(), t))
+        return None                                           # not ready: comes later
+
+    for _ in range(5):                                        # t = 0 .. 2: asked at 1, 1.5, 2
+        sub = rp.sub_targets(np.array([[0.0, 0.0, 0.0]]), np.array([[2.0, 0.0]]),
+                             obstacle[None], np.ones((1, 1), bool), 0.5, make_grid=later)[0]
+        assert np.allclose(sub, [2.0, 0.0])
+    assert len(asked) == 3 and rp.plans[0] == 0 and not rp.following()[0]
+    field = planner.goal_field(asked[0][1], np.array([2.0, 0.0]), obstacle, np.ones(1, bool),
+                               R_R, OPT)
+    rp.adopt(0, field, asked[0][1], asked[0][2], np.array([0.0, 0.01]))
+    assert rp.plans[0] == 1 and rp.following()[0] and rp.field_t[0] == 1.0
+    assert np.allclose(rp.paths[0][0], [0.0, 0.01])           # from where the robot is now
+    sub = _drive(rp, [(0.0, 0.01)], obstacle)[0]
+    assert np.hypot(*sub) == pytest.approx(OPT.lookahead, abs=OPT.pitch)

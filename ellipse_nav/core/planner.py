@@ -363,7 +363,7 @@ class Replanner:
         return np.array([p is not None for p in self.paths], dtype=bool)
 
     def sub_targets(self, pose: np.ndarray, target: np.ndarray, obstacles: np.ndarray,
-                    valid: np.ndarray, dt: float) -> np.ndarray:
+                    valid: np.ndarray, dt: float, make_grid=None) -> np.ndarray:
         """The target to hand the navigator at this step, shape (W, 2) [m].
 
         Parameters
@@ -376,6 +376,12 @@ class Replanner:
         valid : array_like of bool, shape (W, N)
         dt : float
             Time since the previous call [s].
+        make_grid : callable, optional
+            ``make_grid(i, xy, target, obstacles_i, valid_i, t)`` gives robot
+            ``i`` a new :class:`GoalField`, or None when it will come later
+            (computed elsewhere and handed to :meth:`adopt`; the robot keeps
+            its target meanwhile and asks again on each step). By default
+            :func:`goal_field`, here and now.
         """
         opt = self.options
         xy = np.asarray(pose, float)[:, :2]
@@ -391,13 +397,33 @@ class Replanner:
             out[i] = self._carrot(i, xy[i], target[i], t)
         stalled = np.flatnonzero(t - self.best_t >= opt.after)
         for i in stalled:
-            self._plan(i, xy[i], target[i], obstacles, valid, t)
-            out[i] = self._carrot(i, xy[i], target[i], t) if self.paths[i] is not None \
-                else target[i]
+            if self._plan(i, xy[i], target[i], obstacles, valid, t, make_grid):
+                out[i] = self._carrot(i, xy[i], target[i], t) if self.paths[i] is not None \
+                    else target[i]
         return out
 
-    def _plan(self, i, xy, target, obstacles, valid, t) -> None:
-        """A new path for robot ``i``; its progress clock restarts either way."""
+    def adopt(self, i: int, field: GoalField, made_at: np.ndarray, made_t: float,
+              xy: np.ndarray) -> None:
+        """Robot ``i`` follows a grid made elsewhere (``make_grid``) from ``made_at`` at ``made_t``.
+
+        Parameters
+        ----------
+        i : int
+        field : GoalField
+        made_at : array_like, shape (2,)
+            Where the robot was when the grid was asked for [m].
+        made_t : float
+            This replanner's clock then [s].
+        xy : array_like, shape (2,)
+            Where the robot is now [m]; the path starts here.
+        """
+        made_at, xy = np.asarray(made_at, float), np.asarray(xy, float)
+        self.fields[i], self.field_t[i], self.field_start[i] = field, made_t, made_at
+        path = field.path_from(xy)
+        self._start(i, path if path is not None else field.path_from(made_at), self.t)
+
+    def _plan(self, i, xy, target, obstacles, valid, t, make_grid=None) -> bool:
+        """A new path for robot ``i`` (False: its grid comes later); the clock restarts."""
         opt, field = self.options, self.fields[i]
         obstacles, valid = np.asarray(obstacles)[i], np.asarray(valid)[i]
         same = field is not None and t - self.field_t[i] <= opt.reuse \
@@ -408,9 +434,19 @@ class Replanner:
         cut_off = same and self.paths[i] is None and path is None and \
             np.hypot(*(xy - self.field_start[i])) <= REUSE_TOLERANCE
         if path is None and not cut_off:              # a stall on the path, or a new room
-            field = goal_field(xy, target, obstacles, valid, self.robot_radius, opt)
+            if make_grid is None:
+                field = goal_field(xy, target, obstacles, valid, self.robot_radius, opt)
+            else:
+                field = make_grid(i, xy, target, obstacles, valid, t)
+                if field is None:
+                    return False
             self.fields[i], self.field_t[i], self.field_start[i] = field, t, xy
             path = field.path_from(xy)
+        self._start(i, path, t)
+        return True
+
+    def _start(self, i: int, path: np.ndarray | None, t: float) -> None:
+        """Robot ``i`` follows ``path`` (None: no path) from time ``t``."""
         self.plans[i] += 1
         self.best_t[i] = t
         self.paths[i] = self.planned[i] = path
