@@ -151,9 +151,15 @@ def test_collision_blocks_the_disc_at_the_true_ellipse(fake):
     time.sleep(0.2)
     r0 = k3.parse_reply(ask(port, b'R\n')[0]).values
     ask(port, b'D,l43000,l43000\n')                     # 0.2 m/s into the wall, 0.35 m away
-    time.sleep(2.5)
+
+    def wheels_mm():
+        r = k3.parse_reply(ask(port, b'R\n')[0]).values
+        return k3.encoder_delta(r[0], r0[0]) * 0.03068
+    # 0.285 m of free way: once the wheels have turned 0.5 m the disc has long been at the
+    # wall (the fake's own clock, however loaded the machine; not a fixed sleep)
+    assert wait_until(lambda: wheels_mm() > 500.0, 15.0)
     p1 = truth()
-    time.sleep(0.3)
+    time.sleep(0.3)                                     # the window the motion is measured over
     p2 = truth()
     r1 = k3.parse_reply(ask(port, b'R\n')[0]).values
     ask(port, b'D,l0,l0\n')

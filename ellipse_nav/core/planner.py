@@ -14,10 +14,16 @@ and R9 still guards the clearance; only its target moves. A robot that
 stalls on the path (no ``progress`` along it for ``after`` seconds) plans
 again from where it is.
 
+R12 is not in the paper, whose method is purely reactive: here the
+limit-cycle controller becomes the local layer under a path planned only
+when it stalls.
+
 The state is per-robot arrays except the paths themselves (a list of
-points per robot). Each plan runs on a grid of its own robot (about 50 ms
-for a 6 m x 6 m box at 4 cm here), so a robot's path depends on its own
-inputs only, never on the other worlds of a batch.
+points per robot). Each new grid is made for one robot (25-90 ms for a
+6 m x 6 m box at 4 cm on the development machine) and reused while the
+target and the obstacles stay the same (``ReplanOptions.reuse``), so a
+robot's path depends on its own inputs only, never on the other worlds of a
+batch. ``make_grid`` lets a caller (the node) make the grid elsewhere.
 """
 from __future__ import annotations
 
