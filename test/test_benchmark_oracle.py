@@ -99,6 +99,47 @@ def test_grid_distances_equal_dijkstra_with_16_connectivity(density):
         assert np.allclose(got[w][fin], ref[fin], atol=1e-9)
 
 
+def serpentine(ny, nx, walls):
+    """A grid of ``walls`` wall columns whose gaps alternate between top and bottom.
+
+    The way across turns up and down at every wall, and each turn costs the
+    row sweeps another pass. Walls are two columns thick: a knight move
+    jumps a one-column wall.
+    """
+    free = np.ones((ny, nx), bool)
+    for k, c in enumerate(np.linspace(2, nx - 4, walls).astype(int)):
+        free[:, c:c + 2] = False
+        free[(ny - 1) if k % 2 == 0 else 0, c:c + 2] = True     # the gap, top and bottom in turn
+    return free
+
+
+def test_grid_distances_mixed_batch_where_worlds_settle_after_different_rounds():
+    # an open grid settles in one round, a winding one needs a round per two
+    # turns: the batch must keep each world's own result as worlds leave it
+    free = np.stack([np.ones((23, 40), bool), serpentine(23, 40, 3), serpentine(23, 40, 9)])
+    src = np.zeros((3, 2), dtype=int)
+    got = grid.grid_distances(free, src, 0.05)
+    for w in range(3):
+        ref = dijkstra(free[w], tuple(src[w]), 0.05)
+        assert np.array_equal(np.isfinite(ref), np.isfinite(got[w]))
+        assert np.allclose(got[w][np.isfinite(ref)], ref[np.isfinite(ref)], atol=1e-9)
+    assert got[2][0, 39] > 8 * 22 * 0.05          # it really winds
+
+
+def test_unsettled_finds_a_cell_a_move_can_improve():
+    free = serpentine(15, 20, 4)[None]
+    dist = grid.grid_distances(free, np.array([[0, 0]]), 0.1)
+    padded = np.pad(dist, ((0, 0), (2, 2), (2, 2)), constant_values=np.inf)
+    assert not grid._unsettled(padded, free, 0.1, 1e-7)[0]
+    for j, i in [(7, 1), (7, 0), (14, 19), (0, 10)]:   # inside, on the edge, a corner, a gap
+        assert free[0, j, i]
+        padded[0, 2 + j, 2 + i] += 0.05           # one free cell made worse than a neighbour
+        assert grid._unsettled(padded, free, 0.1, 1e-7)[0]
+        padded[0, 2 + j, 2 + i] -= 0.05 - 1e-9    # worse by less than tol: settled
+        assert not grid._unsettled(padded, free, 0.1, 1e-7)[0]
+        padded[0, 2 + j, 2 + i] -= 1e-9
+
+
 def test_open_world_is_solvable_with_the_straight_line_length():
     (res,) = oracle.solve([make_world([])])
     straight = math.hypot(4.0, 4.0) - 0.05

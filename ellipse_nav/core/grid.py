@@ -157,34 +157,94 @@ def _field_pass(field, e, wi, i0, j0, wx, counts, c, s, arena, h, nx, ny, cmax) 
     np.minimum.at(field, flat[todo], d)
 
 
-def _segment_offsets(free: np.ndarray) -> tuple:
-    """Per-row offsets that stop running minima at blocked cells (both directions)."""
+_PAD = 2
+"""Rows and columns of ``inf`` round the distance array: every move stays inside it."""
+
+_MOVES = np.array([(dj, di) for dj in range(-2, 3) for di in range(-2, 3)
+                   if (dj, di) != (0, 0) and math.gcd(abs(dj), abs(di)) == 1])
+"""The 16 moves ``(dj, di)``: 8 king moves and 8 knight moves."""
+
+_UNIT_COST = np.hypot(_MOVES[:, 0], _MOVES[:, 1])
+"""Their lengths in cells."""
+
+
+def _segment_offsets(free: np.ndarray, j: np.ndarray) -> tuple:
+    """Per-row offsets that restart running minima at blocked cells (both directions).
+
+    Returns ``(j + fwd, j - bwd)`` of shape (W, ny, nx): ``j`` is ``i h`` and
+    ``fwd``, ``bwd`` are ``_BIG`` times the blocked cells up to each cell
+    from the left and from the right.
+    """
     fwd = np.cumsum(~free, axis=-1) * _BIG
     bwd = np.cumsum(~free[..., ::-1], axis=-1)[..., ::-1] * _BIG
-    return fwd, bwd
+    return j + fwd, j - bwd
 
 
-def _row_relax(row: np.ndarray, free: np.ndarray, fwd: np.ndarray, bwd: np.ndarray,
-               j: np.ndarray) -> np.ndarray:
+def _row_relax(row: np.ndarray, blocked: np.ndarray, j_fwd: np.ndarray,
+               j_bwd: np.ndarray) -> np.ndarray:
     """Exact shortest distances along one row (cost ``h`` per cell), per world.
 
-    ``row`` holds the candidates (inf where blocked); ``j`` is ``i * h``.
-    A running minimum of ``d - i h`` restarted at every blocked cell gives
-    ``min_k d_k + h (i - k)`` over the free segment; the restart is an offset
-    of ``_BIG`` per blocked cell, and a result that borrowed an earlier
-    segment's value (so carries a ``_BIG`` excess) is discarded.
+    ``row`` (W, nx) holds the candidates; ``blocked`` is ``inf`` at blocked
+    cells and 0 elsewhere. A running minimum of ``d - i h`` restarted at
+    every blocked cell gives ``min_k d_k + h (i - k)`` over the free segment;
+    the restart is an offset of ``_BIG`` per blocked cell, so a value borrowed
+    from another segment carries at least ``_BIG`` and is dropped at the end.
     """
-    row = np.where(free, row, np.inf)
-    v = np.minimum.accumulate(row - j - fwd, axis=1) + j + fwd
-    out = np.minimum(row, np.where(v < _BIG / 2, v, np.inf))
-    v = np.minimum.accumulate((out + j - bwd)[:, ::-1], axis=1)[:, ::-1] - j + bwd
-    out = np.minimum(out, np.where(v < _BIG / 2, v, np.inf))
-    return np.where(free, out, np.inf)
+    row = row + blocked
+    out = np.minimum(row, np.minimum.accumulate(row - j_fwd, axis=1) + j_fwd) + blocked
+    back = np.minimum.accumulate((out + j_bwd)[:, ::-1], axis=1)[:, ::-1] - j_bwd
+    out = np.minimum(out, back)
+    return np.where(out < _BIG / 2, out, np.inf)
+
+
+def _unsettled(dist: np.ndarray, free: np.ndarray, h: float, tol: float) -> np.ndarray:
+    """Per world: can a single move shorten some free cell's distance by more than ``tol``?
+
+    A labelling by lengths of real paths that no move can improve is the
+    shortest-path distance, so where this is False a sweep would change
+    nothing. ``dist`` (W, ny + 4, nx + 4) is padded by ``_PAD`` on both grid
+    axes; returns shape (W,) bool.
+    """
+    _, ny, nx = free.shape
+    inner = dist[:, _PAD:_PAD + ny, _PAD:_PAD + nx]
+    best = np.full(inner.shape, np.inf)
+    for (dj, di), cost in zip(_MOVES, _UNIT_COST * h):
+        np.minimum(best, dist[:, _PAD + dj:_PAD + dj + ny, _PAD + di:_PAD + di + nx] + cost,
+                   out=best)
+    with np.errstate(invalid='ignore'):
+        return np.any((inner - best > tol) & free, axis=(1, 2))
+
+
+def _sweep_pair(dist: np.ndarray, blocked: np.ndarray, j_fwd: np.ndarray, j_bwd: np.ndarray,
+                h: float) -> None:
+    """One Gauss-Seidel sweep down the rows and one up, in place on padded ``dist``.
+
+    Each row takes the best of its moves from the two rows before it in the
+    sweep's direction, then the exact shortest distances along itself.
+    """
+    ny = blocked.shape[1]
+    c1, c2, c5 = h, h * SQRT2, h * SQRT5
+    for order, sign in ((range(ny), 1), (range(ny - 1, -1, -1), -1)):
+        for r in order:
+            rr = r + _PAD
+            q1, q2 = dist[:, rr - sign], dist[:, rr - 2 * sign]   # the two rows before
+            knight = np.minimum(np.minimum(q1[:, :-4], q1[:, 4:]),
+                                np.minimum(q2[:, 1:-3], q2[:, 3:-1]))
+            cand = np.minimum(np.minimum(dist[:, rr, _PAD:-_PAD], q1[:, 2:-2] + c1),
+                              np.minimum(np.minimum(q1[:, 1:-3], q1[:, 3:-1]) + c2,
+                                         knight + c5))
+            dist[:, rr, _PAD:-_PAD] = _row_relax(cand, blocked[:, r], j_fwd[:, r], j_bwd[:, r])
 
 
 def grid_distances(free: np.ndarray, source: np.ndarray, h: float, max_rounds: int = 100,
                    tol: float = 1e-7) -> np.ndarray:
     """Shortest 16-connected path lengths from a source cell, for a batch.
+
+    Rounds of Gauss-Seidel sweeps (:func:`_sweep_pair`); a round fixes every
+    path with one more change of vertical direction. A world is done after a
+    round that improved no cell by more than ``tol``, or when no move could
+    improve any of its cells (:func:`_unsettled`), which saves the round that
+    would only confirm it; done worlds leave the batch.
 
     Parameters
     ----------
@@ -194,10 +254,9 @@ def grid_distances(free: np.ndarray, source: np.ndarray, h: float, max_rounds: i
     h : float
         Grid pitch [m].
     max_rounds : int
-        Upper bound on down+up sweep pairs (each pair fixes every path with
-        one more change of vertical direction).
+        Upper bound on rounds (down + up sweep pairs).
     tol : float
-        Converged when no cell improves by more than this [m].
+        [m].
 
     Returns
     -------
@@ -205,33 +264,27 @@ def grid_distances(free: np.ndarray, source: np.ndarray, h: float, max_rounds: i
         Path length [m] from the source cell centre, inf where unreachable.
     """
     w_count, ny, nx = free.shape
-    dist = np.full((w_count, ny, nx + 4), np.inf)
-    rows = np.arange(w_count)
-    dist[rows, source[:, 0], source[:, 1] + 2] = 0.0
-    dist[:, :, 2:-2][~free] = np.inf
-    fwd, bwd = _segment_offsets(free)
-    j = np.arange(nx) * h
-    c1, c2, c5 = h, h * SQRT2, h * SQRT5
+    out = np.full((w_count, ny, nx), np.inf)
+    dist = np.full((w_count, ny + 2 * _PAD, nx + 2 * _PAD), np.inf)
+    dist[np.arange(w_count), source[:, 0] + _PAD, source[:, 1] + _PAD] = 0.0
+    dist[:, _PAD:-_PAD, _PAD:-_PAD][~free] = np.inf
+    j_fwd, j_bwd = _segment_offsets(free, np.arange(nx) * h)
+    blocked = np.where(free, 0.0, np.inf)
+    todo = np.arange(w_count)
     for _ in range(max_rounds):
-        before = dist.copy()
-        for order, sign in ((range(ny), 1), (range(ny - 1, -1, -1), -1)):
-            for r in order:
-                cand = dist[:, r, 2:-2]
-                p1, p2 = r - sign, r - 2 * sign
-                if 0 <= p1 < ny:
-                    q = dist[:, p1]
-                    cand = np.minimum(cand, q[:, 2:-2] + c1)
-                    cand = np.minimum(cand, np.minimum(q[:, 1:-3], q[:, 3:-1]) + c2)
-                    cand = np.minimum(cand, np.minimum(q[:, :-4], q[:, 4:]) + c5)
-                if 0 <= p2 < ny:
-                    q = dist[:, p2]
-                    cand = np.minimum(cand, np.minimum(q[:, 1:-3], q[:, 3:-1]) + c5)
-                dist[:, r, 2:-2] = _row_relax(cand, free[:, r], fwd[:, r], bwd[:, r], j)
+        before = dist[:, _PAD:-_PAD, _PAD:-_PAD].copy()
+        _sweep_pair(dist, blocked, j_fwd, j_bwd, h)
         with np.errstate(invalid='ignore'):
-            change = before - dist
-        if not np.any(change > tol):
-            break
-    return dist[:, :, 2:-2]
+            going = np.any(before - dist[:, _PAD:-_PAD, _PAD:-_PAD] > tol, axis=(1, 2))
+        if going.any():
+            going[going] = _unsettled(dist[going], free[going], h, tol)
+        out[todo[~going]] = dist[~going, _PAD:-_PAD, _PAD:-_PAD]
+        if not going.any():
+            return out
+        todo, dist, free = todo[going], dist[going], free[going]
+        blocked, j_fwd, j_bwd = blocked[going], j_fwd[going], j_bwd[going]
+    out[todo] = dist[:, _PAD:-_PAD, _PAD:-_PAD]
+    return out
 
 
 def cell_of(xy: np.ndarray, arena: np.ndarray, h: float, nx: int, ny: int) -> np.ndarray:
