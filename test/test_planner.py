@@ -79,6 +79,24 @@ def test_a_gap_too_narrow_for_the_clearance_is_used_at_the_fallback_clearance():
     assert _clearance(loose[1:-1], ring).min() >= 0.02 - 1e-6
 
 
+def test_the_fallback_grid_reuses_the_first_clearance_grid_and_equals_one_made_afresh(
+        monkeypatch):
+    ring = _ring((2.0, 0.0), 0.6, 0.15, gap_at=np.pi, gap=2 * (R_R + 0.04))
+    start, goal, valid = np.zeros(2), np.array([2.0, 0.0]), np.ones(len(ring), bool)
+    batch = (start, goal, ring[None], valid[None], R_R)
+    strict, _ = planner._make_field(*batch, OPT.clearance, OPT)
+    fresh, _ = planner._make_field(*batch, OPT.min_clearance, OPT)
+    assert strict.path_from(start) is None and fresh.path_from(start) is not None
+    calls = []
+    made = planner.grid.clearance_field
+    monkeypatch.setattr(planner.grid, 'clearance_field',
+                        lambda *a: calls.append(a[-1]) or made(*a))
+    field = planner.goal_field(start, goal, ring, valid, R_R, OPT)
+    assert len(calls) == 1                        # two tries, one clearance grid
+    assert np.array_equal(field.dist, fresh.dist)
+    assert np.array_equal(field.clearance, fresh.clearance)
+
+
 def test_a_batch_gets_each_robot_its_own_path():
     obstacles = np.array([[_disc(1.0, 0.0, 0.3)], [_disc(5.0, 5.0, 0.3)]])
     paths = plan_paths(np.array([[0.0, 0.0], [3.0, 1.0]]), np.array([[2.0, 0.0], [3.0, 3.0]]),

@@ -266,23 +266,32 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     """
     start, goal = np.asarray(start, float), np.asarray(goal, float)
     obstacles, valid = np.asarray(obstacles, float)[None], np.asarray(valid, bool)[None]
-    field = _make_field(start, goal, obstacles, valid, robot_radius, options.clearance, options)
+    field, raw = _make_field(start, goal, obstacles, valid, robot_radius, options.clearance,
+                             options)
     if field.path_from(start) is None and options.min_clearance < options.clearance:
-        field = _make_field(start, goal, obstacles, valid, robot_radius, options.min_clearance,
-                            options)
+        field, _ = _make_field(start, goal, obstacles, valid, robot_radius,
+                               options.min_clearance, options, raw)
     return field
 
 
-def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options) -> GoalField:
-    """:func:`goal_field` at one clearance (``obstacles`` (1, N, 5), ``valid`` (1, N))."""
+def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options,
+                raw=None) -> tuple:
+    """:func:`goal_field` at one clearance (``obstacles`` (1, N, 5), ``valid`` (1, N)).
+
+    Returns the field and the clearance grid it was made on, which a smaller
+    ``clearance`` on the same inputs may pass as ``raw`` instead of computing
+    it again (the grid clipped lower is the same grid).
+    """
     origin = np.minimum(start, goal) - options.pad
     extent = np.abs(start - goal) + 2.0 * options.pad
     h = max(options.pitch, float(extent.max()) / MAX_CELLS)    # far goals: coarser cells
     arena = np.array([0.0, extent[0], 0.0, extent[1]])
-    local = obstacles.copy()
-    local[..., :2] -= origin
     need = robot_radius + clearance
-    field = grid.clearance_field(local, valid, arena, h, need + 2.0 * h)[0]
+    if raw is None:
+        local = obstacles.copy()
+        local[..., :2] -= origin
+        raw = grid.clearance_field(local, valid, arena, h, need + 2.0 * h)[0]
+    field = np.minimum(raw, need + 2.0 * h)
     nx, ny = grid.grid_shape(arena, h)
     s_cell = grid.cell_of(start - origin, arena, h, nx, ny)
     g_cell = grid.cell_of(goal - origin, arena, h, nx, ny)
@@ -295,7 +304,7 @@ def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options)
     free[s_cell[0], s_cell[1]] = free[g_cell[0], g_cell[1]] = True
     dist = grid.grid_distances(free[None], g_cell[None], h)[0]
     return GoalField(dist, origin, h, goal.copy(), obstacles[0][valid[0]].copy(),
-                     field - robot_radius, options.min_clearance, options.escape_radius)
+                     field - robot_radius, options.min_clearance, options.escape_radius), raw
 
 
 def _centres(nx: int, ny: int, h: float) -> np.ndarray:
