@@ -12,13 +12,20 @@ navigator runs on the same inputs) and publishes
 - ``nav/active_obstacle`` (Marker, latched): the closest constrained
   obstacle's ellipse of influence (``ns`` ``influence``, ``id`` = the
   obstacle's id), DELETE when there is none.
+
+Algorithm 1 looks at the segment from the robot to the point the
+controller steers to, ``nav/target`` (PointStamped, latched, from the
+``navigation_controller``): R12's sub-target while a grid path is followed,
+else the goal. Until the controller has published one for the current goal
+(a new goal drops the last), that point is the goal itself; ``reached`` is
+always judged on the goal.
 """
 from __future__ import annotations
 
 import time
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PointStamped, PoseStamped
 from rclpy.node import Node
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -54,11 +61,13 @@ class ActionSelectorNode(Node):
         self._mode_time = -np.inf
         self._active_key: tuple[str, int] | None = None
         self._active_ellipse = None
+        self._steered_to: np.ndarray | None = None     # nav/target, for the current goal
         self._pub_mode = self.create_publisher(String, 'nav/mode', qos.LATCHED)
         self._pub_active = self.create_publisher(Marker, 'nav/active_obstacle', qos.LATCHED)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
         self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, qos.LATCHED)
         self.create_subscription(PoseStamped, 'goal', self._on_goal, qos.COMMAND)
+        self.create_subscription(PointStamped, 'nav/target', self._on_target, qos.LATCHED)
         self.create_timer(1.0 / self.get_parameter('rate').value, self._step)
 
     @staticmethod
@@ -75,6 +84,7 @@ class ActionSelectorNode(Node):
         old_goal = getattr(self, '_last_goal_params', None)
         if old_goal is not None and old_goal != new[0].goal:
             self._inputs.goal_msg = None  # a new goal parameter is the latest command
+            self._steered_to = None       # the controller's target was for the old goal
         self._last_goal_params = new[0].goal
 
     def _on_pose(self, msg: PoseStamped) -> None:
@@ -85,7 +95,19 @@ class ActionSelectorNode(Node):
         self._inputs.set_obstacles(msg, time.monotonic())
 
     def _on_goal(self, msg: PoseStamped) -> None:
-        self._inputs.set_goal(msg, self._live.current[0].frame_id, self.get_logger())
+        if self._inputs.set_goal(msg, self._live.current[0].frame_id, self.get_logger()):
+            self._steered_to = None
+
+    def _on_target(self, msg: PointStamped) -> None:
+        frame_id = self._live.current[0].frame_id
+        if msg.header.frame_id not in ('', frame_id):
+            self.get_logger().error(f'nav/target in frame "{msg.header.frame_id}" ignored: '
+                                    f'expected "{frame_id}"', throttle_duration_sec=5.0)
+            return
+        try:
+            self._steered_to = conversions.point_stamped_to_array(msg)
+        except ValueError as exc:
+            self.get_logger().warn(f'nav/target ignored: {exc}', throttle_duration_sec=5.0)
 
     def decide(self, now: float) -> tuple[str, int]:
         """Return ``(mode, active index)`` for the current inputs (-1: none)."""
@@ -95,7 +117,8 @@ class ActionSelectorNode(Node):
             return 'idle', -1
         if inputs.stale_reason(settings, now) is not None:
             return 'stopped', -1
-        target = np.asarray(inputs.goal(settings), dtype=float)
+        target = np.asarray(inputs.goal(settings) if self._steered_to is None
+                            else self._steered_to, dtype=float)
         robot = inputs.pose[:2]
         if self._reached.update(robot, inputs.goal(settings), settings):
             return 'reached', -1

@@ -15,7 +15,7 @@ from typing import Sequence
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion, Twist
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, PoseStamped, Quaternion, Twist
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Range
 from std_msgs.msg import ColorRGBA, Float64, Header, String
@@ -88,6 +88,25 @@ def array_to_pose(xytheta: Sequence[float], z: float = 0.0) -> Pose:
 def array_to_pose_stamped(xytheta: Sequence[float], frame_id: str, stamp: Time) -> PoseStamped:
     """Return a ``geometry_msgs/PoseStamped`` from ``(x, y, theta)``."""
     return PoseStamped(header=header(frame_id, stamp), pose=array_to_pose(xytheta))
+
+
+def array_to_point_stamped(xy: Sequence[float], frame_id: str, stamp: Time) -> PointStamped:
+    """Return a ``geometry_msgs/PointStamped`` at ``(x, y)`` [m], z = 0."""
+    return PointStamped(header=header(frame_id, stamp),
+                        point=Point(x=float(xy[0]), y=float(xy[1]), z=0.0))
+
+
+def point_stamped_to_array(msg: PointStamped) -> np.ndarray:
+    """Return ``(x, y)`` of a ``geometry_msgs/PointStamped``, shape (2,) [m].
+
+    Raises
+    ------
+    ValueError
+        If x or y is not finite.
+    """
+    values = (msg.point.x, msg.point.y)
+    _check_finite(values, 'point')
+    return np.array(values, dtype=float)
 
 
 def pose_array_to_array(msg: PoseArray) -> np.ndarray:

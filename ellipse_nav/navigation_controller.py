@@ -31,6 +31,12 @@ ahead along it; the path is published on ``nav/plan`` (Marker LINE_STRIP,
 DELETE when dropped). A new grid (tens of ms) is computed in a worker
 thread, never in the control step: the steps go on towards the old target
 meanwhile and the first step after it is done takes the path up.
+
+``nav/target`` (PointStamped, latched) is the point the navigator steers to:
+the goal, or R12's sub-target while a path is followed; it is published when
+it moves by ``TARGET_RESOLUTION`` and on every new goal, so that the
+``action_selector`` runs Algorithm 1 towards the same point and its
+``nav/mode`` agrees with the commands.
 """
 from __future__ import annotations
 
@@ -39,7 +45,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, Twist
+from geometry_msgs.msg import PointStamped, PoseStamped, Twist
 from rclpy.node import Node
 from std_msgs.msg import Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -50,6 +56,9 @@ from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_SPECS, GOAL_SPECS, IR_
                                     NavInputs, NavSettings, RangeInputs, ReachedLatch,
                                     build_settings, run_node)
 from ellipse_nav.params import LiveSettings, ParamSpec
+
+TARGET_RESOLUTION = 0.005
+"""[m]: ``nav/target`` is published again when the steered-to point moves this far."""
 
 GIL_SWITCH_INTERVAL = 0.0005
 """[s]: how long a thread may hold the GIL while another waits (Python's default: 5 ms)."""
@@ -129,6 +138,8 @@ class NavigationControllerNode(Node):
         self._pub_orbit = self.create_publisher(Marker, 'nav/limit_cycle', qos.LATCHED)
         self._pub_mode = self.create_publisher(String, 'nav/mode', qos.LATCHED)
         self._pub_plan = self.create_publisher(Marker, 'nav/plan', qos.LATCHED)
+        self._pub_target = self.create_publisher(PointStamped, 'nav/target', qos.LATCHED)
+        self._shown_target: np.ndarray | None = None           # last point on nav/target
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
         self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, qos.LATCHED)
         self.create_subscription(PoseStamped, 'goal', self._on_goal, qos.COMMAND)
@@ -163,6 +174,7 @@ class NavigationControllerNode(Node):
             self._inputs.goal_msg = None  # a new goal parameter is the latest command
             self._last_goal_params = settings.goal
             self._forget_plan()           # R12's path led to the old goal
+            self._shown_target = None     # the selector drops its target on a new goal too
         self.get_logger().info('parameters changed: used from the next step on')
 
     # ---------------------------------------------------------------- inputs
@@ -180,6 +192,7 @@ class NavigationControllerNode(Node):
         if self._inputs.set_goal(msg, self._live.current[0].frame_id, self.get_logger()):
             self._memory.reset()
             self._forget_plan()
+            self._shown_target = None
 
     # ---------------------------------------------------------------- the step
     def step(self) -> None:
@@ -206,6 +219,7 @@ class NavigationControllerNode(Node):
                                      self._ir.headings, mount_radius)
         dt = self._step_interval(now)
         nav_target = self._sub_target(replan, settings, target, obstacles, valid, dt)
+        self._publish_target(nav_target, settings)
         out = navigator.navigation_step(self._inputs.pose[None], nav_target[None], obstacles,
                                         valid, settings.gains, self._memory, self._cache,
                                         dt=dt, ranges=ranges)
@@ -285,6 +299,15 @@ class NavigationControllerNode(Node):
             return
         rp.adopt(0, field, at, t, self._inputs.pose[:2])
 
+    def _publish_target(self, xy: np.ndarray, settings: NavSettings) -> None:
+        """``nav/target`` when the steered-to point has moved (or the goal has changed)."""
+        if self._shown_target is not None \
+                and np.hypot(*(xy - self._shown_target)) < TARGET_RESOLUTION:
+            return
+        self._pub_target.publish(conversions.array_to_point_stamped(
+            xy, settings.frame_id, self.get_clock().now().to_msg()))
+        self._shown_target = np.array(xy, dtype=float)
+
     def _hide_plan(self, frame_id: str) -> None:
         if self._plan_visible:
             self._pub_plan.publish(conversions.delete_marker(
@@ -314,6 +337,7 @@ class NavigationControllerNode(Node):
     def _hold_at_target(self, settings: NavSettings, target: np.ndarray) -> None:
         """At the target (with hysteresis): zero command, V1 telemetry, no orbit."""
         self._pub_cmd.publish(conversions.array_to_twist((0.0, 0.0)))
+        self._publish_target(target, settings)
         if self._stopped_reason is not None:
             self._stopped_reason = None
             self._pub_mode.publish(conversions.make_string('reached'))

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from geometry_msgs.msg import PoseStamped, Twist
+from geometry_msgs.msg import PointStamped, PoseStamped, Twist
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Range
 from std_msgs.msg import String
@@ -162,6 +162,13 @@ def _feeder(rig, pose, obstacles, period=0.02):
     return stop, paused, thread
 
 
+def _close(rig, stop, thread):
+    """Stop a :func:`_feeder`, then the rig."""
+    stop.set()
+    thread.join(2.0)
+    rig.close()
+
+
 def _mode(rig):
     msg = rig.last('nav/mode')
     return msg.data if msg is not None else None
@@ -204,9 +211,76 @@ def test_selector_modes_and_active_obstacle():
         pose[0] = np.array([2.3 - 0.08, 0.3, 0.0])
         assert wait_until(lambda: _mode(rig) == 'attraction', 5.0)
     finally:
-        stop.set()
-        thread.join(2.0)
-        rig.close()
+        _close(rig, stop, thread)
+
+
+def test_selector_steers_to_nav_target_until_a_new_goal_and_judges_reached_on_the_goal():
+    from ellipse_nav.action_selector import ActionSelectorNode
+    rig = Rig(ActionSelectorNode, {'use_goal_parameters': False})
+    pose = [np.array([0.3, 0.3, 0.0])]
+    obstacles = [np.array([[1.3, 0.35, 0.2, 0.05, 1.5]])]   # across the line to the goal
+    stop, _, thread = _feeder(rig, pose, obstacles)
+    try:
+        rig.listen(String, 'nav/mode', qos.LATCHED)
+        goal_pub = rig.node.create_publisher(PoseStamped, 'goal', qos.COMMAND)
+        target_pub = rig.node.create_publisher(PointStamped, 'nav/target', qos.LATCHED)
+        assert wait_until(lambda: goal_pub.get_subscription_count() > 0
+                          and target_pub.get_subscription_count() > 0, 10.0)
+        goal = conversions.array_to_pose_stamped([2.3, 0.3, 0.0], 'world', rig.stamp())
+        goal_pub.publish(goal)
+        assert wait_until(lambda: _mode(rig) == 'avoidance', 5.0)
+        # the controller steers to a point up and clear of the obstacle: attraction
+        target_pub.publish(conversions.array_to_point_stamped([0.3, 1.5], 'world', rig.stamp()))
+        assert wait_until(lambda: _mode(rig) == 'attraction', 5.0)
+        # the same goal again: the controller's point was for the last goal, so the goal rules
+        goal_pub.publish(goal)
+        assert wait_until(lambda: _mode(rig) == 'avoidance', 5.0)
+        # a point in another frame, or not finite, is not taken
+        target_pub.publish(conversions.array_to_point_stamped([0.3, 1.5], 'odom', rig.stamp()))
+        target_pub.publish(conversions.array_to_point_stamped([np.nan, 1.5], 'world',
+                                                              rig.stamp()))
+        time.sleep(0.3)
+        assert _mode(rig) == 'avoidance'
+        # reached is the goal's: steering elsewhere does not hide it
+        target_pub.publish(conversions.array_to_point_stamped([0.3, 1.5], 'world', rig.stamp()))
+        assert wait_until(lambda: _mode(rig) == 'attraction', 5.0)
+        pose[0] = np.array([2.3 - 0.02, 0.3, 0.0])
+        assert wait_until(lambda: _mode(rig) == 'reached', 5.0)
+    finally:
+        _close(rig, stop, thread)
+
+
+def _point(msg):
+    return np.array([msg.point.x, msg.point.y])
+
+
+def test_controller_publishes_the_goal_then_r12s_sub_target_on_nav_target():
+    from ellipse_nav.navigation_controller import NavigationControllerNode
+    rig = Rig(NavigationControllerNode, {'goal_x': 2.0, 'goal_y': 0.3, 'replan_after': 0.5})
+    pose = [np.array([0.3, 0.3, 0.0])]                      # held still: no progress
+    obstacles = [np.array([[0.75, 0.3, 0.15, 0.15, 0.0]])]  # a disc on the way
+    rig.listen(PointStamped, 'nav/target', qos.LATCHED)
+    rig.listen(Marker, 'nav/plan', qos.LATCHED)
+    stop, _, thread = _feeder(rig, pose, obstacles)
+    try:
+        assert wait_until(lambda: rig.last('nav/target') is not None, 10.0)
+        first = rig.got['nav/target'][0][1]
+        assert first.header.frame_id == 'world'
+        assert _point(first) == pytest.approx([2.0, 0.3])
+        assert wait_until(lambda: rig.last('nav/plan') is not None
+                          and rig.last('nav/plan').action == Marker.ADD, 10.0)
+        assert wait_until(lambda: np.hypot(*(_point(rig.last('nav/target')) - [2.0, 0.3]))
+                          > 0.5, 5.0)
+        sub = _point(rig.last('nav/target'))
+        path = np.array([[p.x, p.y] for p in rig.last('nav/plan').points])
+        assert np.hypot(*(path - sub).T).min() < 0.05          # a point on the plan
+        assert np.hypot(*(sub - pose[0][:2])) == pytest.approx(0.4, abs=0.05)  # lookahead
+        # standing still, the point stays put: nav/target is not re-sent every step
+        n = len(rig.got['nav/target'])
+        time.sleep(0.3)
+        assert len(rig.got['nav/target']) <= n + 1
+    finally:
+        _close(rig, stop, thread)
 
 
 def test_controller_stops_on_stale_pose_and_resumes():
@@ -239,9 +313,7 @@ def test_controller_stops_on_stale_pose_and_resumes():
         times = [t for t, _ in rig.got['cmd_vel'] if t > t0]
         assert len(times) >= 8 and max(np.diff(times)) < 0.04
     finally:
-        stop.set()
-        thread.join(2.0)
-        rig.close()
+        _close(rig, stop, thread)
 
 
 def test_controller_range_guard_stops_at_what_only_the_ir_sensors_see():
