@@ -18,7 +18,8 @@ controller steers to, ``nav/target`` (PointStamped, latched, from the
 ``navigation_controller``): R12's sub-target while a grid path is followed,
 else the goal. Until the controller has published one for the current goal
 (a new goal drops the last), that point is the goal itself; ``reached`` is
-always judged on the goal.
+always judged on the goal. With ``handover`` (R3, as in the controller) an
+obstacle closer than ``handover_distance`` is a candidate too.
 """
 from __future__ import annotations
 
@@ -38,8 +39,10 @@ from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_NAMES, GAIN_SPECS, GOA
                                     NavInputs, ReachedLatch, build_settings, run_node)
 from ellipse_nav.params import LiveSettings, ParamSpec
 
-SELECTOR_GAIN_NAMES = ('margin', 'robot_radius', 'target_radius')
-"""The only gains Algorithm 1 needs; they must equal the controller's (bringup sets both)."""
+SELECTOR_GAIN_NAMES = ('margin', 'robot_radius', 'target_radius', 'handover',
+                       'handover_distance')
+"""The only gains Algorithm 1 (with R3) needs; they must equal the controller's (bringup
+loads both from config/, and a live change must go to both)."""
 
 SPECS = tuple(s for s in GAIN_SPECS if s.name in SELECTOR_GAIN_NAMES) + GOAL_SPECS \
     + FRESHNESS_SPECS + (
@@ -73,7 +76,8 @@ class ActionSelectorNode(Node):
     @staticmethod
     def _build(values: dict):
         # gains the selector does not use must not make its own values invalid
-        fitted = NavGains.fitted(**{name: float(values[name]) for name in SELECTOR_GAIN_NAMES})
+        fitted = NavGains.fitted(**{name: bool(values[name]) if name == 'handover'
+                                    else float(values[name]) for name in SELECTOR_GAIN_NAMES})
         full = dict(values)
         for name in GAIN_NAMES:
             if name not in SELECTOR_GAIN_NAMES:
@@ -125,7 +129,9 @@ class ActionSelectorNode(Node):
         obstacles = inputs.obstacles
         sel = selection.select(robot[None], target[None], obstacles[None],
                                np.ones((1, len(obstacles)), dtype=bool),
-                               settings.gains.influence_growth)
+                               settings.gains.influence_growth,
+                               settings.gains.handover_distance if settings.gains.handover
+                               else None)
         active = int(sel.active[0])
         return ('avoidance' if active >= 0 else 'attraction'), active
 

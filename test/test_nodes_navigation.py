@@ -250,6 +250,24 @@ def test_selector_steers_to_nav_target_until_a_new_goal_and_judges_reached_on_th
         _close(rig, stop, thread)
 
 
+def test_selector_applies_r3_like_the_controller():
+    # a flat obstacle 0.1 m from the robot, off the robot -> goal line and its ellipse of
+    # influence: only R3's hand-over (on by default, as in the controller) makes it active
+    from rclpy.parameter import Parameter
+    from ellipse_nav.action_selector import ActionSelectorNode
+    rig = Rig(ActionSelectorNode, {'goal_x': 1.93, 'goal_y': 2.6})
+    pose = [np.array([1.6276, 1.0972, 0.0])]
+    obstacles = [np.array([[1.0, 1.0, 0.6, 0.02, 0.0]])]
+    stop, _, thread = _feeder(rig, pose, obstacles)
+    try:
+        rig.listen(String, 'nav/mode', qos.LATCHED)
+        assert wait_until(lambda: _mode(rig) == 'avoidance', 10.0)
+        assert rig.dut.set_parameters([Parameter('handover', value=False)])[0].successful
+        assert wait_until(lambda: _mode(rig) == 'attraction', 5.0)
+    finally:
+        _close(rig, stop, thread)
+
+
 def _point(msg):
     return np.array([msg.point.x, msg.point.y])
 
