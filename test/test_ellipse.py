@@ -360,6 +360,40 @@ def test_a_points_distance_does_not_depend_on_its_batch():
     assert np.array_equal(batch[:30], alone)
 
 
+def test_the_few_point_path_gives_the_array_paths_bits():
+    """Up to ``_SCALAR_MAX`` points run on Python floats: every special case, same bits."""
+    rng = np.random.default_rng(14)
+    e_cusp, p_cusp = _cusp_points(rng, 4)                       # the slow root search
+    # centred, unrotated ellipses: the points below are exactly where they say
+    circle, flat, tall = [0, 0, 0.4, 0.4, 0], [0, 0, 0.5, 0.1, 0], [0, 0, 0.2, 0.6, 0]
+    special = [(circle, [0.0, 0.0]), (circle, [0.4, 0.0]), (circle, [0.1, 0.05]),
+               ([0, 0, 1.0, 1.0, 0], [0.6, 0.8]),              # a = b, on the curve
+               ([0, 0, 0.5, 0.25, 0], [0.3, 0.2]),             # on the curve, off the axes
+               (flat, [0.0, 0.0]), (flat, [0.3, 0.0]),          # centre, major axis inside
+               (flat, [0.7, -0.0]), (flat, [-0.7, 0.0]),        # major axis outside, -0.0
+               (flat, [0.0, -0.3]), (flat, [0.0, 0.05]),        # minor axis out, in
+               (flat, [-0.2, 1e-130]), (tall, [0.5, 0.9])]      # just off the axis; B > A
+    e = np.array([s[0] for s in special], dtype=float)
+    p = np.array([s[1] for s in special], dtype=float)
+    tilted = np.stack([rng.uniform(-1, 1, 6), rng.uniform(-1, 1, 6), rng.uniform(0.1, 0.5, 6),
+                       rng.uniform(0.02, 0.1, 6), rng.uniform(-3, 3, 6)], -1)
+    e = np.concatenate([e, e_cusp, tilted])
+    p = np.concatenate([p, p_cusp, rng.uniform(-1.5, 1.5, (6, 2))])
+    filler_e = np.tile([[0.0, 0.0, 1.0, 0.5, 0.0]], (el._SCALAR_MAX, 1))
+    filler_p = rng.uniform(-2.0, 2.0, (el._SCALAR_MAX, 2))
+    d_arr, q_arr = el.distance(np.concatenate([e, filler_e]), np.concatenate([p, filler_p]))
+    for part in np.array_split(np.arange(len(e)), 3):           # each part takes the few-point path
+        assert len(part) <= el._SCALAR_MAX
+        d, q = el.distance(e[part], p[part])
+        assert np.array_equal(d, d_arr[part]) and np.array_equal(q, q_arr[part])
+        assert np.array_equal(np.signbit(q), np.signbit(q_arr[part]))
+    # a degenerate ellipse (B = 0) falls back to the array path's inf / nan rules
+    pts = np.array([[0.5, 0.2], [2.0, 0.0]])
+    small = el.distance_local(np.array(1.0), np.array(0.0), pts)
+    big = el.distance_local(np.array(1.0), np.array(0.0), np.tile(pts, (el._SCALAR_MAX, 1)))
+    assert np.array_equal(small, big[:2], equal_nan=True)
+
+
 def test_distance_tolerates_b_greater_than_a():
     e = np.array([0.0, 0.0, 1.0, 2.0, 0.3])
     p = np.array([[0.5, 3.0], [0.1, 0.2], [-2.0, 0.0]])

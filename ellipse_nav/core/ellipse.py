@@ -27,6 +27,8 @@ and loses the quadrant when ``b < a``.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ellipse_nav.core.geometry import (dot2, from_frame, norm2, rotate_vectors, to_frame,
@@ -49,6 +51,10 @@ _N_BISECT = 20
 _N_NEWTON = 4
 #: Below this z1 = y/B a point counts as on the major axis (exact formula there).
 _TINY = 1e-100
+#: Up to this many points the distance runs point by point on Python floats
+#: (:func:`_closest_scalar`): the same operations in the same order, so the
+#: same bits, without numpy's cost per call on tiny arrays (one robot).
+_SCALAR_MAX = 16
 
 
 class EllipseError(ValueError):
@@ -377,6 +383,11 @@ def _closest_in_frame(a, b, loc, shape):
     a = np.broadcast_to(a, shape).ravel()
     b = np.broadcast_to(b, shape).ravel()
     u0, u1 = loc[..., 0].ravel(), loc[..., 1].ravel()
+    if a.size <= _SCALAR_MAX:
+        try:
+            return _closest_scalar(a, b, u0, u1)
+        except (ZeroDivisionError, OverflowError, ValueError):
+            pass                              # degenerate input: numpy's inf / nan rules
     swap = b > a                              # tolerate B > A: swap the roles
     if swap.any():
         a, b = np.where(swap, b, a), np.where(swap, a, b)
@@ -389,6 +400,82 @@ def _closest_in_frame(a, b, loc, shape):
     if swap.any():
         x0, x1 = np.where(swap, x1, x0), np.where(swap, x0, x1)
     return d, x0, x1
+
+
+def _closest_scalar(a, b, u0, u1):
+    """:func:`_closest_in_frame` point by point on Python floats (flat inputs, a few points).
+
+    Raises ZeroDivisionError or OverflowError where numpy would give inf or
+    nan; the caller then takes the array path.
+    """
+    n = a.size
+    d, x0, x1 = np.empty(n), np.empty(n), np.empty(n)
+    for i, (ai, bi, p0, p1) in enumerate(zip(a.tolist(), b.tolist(), u0.tolist(), u1.tolist())):
+        swap = bi > ai
+        if swap:
+            ai, bi, p0, p1 = bi, ai, p1, p0
+        q0, q1, g = _first_quadrant_scalar(abs(p0), abs(p1), ai, bi)
+        q0, q1 = math.copysign(q0, p0), math.copysign(q1, p1)
+        r0, r1 = q0 - p0, q1 - p1
+        d[i] = math.copysign(math.sqrt(r0 * r0 + r1 * r1), g)
+        x0[i], x1[i] = (q1, q0) if swap else (q0, q1)
+    return d, x0, x1
+
+
+def _np_max(x: float, y: float) -> float:
+    """``numpy.maximum`` on two floats (nan wins)."""
+    return x if x >= y or x != x else y
+
+
+def _np_min(x: float, y: float) -> float:
+    """``numpy.minimum`` on two floats (nan wins)."""
+    return x if x <= y or x != x else y
+
+
+def _first_quadrant_scalar(y0, y1, e0, e1):
+    """:func:`_closest_first_quadrant` for one point: ``(x0, x1, g)``."""
+    z0, z1 = y0 / e0, y1 / e1
+    g = z0 * z0 + z1 * z1 - 1.0
+    ratio = e0 / e1
+    r0 = ratio * ratio
+    rm = r0 - 1.0
+    n0 = r0 * z0
+    z1s = _np_max(z1, _TINY)
+    on_major = z1 <= _TINY
+    if on_major:
+        numer0, denom0 = e0 * y0, e0 * e0 - e1 * e1
+        if numer0 < denom0:
+            xde0 = numer0 / denom0
+            x0, x1 = e0 * xde0, e1 * math.sqrt(_np_max(0.0, 1.0 - xde0 * xde0))
+        else:
+            x0, x1 = e0, 0.0
+    else:
+        u, converged = _root_newton_scalar(n0, z1s, rm)
+        if not converged:
+            u = float(_root_bracketed(np.array([n0]), np.array([z1s]), np.array([rm]))[0])
+        x0 = r0 * y0 / (u + rm)
+        x1 = e1 * (z1s / u)
+        if y0 <= 0.0:
+            x0, x1 = 0.0, e1
+    if g == 0.0:
+        x0, x1 = y0, y1
+    return x0, x1, g
+
+
+def _root_newton_scalar(n0, z1s, rm):
+    """:func:`_root_newton` for one point: ``(u, converged)``."""
+    z1sq = z1s * z1s
+    hi = math.sqrt(n0 * n0 + z1sq)
+    lo = _np_max(z1s, hi - rm)
+    u, c = lo, n0 * rm
+    for _ in range(_N_FAST):
+        w0 = u + rm
+        q = n0 * u / w0
+        phi = math.sqrt(q * q + z1sq)
+        step = (phi - u) / (q * c / (w0 * w0 * phi) - 1.0)
+        u_new = u - step
+        u = _np_min(_np_max(u_new, lo), hi)
+    return u, abs(step) <= _FAST_TOL * u and u == u_new
 
 
 def distance_local(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarray:
