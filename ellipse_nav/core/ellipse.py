@@ -427,11 +427,6 @@ def _np_max(x: float, y: float) -> float:
     return x if x >= y or x != x else y
 
 
-def _np_min(x: float, y: float) -> float:
-    """``numpy.minimum`` on two floats (nan wins)."""
-    return x if x <= y or x != x else y
-
-
 def _first_quadrant_scalar(y0, y1, e0, e1):
     """:func:`_closest_first_quadrant` for one point: ``(x0, x1, g)``."""
     z0, z1 = y0 / e0, y1 / e1
@@ -474,7 +469,8 @@ def _root_newton_scalar(n0, z1s, rm):
         phi = math.sqrt(q * q + z1sq)
         step = (phi - u) / (q * c / (w0 * w0 * phi) - 1.0)
         u_new = u - step
-        u = _np_min(_np_max(u_new, lo), hi)
+        u = u_new if u_new >= lo or u_new != u_new else lo      # _np_max, inlined
+        u = u if u <= hi or u != u else hi                       # _np_min, inlined
     return u, abs(step) <= _FAST_TOL * u and u == u_new
 
 
