@@ -19,7 +19,7 @@ limit-cycle controller becomes the local layer under a path planned only
 when it stalls.
 
 The state is per-robot arrays except the paths themselves (a list of
-points per robot). Each new grid is made for one robot (25-90 ms for a
+points per robot). Each new grid is made for one robot (15-65 ms for a
 6 m x 6 m box at 4 cm on the development machine) and reused while the
 target and the obstacles stay the same (``ReplanOptions.reuse``), so a
 robot's path depends on its own inputs only, never on the other worlds of a
