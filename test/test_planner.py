@@ -84,8 +84,9 @@ def test_the_fallback_grid_reuses_the_first_clearance_grid_and_equals_one_made_a
     ring = _ring((2.0, 0.0), 0.6, 0.15, gap_at=np.pi, gap=2 * (R_R + 0.04))
     start, goal, valid = np.zeros(2), np.array([2.0, 0.0]), np.ones(len(ring), bool)
     batch = (start, goal, ring[None], valid[None], R_R)
-    strict, _ = planner._make_field(*batch, OPT.clearance, OPT)
-    fresh, _ = planner._make_field(*batch, OPT.min_clearance, OPT)
+    box = planner._box(np.stack([start, goal]), OPT.pad)     # robot and goal grown by pad
+    strict, _ = planner._make_field(*batch, OPT.clearance, OPT, box)
+    fresh, _ = planner._make_field(*batch, OPT.min_clearance, OPT, box)
     assert strict.path_from(start) is None and fresh.path_from(start) is not None
     calls = []
     made = planner.grid.clearance_field
@@ -95,6 +96,18 @@ def test_the_fallback_grid_reuses_the_first_clearance_grid_and_equals_one_made_a
     assert len(calls) == 1                        # two tries, one clearance grid
     assert np.array_equal(field.dist, fresh.dist)
     assert np.array_equal(field.clearance, fresh.clearance)
+
+
+def test_a_way_round_a_group_that_leaves_the_box_of_robot_and_goal_is_found():
+    # a wall of discs across the way, 2.4 m long, the goal 0.5 m behind its middle: the
+    # way round passes 1.2 m to the side, beyond the first box (pad 1 m)
+    wall = np.array([_disc(x, 0.5, 0.1) for x in np.arange(-1.2, 1.21, 0.18)])
+    start, goal = np.zeros(2), np.array([0.0, 1.0])
+    assert np.all(np.abs(wall[:, 0]) < 1.3)
+    path = _plan(wall, start=tuple(start), goal=tuple(goal))
+    assert path is not None
+    assert np.abs(path[:, 0]).max() > 1.2 + 0.1 + R_R           # it goes round an end
+    assert _clearance(path[1:-1], wall).min() >= OPT.clearance - 1e-6
 
 
 def test_a_batch_gets_each_robot_its_own_path():

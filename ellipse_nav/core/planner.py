@@ -70,7 +70,9 @@ class ReplanOptions:
     escape_radius : float
         [m], >= 0.
     pad : float
-        The grid covers the box of robot and target grown by this [m], > 0.
+        The grid covers the box of robot and target grown by this, or
+        (where no path passes there) the box of robot, target and obstacle
+        centres grown by this [m], > 0.
     reuse : float
         A robot that stalls off its path reuses its last grid distances if
         they are younger than this [s] and were made for the same target and
@@ -246,13 +248,16 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
                robot_radius: float, options: ReplanOptions) -> GoalField:
     """The grid distances to ``goal``, made so that ``start`` has a path if one passes.
 
-    One robot, on a grid of its own (the box of ``start`` and ``goal`` grown
-    by ``options.pad``), so a path never depends on the rest of a batch.
-    Free cells keep ``R_R + clearance`` of true distance; when ``start``
-    cannot reach the goal so, the grid of the second try (``R_R +
-    min_clearance``) is returned, whether ``start`` reaches the goal on it
-    or not (:meth:`GoalField.path_from` tells). Cells within
-    ``escape_radius`` of the start need only ``min_clearance``.
+    One robot, on a grid of its own, so a path never depends on the rest of
+    a batch. Free cells keep ``R_R + clearance`` of true distance, or ``R_R
+    + min_clearance`` in a second try where no path passes so. The grid
+    covers the box of ``start`` and ``goal`` grown by ``options.pad``; where
+    neither try passes there, both run again on the box of ``start``,
+    ``goal`` and every obstacle centre grown by ``options.pad`` (the way
+    round a group may leave the first box). The last grid tried is
+    returned, whether ``start`` reaches the goal on it or not
+    (:meth:`GoalField.path_from` tells). Cells within ``escape_radius`` of
+    the start need only ``min_clearance``.
 
     Parameters
     ----------
@@ -266,24 +271,37 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     """
     start, goal = np.asarray(start, float), np.asarray(goal, float)
     obstacles, valid = np.asarray(obstacles, float)[None], np.asarray(valid, bool)[None]
-    field, raw = _make_field(start, goal, obstacles, valid, robot_radius, options.clearance,
-                             options)
-    if field.path_from(start) is None and options.min_clearance < options.clearance:
-        field, _ = _make_field(start, goal, obstacles, valid, robot_radius,
-                               options.min_clearance, options, raw)
+    args = (start, goal, obstacles, valid, robot_radius)
+    small = _box(np.stack([start, goal]), options.pad)
+    large = _box(np.concatenate([[start, goal], obstacles[0][valid[0], :2]]), options.pad)
+    boxes = [small] + ([large] if np.any(large[1] > small[1]) else [])
+    clearances = [options.clearance] + ([options.min_clearance]
+                                        if options.min_clearance < options.clearance else [])
+    for box in boxes:
+        raw = None
+        for clearance in clearances:
+            field, raw = _make_field(*args, clearance, options, box, raw)
+            if field.path_from(start) is not None:
+                return field
     return field
 
 
-def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options,
-                raw=None) -> tuple:
-    """:func:`goal_field` at one clearance (``obstacles`` (1, N, 5), ``valid`` (1, N)).
+def _box(points: np.ndarray, pad: float) -> tuple:
+    """``(origin, extent)`` of the bounding box of ``points`` (P, 2) grown by ``pad`` [m]."""
+    lo, hi = points.min(axis=0) - pad, points.max(axis=0) + pad
+    return lo, hi - lo
 
-    Returns the field and the clearance grid it was made on, which a smaller
-    ``clearance`` on the same inputs may pass as ``raw`` instead of computing
-    it again (the grid clipped lower is the same grid).
+
+def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options, box,
+                raw=None) -> tuple:
+    """:func:`goal_field` at one clearance on one box (``obstacles`` (1, N, 5), ``valid`` (1, N)).
+
+    ``box`` is ``(origin, extent)`` [m]. Returns the field and the
+    clearance grid it was made on, which a smaller ``clearance`` on the same
+    inputs and box may pass as ``raw`` instead of computing it again (the
+    grid clipped lower is the same grid).
     """
-    origin = np.minimum(start, goal) - options.pad
-    extent = np.abs(start - goal) + 2.0 * options.pad
+    origin, extent = box
     h = max(options.pitch, float(extent.max()) / MAX_CELLS)    # far goals: coarser cells
     arena = np.array([0.0, extent[0], 0.0, extent[1]])
     need = robot_radius + clearance
