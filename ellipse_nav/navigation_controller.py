@@ -35,8 +35,8 @@ meanwhile and the first step after it is done takes the path up.
 ``nav/target`` (PointStamped, latched) is the point the navigator steers to:
 the goal, or R12's sub-target while a path is followed; it is published when
 it moves by ``TARGET_RESOLUTION`` and on every new goal, so that the
-``action_selector`` runs Algorithm 1 towards the same point and its
-``nav/mode`` agrees with the commands.
+``action_selector`` runs Algorithm 1 towards the same point (its ``nav/mode``
+then differs only while R10 keeps an avoided obstacle, which it does not see).
 """
 from __future__ import annotations
 

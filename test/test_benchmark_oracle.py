@@ -131,7 +131,7 @@ def test_unsettled_finds_a_cell_a_move_can_improve():
     dist = grid.grid_distances(free, np.array([[0, 0]]), 0.1)
     padded = np.pad(dist, ((0, 0), (2, 2), (2, 2)), constant_values=np.inf)
     assert not grid._unsettled(padded, free, 0.1, 1e-7)[0]
-    for j, i in [(7, 1), (7, 0), (14, 19), (0, 10)]:   # inside, on the edge, a corner, a gap
+    for j, i in [(7, 1), (7, 0), (14, 19), (0, 10)]:   # inside, left edge, a corner, bottom edge
         assert free[0, j, i]
         padded[0, 2 + j, 2 + i] += 0.05           # one free cell made worse than a neighbour
         assert grid._unsettled(padded, free, 0.1, 1e-7)[0]

@@ -360,8 +360,11 @@ def test_a_points_distance_does_not_depend_on_its_batch():
     assert np.array_equal(batch[:30], alone)
 
 
-def test_the_few_point_path_gives_the_array_paths_bits():
+def test_the_few_point_path_gives_the_array_paths_bits(monkeypatch):
     """Up to ``_SCALAR_MAX`` points run on Python floats: every special case, same bits."""
+    ran = []
+    scalar = el._closest_scalar
+    monkeypatch.setattr(el, '_closest_scalar', lambda *a: ran.append(a[0].size) or scalar(*a))
     rng = np.random.default_rng(14)
     e_cusp, p_cusp = _cusp_points(rng, 4)                       # the slow root search
     # centred, unrotated ellipses: the points below are exactly where they say
@@ -384,7 +387,9 @@ def test_the_few_point_path_gives_the_array_paths_bits():
     d_arr, q_arr = el.distance(np.concatenate([e, filler_e]), np.concatenate([p, filler_p]))
     for part in np.array_split(np.arange(len(e)), 3):           # each part takes the few-point path
         assert len(part) <= el._SCALAR_MAX
+        ran.clear()
         d, q = el.distance(e[part], p[part])
+        assert ran == [len(part)]                                # the few-point path ran
         assert np.array_equal(d, d_arr[part]) and np.array_equal(q, q_arr[part])
         assert np.array_equal(np.signbit(q), np.signbit(q_arr[part]))
     # a degenerate ellipse (B = 0) falls back to the array path's inf / nan rules

@@ -405,8 +405,8 @@ def _closest_in_frame(a, b, loc, shape):
 def _closest_scalar(a, b, u0, u1):
     """:func:`_closest_in_frame` point by point on Python floats (flat inputs, a few points).
 
-    Raises ZeroDivisionError or OverflowError where numpy would give inf or
-    nan; the caller then takes the array path.
+    Raises ZeroDivisionError where numpy would divide by zero (a degenerate
+    ellipse); the caller then takes the array path.
     """
     n = a.size
     d, x0, x1 = np.empty(n), np.empty(n), np.empty(n)
@@ -447,7 +447,8 @@ def _first_quadrant_scalar(y0, y1, e0, e1):
     else:
         u, converged = _root_newton_scalar(n0, z1s, rm)
         if not converged:
-            u = float(_root_bracketed(np.array([n0]), np.array([z1s]), np.array([rm]))[0])
+            with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+                u = float(_root_bracketed(np.array([n0]), np.array([z1s]), np.array([rm]))[0])
         x0 = r0 * y0 / (u + rm)
         x1 = e1 * (z1s / u)
         if y0 <= 0.0:

@@ -256,7 +256,8 @@ def grid_distances(free: np.ndarray, source: np.ndarray, h: float, max_rounds: i
     max_rounds : int
         Upper bound on rounds (down + up sweep pairs).
     tol : float
-        [m].
+        A world is settled when no cell improves, or could improve by one
+        move, by more than this [m].
 
     Returns
     -------
