@@ -75,10 +75,14 @@ class ActionSelectorNode(Node):
 
     @staticmethod
     def _build(values: dict):
-        # gains the selector does not use must not make its own values invalid
-        fitted = NavGains.fitted(**{name: bool(values[name]) if name == 'handover'
-                                    else float(values[name]) for name in SELECTOR_GAIN_NAMES})
+        # gains the selector does not use must not make its own values invalid, and R3's
+        # distance is lowered to fit a small margin or robot (as NavGains.fitted does)
         full = dict(values)
+        growth = float(values['margin']) + float(values['robot_radius'])
+        if growth > 0.0:
+            full['handover_distance'] = min(float(values['handover_distance']), growth)
+        fitted = NavGains.fitted(**{name: float(values[name])
+                                    for name in ('margin', 'robot_radius', 'target_radius')})
         for name in GAIN_NAMES:
             if name not in SELECTOR_GAIN_NAMES:
                 full[name] = getattr(fitted, name)
