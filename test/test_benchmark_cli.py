@@ -91,6 +91,30 @@ def test_bad_world_file_is_refused_with_file_and_field(tmp_path, capsys):
     assert 'bad.yaml' in err and 'obstacles[0]' in err
 
 
+@pytest.mark.parametrize('flag,value', [('--stuck-time', '0'), ('--stuck-roam', '-1'),
+                                        ('--stuck-roam', 'nan')])
+def test_a_stuck_rule_that_cannot_end_a_run_is_refused(flag, value, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(['run', '--worlds', '.', flag, value])
+    assert exc.value.code == 2 and flag in capsys.readouterr().err
+
+
+def test_the_stuck_rule_reaches_the_run_and_its_results(tmp_path):
+    # a wall across the arena: the robot stalls and ends stuck within --stuck-time of its
+    # last progress, long before 30 s
+    world = tmp_path / 'w.yaml'
+    world.write_text('arena: [0, 3, 0, 3]\nrobot: {x: 0.3, y: 1.5, theta: 0, radius: 0.065}\n'
+                     'target: {x: 2.7, y: 1.5, radius: 0.05}\n'
+                     'obstacles:\n  - {x: 1.5, y: 1.5, A: 1.6, B: 0.05, omega: 1.5708}\n')
+    rc = cli.main(['run', str(world), '--methods', 'elliptic', '--no-replan', '--stuck-time',
+                   '4', '--stuck-roam', '0.5', '--out', str(tmp_path / 'o'), '--no-progress'])
+    data = json.loads((tmp_path / 'o' / 'results.json').read_text())
+    options = data['meta']['options']
+    assert rc == 0 and options['stuck_time'] == 4.0 and options['stuck_roam'] == 0.5
+    rec = data['worlds'][0]['methods']['elliptic']
+    assert rec['sim_outcome'] == 'stuck' and rec['time'] < 30.0, rec
+
+
 def test_module_entry_point_prints_help():
     out = subprocess.run([sys.executable, '-m', 'ellipse_nav.benchmark.cli', 'survey', '--help'],
                          capture_output=True, text=True, timeout=60)

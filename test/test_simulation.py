@@ -117,6 +117,25 @@ def test_never_moving_is_stuck_then_timeout():
     assert res.outcome == ['stuck']
 
 
+def _open_world():
+    return World('open', np.array([-5.0, 5.0, -5.0, 5.0]), np.array([0.0, 0.0, 0.0]), 0.065,
+                 np.array([4.0, 0.0]), 0.05, np.zeros((0, 5)), np.zeros((0, 2)))
+
+
+def test_new_ground_is_progress_but_circling_in_place_is_not():
+    # a 0.8 m circle gets no closer to the target after its first quarter, but each 1.6 m
+    # chord is new ground (a detour); a 0.25 m circle never leaves the spot
+    big, small = Constant(0.16, 0.2), Constant(0.05, 0.2)
+    res = S.simulate([_open_world()], big, noise=(0, 0), stuck_time=10.0, t_max=60.0)
+    assert res.outcome == ['timeout']
+    res = S.simulate([_open_world()], big, noise=(0, 0), stuck_time=10.0, t_max=60.0,
+                     stuck_roam=np.inf)                 # the target distance alone
+    assert res.outcome == ['stuck'] and res.time[0] < 25.0
+    res = S.simulate([_open_world()], small, noise=(0, 0), stuck_time=10.0, t_max=60.0)
+    assert res.outcome == ['stuck'] and res.time[0] < 25.0
+    assert S.STUCK_ROAM > 2 * 0.25                      # the small circle's widest chord
+
+
 def test_one_outcome_per_world_and_ended_worlds_stop():
     worlds = [_w([[1.0, 0.0, 0.2, 0.2, 0.0]]), _w(theta=np.pi), _w(),
               _w(start=(0.3, 0.5), target=(0.3, -0.5), theta=0.0)]
@@ -167,7 +186,7 @@ def test_noise_is_seeded_and_perturbs_perception():
 
 def test_bad_arguments_are_refused():
     for kw in ({'dt': 0.0}, {'t_max': -1.0}, {'perception': 'sonar'}, {'noise': (-0.1, 0.0)},
-               {'stuck_time': 0.0}):
+               {'stuck_time': 0.0}, {'stuck_roam': 0.0}, {'stuck_roam': -1.0}):
         with pytest.raises(S.SimulationError):
             S.simulate([_w()], Constant(0.1), **kw)
 

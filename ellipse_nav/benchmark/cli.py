@@ -40,6 +40,13 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f'must be > 0, got {text}')
+    return value
+
+
 def _add_run_options(p: argparse.ArgumentParser, default_methods: str) -> None:
     p.add_argument('--methods', type=_methods, default=_methods(default_methods),
                    help=f'comma-separated, from {",".join(_survey.METHODS)} (default %(default)s)')
@@ -54,6 +61,13 @@ def _add_run_options(p: argparse.ArgumentParser, default_methods: str) -> None:
                    help='worker processes; each chunk is split over them (e.g. the number '
                         'of cores)')
     p.add_argument('--t-max', type=float, default=200.0, help='time limit per run [s]')
+    p.add_argument('--stuck-time', type=_positive_float, default=_survey.SurveyOptions.stuck_time,
+                   help='a run without progress for this long ends "stuck" [s] (default '
+                        '%(default)s); progress is coming 0.02 m closer to the target than '
+                        'ever, or getting --stuck-roam from where it last made progress')
+    p.add_argument('--stuck-roam', type=_positive_float, default=_survey.SurveyOptions.stuck_roam,
+                   help='[m] (default %(default)s; inf: the target distance alone, the rule '
+                        'before 2026-12-17)')
     p.add_argument('--oracle-grid', type=float, default=0.02, help='oracle grid pitch [m]')
     p.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
     p.add_argument('--no-replan', action='store_true',
@@ -91,7 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _options(args) -> _survey.SurveyOptions:
     return _survey.SurveyOptions(methods=args.methods, perception=args.perception,
                                  noise=tuple(args.noise), seed=args.sim_seed, chunk=args.chunk,
-                                 t_max=args.t_max, oracle_h=args.oracle_grid, jobs=args.jobs,
+                                 t_max=args.t_max, stuck_time=args.stuck_time,
+                                 stuck_roam=args.stuck_roam,
+                                 oracle_h=args.oracle_grid, jobs=args.jobs,
                                  replan=not args.no_replan)
 
 

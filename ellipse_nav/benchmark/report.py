@@ -111,7 +111,8 @@ def plot_runs(worlds, options, out_dir: Path, labels=None) -> list:
     paths = []
     for name in options.methods:
         res = simulate(list(worlds), make_method(name, replan=options.replan), dt=options.dt,
-                       t_max=options.t_max,
+                       t_max=options.t_max, stuck_time=options.stuck_time,
+                       stuck_roam=options.stuck_roam,
                        perception=options.perception, noise=tuple(options.noise),
                        seed=options.seed, record=True)
         for i, world in enumerate(worlds):
@@ -150,7 +151,8 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
     opt = data['meta']['options']
     # results written before R12 existed have no 'replan' option: they ran without it
     res = simulate(worlds, make_method(method, replan=opt.get('replan', False)), dt=opt['dt'],
-                   t_max=opt['t_max'],
+                   t_max=opt['t_max'], stuck_time=opt.get('stuck_time', 30.0),
+                   stuck_roam=opt.get('stuck_roam', float('inf')),
                    perception=opt['perception'], noise=tuple(opt['noise']), seed=opt['seed'],
                    record=True)
     cols = min(4, len(worlds))
@@ -361,7 +363,10 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
     lines += ['## How the numbers are made', '',
               '- Outcomes: `reached` (axle centre within R_T of the target), `collision` (the robot '
               'disc touches a TRUE obstacle, true point-ellipse distance), `left_arena` (axle centre '
-              'outside the arena), `stuck` (no 0.02 m of progress in 30 s), `timeout`; a failure in '
+              f'outside the arena), `stuck` (no progress in {opt.get("stuck_time", 30.0)} s: progress is '
+              f'coming 0.02 m closer to the target than ever, or getting '
+              f'{opt.get("stuck_roam", float("inf"))} m from where the run last made progress), '
+              '`timeout`; a failure in '
               'a world the oracle proves unsolvable is `no_path` (a collision stays a collision).',
               '- Oracle: clearance field on the true obstacles (not grown semi-axes) on a grid; an '
               'optimistic grid (free if clearance >= R_R - h/sqrt 2) that finds no path PROVES '

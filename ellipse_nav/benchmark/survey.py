@@ -36,7 +36,7 @@ from ellipse_nav.benchmark.baselines import ApfMethod, ApfParams, DwaMethod, Dwa
 from ellipse_nav.benchmark.worlds import chunks, digest
 from ellipse_nav.core import control
 from ellipse_nav.core.planner import ReplanOptions
-from ellipse_nav.core.simulation import CircularMethod, EllipticMethod, simulate
+from ellipse_nav.core.simulation import STUCK_ROAM, CircularMethod, EllipticMethod, simulate
 
 METHODS = ('elliptic', 'circular', 'apf', 'dwa')
 FIELDS = ('outcome', 'sim_outcome', 'time', 'path_length', 'shortest', 'path_ratio',
@@ -84,6 +84,8 @@ class SurveyOptions:
     chunk: int = 250
     dt: float = 0.02
     t_max: float = 200.0
+    stuck_time: float = 30.0
+    stuck_roam: float = STUCK_ROAM
     oracle_h: float = 0.02
     margin: float = 0.06
     jobs: int = 1
@@ -241,7 +243,8 @@ def _simulate_batch(batch: list, name: str, options: SurveyOptions, task: tuple 
         if send is not None:
             send(task, n_worlds - n_running)
     res = simulate(batch, make_method(name, replan=options.replan), dt=options.dt,
-                   t_max=options.t_max,
+                   t_max=options.t_max, stuck_time=options.stuck_time,
+                   stuck_roam=options.stuck_roam,
                    perception=options.perception, noise=tuple(options.noise), seed=options.seed,
                    progress=cb)
     metrics = [res.metrics(i) for i in range(len(batch))]

@@ -38,6 +38,9 @@ __all__ = [
 
 #: Outcome codes (index into :data:`OUTCOMES`); -1 while running.
 RUNNING, REACHED, COLLISION, LEFT_ARENA, STUCK, TIMEOUT = -1, 0, 1, 2, 3, 4
+
+STUCK_ROAM = 1.0
+"""[m] Getting this far from where a world last made progress is progress (``simulate``)."""
 OUTCOMES = ('reached', 'collision', 'left_arena', 'stuck', 'timeout')
 
 # Same values as navigator.MODE_* (docs/design.md); repeated so that the
@@ -451,6 +454,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
              t_max: float = 200.0, perception: str = 'ellipse',
              noise: tuple[float, float] = (0.01, 0.05), seed: int | None = 0,
              record: bool = False, stuck_time: float = 30.0, stuck_progress: float = 0.02,
+             stuck_roam: float = STUCK_ROAM,
              ir_noise: float = 0.05, ir_period: float = 0.1, max_tracks: int = 16,
              tracker_options: dict | None = None,
              progress: Callable[[float, int, int], None] | None = None,
@@ -485,10 +489,15 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     record : bool
         Keep the per-step :class:`Trace` (memory grows as T x W).
     stuck_time : float
-        [s] A world whose best distance to the target has not improved by
-        ``stuck_progress`` [m] for this long ends ``stuck``.
+        [s] A world that has made no progress for this long ends ``stuck``.
+        Progress is coming ``stuck_progress`` closer to the target than ever
+        before, or getting ``stuck_roam`` away from where the world last made
+        progress (new ground: a detour away from the target, as R12 plans,
+        is not being stuck).
     stuck_progress : float
-        [m]
+        [m], >= 0.
+    stuck_roam : float
+        [m], > 0 (``inf``: only the distance to the target counts).
     ir_noise : float
         Relative reading noise of the IR mode (see :func:`ir.scan`).
     ir_period : float
@@ -525,9 +534,9 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     sigma_pos, sigma_om = (float(x) for x in noise)
     if sigma_pos < 0 or sigma_om < 0 or not np.isfinite(sigma_pos + sigma_om):
         raise SimulationError(f'noise must be two finite values >= 0, got {noise}')
-    if not (stuck_time > 0 and stuck_progress >= 0):
-        raise SimulationError(f'stuck_time must be > 0 and stuck_progress >= 0, got '
-                              f'{stuck_time}, {stuck_progress}')
+    if not (stuck_time > 0 and stuck_progress >= 0 and stuck_roam > 0):
+        raise SimulationError(f'stuck_time and stuck_roam must be > 0 and stuck_progress >= 0, '
+                              f'got {stuck_time}, {stuck_roam}, {stuck_progress}')
     sw = worlds if isinstance(worlds, StackedWorlds) else stack_worlds(list(worlds))
     n_w = sw.n_worlds
     rng = np.random.default_rng(seed)
@@ -556,6 +565,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     w_prev = np.full(n_w, np.nan)
     best_dist = np.hypot(*(pose[:, :2] - target).T)
     best_time = np.zeros(n_w)
+    best_xy = pose[:, :2].copy()         # where each world last made progress
     n_steps = int(np.ceil(t_max / dt - 1e-9))
     rec = _Recorder(n_w, any_moving, perception == 'ir') if record else None
 
@@ -571,7 +581,10 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         dist = np.hypot(p[:, 0] - target[idx, 0], p[:, 1] - target[idx, 1])
         improved = dist < best_dist[idx] - stuck_progress
         best_dist[idx] = np.where(improved, dist, best_dist[idx])
-        best_time[idx] = np.where(improved, t, best_time[idx])
+        roamed = np.hypot(p[:, 0] - best_xy[idx, 0], p[:, 1] - best_xy[idx, 1]) >= stuck_roam
+        moved = improved | roamed
+        best_time[idx] = np.where(moved, t, best_time[idx])
+        best_xy[idx] = np.where(moved[:, None], p, best_xy[idx])
         out_arena = ((p[:, 0] < arena[idx, 0]) | (p[:, 0] > arena[idx, 1])
                      | (p[:, 1] < arena[idx, 2]) | (p[:, 1] > arena[idx, 3]))
         code = np.full(idx.size, RUNNING)
