@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -26,6 +27,35 @@ from ellipse_nav.resources import config_path
 
 METHODS = {'elliptic': simulation.EllipticMethod, 'circular': simulation.CircularMethod}
 CSV_COLUMNS = ('t', 'x', 'y', 'theta', 'v', 'w', 'mode', 'active', 'direction', 'V1', 'V2')
+
+
+def _seconds(text: str) -> float:
+    """argparse type: a finite duration > 0 [s]."""
+    value = float(text)
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f'must be a finite number > 0, got {text}')
+    return value
+
+
+def _roam(text: str) -> float:
+    """argparse type: a distance > 0 [m], ``inf`` allowed."""
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f'must be > 0 (or inf), got {text}')
+    return value
+
+
+def add_stuck_arguments(p: argparse.ArgumentParser) -> None:
+    """Add ``--stuck-time`` and ``--stuck-roam`` (``simulate()``'s stuck rule) to ``p``."""
+    p.add_argument('--stuck-time', type=_seconds, default=30.0,
+                   help='a run without progress for this long ends "stuck" [s] (default '
+                        '%(default)s); progress is coming 0.02 m closer to the target than '
+                        'ever, or reaching new ground (see --stuck-roam)')
+    p.add_argument('--stuck-roam', type=_roam, default=simulation.STUCK_ROAM,
+                   help='new ground is at least this far from every landmark of the run: '
+                        'its start and each earlier new-ground point [m] (default '
+                        '%(default)s; inf: the target distance alone, the rule before '
+                        '2026-12-17)')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='ellipse perception noise: sigma of position/axes [m] and omega [rad]')
     p.add_argument('--no-replan', action='store_true',
                    help='without R12 (the grid plan after a stall): the reactive rules alone')
+    add_stuck_arguments(p)
     return p
 
 
@@ -77,7 +108,8 @@ def main(argv=None) -> int:
         method = METHODS[args.method](gains, None if args.no_replan else ReplanOptions())
         result = simulation.simulate([world], method, dt=args.dt, t_max=args.t_max,
                                      perception=args.perception, noise=tuple(args.noise),
-                                     seed=args.seed, record=True)
+                                     seed=args.seed, record=True, stuck_time=args.stuck_time,
+                                     stuck_roam=args.stuck_roam)
     except (WorldError, ValueError) as exc:
         print(f'simulate: error: {exc}', file=sys.stderr)
         return 2
@@ -89,7 +121,9 @@ def main(argv=None) -> int:
     plotting.plot_lyapunov(result, out / 'lyapunov.png')
     write_csv(result, out / 'trajectory.csv')
     line = result.metrics(0)
-    line.update({'world_file': str(world_file), 'seed': args.seed, 'out': str(out)})
+    line.update({'world_file': str(world_file), 'seed': args.seed, 'out': str(out),
+                 'stuck_time': args.stuck_time,
+                 'stuck_roam': args.stuck_roam if math.isfinite(args.stuck_roam) else None})
     print(json.dumps(line))
     return 0
 

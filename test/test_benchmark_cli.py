@@ -91,28 +91,69 @@ def test_bad_world_file_is_refused_with_file_and_field(tmp_path, capsys):
     assert 'bad.yaml' in err and 'obstacles[0]' in err
 
 
-@pytest.mark.parametrize('flag,value', [('--stuck-time', '0'), ('--stuck-roam', '-1'),
-                                        ('--stuck-roam', 'nan')])
+@pytest.mark.parametrize('flag,value', [('--stuck-time', '0'), ('--stuck-time', 'inf'),
+                                        ('--stuck-roam', '-1'), ('--stuck-roam', 'nan')])
 def test_a_stuck_rule_that_cannot_end_a_run_is_refused(flag, value, capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(['run', '--worlds', '.', flag, value])
     assert exc.value.code == 2 and flag in capsys.readouterr().err
 
 
-def test_the_stuck_rule_reaches_the_run_and_its_results(tmp_path):
-    # a wall across the arena: the robot stalls and ends stuck within --stuck-time of its
-    # last progress, long before 30 s
+WALL_WORLD = ('arena: [0, 3, 0, 3]\nrobot: {x: 0.3, y: 1.5, theta: 0, radius: 0.065}\n'
+              'target: {x: 2.7, y: 1.5, radius: 0.05}\n'
+              'obstacles:\n  - {x: 1.5, y: 1.5, A: 1.6, B: 0.05, omega: 1.5708}\n')
+
+
+@pytest.mark.parametrize('roam, stored', [('0.5', 0.5), ('inf', None)])
+def test_the_stuck_rule_reaches_the_simulation_and_the_results(tmp_path, monkeypatch, roam,
+                                                               stored):
+    # a wall across the arena: the robot stalls and ends stuck long before 30 s
+    import ellipse_nav.benchmark.survey as survey
+    seen = []
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs)
+        return real(*args, **kwargs)
+    real = survey.simulate
+    monkeypatch.setattr(survey, 'simulate', spy)
     world = tmp_path / 'w.yaml'
-    world.write_text('arena: [0, 3, 0, 3]\nrobot: {x: 0.3, y: 1.5, theta: 0, radius: 0.065}\n'
-                     'target: {x: 2.7, y: 1.5, radius: 0.05}\n'
-                     'obstacles:\n  - {x: 1.5, y: 1.5, A: 1.6, B: 0.05, omega: 1.5708}\n')
+    world.write_text(WALL_WORLD)
     rc = cli.main(['run', str(world), '--methods', 'elliptic', '--no-replan', '--stuck-time',
-                   '4', '--stuck-roam', '0.5', '--out', str(tmp_path / 'o'), '--no-progress'])
-    data = json.loads((tmp_path / 'o' / 'results.json').read_text())
+                   '4', '--stuck-roam', roam, '--out', str(tmp_path / 'o'), '--no-progress'])
+    text = (tmp_path / 'o' / 'results.json').read_text()
+    data = json.loads(text, parse_constant=lambda c: pytest.fail(f'not strict JSON: {c}'))
+    assert rc == 0 and [(k['stuck_time'], k['stuck_roam']) for k in seen] == [(4.0, float(roam))]
     options = data['meta']['options']
-    assert rc == 0 and options['stuck_time'] == 4.0 and options['stuck_roam'] == 0.5
+    assert options['stuck_time'] == 4.0 and options['stuck_roam'] == stored
     rec = data['worlds'][0]['methods']['elliptic']
     assert rec['sim_outcome'] == 'stuck' and rec['time'] < 30.0, rec
+
+
+@pytest.mark.parametrize('options, expected', [({}, (30.0, float('inf'))),
+                                               ({'stuck_roam': None}, (30.0, float('inf'))),
+                                               ({'stuck_time': 5.0, 'stuck_roam': 0.7},
+                                                (5.0, 0.7))])
+def test_the_gallery_replays_a_failure_under_its_own_stuck_rule(tmp_path, monkeypatch, options,
+                                                               expected):
+    # results written before the rule had options (old files): the target distance alone
+    import ellipse_nav.core.simulation as simulation
+    from ellipse_nav.benchmark import report
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def spy(*args, **kwargs):
+        seen.append((kwargs['stuck_time'], kwargs['stuck_roam']))
+        raise Stop
+    monkeypatch.setattr(simulation, 'simulate', spy)
+    (tmp_path / 'w.yaml').write_text(WALL_WORLD)
+    data = {'meta': {'options': {'dt': 0.02, 't_max': 30.0, 'perception': 'ellipse',
+                                 'noise': [0.01, 0.05], 'seed': 0, **options}},
+            'worlds': [{'file': 'w.yaml', 'methods': {'elliptic': {'outcome': 'stuck'}}}]}
+    with pytest.raises(Stop):
+        report.plot_gallery(tmp_path, data, 'elliptic', 1, tmp_path / 'g.png')
+    assert seen == [expected]
 
 
 def test_module_entry_point_prints_help():

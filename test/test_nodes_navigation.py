@@ -324,12 +324,14 @@ def test_controller_stops_on_stale_pose_and_resumes():
         paused.clear()                                   # fresh pose: resumes by itself
         assert wait_until(lambda: _mode(rig) == 'attraction', 2.0)
         assert wait_until(lambda: rig.last('cmd_vel').linear.x > 0.1, 2.0)
-        # commands come at least every control period (50 Hz) even with no new pose
+        # commands come on the controller's 50 Hz timer, not on pose arrival: no pose comes
+        # now. The gap bound is loose (5 periods): on a loaded machine (CI with another
+        # process busy) one gap took 47 ms; the timing aims are benchmark_graph's to measure
         paused.set()
         t0 = time.monotonic()
         time.sleep(0.25)
         times = [t for t, _ in rig.got['cmd_vel'] if t > t0]
-        assert len(times) >= 8 and max(np.diff(times)) < 0.04
+        assert len(times) >= 8 and max(np.diff(times)) < 0.1
     finally:
         _close(rig, stop, thread)
 

@@ -92,7 +92,8 @@ def _simulate_cmd():
 
 def test_simulate_cli_end_to_end(tmp_path):
     out = tmp_path / 'out'
-    proc = subprocess.run(_simulate_cmd() + ['--out', str(out), '--seed', '3'],
+    argv = ['--out', str(out), '--seed', '3', '--stuck-time', '45']
+    proc = subprocess.run(_simulate_cmd() + argv,
                           capture_output=True, text=True, timeout=240,
                           env={**os.environ, 'MPLBACKEND': 'Agg'})
     assert proc.returncode == 0, proc.stderr
@@ -100,6 +101,7 @@ def test_simulate_cli_end_to_end(tmp_path):
     assert len(lines) == 1
     result = json.loads(lines[0])
     assert result['outcome'] == 'reached'
+    assert (result['stuck_time'], result['stuck_roam']) == (45.0, 1.0)
     assert result['world'] == load_world(config_path('worlds', 'default.yaml')).name
     assert result['min_clearance'] > 0 and result['path_length'] > 3.39   # > straight line
     for name in ('trajectory.png', 'lyapunov.png'):
@@ -107,6 +109,15 @@ def test_simulate_cli_end_to_end(tmp_path):
     rows = (out / 'trajectory.csv').read_text().splitlines()
     assert rows[0].startswith('t,x,y,theta')
     assert len(rows) - 1 == result['steps'] + 1
+
+
+@pytest.mark.parametrize('argv', [['--stuck-time', 'inf'], ['--stuck-time', '-1'],
+                                  ['--stuck-roam', '0'], ['--stuck-roam', 'nan']])
+def test_simulate_cli_refuses_a_stuck_rule_that_cannot_end_a_run(argv, capsys):
+    from ellipse_nav import simulate
+    with pytest.raises(SystemExit) as exc:
+        simulate.build_parser().parse_args(argv)
+    assert exc.value.code == 2 and argv[0] in capsys.readouterr().err
 
 
 def test_simulate_cli_runs_a_robot_smaller_than_the_hand_over_distance(tmp_path):

@@ -117,23 +117,41 @@ def test_never_moving_is_stuck_then_timeout():
     assert res.outcome == ['stuck']
 
 
-def _open_world():
-    return World('open', np.array([-5.0, 5.0, -5.0, 5.0]), np.array([0.0, 0.0, 0.0]), 0.065,
+def _open_world(theta=0.0):
+    return World('open', np.array([-5.0, 5.0, -5.0, 5.0]), np.array([0.0, 0.0, theta]), 0.065,
                  np.array([4.0, 0.0]), 0.05, np.zeros((0, 5)), np.zeros((0, 2)))
 
 
-def test_new_ground_is_progress_but_circling_in_place_is_not():
-    # a 0.8 m circle gets no closer to the target after its first quarter, but each 1.6 m
-    # chord is new ground (a detour); a 0.25 m circle never leaves the spot
-    big, small = Constant(0.16, 0.2), Constant(0.05, 0.2)
-    res = S.simulate([_open_world()], big, noise=(0, 0), stuck_time=10.0, t_max=60.0)
-    assert res.outcome == ['timeout']
-    res = S.simulate([_open_world()], big, noise=(0, 0), stuck_time=10.0, t_max=60.0,
-                     stuck_roam=np.inf)                 # the target distance alone
+def test_new_ground_is_progress_but_going_round_covered_ground_is_not():
+    run = dict(noise=(0, 0), stuck_time=10.0, t_max=90.0)
+    # straight away from the target: new ground all the way to the arena's edge, 5 m off
+    res = S.simulate([_open_world(np.pi)], Constant(0.2), **run)
+    assert res.outcome == ['left_arena'] and res.time[0] == pytest.approx(25.0, abs=0.03)
+    res = S.simulate([_open_world(np.pi)], Constant(0.2), stuck_roam=np.inf, **run)
+    assert res.outcome == ['stuck'] and res.time[0] == pytest.approx(10.0, abs=0.03)
+    # a 0.8 m circle (31.4 s a lap) covers new ground in its first lap, then none
+    big = Constant(0.16, 0.2)
+    res = S.simulate([_open_world()], big, **run)
+    assert res.outcome == ['stuck'] and 25.0 < res.time[0] < 31.5 + 10.0
+    res = S.simulate([_open_world()], big, stuck_roam=np.inf, **run)
     assert res.outcome == ['stuck'] and res.time[0] < 25.0
-    res = S.simulate([_open_world()], small, noise=(0, 0), stuck_time=10.0, t_max=60.0)
-    assert res.outcome == ['stuck'] and res.time[0] < 25.0
-    assert S.STUCK_ROAM > 2 * 0.25                      # the small circle's widest chord
+    # a 0.25 m circle never gets 1 m from its start: the same end as by the target alone
+    small = [S.simulate([_open_world()], Constant(0.05, 0.2), stuck_roam=roam, **run)
+             for roam in (S.STUCK_ROAM, np.inf)]
+    assert [r.outcome for r in small] == [['stuck'], ['stuck']]
+    assert small[0].time[0] == small[1].time[0] < 25.0
+    assert S.STUCK_ROAM > 2 * 0.25
+
+
+def test_the_ground_of_each_world_is_its_own_and_grows_past_its_first_size():
+    ground = S._Ground(np.zeros((2, 2)), 1.0)
+    idx = np.array([0])
+    for k in range(1, 6):                                # world 0 walks 5 m along x
+        assert ground.visit(idx, np.array([[float(k), 0.0]])).tolist() == [True]
+    assert ground.visit(idx, np.array([[2.5, 0.5]])).tolist() == [False]     # covered
+    assert ground.visit(np.array([1]), np.array([[0.5, 0.0]])).tolist() == [False]
+    assert ground.visit(np.array([1]), np.array([[3.0, 0.0]])).tolist() == [True]
+    assert ground.count.tolist() == [6, 2]
 
 
 def test_one_outcome_per_world_and_ended_worlds_stop():

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import sys
 import time
@@ -22,6 +23,7 @@ from ellipse_nav.benchmark import survey as _survey
 from ellipse_nav.benchmark.worlds import (SurveyConfig, read_worlds, survey_worlds, world_paths,
                                           write_worlds)
 from ellipse_nav.core.world import WorldError
+from ellipse_nav.simulate import add_stuck_arguments
 
 
 def _methods(text: str) -> tuple:
@@ -40,13 +42,6 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f'must be > 0, got {text}')
-    return value
-
-
 def _add_run_options(p: argparse.ArgumentParser, default_methods: str) -> None:
     p.add_argument('--methods', type=_methods, default=_methods(default_methods),
                    help=f'comma-separated, from {",".join(_survey.METHODS)} (default %(default)s)')
@@ -61,13 +56,7 @@ def _add_run_options(p: argparse.ArgumentParser, default_methods: str) -> None:
                    help='worker processes; each chunk is split over them (e.g. the number '
                         'of cores)')
     p.add_argument('--t-max', type=float, default=200.0, help='time limit per run [s]')
-    p.add_argument('--stuck-time', type=_positive_float, default=_survey.SurveyOptions.stuck_time,
-                   help='a run without progress for this long ends "stuck" [s] (default '
-                        '%(default)s); progress is coming 0.02 m closer to the target than '
-                        'ever, or getting --stuck-roam from where it last made progress')
-    p.add_argument('--stuck-roam', type=_positive_float, default=_survey.SurveyOptions.stuck_roam,
-                   help='[m] (default %(default)s; inf: the target distance alone, the rule '
-                        'before 2026-12-17)')
+    add_stuck_arguments(p)
     p.add_argument('--oracle-grid', type=float, default=0.02, help='oracle grid pitch [m]')
     p.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
     p.add_argument('--no-replan', action='store_true',
@@ -114,7 +103,10 @@ def _options(args) -> _survey.SurveyOptions:
 def _meta(args, options, timing, extra) -> dict:
     return {'command': 'benchmark ' + ' '.join(sys.argv[1:]), 'date': time.strftime('%Y-%m-%d %H:%M:%S'),
             'python': platform.python_version(), 'machine': platform.machine(),
-            'options': {**options.__dict__, 'methods': list(options.methods)},
+            'options': {**options.__dict__, 'methods': list(options.methods),
+                        # strict JSON has no inf: null is "no roam rule" (report reads it back)
+                        'stuck_roam': options.stuck_roam if math.isfinite(options.stuck_roam)
+                        else None},
             'parameters': _survey.method_parameters(replan=options.replan), 'timing': timing,
             **extra}
 

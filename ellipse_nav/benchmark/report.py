@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import math
 import shutil
 from pathlib import Path
 
@@ -152,7 +153,7 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
     # results written before R12 existed have no 'replan' option: they ran without it
     res = simulate(worlds, make_method(method, replan=opt.get('replan', False)), dt=opt['dt'],
                    t_max=opt['t_max'], stuck_time=opt.get('stuck_time', 30.0),
-                   stuck_roam=opt.get('stuck_roam', float('inf')),
+                   stuck_roam=_stuck_roam(opt),
                    perception=opt['perception'], noise=tuple(opt['noise']), seed=opt['seed'],
                    record=True)
     cols = min(4, len(worlds))
@@ -243,6 +244,22 @@ def paired_elongation(worlds: list) -> list:
         rows.append((lo, hi, len(ratios), float(np.mean(ratios)) if ratios else None,
                      float(np.mean(np.array(ratios) < 1.0)) if ratios else None))
     return rows
+
+
+def _stuck_roam(opt: dict) -> float:
+    """The run's ``stuck_roam`` [m]: None (strict JSON's inf) and results made before it: inf."""
+    roam = opt.get('stuck_roam')
+    return float('inf') if roam is None else float(roam)
+
+
+def _stuck_text(opt: dict) -> str:
+    """What counted as progress for the stuck rule of a run with options ``opt``."""
+    roam = _stuck_roam(opt)
+    if not math.isfinite(roam):
+        return 'progress is coming 0.02 m closer to the target than ever (the distance alone)'
+    return (f'progress is coming 0.02 m closer to the target than ever, or reaching new ground, '
+            f'{roam} m from every landmark of the run: its start and each earlier new-ground '
+            'point')
 
 
 def _perception_text(opt: dict) -> str:
@@ -363,10 +380,8 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
     lines += ['## How the numbers are made', '',
               '- Outcomes: `reached` (axle centre within R_T of the target), `collision` (the robot '
               'disc touches a TRUE obstacle, true point-ellipse distance), `left_arena` (axle centre '
-              f'outside the arena), `stuck` (no progress in {opt.get("stuck_time", 30.0)} s: progress is '
-              f'coming 0.02 m closer to the target than ever, or getting '
-              f'{opt.get("stuck_roam", float("inf"))} m from where the run last made progress), '
-              '`timeout`; a failure in '
+              f'outside the arena), `stuck` (no progress in {opt.get("stuck_time", 30.0)} s: '
+              f'{_stuck_text(opt)}), `timeout`; a failure in '
               'a world the oracle proves unsolvable is `no_path` (a collision stays a collision).',
               '- Oracle: clearance field on the true obstacles (not grown semi-axes) on a grid; an '
               'optimistic grid (free if clearance >= R_R - h/sqrt 2) that finds no path PROVES '

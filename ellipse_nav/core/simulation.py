@@ -33,15 +33,15 @@ __all__ = [
     'OUTCOMES', 'REACHED', 'COLLISION', 'LEFT_ARENA', 'STUCK', 'TIMEOUT', 'RUNNING',
     'MODE_ATTRACTION', 'MODE_AVOIDANCE', 'MODE_REACHED',
     'MethodOutput', 'Method', 'EllipticMethod', 'CircularMethod', 'Trace', 'SimResult',
-    'SimulationError', 'simulate', 'obstacles_at', 'nearest_distance',
+    'SimulationError', 'simulate', 'obstacles_at', 'nearest_distance', 'STUCK_ROAM',
 ]
 
 #: Outcome codes (index into :data:`OUTCOMES`); -1 while running.
 RUNNING, REACHED, COLLISION, LEFT_ARENA, STUCK, TIMEOUT = -1, 0, 1, 2, 3, 4
+OUTCOMES = ('reached', 'collision', 'left_arena', 'stuck', 'timeout')
 
 STUCK_ROAM = 1.0
-"""[m] Getting this far from where a world last made progress is progress (``simulate``)."""
-OUTCOMES = ('reached', 'collision', 'left_arena', 'stuck', 'timeout')
+"""[m] Default ``simulate(stuck_roam=)``: new ground is this far from where a run has been."""
 
 # Same values as navigator.MODE_* (docs/design.md); repeated so that the
 # simulator and the baselines do not need the navigator to import.
@@ -286,6 +286,42 @@ class SimResult:
         }
 
 
+class _Ground:
+    """Where each world has been, as landmarks at least ``roam`` apart (the stuck rule).
+
+    Every position passed to :meth:`visit` lies within ``roam`` of a
+    landmark: one at ``roam`` or more from all of them is new ground and
+    becomes a landmark itself.
+
+    Parameters
+    ----------
+    start_xy : numpy.ndarray, shape (W, 2)
+        Start positions [m], the first landmarks.
+    roam : float
+        [m], > 0; ``inf``: nothing is new ground.
+    """
+
+    def __init__(self, start_xy: np.ndarray, roam: float) -> None:
+        self.roam = float(roam)
+        self.marks = np.array(start_xy, dtype=float).reshape(-1, 1, 2)   # NaN rows: unused
+        self.count = np.ones(self.marks.shape[0], dtype=int)
+
+    def visit(self, idx: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Where positions ``p`` (n, 2) [m] of worlds ``idx`` (n,) are new ground, shape (n,)."""
+        if not np.isfinite(self.roam):
+            return np.zeros(idx.size, dtype=bool)
+        m = self.marks[idx]
+        near = np.hypot(m[..., 0] - p[:, None, 0], m[..., 1] - p[:, None, 1]) < self.roam
+        new = ~near.any(axis=1)                          # NaN padding compares False
+        if new.any():
+            rows = idx[new]
+            if self.count[rows].max() >= self.marks.shape[1]:
+                self.marks = np.concatenate([self.marks, np.full_like(self.marks, np.nan)], 1)
+            self.marks[rows, self.count[rows]] = p[new]
+            self.count[rows] += 1
+        return new
+
+
 def _half_extents(obstacles: np.ndarray) -> np.ndarray:
     """Axis-aligned half extents of ellipses, shape (..., 2)."""
     a, b, om = obstacles[..., 2], obstacles[..., 3], obstacles[..., 4]
@@ -491,9 +527,10 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     stuck_time : float
         [s] A world that has made no progress for this long ends ``stuck``.
         Progress is coming ``stuck_progress`` closer to the target than ever
-        before, or getting ``stuck_roam`` away from where the world last made
-        progress (new ground: a detour away from the target, as R12 plans,
-        is not being stuck).
+        before, or reaching new ground: a point at least ``stuck_roam`` from
+        every landmark of the run (its start, then each new-ground point).
+        A detour away from the target (as R12 plans) counts while it leads
+        somewhere new; circling over ground already covered does not.
     stuck_progress : float
         [m], >= 0.
     stuck_roam : float
@@ -565,7 +602,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     w_prev = np.full(n_w, np.nan)
     best_dist = np.hypot(*(pose[:, :2] - target).T)
     best_time = np.zeros(n_w)
-    best_xy = pose[:, :2].copy()         # where each world last made progress
+    ground = _Ground(pose[:, :2], stuck_roam)
     n_steps = int(np.ceil(t_max / dt - 1e-9))
     rec = _Recorder(n_w, any_moving, perception == 'ir') if record else None
 
@@ -581,10 +618,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         dist = np.hypot(p[:, 0] - target[idx, 0], p[:, 1] - target[idx, 1])
         improved = dist < best_dist[idx] - stuck_progress
         best_dist[idx] = np.where(improved, dist, best_dist[idx])
-        roamed = np.hypot(p[:, 0] - best_xy[idx, 0], p[:, 1] - best_xy[idx, 1]) >= stuck_roam
-        moved = improved | roamed
+        moved = improved | ground.visit(idx, p)
         best_time[idx] = np.where(moved, t, best_time[idx])
-        best_xy[idx] = np.where(moved[:, None], p, best_xy[idx])
         out_arena = ((p[:, 0] < arena[idx, 0]) | (p[:, 0] > arena[idx, 1])
                      | (p[:, 1] < arena[idx, 2]) | (p[:, 1] > arena[idx, 3]))
         code = np.full(idx.size, RUNNING)
