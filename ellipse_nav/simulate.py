@@ -47,7 +47,7 @@ def _roam(text: str) -> float:
 
 def add_stuck_arguments(p: argparse.ArgumentParser) -> None:
     """Add ``--stuck-time`` and ``--stuck-roam`` (``simulate()``'s stuck rule) to ``p``."""
-    p.add_argument('--stuck-time', type=_seconds, default=30.0,
+    p.add_argument('--stuck-time', type=_seconds, default=simulation.STUCK_TIME,
                    help='a run without progress for this long ends "stuck" [s] (default '
                         '%(default)s); progress is coming 0.02 m closer to the target than '
                         'ever, or reaching new ground (see --stuck-roam)')

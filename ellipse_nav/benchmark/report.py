@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ellipse_nav.core.control import NavGains
+from ellipse_nav.core.simulation import STUCK_TIME
 
 OUTCOME_ORDER = ('reached', 'no_path', 'collision', 'left_arena', 'stuck', 'timeout')
 OUTCOME_COLOURS = {'reached': '#2ca02c', 'no_path': '#7f7f7f', 'collision': '#d62728',
@@ -152,7 +153,7 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
     opt = data['meta']['options']
     # results written before R12 existed have no 'replan' option: they ran without it
     res = simulate(worlds, make_method(method, replan=opt.get('replan', False)), dt=opt['dt'],
-                   t_max=opt['t_max'], stuck_time=opt.get('stuck_time', 30.0),
+                   t_max=opt['t_max'], stuck_time=opt.get('stuck_time', STUCK_TIME),
                    stuck_roam=_stuck_roam(opt),
                    perception=opt['perception'], noise=tuple(opt['noise']), seed=opt['seed'],
                    record=True)
@@ -380,7 +381,7 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
     lines += ['## How the numbers are made', '',
               '- Outcomes: `reached` (axle centre within R_T of the target), `collision` (the robot '
               'disc touches a TRUE obstacle, true point-ellipse distance), `left_arena` (axle centre '
-              f'outside the arena), `stuck` (no progress in {opt.get("stuck_time", 30.0)} s: '
+              f'outside the arena), `stuck` (no progress in {opt.get("stuck_time", STUCK_TIME)} s: '
               f'{_stuck_text(opt)}), `timeout`; a failure in '
               'a world the oracle proves unsolvable is `no_path` (a collision stays a collision).',
               '- Oracle: clearance field on the true obstacles (not grown semi-axes) on a grid; an '

@@ -36,7 +36,7 @@ from ellipse_nav.benchmark.baselines import ApfMethod, ApfParams, DwaMethod, Dwa
 from ellipse_nav.benchmark.worlds import chunks, digest
 from ellipse_nav.core import control
 from ellipse_nav.core.planner import ReplanOptions
-from ellipse_nav.core.simulation import STUCK_ROAM, CircularMethod, EllipticMethod, simulate
+from ellipse_nav.core.simulation import STUCK_ROAM, STUCK_TIME, CircularMethod, EllipticMethod, simulate
 
 METHODS = ('elliptic', 'circular', 'apf', 'dwa')
 FIELDS = ('outcome', 'sim_outcome', 'time', 'path_length', 'shortest', 'path_ratio',
@@ -84,7 +84,7 @@ class SurveyOptions:
     chunk: int = 250
     dt: float = 0.02
     t_max: float = 200.0
-    stuck_time: float = 30.0
+    stuck_time: float = STUCK_TIME
     stuck_roam: float = STUCK_ROAM
     oracle_h: float = 0.02
     margin: float = 0.06

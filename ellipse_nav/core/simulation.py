@@ -33,12 +33,16 @@ __all__ = [
     'OUTCOMES', 'REACHED', 'COLLISION', 'LEFT_ARENA', 'STUCK', 'TIMEOUT', 'RUNNING',
     'MODE_ATTRACTION', 'MODE_AVOIDANCE', 'MODE_REACHED',
     'MethodOutput', 'Method', 'EllipticMethod', 'CircularMethod', 'Trace', 'SimResult',
-    'SimulationError', 'simulate', 'obstacles_at', 'nearest_distance', 'STUCK_ROAM',
+    'SimulationError', 'simulate', 'obstacles_at', 'nearest_distance', 'STUCK_TIME',
+    'STUCK_ROAM',
 ]
 
 #: Outcome codes (index into :data:`OUTCOMES`); -1 while running.
 RUNNING, REACHED, COLLISION, LEFT_ARENA, STUCK, TIMEOUT = -1, 0, 1, 2, 3, 4
 OUTCOMES = ('reached', 'collision', 'left_arena', 'stuck', 'timeout')
+
+STUCK_TIME = 30.0
+"""[s] Default ``simulate(stuck_time=)``: this long without progress ends a run ``stuck``."""
 
 STUCK_ROAM = 1.0
 """[m] Default ``simulate(stuck_roam=)``: new ground is this far from where a run has been."""
@@ -489,7 +493,7 @@ class _IRPerception:
 def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: float = 0.02,
              t_max: float = 200.0, perception: str = 'ellipse',
              noise: tuple[float, float] = (0.01, 0.05), seed: int | None = 0,
-             record: bool = False, stuck_time: float = 30.0, stuck_progress: float = 0.02,
+             record: bool = False, stuck_time: float = STUCK_TIME, stuck_progress: float = 0.02,
              stuck_roam: float = STUCK_ROAM,
              ir_noise: float = 0.05, ir_period: float = 0.1, max_tracks: int = 16,
              tracker_options: dict | None = None,
