@@ -275,11 +275,11 @@ class NavigationControllerNode(Node):
             self._hide_plan(settings.frame_id)         # done (the rest in reach) or none
         return sub
 
-    def _ask_grid(self, rp, replan, r_r, i, xy, target, obstacles, valid, t):
+    def _ask_grid(self, rp, replan, r_r, i, xy, target, obstacles, valid, t, detour):
         """R12's ``make_grid``: start the grid in the worker thread; None (it comes later)."""
         if self._job is None:
             future = self._grids.submit(planner.goal_field, xy.copy(), target.copy(),
-                                        obstacles.copy(), valid.copy(), r_r, replan)
+                                        obstacles.copy(), valid.copy(), r_r, replan, detour)
             self._job = (future, rp, xy.copy(), t)
         return None
 

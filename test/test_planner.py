@@ -110,6 +110,65 @@ def test_a_way_round_a_group_that_leaves_the_box_of_robot_and_goal_is_found():
     assert _clearance(path[1:-1], wall).min() >= OPT.clearance - 1e-6
 
 
+def _wall_with_a_squeeze():
+    """A wall of discs across the way (y = 0.5, |x| <= 1.26) with one gap in its middle.
+
+    The gap is 2 (R_R + 0.03) wide: open to the second try (1 cm), closed to
+    the first (5 cm). The way round an end leaves the box of robot and goal.
+    """
+    r, half = 0.1, 0.03 + R_R
+    side = np.arange(half + r, 1.27, 0.18)
+    return np.array([_disc(sx * x, 0.5, r) for x in side for sx in (-1.0, 1.0)])
+
+
+def test_a_detour_takes_the_long_way_round_before_a_squeeze():
+    wall, start, goal = _wall_with_a_squeeze(), np.zeros(2), np.array([0.0, 1.0])
+    valid = np.ones(len(wall), bool)
+    squeeze = planner.goal_field(start, goal, wall, valid, R_R, OPT)
+    detour = planner.goal_field(start, goal, wall, valid, R_R, OPT, detour=True)
+    assert squeeze.squeeze and not detour.squeeze
+    through, round_ = squeeze.path_from(start), detour.path_from(start)
+    end = np.abs(wall[:, 0]).max() + 0.1                        # the wall's ends, |x| [m]
+    assert end > 1.0 + 0.1                                      # beyond the first box
+    assert np.abs(through[:, 0]).max() < 0.2                    # through the gap
+    assert np.abs(round_[:, 0]).max() > end + R_R               # round an end
+    assert _clearance(round_[1:-1], wall).min() >= OPT.clearance - 1e-6
+
+
+def test_a_detour_with_no_way_round_still_squeezes():
+    wall = _wall_with_a_squeeze()
+    # the wall goes on to side walls at x = +-3 that span the large box: no way round
+    more = [_disc(sx * x, 0.5, 0.1) for x in np.arange(1.2, 2.95, 0.18) for sx in (-1.0, 1.0)]
+    wall = np.vstack([wall, more, [[sx * 3.0, 0.0, 3.0, 0.05, np.pi / 2] for sx in (-1, 1)]])
+    start, goal, valid = np.zeros(2), np.array([0.0, 1.0]), np.ones(len(wall), bool)
+    field = planner.goal_field(start, goal, wall, valid, R_R, OPT, detour=True)
+    assert field.squeeze and np.abs(field.path_from(start)[:, 0]).max() < 0.2
+
+
+def test_a_stall_on_a_squeeze_plans_detours_until_the_robot_gains_on_the_target():
+    wall, asked = _wall_with_a_squeeze(), []
+    rp = Replanner(1, ReplanOptions(after=1.0), R_R)
+
+    def spy(i, xy, target, obstacles, valid, t, detour):
+        asked.append(detour)
+        return planner.goal_field(xy, target, obstacles, valid, R_R, OPT, detour)
+
+    def drive(xy, n):
+        for _ in range(n):
+            rp.sub_targets(np.array([[*xy, 0.0]]), np.array([[0.0, 1.0]]), wall[None],
+                           np.ones((1, len(wall)), bool), 0.5, make_grid=spy)
+
+    drive((0.0, 0.0), 3)                                      # t = 1: the first plan
+    assert asked == [False] and rp.squeezed[0]
+    drive((0.0, 0.2), 3)                                      # held before the gap
+    assert asked == [False, True] and not rp.squeezed[0]
+    assert np.abs(rp.paths[0][:, 0]).max() > np.abs(wall[:, 0]).max() + 0.1  # round an end
+    drive((0.0, 0.2), 2)                                      # held again, on the detour
+    assert asked == [False, True, True] and rp.detour[0]
+    drive((0.3, 0.3), 3)                                      # 4 cm closer, then held
+    assert asked == [False, True, True, False] and not rp.detour[0]
+
+
 def test_a_batch_gets_each_robot_its_own_path():
     obstacles = np.array([[_disc(1.0, 0.0, 0.3)], [_disc(5.0, 5.0, 0.3)]])
     paths = plan_paths(np.array([[0.0, 0.0], [3.0, 1.0]]), np.array([[2.0, 0.0], [3.0, 3.0]]),
@@ -196,7 +255,7 @@ def test_keep_drops_the_forgotten_robots():
         rp.sub_targets(pose, np.tile([2.0, 0.0], (3, 1)), obstacles, np.ones((3, 1), bool), 0.5)
     before = {k: (list(v) if isinstance(v, list) else v.copy()) for k, v in vars(rp).items()
               if isinstance(v, (list, np.ndarray))}
-    assert len(before) == 11                                 # every per-robot field below
+    assert len(before) == 13                                 # every per-robot field below
     rp.keep(np.array([False, True, True]))
     for name, old in before.items():
         new = getattr(rp, name)
@@ -358,7 +417,7 @@ def test_a_grid_made_elsewhere_is_waited_for_then_adopted():
     rp = Replanner(1, ReplanOptions(after=1.0), R_R)
     obstacle = np.array([_disc(1.0, 0.0, 0.3)])
 
-    def later(i, xy, target, obstacles, valid, t):
+    def later(i, xy, target, obstacles, valid, t, detour):
         asked.append((i, xy.copy(), t))
         return None                                           # not ready: comes later
 

@@ -12,7 +12,10 @@ hands the navigator a sub-target ``lookahead`` metres ahead along that path
 itself is unchanged: it still avoids every obstacle with its limit cycles
 and R9 still guards the clearance; only its target moves. A robot that
 stalls on the path (no ``progress`` along it for ``after`` seconds) plans
-again from where it is.
+again from where it is. A stall on a squeeze's path (one made at
+``min_clearance``, which R9's barrier may not let the robot through) makes
+the robot's next plans detours: the full clearance on both grid boxes
+first, until it gains on the target again.
 
 R12 is not in the paper, whose method is purely reactive: here the
 limit-cycle controller becomes the local layer under a path planned only
@@ -126,6 +129,9 @@ class GoalField:
     min_clearance, escape_radius : float
         A start off the free cells leaves by a cell with ``min_clearance``
         within ``escape_radius``, on a straight way that touches nothing [m].
+    squeeze : bool
+        Made at ``min_clearance`` everywhere (the second try), so its paths
+        may pass closer than R9's barrier lets the robot go.
     """
 
     dist: np.ndarray
@@ -136,6 +142,7 @@ class GoalField:
     clearance: np.ndarray
     min_clearance: float
     escape_radius: float
+    squeeze: bool = False
 
     def made_for(self, goal: np.ndarray, obstacles: np.ndarray, valid: np.ndarray) -> bool:
         """Whether this grid holds for ``goal`` and the valid ``obstacles`` (N, 5) now.
@@ -245,7 +252,7 @@ def plan_paths(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
 
 
 def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid: np.ndarray,
-               robot_radius: float, options: ReplanOptions) -> GoalField:
+               robot_radius: float, options: ReplanOptions, detour: bool = False) -> GoalField:
     """The grid distances to ``goal``, made so that ``start`` has a path if one passes.
 
     One robot, on a grid of its own, so a path never depends on the rest of
@@ -259,6 +266,11 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     (:meth:`GoalField.path_from` tells). Cells within ``escape_radius`` of
     the start need only ``min_clearance``.
 
+    With ``detour`` the full clearance is tried on both boxes before
+    ``min_clearance`` is tried on either: for a robot that stalled on a
+    squeeze (R9's barrier holds it in a passage the second try let
+    through), the long way round comes before the next squeeze.
+
     Parameters
     ----------
     start, goal : array_like, shape (2,)
@@ -268,6 +280,7 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     robot_radius : float
         ``R_R`` [m].
     options : ReplanOptions
+    detour : bool
     """
     start, goal = np.asarray(start, float), np.asarray(goal, float)
     obstacles, valid = np.asarray(obstacles, float)[None], np.asarray(valid, bool)[None]
@@ -277,12 +290,13 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     boxes = [small] + ([large] if np.any(large[1] > small[1]) else [])
     clearances = [options.clearance] + ([options.min_clearance]
                                         if options.min_clearance < options.clearance else [])
-    for box in boxes:
-        raw = None
-        for clearance in clearances:
-            field, raw = _make_field(*args, clearance, options, box, raw)
-            if field.path_from(start) is not None:
-                return field
+    tries = [(b, c) for c in clearances for b in range(len(boxes))] if detour else \
+        [(b, c) for b in range(len(boxes)) for c in clearances]
+    raws: dict = {}
+    for b, clearance in tries:
+        field, raws[b] = _make_field(*args, clearance, options, boxes[b], raws.get(b))
+        if field.path_from(start) is not None:
+            return field
     return field
 
 
@@ -322,7 +336,8 @@ def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options,
     free[s_cell[0], s_cell[1]] = free[g_cell[0], g_cell[1]] = True
     dist = grid.grid_distances(free[None], g_cell[None], h)[0]
     return GoalField(dist, origin, h, goal.copy(), obstacles[0][valid[0]].copy(),
-                     field - robot_radius, options.min_clearance, options.escape_radius), raw
+                     field - robot_radius, options.min_clearance, options.escape_radius,
+                     clearance < options.clearance), raw
 
 
 def _centres(nx: int, ny: int, h: float) -> np.ndarray:
@@ -378,6 +393,8 @@ class Replanner:
         self.field_t = np.zeros(n_robots)           # when it was computed [s]
         self.field_start = np.zeros((n_robots, 2))  # from where [m]
         self.planned: list = [None] * n_robots      # the last plan's path as made (or None)
+        self.squeezed = np.zeros(n_robots, dtype=bool)  # the path is a squeeze's (second try)
+        self.detour = np.zeros(n_robots, dtype=bool)    # a squeeze failed: no progress since
 
     def keep(self, mask: np.ndarray) -> None:
         """Forget the robots where ``mask`` is False."""
@@ -390,6 +407,7 @@ class Replanner:
         self.fields = [self.fields[i] for i in keep]
         self.field_t, self.field_start = self.field_t[m], self.field_start[m]
         self.planned = [self.planned[i] for i in keep]
+        self.squeezed, self.detour = self.squeezed[m], self.detour[m]
 
     def following(self) -> np.ndarray:
         """Which robots follow a path, shape (W,) bool."""
@@ -410,8 +428,9 @@ class Replanner:
         dt : float
             Time since the previous call [s].
         make_grid : callable, optional
-            ``make_grid(i, xy, target, obstacles_i, valid_i, t)`` gives robot
-            ``i`` a new :class:`GoalField`, or None when it will come later
+            ``make_grid(i, xy, target, obstacles_i, valid_i, t, detour)``
+            gives robot ``i`` a new :class:`GoalField` (``goal_field``'s
+            ``detour``: it stalled on a squeeze), or None when it will come later
             (computed elsewhere and handed to :meth:`adopt`; the robot keeps
             its target meanwhile and asks again on each step). By default
             :func:`goal_field`, here and now.
@@ -425,6 +444,7 @@ class Replanner:
         better = d < self.best - opt.progress
         self.best = np.where(better, d, self.best)
         self.best_t = np.where(better, t, self.best_t)
+        self.detour &= ~better
         out = target.copy()
         for i in np.flatnonzero(self.following()):
             out[i] = self._carrot(i, xy[i], target[i], t)
@@ -452,6 +472,7 @@ class Replanner:
         """
         made_at, xy = np.asarray(made_at, float), np.asarray(xy, float)
         self.fields[i], self.field_t[i], self.field_start[i] = field, made_t, made_at
+        self.squeezed[i] = field.squeeze
         path = field.path_from(xy)
         self._start(i, path if path is not None else field.path_from(made_at), self.t)
 
@@ -467,14 +488,18 @@ class Replanner:
         cut_off = same and self.paths[i] is None and path is None and \
             np.hypot(*(xy - self.field_start[i])) <= REUSE_TOLERANCE
         if path is None and not cut_off:              # a stall on the path, or a new room
+            self.detour[i] |= self.paths[i] is not None and self.squeezed[i]
+            detour = bool(self.detour[i])
             if make_grid is None:
-                field = goal_field(xy, target, obstacles, valid, self.robot_radius, opt)
+                field = goal_field(xy, target, obstacles, valid, self.robot_radius, opt,
+                                   detour)
             else:
-                field = make_grid(i, xy, target, obstacles, valid, t)
+                field = make_grid(i, xy, target, obstacles, valid, t, detour)
                 if field is None:
                     return False
             self.fields[i], self.field_t[i], self.field_start[i] = field, t, xy
             path = field.path_from(xy)
+        self.squeezed[i] = field is not None and field.squeeze
         self._start(i, path, t)
         return True
 
