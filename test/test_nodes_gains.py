@@ -181,6 +181,31 @@ def test_a_stalled_robot_gets_a_moving_target_and_a_plan_on_nav_plan(node):
     assert node._replanner is None
 
 
+def test_a_detouring_robot_asks_the_worker_thread_for_a_detour_grid(node, monkeypatch):
+    import concurrent.futures
+    import numpy as np
+    from ellipse_nav.core.planner import ReplanOptions
+    opts, asked = ReplanOptions(after=0.5), []
+    monkeypatch.setattr(node._grids, 'submit',
+                        lambda fn, *a: asked.append(a) or concurrent.futures.Future())
+    monkeypatch.setattr(node._pub_plan, 'publish', lambda msg: None)
+    node._forget_plan()
+    settings = node._live.current[0]
+    target = np.array(settings.goal, dtype=float)
+    node._inputs.pose = np.array([target[0] - 1.0, target[1], 0.0])
+    obstacles = np.array([[[target[0] - 0.5, target[1], 0.2, 0.2, 0.0]]])
+    valid = np.ones((1, 1), bool)
+    try:
+        node._sub_target(opts, settings, target, obstacles, valid, 0.1)
+        node._replanner.detour[0] = True              # it stalled since a squeeze
+        for _ in range(5):
+            node._sub_target(opts, settings, target, obstacles, valid, 0.1)
+        assert len(asked) == 1 and asked[0][-1] is True   # goal_field(..., detour=True)
+    finally:
+        node._job = None                              # the grid that never comes
+        node._forget_plan()
+
+
 def test_a_new_goal_parameter_drops_the_plan_to_the_old_goal(node):
     import numpy as np
     from ellipse_nav.core.planner import ReplanOptions

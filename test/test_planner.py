@@ -143,21 +143,18 @@ def test_a_detour_with_no_way_round_still_squeezes():
     start, goal, valid = np.zeros(2), np.array([0.0, 1.0]), np.ones(len(wall), bool)
     field = planner.goal_field(start, goal, wall, valid, R_R, OPT, detour=True)
     assert field.squeeze and np.abs(field.path_from(start)[:, 0]).max() < 0.2
+    # made on the first box's clearance grid from its 5 cm try: the same as made afresh
+    box = planner._box(np.stack([start, goal]), OPT.pad)
+    fresh, _ = planner._make_field(start, goal, wall[None], valid[None], R_R,
+                                   OPT.min_clearance, OPT, box)
+    assert np.array_equal(field.dist, fresh.dist)
+    assert np.array_equal(field.clearance, fresh.clearance)
 
 
 def test_a_stall_on_a_squeeze_plans_detours_until_the_robot_gains_on_the_target():
     wall, asked = _wall_with_a_squeeze(), []
     rp = Replanner(1, ReplanOptions(after=1.0), R_R)
-
-    def spy(i, xy, target, obstacles, valid, t, detour):
-        asked.append(detour)
-        return planner.goal_field(xy, target, obstacles, valid, R_R, OPT, detour)
-
-    def drive(xy, n):
-        for _ in range(n):
-            rp.sub_targets(np.array([[*xy, 0.0]]), np.array([[0.0, 1.0]]), wall[None],
-                           np.ones((1, len(wall)), bool), 0.5, make_grid=spy)
-
+    drive = _squeeze_spy(rp, wall, asked)
     drive((0.0, 0.0), 3)                                      # t = 1: the first plan
     assert asked == [False] and rp.squeezed[0]
     drive((0.0, 0.2), 3)                                      # held before the gap
@@ -167,6 +164,47 @@ def test_a_stall_on_a_squeeze_plans_detours_until_the_robot_gains_on_the_target(
     assert asked == [False, True, True] and rp.detour[0]
     drive((0.3, 0.3), 3)                                      # 4 cm closer, then held
     assert asked == [False, True, True, False] and not rp.detour[0]
+
+
+def _squeeze_spy(rp, wall, asked, goal=(0.0, 1.0)):
+    def spy(i, xy, target, obstacles, valid, t, detour):
+        asked.append(detour)
+        return planner.goal_field(xy, target, obstacles, valid, R_R, rp.options, detour)
+
+    def drive(xy, n):
+        for _ in range(n):
+            rp.sub_targets(np.array([[*xy, 0.0]]), np.array([goal]), wall[None],
+                           np.ones((1, len(wall)), bool), 0.5, make_grid=spy)
+    return drive
+
+
+def test_a_stall_after_a_squeeze_near_the_goal_was_dropped_plans_a_detour():
+    # the gap lies within lookahead of the goal: the path is dropped before the gap, the
+    # robot heads for the goal itself and is held there, beyond escape_radius of the gap
+    # (nearer, the gap's cells count as the robot's own way out); the squeeze grid is
+    # not reused
+    wall, asked = _wall_with_a_squeeze(), []
+    rp = Replanner(1, ReplanOptions(after=1.0, lookahead=0.8), R_R)
+    drive = _squeeze_spy(rp, wall, asked, goal=(0.0, 0.75))
+    drive((0.0, -0.2), 3)                                     # t = 1: the first plan
+    assert asked == [False] and rp.squeezed[0]
+    drive((0.0, 0.15), 1)                                     # the rest is in reach
+    assert not rp.following()[0]
+    drive((0.0, 0.15), 2)                                     # held there
+    assert asked == [False, True] and rp.detour[0] and not rp.squeezed[0]
+    assert np.abs(rp.paths[0][:, 0]).max() > np.abs(wall[:, 0]).max() + 0.1  # round an end
+
+
+def test_an_adopted_squeeze_grid_leads_to_a_detour_after_a_stall():
+    wall, asked = _wall_with_a_squeeze(), []
+    rp = Replanner(1, ReplanOptions(after=1.0), R_R)
+    start, goal = np.zeros(2), np.array([0.0, 1.0])
+    field = planner.goal_field(start, goal, wall, np.ones(len(wall), bool), R_R, OPT)
+    rp.adopt(0, field, start, 0.0, start)
+    assert rp.squeezed[0] and rp.following()[0]
+    drive = _squeeze_spy(rp, wall, asked)
+    drive((0.0, 0.0), 3)                                      # no progress: a stall
+    assert asked == [True] and rp.detour[0]
 
 
 def test_a_batch_gets_each_robot_its_own_path():
@@ -253,6 +291,7 @@ def test_keep_drops_the_forgotten_robots():
     pose = np.array([[0.0, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, -0.1, 0.0]])
     for _ in range(3):
         rp.sub_targets(pose, np.tile([2.0, 0.0], (3, 1)), obstacles, np.ones((3, 1), bool), 0.5)
+    rp.squeezed[:], rp.detour[:] = [True, False, True], [False, True, True]
     before = {k: (list(v) if isinstance(v, list) else v.copy()) for k, v in vars(rp).items()
               if isinstance(v, (list, np.ndarray))}
     assert len(before) == 13                                 # every per-robot field below

@@ -130,7 +130,7 @@ class GoalField:
         A start off the free cells leaves by a cell with ``min_clearance``
         within ``escape_radius``, on a straight way that touches nothing [m].
     squeeze : bool
-        Made at ``min_clearance`` everywhere (the second try), so its paths
+        Made by a ``min_clearance`` try (not at ``clearance``), so its paths
         may pass closer than R9's barrier lets the robot go.
     """
 
@@ -267,9 +267,10 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     the start need only ``min_clearance``.
 
     With ``detour`` the full clearance is tried on both boxes before
-    ``min_clearance`` is tried on either: for a robot that stalled on a
-    squeeze (R9's barrier holds it in a passage the second try let
-    through), the long way round comes before the next squeeze.
+    ``min_clearance`` is tried on either: for a robot that stalled since
+    its last plan was a squeeze (R9's barrier may hold it in a passage a
+    ``min_clearance`` try let through), the long way round comes before the
+    next squeeze.
 
     Parameters
     ----------
@@ -281,6 +282,16 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
         ``R_R`` [m].
     options : ReplanOptions
     detour : bool
+        Try ``clearance`` on both boxes before ``min_clearance`` on either
+        (default False: both clearances on the first box, then on the second).
+
+    Returns
+    -------
+    GoalField
+        The first grid tried on which ``start`` reaches the goal, else the
+        last one tried (the second box's ``min_clearance`` grid where there
+        is a second box). Its ``squeeze`` tells whether a ``min_clearance``
+        try made it.
     """
     start, goal = np.asarray(start, float), np.asarray(goal, float)
     obstacles, valid = np.asarray(obstacles, float)[None], np.asarray(valid, bool)[None]
@@ -393,8 +404,9 @@ class Replanner:
         self.field_t = np.zeros(n_robots)           # when it was computed [s]
         self.field_start = np.zeros((n_robots, 2))  # from where [m]
         self.planned: list = [None] * n_robots      # the last plan's path as made (or None)
-        self.squeezed = np.zeros(n_robots, dtype=bool)  # the path is a squeeze's (second try)
-        self.detour = np.zeros(n_robots, dtype=bool)    # a squeeze failed: no progress since
+        self.squeezed = np.zeros(n_robots, dtype=bool)  # the last plan's grid is a squeeze
+        # stalled since a squeeze was planned, and not `progress` m closer to the target since
+        self.detour = np.zeros(n_robots, dtype=bool)
 
     def keep(self, mask: np.ndarray) -> None:
         """Forget the robots where ``mask`` is False."""
@@ -430,7 +442,7 @@ class Replanner:
         make_grid : callable, optional
             ``make_grid(i, xy, target, obstacles_i, valid_i, t, detour)``
             gives robot ``i`` a new :class:`GoalField` (``goal_field``'s
-            ``detour``: it stalled on a squeeze), or None when it will come later
+            ``detour``: it stalled since a squeeze), or None when it will come later
             (computed elsewhere and handed to :meth:`adopt`; the robot keeps
             its target meanwhile and asks again on each step). By default
             :func:`goal_field`, here and now.
@@ -480,16 +492,20 @@ class Replanner:
         """A new path for robot ``i`` (False: its grid comes later); the clock restarts."""
         opt, field = self.options, self.fields[i]
         obstacles, valid = np.asarray(obstacles)[i], np.asarray(valid)[i]
-        same = field is not None and t - self.field_t[i] <= opt.reuse \
-            and field.made_for(target, obstacles, valid)
+        # a stall since a squeeze was planned (on its path, or after it was dropped near
+        # its end): the squeeze may be what holds the robot
+        self.detour[i] |= self.planned[i] is not None and self.squeezed[i]
+        detour = bool(self.detour[i])
+        reuse = self.paths[i] is None and field is not None \
+            and t - self.field_t[i] <= opt.reuse and field.made_for(target, obstacles, valid)
         path = None
-        if same and self.paths[i] is None:
+        if reuse:
             path = field.path_from(xy)                # off its path, the same room: that grid
-        cut_off = same and self.paths[i] is None and path is None and \
+            if path is not None and detour and field.squeeze:
+                path, reuse = None, False             # not that squeeze again: a detour
+        cut_off = reuse and path is None and \
             np.hypot(*(xy - self.field_start[i])) <= REUSE_TOLERANCE
         if path is None and not cut_off:              # a stall on the path, or a new room
-            self.detour[i] |= self.paths[i] is not None and self.squeezed[i]
-            detour = bool(self.detour[i])
             if make_grid is None:
                 field = goal_field(xy, target, obstacles, valid, self.robot_radius, opt,
                                    detour)
