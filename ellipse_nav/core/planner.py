@@ -12,10 +12,11 @@ hands the navigator a sub-target ``lookahead`` metres ahead along that path
 itself is unchanged: it still avoids every obstacle with its limit cycles
 and R9 still guards the clearance; only its target moves. A robot that
 stalls on the path (no ``progress`` along it for ``after`` seconds) plans
-again from where it is. A stall on a squeeze's path (one made at
-``min_clearance``, which R9's barrier may not let the robot through) makes
-the robot's next plans detours: the full clearance on both grid boxes
-first, until it gains on the target again.
+again from where it is. A stall since a squeeze was planned (a path made
+at ``min_clearance``, which R9's barrier may not let the robot through)
+makes the robot's next plans detours: the full clearance on both grid
+boxes first, and never that squeeze's grid again, until it gains on the
+target.
 
 R12 is not in the paper, whose method is purely reactive: here the
 limit-cycle controller becomes the local layer under a path planned only
@@ -515,7 +516,7 @@ class Replanner:
                     return False
             self.fields[i], self.field_t[i], self.field_start[i] = field, t, xy
             path = field.path_from(xy)
-        self.squeezed[i] = field is not None and field.squeeze
+        self.squeezed[i] = field.squeeze
         self._start(i, path, t)
         return True
 
