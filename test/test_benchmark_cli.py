@@ -80,6 +80,43 @@ def test_report_and_doc_are_written(survey):
     assert (survey / 'doc' / 'benchmark_files' / 'outcomes.png').exists()
 
 
+def _saved_paths(out):
+    """{(world, method): (record, path array)} of every record naming a saved path."""
+    import numpy as np
+    data = json.loads((out / 'results.json').read_text())
+    return {(w['world'], m): (r, np.load(out / r['path_file']))
+            for w in data['worlds'] for m, r in w['methods'].items() if 'path_file' in r}
+
+
+def test_every_failed_run_has_its_path_saved_and_no_reached_one(survey):
+    from ellipse_nav.benchmark.survey import PATH_EVERY
+    import numpy as np
+    data = json.loads((survey / 'results.json').read_text())
+    failed = {(w['world'], m) for w in data['worlds'] for m, r in w['methods'].items()
+              if r['outcome'] != 'reached'}
+    saved = _saved_paths(survey)
+    assert failed and set(saved) == failed
+    for (world, m), (rec, p) in saved.items():
+        assert p.shape == (-(-rec['steps'] // PATH_EVERY) + 1, 3), (world, m)
+        chords = np.hypot(*np.diff(p[:, :2], axis=0).T).sum()
+        assert 0.9 * rec['path_length'] <= chords <= rec['path_length'] + 1e-4, (world, m)
+        start = load_world(survey / f'worlds/{world}.yaml').robot[:2]
+        np.testing.assert_allclose(p[0, :2], start, atol=1e-6)
+    assert len(list((survey / 'paths').rglob('*.npy'))) == len(saved)
+
+
+def test_the_gallery_draws_the_saved_paths_without_a_replay(survey, tmp_path, monkeypatch):
+    import ellipse_nav.core.simulation as simulation
+    from ellipse_nav.benchmark import report
+
+    def no_replay(*args, **kwargs):
+        raise AssertionError('replayed')
+    monkeypatch.setattr(simulation, 'simulate', no_replay)
+    data = json.loads((survey / 'results.json').read_text())
+    path, listed = report.plot_gallery(survey, data, 'apf', 2, tmp_path / 'g.png')
+    assert listed and path.stat().st_size > 1000
+
+
 def test_bad_world_file_is_refused_with_file_and_field(tmp_path, capsys):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('arena: [0, 5, 0, 5]\nrobot: {x: 0.5, y: 0.5, theta: 0, radius: 0.065}\n'
@@ -165,10 +202,14 @@ def test_module_entry_point_prints_help():
 
 def test_jobs_split_the_chunks_over_workers_with_the_same_results(survey, tmp_path, capsys):
     """Worker processes (oracle and simulation) must not change any world's result."""
+    stale = tmp_path / 'paths' / 'apf' / '00000-old.npy'      # from a former run in this DIR
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b'')
     rc = cli.main(['survey', '--runs', '4', '--obstacles', '8', '--seed', '2', '--methods',
                    ','.join(METHODS), '--t-max', '30', '--out', str(tmp_path), '--gallery', '0',
                    '--no-progress', '--jobs', '2', '--chunk', '3'])
     assert rc == 0
+    assert not stale.exists()
     assert 'with 2 jobs' in capsys.readouterr().out
     one = [json.loads(line) for line in (survey / 'results.jsonl').read_text().splitlines()]
     two = [json.loads(line) for line in (tmp_path / 'results.jsonl').read_text().splitlines()]
@@ -179,6 +220,11 @@ def test_jobs_split_the_chunks_over_workers_with_the_same_results(survey, tmp_pa
             assert {k: a['methods'][m][k] for k in RECORD_FIELDS} == \
                 {k: b['methods'][m][k] for k in RECORD_FIELDS}
     assert len((tmp_path / 'oracle_cache.jsonl').read_text().splitlines()) == 4
+    one_paths, two_paths = _saved_paths(survey), _saved_paths(tmp_path)
+    assert one_paths.keys() == two_paths.keys()
+    for key, (rec, p) in one_paths.items():
+        assert two_paths[key][0]['path_file'] == rec['path_file']
+        assert (two_paths[key][1] == p).all(), key
 
 
 def test_jobs_give_the_same_results_on_worlds_of_different_sizes(tmp_path, capsys):

@@ -311,6 +311,30 @@ def test_compacting_the_batch_changes_nothing():
         np.testing.assert_array_equal(getattr(a.trace, field), getattr(b.trace, field))
 
 
+def test_saved_paths_are_every_kth_recorded_pose_then_the_final_one():
+    # worlds ending at different times, the batch compacted as they end
+    worlds = [_w(start=(2.4, 0.0)), _w([[1.5, 0.05, 0.3, 0.1, 1.2]], start=(1.0, 0.0)),
+              _w(start=(2.1, 0.3)), _w([[2.0, 0.1, 0.25, 0.05, 0.5]], start=(1.5, 0.0))]
+    full = S.simulate(worlds, S.EllipticMethod(), noise=(0, 0), record=True, compact_below=0.0)
+    kept = S.simulate(worlds, S.EllipticMethod(), noise=(0, 0), path_every=7, compact_below=0.9)
+    assert full.trace is not None and kept.trace is None and full.paths is None
+    assert len(set(full.steps.tolist())) > 2
+    for i in range(len(worlds)):
+        k = np.arange(0, full.steps[i], 7)                 # the rows where world i ran
+        p = kept.paths[i]
+        assert p.dtype == np.float32 and p.shape == (k.size + 1, 3)
+        np.testing.assert_allclose(p[:-1, :2], full.trace.pose[k, i, :2], atol=1e-5)
+        np.testing.assert_array_equal(p[:-1, 2], full.trace.mode[k, i])
+        np.testing.assert_allclose(p[-1, :2], full.final_pose[i, :2], atol=1e-5)
+        assert p[-1, 2] == -1
+
+
+@pytest.mark.parametrize('bad', [-1, 1.5, True, '5'])
+def test_a_bad_path_period_is_refused(bad):
+    with pytest.raises(S.SimulationError, match='path_every'):
+        S.simulate([_w()], Constant(0.1), path_every=bad)
+
+
 def test_progress_callback_and_stacked_input():
     calls = []
     stacked = stack_worlds([_w(), _w(theta=np.pi)])

@@ -133,15 +133,15 @@ def plot_runs(worlds, options, out_dir: Path, labels=None) -> list:
 
 
 def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> tuple:
-    """Grid of the first ``n`` failed runs of ``method``, replayed with recording.
+    """Grid of the first ``n`` failed runs of ``method``.
 
-    The replay runs the failed worlds alone: the perception noise is drawn for
-    this smaller batch, so a replay can differ from the survey run; each panel
-    shows both outcomes.
+    Each run is drawn from the path the survey saved (its record's
+    ``path_file``). Results written before paths were saved are replayed
+    with recording instead; a replay can differ from the survey run (IR
+    mode: the noise is drawn per batch), so each such panel shows both
+    outcomes.
     """
     from ellipse_nav import plotting
-    from ellipse_nav.benchmark.survey import make_method
-    from ellipse_nav.core.simulation import simulate
     from ellipse_nav.world_files import load_world
     plt = _plt()
     failed = [w for w in data['worlds'] if w['methods'].get(method)
@@ -150,25 +150,26 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
     if not failed:
         return None, []
     worlds = [load_world(out_dir / w['file']) for w in failed]
-    opt = data['meta']['options']
-    # results written before R12 existed have no 'replan' option: they ran without it
-    res = simulate(worlds, make_method(method, replan=opt.get('replan', False)), dt=opt['dt'],
-                   t_max=opt['t_max'], stuck_time=opt.get('stuck_time', STUCK_TIME),
-                   stuck_roam=_stuck_roam(opt),
-                   perception=opt['perception'], noise=tuple(opt['noise']), seed=opt['seed'],
-                   record=True)
+    saved = [w['methods'][method].get('path_file') for w in failed]
+    if all(saved):
+        paths = [np.load(out_dir / f) for f in saved]
+        drawn = [(p[:, :2], p[:, 2].astype(int), None) for p in paths]
+    else:
+        drawn = _replay(worlds, data['meta']['options'], method)
     cols = min(4, len(worlds))
     rows = int(np.ceil(len(worlds) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.6 * rows), squeeze=False)
     for ax in axes.flat[len(worlds):]:
         ax.axis('off')
-    for i, (ax, w, rec) in enumerate(zip(axes.flat, worlds, failed)):
+    for ax, w, rec, (xy, mode, replay) in zip(axes.flat, worlds, failed, drawn):
         plotting.draw_world(ax, w, influence=w.robot_radius + NavGains().margin,
                             circular=(method == 'circular'))
-        plotting.draw_path(ax, res.trace.path(i)[:, :2], res.trace.mode[:, i], lw=1.2)
+        plotting.draw_path(ax, xy, mode, lw=1.2)
         r = rec['methods'][method]
-        ax.set_title(f'{w.name}\nsurvey: {r["outcome"]} at {r["time"]:.1f} s; replay: '
-                     f'{res.outcome[i]}', fontsize=7)
+        title = f'{w.name}\n{r["outcome"]} at {r["time"]:.1f} s'
+        if replay is not None:
+            title = f'{w.name}\nsurvey: {r["outcome"]} at {r["time"]:.1f} s; replay: {replay}'
+        ax.set_title(title, fontsize=7)
         ax.set_aspect('equal')
         ax.set_xticks([])
         ax.set_yticks([])
@@ -177,6 +178,20 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
     plt.close(fig)
     return path, [(w['world'], w['file'], w['methods'][method]['outcome'],
                    w['oracle']['status'], w['oracle']['margin_status']) for w in failed]
+
+
+def _replay(worlds: list, opt: dict, method: str) -> list:
+    """``(xy, mode, outcome)`` of each world run again with recording (old results)."""
+    from ellipse_nav.benchmark.survey import make_method
+    from ellipse_nav.core.simulation import simulate
+    # results written before R12 existed have no 'replan' option: they ran without it
+    res = simulate(worlds, make_method(method, replan=opt.get('replan', False)), dt=opt['dt'],
+                   t_max=opt['t_max'], stuck_time=opt.get('stuck_time', STUCK_TIME),
+                   stuck_roam=_stuck_roam(opt),
+                   perception=opt['perception'], noise=tuple(opt['noise']), seed=opt['seed'],
+                   record=True)
+    return [(res.trace.path(i)[:, :2], res.trace.mode[:, i], res.outcome[i])
+            for i in range(len(worlds))]
 
 
 def failure_classes(worlds: list, method: str) -> dict:
@@ -392,9 +407,9 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
               'ratio is therefore slightly flattering, never inflated). Undecided worlds are '
               're-run at h/4, then called marginal. "Tight": solvable for R_R but not for '
               'R_R + Margin, i.e. only through passages narrower than the navigator\'s clearance.',
-              '- All methods run on the same worlds, the same perception noise sequence (one seed '
-              'per batch) and the same robot limits. The failure gallery replays the failed worlds '
-              'alone, so their noise differs from the survey batch; both outcomes are shown.',
+              '- All methods run on the same worlds, the same perception noise (ellipse mode: one '
+              'stream per world from the seed; IR mode: one per batch) and the same robot limits. The failure gallery draws each failed run '
+              'from the path the survey saved (`paths/`), not a replay.',
               '- Speed: wall time of the batched simulate() calls; robot-steps = control steps '
               'summed over worlds; simulated-s per wall-s = robot-steps x dt / wall.', '']
     lines += ['## Method parameters', '']

@@ -3,7 +3,11 @@
 Per chunk of worlds: the oracle decides solvability (cached by world hash in
 ``DIR/oracle_cache.jsonl``), then every method runs on the whole chunk in
 one batched :func:`ellipse_nav.core.simulation.simulate` call, and one JSON
-line per (world, method) is appended to ``DIR/results.jsonl``. Memory is
+line per (world, method) is appended to ``DIR/results.jsonl``. The path of
+every run that did not reach its target is saved as
+``DIR/paths/METHOD/NNNNN-WORLD.npy`` (:data:`PATH_EVERY`), named in its
+record's ``path_file``, for the failure gallery and for anyone looking into
+a failure: the exact run, no replay. Memory is
 bounded by the chunk size, not by the number of worlds; ``results.json`` is
 assembled from the JSONL file at the end, again streaming.
 
@@ -22,6 +26,7 @@ import multiprocessing
 import os
 import queue as _queue
 import resource
+import shutil
 import sys
 import threading
 import time
@@ -42,6 +47,8 @@ METHODS = ('elliptic', 'circular', 'apf', 'dwa')
 FIELDS = ('outcome', 'sim_outcome', 'time', 'path_length', 'shortest', 'path_ratio',
           'min_clearance', 'curvature_integral', 'angular_acceleration_integral',
           'compute_time_per_step', 'steps')
+PATH_EVERY = 5
+"""Control steps between the saved rows of a failed run's path (0.1 s at dt = 0.02 s)."""
 
 
 def make_method(name: str, gains: control.NavGains | None = None, replan: bool = True):
@@ -231,7 +238,11 @@ def _exit_with_parent(parent: int) -> None:
 
 def _simulate_batch(batch: list, name: str, options: SurveyOptions, task: tuple | int = 0,
                     report: Callable | None = None) -> tuple:
-    """Run method ``name`` on ``batch``; returns (metrics per world, robot steps, batch steps, peak kB).
+    """Run method ``name`` on ``batch``.
+
+    Returns (metrics per world, robot steps, batch steps, peak kB, paths): the
+    last maps the batch index of each world not reached to its path, shape
+    (T, 3) float32 ``(x, y, mode)``.
 
     Progress (worlds ended) goes to ``report(task, n)`` or, in a worker, to its queue
     (``task`` is then ``(call, batch)``, so the parent can drop late messages).
@@ -246,10 +257,11 @@ def _simulate_batch(batch: list, name: str, options: SurveyOptions, task: tuple 
                    t_max=options.t_max, stuck_time=options.stuck_time,
                    stuck_roam=options.stuck_roam,
                    perception=options.perception, noise=tuple(options.noise), seed=options.seed,
-                   progress=cb)
+                   progress=cb, path_every=PATH_EVERY)
     metrics = [res.metrics(i) for i in range(len(batch))]
+    paths = {i: res.paths[i] for i, m in enumerate(metrics) if m['outcome'] != 'reached'}
     return (metrics, int(res.steps.sum()), int(res.steps.max()) if len(batch) else 0,
-            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, paths)
 
 
 def _oracle_batch(batch: list, options: SurveyOptions) -> tuple:
@@ -304,15 +316,18 @@ class _Runner:
         return cache.get(chunk)
 
     def simulate(self, chunk: list, name: str, base: float) -> tuple:
-        """``(metrics per world, robot steps, batch steps)`` of ``name`` on ``chunk``."""
+        """``(metrics per world, robot steps, batch steps, paths)`` of ``name`` on ``chunk``.
+
+        ``paths`` maps the chunk index of each world not reached to its path.
+        """
         def show(done):
             if self.bar:
                 self.bar.show(base + done, f'{name}: {int(done)} of {len(chunk)} worlds ended')
         if self.pool is None:
-            metrics, steps, batch_steps, kb = _simulate_batch(
+            metrics, steps, batch_steps, kb, paths = _simulate_batch(
                 chunk, name, self.options, report=lambda _task, n: show(n))
             self.peak_kb = max(self.peak_kb, kb)
-            return metrics, steps, batch_steps
+            return metrics, steps, batch_steps, paths
         batches = _split(chunk, self.options.jobs)
         self.calls += 1                 # a late message of an earlier call must not count here
         futures = {self.pool.submit(_simulate_batch, b, name, self.options, (self.calls, k)): k
@@ -331,8 +346,18 @@ class _Runner:
             show(sum(ended))
         out = [f.result() for f in sorted(futures, key=futures.get)]
         self.peak_kb = max([self.peak_kb] + [r[3] for r in out])
+        starts = np.cumsum([0] + [len(b) for b in batches])
+        paths = {int(start) + i: p for start, r in zip(starts, out) for i, p in r[4].items()}
         return ([m for r in out for m in r[0]], sum(r[1] for r in out),
-                max(r[2] for r in out))
+                max(r[2] for r in out), paths)
+
+
+def _save_path(out_dir: Path, name: str, index: int, world, path: np.ndarray) -> str:
+    """Write one failed run's path; returns its file name relative to ``out_dir``."""
+    safe = ''.join(ch if ch.isalnum() or ch in '-_.' else '_' for ch in world.name)
+    rel = f'paths/{name}/{index:05d}-{safe}.npy'
+    np.save(out_dir / rel, path)
+    return rel
 
 
 def _record(world, name: str, options: SurveyOptions, m: dict, verdict: dict) -> dict:
@@ -357,7 +382,8 @@ def _world_line(world, verdict: dict, recs: list, world_files: Callable | None) 
                        'n_obstacles': int(world.n_obstacles), 'mean_aspect': aspect,
                        'oracle': {k: verdict[k] for k in ('status', 'margin_status', 'shortest',
                                                           'straight', 'grid')},
-                       'methods': {r['method']: {k: r[k] for k in FIELDS} for r in recs}})
+                       'methods': {r['method']: {k: r[k] for k in FIELDS + ('path_file',)
+                                                 if k in r} for r in recs}})
 
 
 def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int,
@@ -387,11 +413,16 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
     out_dir.mkdir(parents=True, exist_ok=True)
     jsonl = out_dir / 'results.jsonl'
     jsonl.write_text('')
+    if (out_dir / 'paths').exists():       # a former run's paths would be mistaken for these
+        shutil.rmtree(out_dir / 'paths')
+    for name in options.methods:
+        (out_dir / 'paths' / name).mkdir(parents=True)
     cache = OracleCache(out_dir / 'oracle_cache.jsonl', options.oracle_h, options.margin)
     totals = {m: MethodTotals() for m in options.methods}
     bar = Progress(n_total * len(options.methods), stream) if progress else None
     runner = _Runner(options, bar)
     done = 0
+    first = 0                                    # survey index of the chunk's first world
     tic_all = time.perf_counter()
     try:
         for chunk in chunks(worlds, options.chunk):
@@ -401,7 +432,7 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
             records = [[] for _ in chunk]
             for name in options.methods:
                 tic = time.perf_counter()
-                metrics, steps, batch_steps = runner.simulate(chunk, name, done)
+                metrics, steps, batch_steps, paths = runner.simulate(chunk, name, done)
                 tot = totals[name]
                 tot.wall += time.perf_counter() - tic
                 tot.robot_steps += steps
@@ -409,12 +440,16 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
                 tot.batch_steps += batch_steps
                 for i, world in enumerate(chunk):
                     records[i].append(_record(world, name, options, metrics[i], verdicts[i]))
+                    if i in paths:
+                        records[i][-1]['path_file'] = _save_path(out_dir, name, first + i, world,
+                                                                 paths[i])
                 done += len(chunk)
                 if bar:
                     bar.show(done, f'{name} done', force=True)
             with jsonl.open('a') as f:
                 for world, v, recs in zip(chunk, verdicts, records):
                     f.write(_world_line(world, v, recs, world_files) + '\n')
+            first += len(chunk)
     except BaseException:
         runner.close(cancel=True)
         raise

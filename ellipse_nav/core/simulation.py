@@ -250,6 +250,10 @@ class SimResult:
         Control steps taken.
     final_pose : numpy.ndarray, shape (W, 3)
     trace : Trace or None
+    paths : list of numpy.ndarray or None
+        With ``path_every > 0``: per world, shape (T_i, 3), float32 rows
+        ``(x, y, mode)`` [m, m, mode code] every ``path_every`` control steps
+        while it ran, then its final pose with mode -1.
     """
 
     names: list
@@ -265,6 +269,7 @@ class SimResult:
     final_pose: np.ndarray
     trace: Trace | None = None
     perception: str = 'ellipse'
+    paths: list | None = None
 
     @property
     def outcome(self) -> list:
@@ -499,7 +504,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
              tracker_options: dict | None = None,
              progress: Callable[[float, int, int], None] | None = None,
              progress_every: float = 5.0, compact_below: float = 0.5,
-             walls: bool = True) -> SimResult:
+             walls: bool = True, path_every: int = 0) -> SimResult:
     """Run ``method`` in every world until each has an outcome.
 
     Parameters
@@ -528,6 +533,9 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         batch; the IR mode's noise is shared by the batch.
     record : bool
         Keep the per-step :class:`Trace` (memory grows as T x W).
+    path_every : int
+        > 0: keep every world's path, one ``(x, y, mode)`` row every this
+        many control steps (12 bytes a row), in ``SimResult.paths``; 0: none.
     stuck_time : float
         [s] A world that has made no progress for this long ends ``stuck``.
         Progress is coming ``stuck_progress`` closer to the target than ever
@@ -575,6 +583,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     sigma_pos, sigma_om = (float(x) for x in noise)
     if sigma_pos < 0 or sigma_om < 0 or not np.isfinite(sigma_pos + sigma_om):
         raise SimulationError(f'noise must be two finite values >= 0, got {noise}')
+    if isinstance(path_every, bool) or int(path_every) != path_every or path_every < 0:
+        raise SimulationError(f'path_every must be an integer >= 0, got {path_every!r}')
     if not (stuck_time > 0 and stuck_progress >= 0 and stuck_roam > 0):
         raise SimulationError(f'stuck_time and stuck_roam must be > 0 and stuck_progress >= 0, '
                               f'got {stuck_time}, {stuck_roam}, {stuck_progress}')
@@ -609,6 +619,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     ground = _Ground(pose[:, :2], stuck_roam)
     n_steps = int(np.ceil(t_max / dt - 1e-9))
     rec = _Recorder(n_w, any_moving, perception == 'ir') if record else None
+    paths = _PathLog() if path_every else None
 
     def check(t, running):
         """Outcome checks at time t for the running worlds; returns the new running mask."""
@@ -687,6 +698,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
             full_perceived = np.full((n_w,) + perceived.shape[1:], np.nan)
             full_perceived[live] = np.where(pvalid[..., None], perceived, np.nan)
             rec.add(t, pose, v, w, _expand(out, live, n_w), running, obstacles, full_perceived)
+        if paths is not None and k % path_every == 0:
+            paths.add(k, live, running[live], pose[live], out.mode)
         new_pose = _kin.integrate(pose, v, w, dt)
         ds = np.hypot(new_pose[:, 0] - pose[:, 0], new_pose[:, 1] - pose[:, 1])
         path_length += np.where(running, ds, 0.0)
@@ -712,12 +725,15 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     if progress is not None:
         progress(t, 0, n_w)
     compute = np.where(steps > 0, compute / np.maximum(steps, 1), 0.0)
+    if paths is not None:
+        paths.add(n_steps + 1, np.arange(n_w), np.ones(n_w, bool), pose, np.full(n_w, -1))
     return SimResult(names=list(sw.names), method=getattr(method, 'name', type(method).__name__),
                      outcome_code=outcome, time=t_end, path_length=path_length,
                      min_clearance=min_clear, curvature_integral=curv,
                      angular_acceleration_integral=ang_acc, compute_time=compute, steps=steps,
                      final_pose=pose, trace=rec.finish() if rec is not None else None,
-                     perception=perception)
+                     perception=perception,
+                     paths=paths.finish(n_w) if paths is not None else None)
 
 
 def _expand(out: MethodOutput, live: np.ndarray, n_w: int) -> MethodOutput:
@@ -734,6 +750,33 @@ def _expand(out: MethodOutput, live: np.ndarray, n_w: int) -> MethodOutput:
                         mode=spread(out.mode, -1, int), active=spread(out.active, -1, int),
                         v1=spread(out.v1, np.nan, float), v2=spread(out.v2, np.nan, float),
                         direction=spread(out.direction, 0, int))
+
+
+class _PathLog:
+    """Rows ``(x, y, mode)`` of the running worlds, kept as blocks until :meth:`finish`."""
+
+    def __init__(self) -> None:
+        self.step, self.world, self.rows = [], [], []
+
+    def add(self, k: int, idx: np.ndarray, keep: np.ndarray, pose: np.ndarray,
+            mode: np.ndarray) -> None:
+        """Step ``k``: worlds ``idx[keep]`` at ``pose[keep]`` (n, 3) in ``mode[keep]``."""
+        keep = np.asarray(keep, bool)
+        block = np.empty((int(keep.sum()), 3), np.float32)
+        block[:, :2] = pose[keep, :2]
+        block[:, 2] = np.asarray(mode)[keep]
+        self.world.append(np.asarray(idx)[keep])
+        self.step.append(np.full(block.shape[0], k))
+        self.rows.append(block)
+
+    def finish(self, n_w: int) -> list:
+        """Per world, its rows in step order, shape (T_i, 3)."""
+        world, step = np.concatenate(self.world), np.concatenate(self.step)
+        rows = np.concatenate(self.rows)
+        order = np.lexsort((step, world))
+        bounds = np.searchsorted(world[order], np.arange(n_w + 1))
+        rows = rows[order]
+        return [rows[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
 class _Recorder:
