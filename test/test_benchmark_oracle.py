@@ -193,6 +193,18 @@ def test_gap_narrower_than_the_robot_is_closed_and_wider_is_open(gap, expected):
         assert res.margin_status == 'no_path'
 
 
+@pytest.mark.parametrize('gap, expected', [(1.5 * R_R, 'no_path'), (2 * R_R - 0.02, 'no_path'),
+                                           (2 * R_R + 0.03, 'path')])
+def test_the_arena_sides_are_walls_the_disc_must_clear(gap, expected):
+    # a wall hanging from the top side down to ``gap`` above the bottom one: the disc
+    # (not only its centre) must pass between the wall's lower tip and the side
+    a = 2.6
+    res, = oracle.solve([make_world([[2.5, gap + a, a, 0.1, np.pi / 2]])])
+    assert res.status == expected
+    if expected == 'path':       # down through the gap (centre below y = gap), then up
+        assert res.shortest >= math.hypot(2.0, 0.5 - gap) + math.hypot(2.0, 4.5 - gap) - 0.05
+
+
 def test_moving_world_is_not_decided():
     w = make_world([[2.5, 2.5, 0.2, 0.1, 0.0]])
     w.velocities[:] = [0.02, 0.0]
@@ -229,3 +241,21 @@ def test_gap_within_the_resolution_is_never_misjudged():
     wide, = oracle.solve([wall_with_gap(2 * R_R + 0.003)])
     assert narrow.status in ('no_path', 'marginal')
     assert wide.status in ('path', 'marginal')
+
+
+@pytest.mark.parametrize('version, reused', [(None, False), (oracle.VERSION - 1, False),
+                                             (oracle.VERSION, True)])
+def test_cached_verdicts_of_another_oracle_version_are_recomputed(tmp_path, version, reused):
+    import json
+    from ellipse_nav.benchmark.survey import OracleCache
+    from ellipse_nav.benchmark.worlds import digest
+    world = make_world([])                                  # open: the oracle says 'path'
+    rec = {'digest': digest(world), 'h': 0.02, 'margin': 0.06, 'status': 'no_path',
+           'shortest': None, 'straight': 5.6, 'margin_status': 'no_path', 'grid': 0.02}
+    if version is not None:
+        rec['version'] = version
+    path = tmp_path / 'cache.jsonl'
+    path.write_text(json.dumps(rec) + '\n')
+    verdict, = OracleCache(path, 0.02, 0.06).get([world])
+    assert verdict['status'] == ('no_path' if reused else 'path')
+    assert json.loads(path.read_text().splitlines()[-1])['version'] == oracle.VERSION

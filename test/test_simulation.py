@@ -94,10 +94,18 @@ def test_driving_straight_into_an_obstacle_is_a_collision_at_contact():
     assert res.path_length[0] == pytest.approx(res.time[0] * 0.2, rel=1e-6)
 
 
-def test_leaving_the_arena():
-    res = S.simulate([_w(theta=np.pi)], Constant(0.2), noise=(0, 0))
+@pytest.mark.parametrize('theta, start, side', [(np.pi, (0.3, 0.0), 0.0),       # x = 0
+                                                 (0.0, (2.7, 0.0), 3.0),         # x = 3
+                                                 (-np.pi / 2, (1.5, -0.7), -1.0),
+                                                 (np.pi / 2, (1.5, 0.7), 1.0)])
+def test_leaving_the_arena_is_the_disc_crossing_a_side(theta, start, side):
+    # the arena [0, 3] x [-1, 1] is a room: the disc (R_R 0.065) meets a side
+    # when its centre is R_R from it
+    res = S.simulate([_w(theta=theta, start=start, target=(1.5, 0.0))], Constant(0.2),
+                     noise=(0, 0))
     assert res.outcome == ['left_arena']
-    assert res.time[0] == pytest.approx(0.3 / 0.2, abs=0.021)
+    gap = abs(side - (start[0] if theta in (0.0, np.pi) else start[1])) - 0.065
+    assert res.time[0] == pytest.approx(gap / 0.2, abs=0.021)
 
 
 def test_reaching_an_empty_world_straight():
@@ -124,9 +132,9 @@ def _open_world(theta=0.0):
 
 def test_new_ground_is_progress_but_going_round_covered_ground_is_not():
     run = dict(noise=(0, 0), stuck_time=10.0, t_max=90.0)
-    # straight away from the target: new ground all the way to the arena's edge, 5 m off
+    # straight away from the target: new ground until the disc meets the arena's side, 5 m off
     res = S.simulate([_open_world(np.pi)], Constant(0.2), **run)
-    assert res.outcome == ['left_arena'] and res.time[0] == pytest.approx(25.0, abs=0.03)
+    assert res.outcome == ['left_arena'] and res.time[0] == pytest.approx(4.935 / 0.2, abs=0.03)
     res = S.simulate([_open_world(np.pi)], Constant(0.2), stuck_roam=np.inf, **run)
     assert res.outcome == ['stuck'] and res.time[0] == pytest.approx(10.0, abs=0.03)
     # a 0.8 m circle (31.4 s a lap) covers new ground in its first lap, then none

@@ -119,6 +119,7 @@ BAD = [
     ('theta: 0.785, ', '', 'robot.theta', 'missing field'),
     ('[0.0, 3.0, 0.0, 3.0]', '[3.0, 0.0, 0.0, 3.0]', 'arena', 'xmin < xmax'),
     ('target: {x: 2.7', 'target: {x: 3.7', 'target', 'outside the arena'),
+    ('robot: {x: 0.3, y: 0.3,', 'robot: {x: 0.3, y: 0.06,', 'robot', 'crosses a side'),
     ('A: 0.3, B: 0.1', 'A: big, B: 0.1', 'obstacles[0].A', 'must be a number'),
     ('radius: 0.065', 'radius: true', 'robot.radius', 'must be a number'),
 ]

@@ -1,7 +1,9 @@
 """The no-path oracle: is a world solvable, and how long is its shortest path?
 
 The robot is a disc of radius ``R_R``; a position is free when its TRUE
-Euclidean distance to every obstacle ellipse is at least ``R_R``
+Euclidean distance to every obstacle ellipse, and to every side of the arena
+(the room's walls: the simulator ends a run whose disc crosses one,
+``left_arena``), is at least ``R_R``
 (benchmark.md, "Geometry that bites": growing the semi-axes by ``R_R`` is not
 the ``R_R``-neighbourhood of an ellipse). The clearance field (minimum true
 distance to any obstacle) is evaluated at the centres of a square grid of
@@ -40,6 +42,11 @@ import numpy as np
 from ellipse_nav.core.grid import SQRT2, SQRT5, cell_of, clearance_field, grid_distances
 
 
+VERSION = 2
+"""Changes when a verdict can change: cached verdicts of another version are recomputed
+(2: the arena's sides count as walls)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class OracleResult:
     """Verdict for one world.
@@ -73,6 +80,20 @@ class OracleResult:
         """True / False when decided, None when marginal or moving."""
         return {'path': True, 'no_path': False}.get(self.status)
 
+
+
+def _with_sides(field: np.ndarray, arena: np.ndarray, h: float) -> np.ndarray:
+    """The clearance field (W, ny, nx) [m], lowered to each cell centre's distance to the sides.
+
+    The distance from a point of the arena to its nearest side is exact and
+    1-Lipschitz like the obstacles' part, so both grids' bounds still hold.
+    """
+    _, ny, nx = field.shape
+    x = arena[0] + (np.arange(nx) + 0.5) * h
+    y = arena[2] + (np.arange(ny) + 0.5) * h
+    side = np.minimum(np.minimum(x - arena[0], arena[1] - x)[None, :],
+                      np.minimum(y - arena[2], arena[3] - y)[:, None])
+    return np.minimum(field, side)
 
 
 def _decide(field, start, target, arena, h, radius, need_length):
@@ -136,7 +157,7 @@ def solve(worlds: Sequence, h: float = 0.02, margin: float = 0.06, refine: int =
     start, target, r_t = b.robot[:, :2], b.target, b.target_radius
     straight = np.maximum(np.linalg.norm(target - start, axis=-1) - r_t, 0.0)
     cmax = radius + margin + 2 * h
-    field = clearance_field(b.obstacles, b.valid, arena, h, cmax)
+    field = _with_sides(clearance_field(b.obstacles, b.valid, arena, h, cmax), arena, h)
     status, length = _decide(field, start, target, arena, h, radius, True)
     m_status, _ = _decide(field, start, target, arena, h, radius + margin, False)
     del field
@@ -145,7 +166,8 @@ def solve(worlds: Sequence, h: float = 0.02, margin: float = 0.06, refine: int =
     fine = np.flatnonzero(status == 'marginal') if refine and refine > 1 else []
     if len(fine):
         hf = h / refine
-        sub = clearance_field(b.obstacles[fine], b.valid[fine], arena, hf, radius + 2 * hf)
+        sub = _with_sides(clearance_field(b.obstacles[fine], b.valid[fine], arena, hf,
+                                          radius + 2 * hf), arena, hf)
         st, ln = _decide(sub, start[fine], target[fine], arena, hf, radius, True)
         status[fine], length[fine] = st, ln - r_t[fine]
         grid[fine] = hf

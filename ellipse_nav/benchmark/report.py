@@ -395,11 +395,12 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
             lines += ['', f'![failures {m}](plots/{p.name})', '']
     lines += ['## How the numbers are made', '',
               '- Outcomes: `reached` (axle centre within R_T of the target), `collision` (the robot '
-              'disc touches a TRUE obstacle, true point-ellipse distance), `left_arena` (axle centre '
-              f'outside the arena), `stuck` (no progress in {opt.get("stuck_time", STUCK_TIME)} s: '
+              'disc touches a TRUE obstacle, true point-ellipse distance), `left_arena` (the robot '
+              f'disc crosses a side of the arena, a wall of the room), `stuck` (no progress in {opt.get("stuck_time", STUCK_TIME)} s: '
               f'{_stuck_text(opt)}), `timeout`; a failure in '
               'a world the oracle proves unsolvable is `no_path` (a collision stays a collision).',
-              '- Oracle: clearance field on the true obstacles (not grown semi-axes) on a grid; an '
+              '- Oracle: clearance field on the true obstacles (not grown semi-axes) and the arena\'s '
+              'sides on a grid; an '
               'optimistic grid (free if clearance >= R_R - h/sqrt 2) that finds no path PROVES '
               'no_path, a pessimistic one (>= R_R + h sqrt5/2, 16-connected moves) that finds a '
               'path PROVES a collision-free path, whose length is the "shortest" of the path '

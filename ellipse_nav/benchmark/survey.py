@@ -134,7 +134,11 @@ class Progress:
 
 
 class OracleCache:
-    """Oracle verdicts keyed by world hash, persisted as JSONL."""
+    """Oracle verdicts keyed by world hash, persisted as JSONL.
+
+    Only records of this grid pitch, margin and oracle version
+    (:data:`ellipse_nav.benchmark.oracle.VERSION`) are used; others are recomputed.
+    """
 
     def __init__(self, path: Path | None, h: float, margin: float):
         self.path, self.h, self.margin = path, h, margin
@@ -146,7 +150,8 @@ class OracleCache:
                     rec = json.loads(line)
                 except json.JSONDecodeError:
                     continue   # a torn last line after an interrupted run
-                if rec.get('h') == h and rec.get('margin') == margin:
+                if rec.get('h') == h and rec.get('margin') == margin \
+                        and rec.get('version', 1) == _oracle.VERSION:
                     self.table[rec['digest']] = rec
         self.seconds = 0.0
 
@@ -159,7 +164,7 @@ class OracleCache:
         lines = []
         for world, res in zip(worlds, results):
             rec = {'digest': digest(world), 'h': self.h, 'margin': self.margin,
-                   **dataclasses.asdict(res)}
+                   'version': _oracle.VERSION, **dataclasses.asdict(res)}
             rec['shortest'] = _num(rec['shortest'])
             self.table[rec['digest']] = rec
             lines.append(json.dumps(rec))

@@ -6,8 +6,8 @@ noise, or the IR pipeline: ray-cast readings -> tracker -> weighted
 least-squares fits), commands ``(v, w)``, the robots move along exact arcs
 (eq 2), and the outcome of every world still running is checked against the
 TRUE obstacles with the Eberly distance. Every world ends with exactly one
-outcome: ``reached``, ``collision``, ``left_arena``, ``stuck`` or
-``timeout``; a world that has ended stops moving (its mask is cleared) while
+outcome: ``reached``, ``collision``, ``left_arena`` (the robot's disc
+crosses a side of the arena: a room's wall), ``stuck`` or ``timeout``; a world that has ended stops moving (its mask is cleared) while
 the others go on.
 
 In ``perception='ellipse'`` mode the per-step path has no Python loop over
@@ -635,8 +635,9 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         best_dist[idx] = np.where(improved, dist, best_dist[idx])
         moved = improved | ground.visit(idx, p)
         best_time[idx] = np.where(moved, t, best_time[idx])
-        out_arena = ((p[:, 0] < arena[idx, 0]) | (p[:, 0] > arena[idx, 1])
-                     | (p[:, 1] < arena[idx, 2]) | (p[:, 1] > arena[idx, 3]))
+        r = r_robot[idx]                  # the disc leaves when it crosses a side
+        out_arena = ((p[:, 0] - r < arena[idx, 0]) | (p[:, 0] + r > arena[idx, 1])
+                     | (p[:, 1] - r < arena[idx, 2]) | (p[:, 1] + r > arena[idx, 3]))
         code = np.full(idx.size, RUNNING)
         code = np.where((code == RUNNING) & (t >= t_max - 1e-9), TIMEOUT, code)
         code = np.where(t - best_time[idx] >= stuck_time, STUCK, code)

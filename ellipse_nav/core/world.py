@@ -237,7 +237,8 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
     ------
     WorldError
         On unknown or missing keys, non-numbers, NaN/inf, non-positive sizes,
-        ``B > A``, an empty arena, a start or target outside the arena, the
+        ``B > A``, an empty arena, a start or target outside the arena, a
+        robot disc that crosses a side of the arena, the
         robot disc overlapping an obstacle at the start, or the target centre
         inside an obstacle. The message names source, field and reason.
     """
@@ -273,6 +274,11 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
         if not (arena[0] < xy[0] < arena[1] and arena[2] < xy[1] < arena[3]):
             raise WorldError(src, label, f'position {xy.tolist()} is outside the arena '
                                          f'{arena.tolist()}')
+    side = min(robot[0] - arena[0], arena[1] - robot[0], robot[1] - arena[2], arena[3] - robot[1])
+    if side < robot_radius:
+        raise WorldError(src, 'robot', f'the robot\'s disc (radius {robot_radius}) crosses a side '
+                                       f'of the arena {arena.tolist()}: its centre is {side:.3g} m '
+                                       'from it (the run would end left_arena at once)')
 
     obs_raw = data.get('obstacles', [])
     if obs_raw is None:
