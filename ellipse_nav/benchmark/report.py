@@ -329,7 +329,8 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
         f'- Worlds: {c["worlds"]} ({json.dumps(meta.get("survey", {}))})',
         f'- Perception: `{opt["perception"]}`, {_perception_text(opt)}, seed {opt["seed"]}; '
         f'dt {opt["dt"]} s, time limit {opt["t_max"]} s',
-        f'- Oracle (true robot-inflated obstacles, grid {opt["oracle_h"]} m bracketing): '
+        '- Oracle (true robot-inflated obstacles and arena sides, '
+        f'grid {opt["oracle_h"]} m bracketing): '
         f'**{c["path"]} solvable, {c["no_path"]} proven no_path, {c["marginal"]} marginal**; '
         f'{c["tight"]} solvable worlds have no path keeping R_R + Margin of clearance ("tight").',
         '',
