@@ -117,6 +117,43 @@ def test_the_gallery_draws_the_saved_paths_without_a_replay(survey, tmp_path, mo
     assert listed and path.stat().st_size > 1000
 
 
+def test_the_gallery_replays_where_the_saved_paths_are_gone(survey, tmp_path, monkeypatch):
+    import shutil
+    import ellipse_nav.core.simulation as simulation
+    from ellipse_nav.benchmark import report
+
+    class Replayed(Exception):
+        pass
+
+    def spy(*args, **kwargs):
+        raise Replayed
+    monkeypatch.setattr(simulation, 'simulate', spy)
+    shutil.copytree(survey / 'worlds', tmp_path / 'worlds')        # no paths/ copied
+    data = json.loads((survey / 'results.json').read_text())
+    with pytest.raises(Replayed):
+        report.plot_gallery(tmp_path, data, 'apf', 2, tmp_path / 'g.png')
+
+
+def test_an_interrupted_survey_leaves_no_former_results_behind(tmp_path, monkeypatch):
+    from ellipse_nav.benchmark import survey as S
+    from ellipse_nav.benchmark.worlds import SurveyConfig, survey_worlds
+
+    class Interrupted(Exception):
+        pass
+
+    def interrupted(*args, **kwargs):
+        raise Interrupted
+    (tmp_path / 'results.json').write_text('{"former": true}')
+    (tmp_path / 'paths' / 'apf').mkdir(parents=True)
+    (tmp_path / 'paths' / 'apf' / '00000-old.npy').write_bytes(b'')
+    monkeypatch.setattr(S._Runner, 'simulate', interrupted)
+    worlds = survey_worlds(1, 2, SurveyConfig(n_obstacles=8))
+    with pytest.raises(Interrupted):
+        S.run(worlds, S.SurveyOptions(methods=('apf',)), tmp_path, n_total=1, progress=False)
+    assert not (tmp_path / 'results.json').exists()
+    assert list((tmp_path / 'paths').rglob('*.npy')) == []
+
+
 def test_bad_world_file_is_refused_with_file_and_field(tmp_path, capsys):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('arena: [0, 5, 0, 5]\nrobot: {x: 0.5, y: 0.5, theta: 0, radius: 0.065}\n'

@@ -337,7 +337,7 @@ def test_saved_paths_are_every_kth_recorded_pose_then_the_final_one():
         assert p[-1, 2] == -1
 
 
-@pytest.mark.parametrize('bad', [-1, 1.5, True, '5'])
+@pytest.mark.parametrize('bad', [-1, 1.5, True, '5', 'x', None])
 def test_a_bad_path_period_is_refused(bad):
     with pytest.raises(S.SimulationError, match='path_every'):
         S.simulate([_w()], Constant(0.1), path_every=bad)

@@ -136,10 +136,10 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
     """Grid of the first ``n`` failed runs of ``method``.
 
     Each run is drawn from the path the survey saved (its record's
-    ``path_file``). Results written before paths were saved are replayed
-    with recording instead; a replay can differ from the survey run (IR
-    mode: the noise is drawn per batch), so each such panel shows both
-    outcomes.
+    ``path_file``). Results written before paths were saved, or whose
+    ``paths/`` is gone, are replayed with recording instead; a replay can
+    differ from the survey run (IR mode: the noise is drawn per batch), so
+    each such panel shows both outcomes.
     """
     from ellipse_nav import plotting
     from ellipse_nav.world_files import load_world
@@ -151,7 +151,7 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
         return None, []
     worlds = [load_world(out_dir / w['file']) for w in failed]
     saved = [w['methods'][method].get('path_file') for w in failed]
-    if all(saved):
+    if all(saved) and all((out_dir / f).is_file() for f in saved):
         paths = [np.load(out_dir / f) for f in saved]
         drawn = [(p[:, :2], p[:, 2].astype(int), None) for p in paths]
     else:
@@ -181,7 +181,21 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
 
 
 def _replay(worlds: list, opt: dict, method: str) -> list:
-    """``(xy, mode, outcome)`` of each world run again with recording (old results)."""
+    """Run the worlds again with recording (results without saved paths).
+
+    Parameters
+    ----------
+    worlds : list of World
+    opt : dict
+        The survey's options (``results.json`` meta).
+    method : str
+
+    Returns
+    -------
+    list of tuple
+        Per world ``(xy, mode, outcome)``: path (T, 2) [m], mode codes (T',)
+        and the replay's outcome name.
+    """
     from ellipse_nav.benchmark.survey import make_method
     from ellipse_nav.core.simulation import simulate
     # results written before R12 existed have no 'replan' option: they ran without it
@@ -411,7 +425,8 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
               'R_R + Margin, i.e. only through passages narrower than the navigator\'s clearance.',
               '- All methods run on the same worlds, the same perception noise (ellipse mode: one '
               'stream per world from the seed; IR mode: one per batch) and the same robot limits. The failure gallery draws each failed run '
-              'from the path the survey saved (`paths/`), not a replay.',
+              'from the path the survey saved (`paths/`); where those are missing (older '
+              'results) it replays the world, and the panel shows both outcomes.',
               '- Speed: wall time of the batched simulate() calls; robot-steps = control steps '
               'summed over worlds; simulated-s per wall-s = robot-steps x dt / wall.', '']
     lines += ['## Method parameters', '']

@@ -358,7 +358,24 @@ class _Runner:
 
 
 def _save_path(out_dir: Path, name: str, index: int, world, path: np.ndarray) -> str:
-    """Write one failed run's path; returns its file name relative to ``out_dir``."""
+    """Write one failed run's path as ``paths/METHOD/NNNNN-WORLD.npy``.
+
+    Parameters
+    ----------
+    out_dir : pathlib.Path
+    name : str
+        Method.
+    index : int
+        The world's place in the survey (keeps equal world names apart).
+    world : World
+    path : numpy.ndarray, shape (T, 3)
+        float32 rows ``(x, y, mode)`` [m, m, mode code].
+
+    Returns
+    -------
+    str
+        The file name relative to ``out_dir``.
+    """
     safe = ''.join(ch if ch.isalnum() or ch in '-_.' else '_' for ch in world.name)
     rel = f'paths/{name}/{index:05d}-{safe}.npy'
     np.save(out_dir / rel, path)
@@ -418,7 +435,9 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
     out_dir.mkdir(parents=True, exist_ok=True)
     jsonl = out_dir / 'results.jsonl'
     jsonl.write_text('')
-    if (out_dir / 'paths').exists():       # a former run's paths would be mistaken for these
+    # a former run's results and paths would be mistaken for these
+    (out_dir / 'results.json').unlink(missing_ok=True)
+    if (out_dir / 'paths').exists():
         shutil.rmtree(out_dir / 'paths')
     for name in options.methods:
         (out_dir / 'paths' / name).mkdir(parents=True)

@@ -535,7 +535,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         Keep the per-step :class:`Trace` (memory grows as T x W).
     path_every : int
         > 0: keep every world's path, one ``(x, y, mode)`` row every this
-        many control steps (12 bytes a row), in ``SimResult.paths``; 0: none.
+        many control steps, in ``SimResult.paths`` (about 28 bytes a row
+        while the batch runs, 12 in the result); 0: none.
     stuck_time : float
         [s] A world that has made no progress for this long ends ``stuck``.
         Progress is coming ``stuck_progress`` closer to the target than ever
@@ -572,7 +573,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     Raises
     ------
     SimulationError
-        On a bad ``dt``, ``t_max``, ``perception``, ``noise`` or stuck setting.
+        On a bad ``dt``, ``t_max``, ``perception``, ``noise``, stuck setting or
+        ``path_every``.
     """
     if not (np.isfinite(dt) and dt > 0):
         raise SimulationError(f'dt must be > 0, got {dt}')
@@ -583,7 +585,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     sigma_pos, sigma_om = (float(x) for x in noise)
     if sigma_pos < 0 or sigma_om < 0 or not np.isfinite(sigma_pos + sigma_om):
         raise SimulationError(f'noise must be two finite values >= 0, got {noise}')
-    if isinstance(path_every, bool) or int(path_every) != path_every or path_every < 0:
+    if not (isinstance(path_every, (int, np.integer)) and not isinstance(path_every, bool)
+            and path_every >= 0):
         raise SimulationError(f'path_every must be an integer >= 0, got {path_every!r}')
     if not (stuck_time > 0 and stuck_progress >= 0 and stuck_roam > 0):
         raise SimulationError(f'stuck_time and stuck_roam must be > 0 and stuck_progress >= 0, '
@@ -761,7 +764,21 @@ class _PathLog:
 
     def add(self, k: int, idx: np.ndarray, keep: np.ndarray, pose: np.ndarray,
             mode: np.ndarray) -> None:
-        """Step ``k``: worlds ``idx[keep]`` at ``pose[keep]`` (n, 3) in ``mode[keep]``."""
+        """Log the rows of step ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Control step (rows are ordered by it).
+        idx : numpy.ndarray of int, shape (n,)
+            World index of each row.
+        keep : numpy.ndarray of bool, shape (n,)
+            The rows to log (the worlds still running).
+        pose : numpy.ndarray, shape (n, 3)
+            ``(x, y, theta)`` [m, m, rad].
+        mode : numpy.ndarray of int, shape (n,)
+            Controller mode code.
+        """
         keep = np.asarray(keep, bool)
         block = np.empty((int(keep.sum()), 3), np.float32)
         block[:, :2] = pose[keep, :2]
@@ -771,7 +788,7 @@ class _PathLog:
         self.rows.append(block)
 
     def finish(self, n_w: int) -> list:
-        """Per world, its rows in step order, shape (T_i, 3)."""
+        """Per world ``0 .. n_w - 1``, its rows in step order: float32 arrays (T_i, 3)."""
         world, step = np.concatenate(self.world), np.concatenate(self.step)
         rows = np.concatenate(self.rows)
         order = np.lexsort((step, world))
