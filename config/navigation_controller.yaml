@@ -37,7 +37,8 @@ navigation_controller:
     replan_lookahead: 0.4  # R12: the target runs this far ahead along the path [m], range [0.05, 5.0]
     replan_pitch: 0.04  # R12: grid pitch of the plan [m], range [0.01, 0.5]
     replan_clearance: 0.05  # R12: clearance a path keeps beyond R_R [m], range [0.0, 1.0]
-    replan_min_clearance: 0.01  # R12: the clearance of the second try and near the robot, <= replan_clearance [m], range [0.0, 1.0]
+    replan_mid_clearance: 0.045  # R12: the clearance of the second try (guard_clearance with room for the perception noise), between replan_min_clearance and replan_clearance [m], range [0.0, 1.0]
+    replan_min_clearance: 0.01  # R12: the clearance of the last try and near the robot, <= replan_mid_clearance [m], range [0.0, 1.0]
     replan_reuse: 30.0  # R12: a stall off the path reuses grid distances younger than this (0: always plan afresh) [s], range [0.0, 600.0]
     use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
     goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]

@@ -76,8 +76,11 @@ REPLAN_SPECS = (
     ParamSpec('replan_pitch', _R.pitch, 'R12: grid pitch of the plan', 'm', 0.01, 0.5),
     ParamSpec('replan_clearance', _R.clearance, 'R12: clearance a path keeps beyond R_R',
               'm', 0.0, 1.0),
-    ParamSpec('replan_min_clearance', _R.min_clearance, 'R12: the clearance of the second '
-              'try and near the robot, <= replan_clearance', 'm', 0.0, 1.0),
+    ParamSpec('replan_mid_clearance', _R.mid_clearance, 'R12: the clearance of the second '
+              'try (guard_clearance with room for the perception noise), between '
+              'replan_min_clearance and replan_clearance', 'm', 0.0, 1.0),
+    ParamSpec('replan_min_clearance', _R.min_clearance, 'R12: the clearance of the last '
+              'try and near the robot, <= replan_mid_clearance', 'm', 0.0, 1.0),
     ParamSpec('replan_reuse', _R.reuse, 'R12: a stall off the path reuses grid distances '
               'younger than this (0: always plan afresh)', 's', 0.0, 600.0),
 )
@@ -93,14 +96,16 @@ def _replan_options(values: dict) -> planner.ReplanOptions | None:
     """R12's options from the parameters, None when off (raises ValueError with a reason)."""
     if not values['replan']:
         return None
-    if float(values['replan_min_clearance']) > float(values['replan_clearance']):
-        raise ValueError(f'replan_min_clearance {values["replan_min_clearance"]} m must not '
-                         f'exceed replan_clearance {values["replan_clearance"]} m')
+    low, mid = float(values['replan_min_clearance']), float(values['replan_mid_clearance'])
+    if not low <= mid <= float(values['replan_clearance']):
+        raise ValueError(f'need replan_min_clearance <= replan_mid_clearance <= '
+                         f'replan_clearance, got {low}, {mid} and '
+                         f'{values["replan_clearance"]} m')
     return planner.ReplanOptions(
         after=float(values['replan_after']), progress=float(values['replan_progress']),
         lookahead=float(values['replan_lookahead']), pitch=float(values['replan_pitch']),
         clearance=float(values['replan_clearance']),
-        min_clearance=float(values['replan_min_clearance']),
+        mid_clearance=mid, min_clearance=low,
         reuse=float(values['replan_reuse']))
 
 

@@ -145,11 +145,22 @@ def test_replan_options_follow_their_parameters_and_defaults(node):
     assert _replan(node) == ReplanOptions()
 
 
-def test_a_fallback_clearance_above_the_clearance_is_refused(node):
+@pytest.mark.parametrize('name, value', [('replan_min_clearance', 0.2),
+                                         ('replan_mid_clearance', 0.2),
+                                         ('replan_mid_clearance', 0.005)])
+def test_fallback_clearances_out_of_order_are_refused(node, name, value):
     before = _replan(node)
-    result = node.set_parameters([Parameter('replan_min_clearance', value=0.2)])[0]
-    assert not result.successful and 'replan_clearance' in result.reason
+    result = node.set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful and 'replan_mid_clearance' in result.reason
     assert _replan(node) == before
+
+
+def test_the_second_clearance_reaches_the_planner(node):
+    from ellipse_nav.core.planner import ReplanOptions
+    assert node.set_parameters([Parameter('replan_mid_clearance', value=0.04)])[0].successful
+    assert _replan(node).mid_clearance == 0.04
+    node.set_parameters([Parameter('replan_mid_clearance', value=ReplanOptions().mid_clearance)])
+    assert _replan(node) == ReplanOptions()
 
 
 def test_a_stalled_robot_gets_a_moving_target_and_a_plan_on_nav_plan(node):

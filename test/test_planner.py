@@ -69,14 +69,29 @@ def test_an_enclosed_goal_has_no_path():
 
 
 def test_a_gap_too_narrow_for_the_clearance_is_used_at_the_fallback_clearance():
-    # one gap between 2 (R_R + min_clearance) and 2 (R_R + clearance): only the second try passes
+    # one gap between 2 (R_R + mid_clearance) and 2 (R_R + clearance): the second try passes
     gap = 2 * (R_R + 0.04)
     ring = _ring((2.0, 0.0), 0.6, 0.15, gap_at=np.pi, gap=gap)
     assert _plan(ring) is not None
-    strict = ReplanOptions(min_clearance=OPT.clearance)
+    strict = ReplanOptions(mid_clearance=OPT.clearance, min_clearance=OPT.clearance)
     assert _plan(ring, options=strict) is None
-    loose = _plan(ring, options=ReplanOptions(min_clearance=0.02))
+    loose = _plan(ring, options=ReplanOptions(mid_clearance=0.02, min_clearance=0.02))
     assert _clearance(loose[1:-1], ring).min() >= 0.02 - 1e-6
+
+
+@pytest.mark.parametrize('side, squeeze', [(0.0675, False), (0.06, True)])
+def test_a_gap_r9_lets_through_is_no_squeeze_and_a_narrower_one_is(side, squeeze):
+    # the gap's centre line falls between two rows of 4 cm cells, 2 cm from each: with 6.75
+    # cm a side the best cells keep 4.75 cm, which fails the 5 cm try and passes the 4.5 cm
+    # one (R9 keeps 3 cm); with 6 cm a side they keep 4 cm: only the 1 cm try, a squeeze
+    ring = _ring((2.0, 0.0), 0.6, 0.15, gap_at=np.pi, gap=2 * (R_R + side))
+    field = planner.goal_field(np.zeros(2), np.array([2.0, 0.0]), ring, np.ones(len(ring), bool),
+                               R_R, OPT)
+    path = field.path_from(np.zeros(2))
+    assert path is not None and field.squeeze == squeeze
+    clear = _clearance(path[1:-1], ring).min()
+    assert clear >= (OPT.min_clearance if squeeze else OPT.mid_clearance) - 1e-6
+    assert clear < OPT.mid_clearance if squeeze else clear < OPT.clearance
 
 
 def test_the_fallback_grid_reuses_the_first_clearance_grid_and_equals_one_made_afresh(
@@ -93,7 +108,7 @@ def test_the_fallback_grid_reuses_the_first_clearance_grid_and_equals_one_made_a
     monkeypatch.setattr(planner.grid, 'clearance_field',
                         lambda *a: calls.append(a[-1]) or made(*a))
     field = planner.goal_field(start, goal, ring, valid, R_R, OPT)
-    assert len(calls) == 1                        # two tries, one clearance grid
+    assert len(calls) == 1                        # three tries, one clearance grid
     assert np.array_equal(field.dist, fresh.dist)
     assert np.array_equal(field.clearance, fresh.clearance)
 
@@ -228,6 +243,7 @@ def test_no_robot_no_path():
 
 @pytest.mark.parametrize('bad', [dict(after=0.0), dict(lookahead=-1.0), dict(pitch=0.0),
                                  dict(min_clearance=0.1, clearance=0.05), dict(pad=np.inf),
+                                 dict(mid_clearance=0.06), dict(mid_clearance=0.005),
                                  dict(progress=np.nan)])
 def test_bad_options_are_refused(bad):
     with pytest.raises(ValueError):

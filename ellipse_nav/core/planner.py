@@ -6,7 +6,8 @@ the bay's wedges (README, "Extensions for dense worlds"). R12 watches the
 progress towards the target; after ``after`` seconds without ``progress``
 metres of it, it plans a 16-connected grid path to the target on the
 obstacles perceived at that step (free cells keep ``R_R + clearance`` of
-true distance, or ``R_R + min_clearance`` when no such path exists) and
+true distance, or, when no such path exists, ``R_R + mid_clearance``, which
+R9's barrier lets the robot through, then ``R_R + min_clearance``) and
 hands the navigator a sub-target ``lookahead`` metres ahead along that path
 (a carrot), until the rest of the path is shorter than that. The navigator
 itself is unchanged: it still avoids every obstacle with its limit cycles
@@ -67,10 +68,18 @@ class ReplanOptions:
         Grid pitch [m], > 0.
     clearance : float
         True clearance a planned path keeps beyond ``R_R`` [m], >= 0.
+    mid_clearance : float
+        The clearance of the second try [m], min_clearance <= mid_clearance
+        <= clearance: R9's ``guard_clearance`` (3 cm) with room for the
+        perception noise (sigma 1 cm in the survey), so that the robot's
+        barrier lets it through a passage that fails the first try (equal to
+        either bound: no such try).
     min_clearance : float
-        The clearance of the second try, and of the cells within
+        The clearance of the last try, and of the cells within
         ``escape_radius`` of the robot (it may stand closer than
         ``clearance`` to what it avoids) [m], 0 <= min_clearance <= clearance.
+        A path made at it is a squeeze (:attr:`GoalField.squeeze`): R9's
+        barrier may hold the robot in it.
     escape_radius : float
         [m], >= 0.
     pad : float
@@ -93,6 +102,7 @@ class ReplanOptions:
     lookahead: float = 0.4
     pitch: float = 0.04
     clearance: float = 0.05
+    mid_clearance: float = 0.045
     min_clearance: float = 0.01
     escape_radius: float = 0.3
     pad: float = 1.0
@@ -100,7 +110,8 @@ class ReplanOptions:
 
     def __post_init__(self) -> None:
         ok = (self.after > 0 and self.progress >= 0 and self.lookahead > 0 and self.pitch > 0
-              and 0 <= self.min_clearance <= self.clearance and self.escape_radius >= 0
+              and 0 <= self.min_clearance <= self.mid_clearance <= self.clearance
+              and self.escape_radius >= 0
               and self.pad > 0 and self.reuse >= 0)
         if not ok or not all(math.isfinite(float(v)) for v in vars(self).values()):
             raise ValueError(f'invalid ReplanOptions: {self}')
@@ -131,8 +142,9 @@ class GoalField:
         A start off the free cells leaves by a cell with ``min_clearance``
         within ``escape_radius``, on a straight way that touches nothing [m].
     squeeze : bool
-        Made by a ``min_clearance`` try (not at ``clearance``), so its paths
-        may pass closer than R9's barrier lets the robot go.
+        Made by a ``min_clearance`` try (below ``mid_clearance`` and
+        ``clearance``), so its paths may pass closer than R9's barrier lets
+        the robot go.
     """
 
     dist: np.ndarray
@@ -258,18 +270,19 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
 
     One robot, on a grid of its own, so a path never depends on the rest of
     a batch. Free cells keep ``R_R + clearance`` of true distance, or ``R_R
-    + min_clearance`` in a second try where no path passes so. The grid
-    covers the box of ``start`` and ``goal`` grown by ``options.pad``; where
-    neither try passes there, both run again on the box of ``start``,
+    + mid_clearance`` in a second try where no path passes so, or ``R_R +
+    min_clearance`` in a third. The grid covers the box of ``start`` and
+    ``goal`` grown by ``options.pad``; where no try passes there, they run
+    again on the box of ``start``,
     ``goal`` and every obstacle centre grown by ``options.pad`` (the way
     round a group may leave the first box). The last grid tried is
     returned, whether ``start`` reaches the goal on it or not
     (:meth:`GoalField.path_from` tells). Cells within ``escape_radius`` of
     the start need only ``min_clearance``.
 
-    With ``detour`` the full clearance is tried on both boxes before
-    ``min_clearance`` is tried on either: for a robot that stalled since
-    its last plan was a squeeze (R9's barrier may hold it in a passage a
+    With ``detour`` each clearance is tried on both boxes before the next
+    smaller one is tried on either: for a robot that stalled since its last
+    plan was a squeeze (R9's barrier may hold it in a passage a
     ``min_clearance`` try let through), the long way round comes before the
     next squeeze.
 
@@ -283,8 +296,8 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
         ``R_R`` [m].
     options : ReplanOptions
     detour : bool
-        Try ``clearance`` on both boxes before ``min_clearance`` on either
-        (default False: both clearances on the first box, then on the second).
+        Try each clearance on both boxes before a smaller one on either
+        (default False: every clearance on the first box, then on the second).
 
     Returns
     -------
@@ -300,8 +313,8 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     small = _box(np.stack([start, goal]), options.pad)
     large = _box(np.concatenate([[start, goal], obstacles[0][valid[0], :2]]), options.pad)
     boxes = [small] + ([large] if np.any(large[1] > small[1]) else [])
-    clearances = [options.clearance] + ([options.min_clearance]
-                                        if options.min_clearance < options.clearance else [])
+    clearances = sorted({options.clearance, options.mid_clearance, options.min_clearance},
+                        reverse=True)
     tries = [(b, c) for c in clearances for b in range(len(boxes))] if detour else \
         [(b, c) for b in range(len(boxes)) for c in clearances]
     raws: dict = {}
@@ -349,7 +362,7 @@ def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options,
     dist = grid.grid_distances(free[None], g_cell[None], h)[0]
     return GoalField(dist, origin, h, goal.copy(), obstacles[0][valid[0]].copy(),
                      field - robot_radius, options.min_clearance, options.escape_radius,
-                     clearance < options.clearance), raw
+                     options.min_clearance == clearance < options.clearance), raw
 
 
 def _centres(nx: int, ny: int, h: float) -> np.ndarray:
