@@ -318,13 +318,15 @@ def run_node(factory, args=None) -> None:
     ``try_shutdown``. A node whose parameters or files are invalid raises
     ``ValueError`` in its constructor: that is printed as one ``[FATAL]``
     line (no traceback) and the process exits 1, which ``bringup`` reports.
-    A publish that races with the signal handler's context shutdown raises
-    ``RCLError``; that is a normal end, not a crash.
+    A publish or a take that races with the signal handler's context
+    shutdown raises ``RCLError``, or a bare ``RuntimeError`` from rclpy's
+    bindings (seen once in CI: "Unable to convert call argument '0' to
+    Python object" in ``take_message`` after SIGINT); once the context is
+    shut down that is a normal end, not a crash.
     """
     import sys
 
     import rclpy
-    from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException
     rclpy.init(args=args)
     node = None
@@ -339,7 +341,7 @@ def run_node(factory, args=None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
+    except RuntimeError:                 # RCLError is one
         if rclpy.ok():
             raise
     finally:
