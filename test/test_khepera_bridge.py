@@ -56,10 +56,13 @@ def _trace(path):
 
 
 def _commanded_interval(trace, since):
-    """Seconds between the first non-zero D after ``since`` and the next D,l0,l0 (the wire)."""
+    """Seconds the wire held a non-zero D after ``since``: each one lasts until the next D.
+
+    A stream gap longer than ``cmd_timeout`` on a loaded machine makes the bridge send
+    D,l0,l0 (its safety rule) until the next cmd_vel: that pause is not motion time.
+    """
     rows = [(t, _speeds(line)) for t, line in _trace(trace) if line.startswith('D') and t > since]
-    start = next(t for t, s in rows if s != (0, 0))
-    return next(t for t, s in rows if t > start and s == (0, 0)) - start
+    return sum(t_next - t for (t, s), (t_next, _) in zip(rows, rows[1:]) if s != (0, 0))
 
 
 def _speeds(line):
