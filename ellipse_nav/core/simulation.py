@@ -7,7 +7,8 @@ least-squares fits), commands ``(v, w)``, the robots move along exact arcs
 (eq 2), and the outcome of every world still running is checked against the
 TRUE obstacles with the Eberly distance. Every world ends with exactly one
 outcome: ``reached``, ``collision``, ``left_arena`` (the robot's disc
-crosses a side of the arena: a room's wall), ``stuck`` or ``timeout``; a world that has ended stops moving (its mask is cleared) while
+crosses a side of the arena: a room's wall), ``stuck`` or ``timeout``; a
+world that has ended stops moving (its mask is cleared) while
 the others go on.
 
 In ``perception='ellipse'`` mode the per-step path has no Python loop over
@@ -535,7 +536,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         Keep the per-step :class:`Trace` (memory grows as T x W).
     path_every : int
         > 0: keep every world's path, one ``(x, y, mode)`` row every this
-        many control steps, in ``SimResult.paths`` (about 28 bytes a row
+        many control steps, in ``SimResult.paths`` (about 20 bytes a row
         while the batch runs, 12 in the result); 0: none.
     stuck_time : float
         [s] A world that has made no progress for this long ends ``stuck``.
@@ -703,7 +704,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
             full_perceived[live] = np.where(pvalid[..., None], perceived, np.nan)
             rec.add(t, pose, v, w, _expand(out, live, n_w), running, obstacles, full_perceived)
         if paths is not None and k % path_every == 0:
-            paths.add(k, live, running[live], pose[live], out.mode)
+            paths.add(live, running[live], pose[live], out.mode)
         new_pose = _kin.integrate(pose, v, w, dt)
         ds = np.hypot(new_pose[:, 0] - pose[:, 0], new_pose[:, 1] - pose[:, 1])
         path_length += np.where(running, ds, 0.0)
@@ -730,7 +731,7 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         progress(t, 0, n_w)
     compute = np.where(steps > 0, compute / np.maximum(steps, 1), 0.0)
     if paths is not None:
-        paths.add(n_steps + 1, np.arange(n_w), np.ones(n_w, bool), pose, np.full(n_w, -1))
+        paths.add(np.arange(n_w), np.ones(n_w, bool), pose, np.full(n_w, -1))
     return SimResult(names=list(sw.names), method=getattr(method, 'name', type(method).__name__),
                      outcome_code=outcome, time=t_end, path_length=path_length,
                      min_clearance=min_clear, curvature_integral=curv,
@@ -757,19 +758,21 @@ def _expand(out: MethodOutput, live: np.ndarray, n_w: int) -> MethodOutput:
 
 
 class _PathLog:
-    """Rows ``(x, y, mode)`` of the running worlds, kept as blocks until :meth:`finish`."""
+    """Rows ``(x, y, mode)`` of the running worlds, kept as blocks until :meth:`finish`.
+
+    Blocks are added in step order, so a stable sort by world keeps each
+    world's rows in step order.
+    """
 
     def __init__(self) -> None:
-        self.step, self.world, self.rows = [], [], []
+        self.world, self.rows = [], []
 
-    def add(self, k: int, idx: np.ndarray, keep: np.ndarray, pose: np.ndarray,
+    def add(self, idx: np.ndarray, keep: np.ndarray, pose: np.ndarray,
             mode: np.ndarray) -> None:
-        """Log the rows of step ``k``.
+        """Log the rows of one step (after those of every earlier step).
 
         Parameters
         ----------
-        k : int
-            Control step (rows are ordered by it).
         idx : numpy.ndarray of int, shape (n,)
             World index of each row.
         keep : numpy.ndarray of bool, shape (n,)
@@ -784,14 +787,12 @@ class _PathLog:
         block[:, :2] = pose[keep, :2]
         block[:, 2] = np.asarray(mode)[keep]
         self.world.append(np.asarray(idx)[keep])
-        self.step.append(np.full(block.shape[0], k))
         self.rows.append(block)
 
     def finish(self, n_w: int) -> list:
         """Per world ``0 .. n_w - 1``, its rows in step order: float32 arrays (T_i, 3)."""
-        world, step = np.concatenate(self.world), np.concatenate(self.step)
-        rows = np.concatenate(self.rows)
-        order = np.lexsort((step, world))
+        world, rows = np.concatenate(self.world), np.concatenate(self.rows)
+        order = np.argsort(world, kind='stable')
         bounds = np.searchsorted(world[order], np.arange(n_w + 1))
         rows = rows[order]
         return [rows[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
