@@ -11,8 +11,10 @@ ellipse_estimator:
     range_timeout: 0.3  # older IR ranges are ignored [s], range [0.01, 10.0]
     pose_timeout: 0.3  # older pose: IR points are not placed in the world [s], range [0.01, 10.0]
     camera_timeout: 10.0  # camera obstacles are kept at their last seen place this long after the camera went silent, then dropped [s], range [0.01, 3600.0]
-    known_distance: 0.06  # IR points this close to a known (camera/map) obstacle are explained by it [m], range [0.0, 1.0]
+    known_distance: 0.06  # IR points this close to a known (camera, map or wall) obstacle are explained by it [m], range [0.0, 1.0]
     map_file: ""  # world file whose obstacles are a static map (empty: none), read-only
+    walls: false  # publish the sides of arena as wall obstacles (ns walls), read-only
+    arena: [0.0, 3.0, 0.0, 3.0]  # xmin, xmax, ymin, ymax of the room whose sides are the walls [m], read-only
     use_ir: true  # build obstacles from the IR sensors
     use_camera: true  # merge camera-seen obstacles
     obstacle_height: 0.1  # marker height [m], range [0.0, 10.0]

@@ -22,8 +22,8 @@ dies, the others are stopped in order (controller, bridge: wheels to zero,
 SIGTERM stops everything within 5 s.
 
 Exit codes: 0 success (target reached with ``--until-goal``, or a clean
-stop), 1 a node died, 2 bad arguments or start-up failure, 3 collision,
-4 timeout, 5 stopped by SIGINT/SIGTERM before the end of an ``--until-goal``
+stop), 1 a node died, 2 bad arguments or start-up failure, 3 collision
+(outcome ``collision``, or ``left_arena``: the disc at a side of the arena), 4 timeout, 5 stopped by SIGINT/SIGTERM before the end of an ``--until-goal``
 mission.
 """
 from __future__ import annotations
@@ -124,7 +124,7 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     specs += [
         ChildSpec('khepera_bridge', 'khepera_bridge', {BRIDGE_PORT_PARAM: port}),
         ChildSpec('camera_pose_adapter', 'camera_pose_adapter', camera_sizes(world)),
-        ChildSpec('ellipse_estimator', 'ellipse_estimator', dict(robot)),
+        ChildSpec('ellipse_estimator', 'ellipse_estimator', {**robot, **room_walls(world)}),
         ChildSpec('action_selector', 'action_selector', {**goal, **robot}),
         ChildSpec('navigation_controller', 'navigation_controller', {**goal, **robot}),
     ]
@@ -144,6 +144,18 @@ def _link_target(path: str) -> str | None:
         return os.readlink(path)
     except OSError:
         return None
+
+
+def room_walls(world: Any) -> dict[str, Any]:
+    """The estimator's walls for a simulated world: its arena's sides, as the benchmark has them.
+
+    ``fake_khepera`` stops the robot's disc at a side as at an obstacle, so
+    the navigator must know the sides (on the real robot, set ``walls`` and
+    ``arena`` in config/ellipse_estimator.yaml to the room).
+    """
+    if world is None:
+        return {}
+    return {'walls': True, 'arena': [float(v) for v in np.asarray(world.arena)]}
 
 
 def camera_sizes(world: Any) -> dict[str, Any]:
@@ -240,8 +252,8 @@ def supervise(sup: Supervisor, stop: _Stop, monitor: Any, args: argparse.Namespa
             if outcome == 'reached':
                 monitor.print_summary('reached')
                 return EXIT_OK
-            if outcome == 'collision':
-                monitor.print_summary('collision')
+            if outcome in ('collision', 'left_arena'):
+                monitor.print_summary(outcome)
                 return EXIT_COLLISION
             if time.monotonic() - start > args.timeout:
                 monitor.print_summary('timeout')

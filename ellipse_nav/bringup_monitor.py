@@ -5,7 +5,10 @@ context (no signal handlers: bringup owns SIGINT/SIGTERM). It listens to
 ``nav/mode`` (the navigator's own verdict: ``reached``), and in simulation to
 the ground truth ``sim/pose`` and ``sim/obstacles`` of ``fake_khepera`` to
 measure path length and clearance and to detect collisions (robot disc
-touching a true obstacle, Eberly distance, within :data:`COLLISION_TOLERANCE`). With ``--record`` it writes
+touching a true obstacle, Eberly distance, within :data:`COLLISION_TOLERANCE`)
+and ``left_arena`` (the disc touching a side of the world's arena, where
+``fake_khepera`` holds it, as the benchmark's simulator names a run whose disc
+crosses one). With ``--record`` it writes
 ``trajectory.csv`` and the plots.
 """
 from __future__ import annotations
@@ -57,6 +60,7 @@ class MonitorNode(Node):
         self.lock = threading.Lock()
         self.sim = sim
         self.robot_radius = float(world.robot_radius) if world is not None else 0.065
+        self.arena = np.asarray(world.arena, dtype=float) if world is not None else None
         self.obstacles = np.asarray(world.obstacles, dtype=float).reshape(-1, 5) \
             if world is not None else np.zeros((0, 5))
         self.velocities = np.asarray(world.velocities, dtype=float).reshape(-1, 2) \
@@ -77,6 +81,7 @@ class MonitorNode(Node):
         self.moving_since: float | None = None
         self.reached_at: float | None = None
         self.collided_at: float | None = None
+        self.left_at: float | None = None
         mode_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(String, 'nav/mode', self._on_mode, mode_qos)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
@@ -156,6 +161,12 @@ class MonitorNode(Node):
             self.min_clearance = min(self.min_clearance, clearance)
             if clearance < COLLISION_TOLERANCE and self.collided_at is None:
                 self.collided_at = t
+        if self.sim and self.arena is not None and self.left_at is None:
+            xmin, xmax, ymin, ymax = self.arena
+            x, y = pose[0], pose[1]
+            if min(x - xmin, xmax - x, y - ymin, ymax - y) - self.robot_radius \
+                    < COLLISION_TOLERANCE:
+                self.left_at = t
         self.rows.append((t, *pose, *self.estimate, self.mode, *self.cmd,
                           self.v1, self.v2, clearance))
 
@@ -204,10 +215,12 @@ class MissionMonitor:
 
     @property
     def outcome(self) -> str | None:
-        """``collision``, ``reached`` or None (still running)."""
+        """``collision``, ``left_arena``, ``reached`` or None (still running)."""
         with self.node.lock:
             if self.node.collided_at is not None:
                 return 'collision'
+            if self.node.left_at is not None:
+                return 'left_arena'
             if self.node.reached_at is not None:
                 return 'reached'
         return None
@@ -216,7 +229,8 @@ class MissionMonitor:
         """Return the one-line JSON report as a dict."""
         n = self.node
         with n.lock:
-            end = n.collided_at if outcome == 'collision' else n.reached_at
+            end = {'collision': n.collided_at, 'left_arena': n.left_at}.get(outcome,
+                                                                            n.reached_at)
             if end is None:
                 end = n.now()
             start = n.moving_since if n.moving_since is not None else end

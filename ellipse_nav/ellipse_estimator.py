@@ -17,9 +17,13 @@ that arrive while the worker is busy are queued, never dropped.
 The result, merged with ``obstacles/camera`` (dropped when older than
 ``camera_timeout``) and the static map of ``map_file`` (a world file; its
 obstacles are published with ns ``map``), goes out on ``obstacles`` as one
-MarkerArray (DELETEALL first, then a CYLINDER per ellipse). Ids are unique
-across sources: IR tracks keep the tracker's id, map obstacles get
-``MAP_ID_BASE + i``, camera ones ``CAMERA_ID_BASE + i``.
+MarkerArray (DELETEALL first, then a CYLINDER per ellipse). With ``walls``
+the four sides of ``arena`` go out too, as the flat wall ellipses the
+benchmark's simulator gives its navigator (``navigator.arena_walls``, ns
+``walls``): the navigator treats a room's sides as obstacles only if it is
+told where they are. Ids are unique across sources: IR tracks keep the
+tracker's id, map obstacles get ``MAP_ID_BASE + i``, camera ones
+``CAMERA_ID_BASE + i``, walls ``WALL_ID_BASE + i`` (bottom, top, left, right).
 """
 from __future__ import annotations
 
@@ -35,12 +39,14 @@ from visualization_msgs.msg import MarkerArray
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ellipse as ell
 from ellipse_nav.core import ir as core_ir
+from ellipse_nav.core.navigator import arena_walls
 from ellipse_nav.core.tracking import ObstacleTracker
 from ellipse_nav.nav_common import IR_SPECS, RangeInputs, run_node
 from ellipse_nav.params import LiveSettings, ParamSpec
 
 MAP_ID_BASE = 100000
 CAMERA_ID_BASE = 200000
+WALL_ID_BASE = 300000
 
 SPECS = (
     ParamSpec('rate', 20.0, 'estimation and publication rate of obstacles', 'Hz', 0.5, 200.0,
@@ -53,10 +59,14 @@ SPECS = (
               0.01, 10.0),
     ParamSpec('camera_timeout', 10.0, 'camera obstacles are kept at their last seen place '
               'this long after the camera went silent, then dropped', 's', 0.01, 3600.0),
-    ParamSpec('known_distance', 0.06, 'IR points this close to a known (camera/map) obstacle '
-              'are explained by it', 'm', 0.0, 1.0),
+    ParamSpec('known_distance', 0.06, 'IR points this close to a known (camera, map or wall) '
+              'obstacle are explained by it', 'm', 0.0, 1.0),
     ParamSpec('map_file', '', 'world file whose obstacles are a static map (empty: none)',
               read_only=True),
+    ParamSpec('walls', False, "publish the sides of arena as wall obstacles (ns walls)",
+              read_only=True),
+    ParamSpec('arena', [0.0, 3.0, 0.0, 3.0], 'xmin, xmax, ymin, ymax of the room whose sides '
+              'are the walls', 'm', read_only=True),
     ParamSpec('use_ir', True, 'build obstacles from the IR sensors'),
     ParamSpec('use_camera', True, 'merge camera-seen obstacles'),
     ParamSpec('obstacle_height', 0.1, 'marker height', 'm', 0.0, 10.0),
@@ -92,6 +102,7 @@ class EllipseEstimatorNode(Node):
         self._camera_ids: list[int] = []
         self._camera_time = -math.inf
         self._map = self._load_map(values['map_file'])
+        self._walls = arena_walls(values['arena']) if values['walls'] else np.zeros((0, 5))
         self._tracker = ObstacleTracker(
             **{kw: values[name] for name, kw in TRACKER_OPTIONS.items()})
         self._t0 = time.monotonic()
@@ -107,10 +118,17 @@ class EllipseEstimatorNode(Node):
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
         self.create_subscription(MarkerArray, 'obstacles/camera', self._on_camera, qos.LATCHED)
         self.create_timer(1.0 / float(values['rate']), self._step)
-        self.get_logger().info(f'{len(self._ir.names)} IR sensors, {len(self._map)} map obstacles')
+        self.get_logger().info(f'{len(self._ir.names)} IR sensors, {len(self._map)} map obstacles'
+                               + (f", walls round {list(values['arena'])}" if len(self._walls)
+                                  else ''))
 
     @staticmethod
     def _build(values: dict) -> dict:
+        arena = np.asarray(values['arena'], dtype=float)
+        if arena.shape != (4,) or not np.all(np.isfinite(arena)) \
+                or not (arena[0] < arena[1] and arena[2] < arena[3]):
+            raise ValueError('arena must be four finite values xmin < xmax, ymin < ymax, '
+                             f"got {list(values['arena'])}")
         return dict(values)
 
     def _load_map(self, path: str) -> np.ndarray:
@@ -153,7 +171,7 @@ class EllipseEstimatorNode(Node):
         values = self._live.current
         now = time.monotonic()
         camera, camera_ids, _ = self.known(now, values)
-        known = np.concatenate([self._map, camera]) if len(camera) else self._map
+        known = np.concatenate([self._map, self._walls, camera])
         ids_ir, ellipses_ir = [], np.zeros((0, 5))
         if values['use_ir']:
             points, sensors = self.hit_points(now, values)
@@ -170,6 +188,9 @@ class EllipseEstimatorNode(Node):
         msg = conversions.ellipses_to_marker_array(
             self._map, [MAP_ID_BASE + i for i in range(len(self._map))], 'map', frame, stamp,
             height)
+        msg.markers += conversions.ellipses_to_marker_array(
+            self._walls, [WALL_ID_BASE + i for i in range(len(self._walls))], 'walls', frame,
+            stamp, height, delete_first=False).markers
         msg.markers += conversions.ellipses_to_marker_array(
             camera, camera_ids, 'camera', frame, stamp, height, delete_first=False).markers
         msg.markers += conversions.ellipses_to_marker_array(

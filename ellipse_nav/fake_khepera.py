@@ -143,6 +143,8 @@ class _Faults:
 class Arena:
     """True state: robot pose, obstacles (moving, bouncing off the walls), collisions.
 
+    The arena's sides are walls: the robot's disc stops at them as at an obstacle.
+
     Only :meth:`step` (the simulation timer) writes the state, and it replaces
     ``pose`` and ``obstacles`` with new arrays instead of changing them in
     place, so the serial thread can read them without a lock.
@@ -165,7 +167,7 @@ class Arena:
         """Move the obstacles to time ``t`` [s] and the robot by its wheel travels [m].
 
         A move that would bring the robot disc into an obstacle (true Eberly
-        distance below the radius) is refused; turning on the spot is allowed,
+        distance below the radius) or across a side of the arena is refused; turning on the spot is allowed,
         and the wheels slip (the encoders have counted the travel anyway).
         The exact check runs only when the motion since the last one could
         have used up the clearance then measured (a lower bound), so a robot
@@ -212,14 +214,18 @@ class Arena:
         return self.obstacles[np.any(centre_distance - self.obstacles[:, 2] < reach, axis=0)]
 
     def _clearance(self, xy: np.ndarray) -> np.ndarray:
-        """Lower bound of (distance to the nearest obstacle - robot radius) at points (P, 2).
+        """Lower bound of (distance to the nearest obstacle or side - robot radius) at points (P, 2).
 
-        Exact (Eberly) for obstacles whose bounding circle is within the radius
-        of a point, the bounding-circle bound for the others; +inf without obstacles.
+        The arena's sides are walls (as in the benchmark's simulator). Exact
+        (Eberly) for obstacles whose bounding circle is within the radius of
+        a point, the bounding-circle bound for the others.
         """
         radius = self.world.robot_radius
+        xmin, xmax, ymin, ymax = self.world.arena
+        sides = np.min([xy[:, 0] - xmin, xmax - xy[:, 0], xy[:, 1] - ymin, ymax - xy[:, 1]],
+                       axis=0) - radius
         if not len(self.obstacles):
-            return np.full(len(xy), np.inf)
+            return sides
         centre = np.hypot(*(xy[:, None, :] - self.obstacles[None, :, :2]).transpose(2, 0, 1))
         bound = centre - self.obstacles[None, :, 2] - radius                 # (P, M)
         near = np.any(bound < 0.0, axis=0)
@@ -227,7 +233,7 @@ class Arena:
             d, _ = ell.distance(self.obstacles[near][None, :, :],
                                 np.broadcast_to(xy[:, None, :], (len(xy), int(near.sum()), 2)))
             bound[:, near] = d - radius
-        return bound.min(axis=1)
+        return np.minimum(bound.min(axis=1), sides)
 
     def ray_distances(self, headings: np.ndarray, radius: float, cone: float, rays: int,
                       max_range: float) -> np.ndarray:

@@ -77,6 +77,8 @@ def test_sim_children_in_start_order_with_world_values():
         assert (by[node]['goal_x'], by[node]['goal_y']) == (2.7, 0.0)
         assert by[node]['target_radius'] == 0.05
     assert by['camera_pose_adapter']['obstacle_sizes'] == [0.6, 0.04]
+    assert by['ellipse_estimator']['walls'] is True          # fake_khepera's sides are walls
+    assert by['ellipse_estimator']['arena'] == [float(v) for v in world.arena]
 
 
 def test_describe_exit():

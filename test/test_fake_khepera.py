@@ -269,3 +269,19 @@ def test_moving_obstacles_wait_for_the_robot_when_asked():
     held.step(2.02, 0.002, 0.002)                 # the robot moves: this step counts
     held.step(3.02, 0.0, 0.0)
     assert held.obstacles[0, 0] == pytest.approx(1.5 + 0.1 * 1.02)
+
+
+def test_the_arena_sides_stop_the_disc_like_an_obstacle():
+    from ellipse_nav.core.world import world_from_dict
+    from ellipse_nav.fake_khepera import Arena
+    world = world_from_dict({
+        'name': 'box', 'arena': [0.0, 1.0, 0.0, 1.0],
+        'robot': {'x': 0.5, 'y': 0.5, 'theta': 0.0, 'radius': 0.065},
+        'target': {'x': 0.2, 'y': 0.2, 'radius': 0.05}, 'obstacles': []})
+    arena = Arena(world, 0.0885, t0=0.0)
+    for i in range(1, 101):                       # 1 m straight at the right side, 1 cm a step
+        arena.step(0.01 * i, 0.01, 0.01)
+    assert 1.0 - 0.065 - 0.011 <= arena.pose[0] <= 1.0 - 0.065   # held at the side
+    assert arena.collisions == 1
+    arena.step(1.02, -0.1, -0.1)                  # backing away is allowed
+    assert arena.pose[0] < 1.0 - 0.065 - 0.09

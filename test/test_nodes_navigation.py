@@ -24,7 +24,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ir as core_ir
 from ellipse_nav.resources import config_path
-from ellipse_nav.ellipse_estimator import CAMERA_ID_BASE, MAP_ID_BASE, EllipseEstimatorNode
+from ellipse_nav.core import ellipse as ell
+from ellipse_nav.ellipse_estimator import (CAMERA_ID_BASE, MAP_ID_BASE, WALL_ID_BASE,
+                                           EllipseEstimatorNode)
 from helpers_ros import ros_env, wait_until
 
 DOMAIN = 47
@@ -135,8 +137,44 @@ def test_estimator_fits_an_ir_obstacle_and_merges_camera_and_map(tmp_path):
         assert by_key[('map', MAP_ID_BASE)] == pytest.approx([2.5, 0.5, 0.2, 0.1, 0.3])
         assert by_key[('camera', CAMERA_ID_BASE)][:4] == pytest.approx(camera[0, :4])
         assert len({k[1] for k in keys}) == len(keys)     # ids unique across sources
+        assert not any(k[0] == 'walls' for k in keys)      # walls only when asked
     finally:
         rig.close()
+
+
+def test_estimator_publishes_the_arena_sides_as_walls_when_asked():
+    arena = (0.5, 2.5, -1.0, 0.0)
+    rig = Rig(EllipseEstimatorNode, {'walls': 'true', 'arena': '[0.5, 2.5, -1.0, 0.0]'})
+    try:
+        rig.listen(MarkerArray, 'obstacles', qos.LATCHED)
+        assert wait_until(lambda: rig.last('obstacles') is not None, 10.0)
+        ellipses, keys = conversions.marker_array_to_ellipses(rig.last('obstacles'))
+        walls = np.array([e for e, k in zip(ellipses, keys) if k[0] == 'walls'])
+        assert sorted(k[1] for k in keys if k[0] == 'walls') == \
+            [WALL_ID_BASE + i for i in range(4)]
+        x0, x1, y0, y1 = arena
+        mids = np.array([[1.5, y0], [1.5, y1], [x0, -0.5], [x1, -0.5]])   # middles of sides
+        corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]])
+        inside = np.array([[1.5, -0.5], [0.6, -0.9], [2.4, -0.1]])   # 0.1 m or more from a side
+        d_mid = ell.distance_only(walls[None], mids[:, None])            # (4 points, 4 walls)
+        assert np.min(d_mid, axis=1) == pytest.approx(0.0, abs=1e-6)     # each side touched
+        assert np.all(ell.distance_only(walls[None], corners[:, None]) > 0.0)
+        assert np.all(ell.distance_only(walls[None], inside[:, None]) > 0.09)
+    finally:
+        rig.close()
+
+
+@pytest.mark.parametrize('arena', ['[1.0, 0.0, 0.0, 1.0]', '[0.0, 1.0, 0.0]'])
+def test_estimator_refuses_an_arena_that_is_not_a_box(arena):
+    os.environ.update({k: v for k, v in ros_env(DOMAIN).items() if k.startswith('ROS_')})
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN,
+               args=['--ros-args', '-p', 'walls:=true', '-p', f'arena:={arena}'])
+    try:
+        with pytest.raises(ValueError, match='arena must be four finite values'):
+            EllipseEstimatorNode(context=ctx)
+    finally:
+        rclpy.try_shutdown(context=ctx)
 
 
 # ------------------------------------------------------------------ selector and controller

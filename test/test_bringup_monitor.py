@@ -1,0 +1,62 @@
+"""The mission monitor's verdicts from ground-truth samples (no other process).
+
+The monitor node runs in a private context; its samples are fed directly, so
+each test knows exactly where the true disc was.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import rclpy
+
+from ellipse_nav.bringup_monitor import COLLISION_TOLERANCE, SAMPLE_EVERY, MonitorNode
+from ellipse_nav.core.world import world_from_dict
+from helpers_ros import ros_env
+
+DOMAIN = 49
+
+WORLD = world_from_dict({
+    'name': 'room', 'arena': [0.0, 2.0, 0.0, 1.0],
+    'robot': {'x': 0.3, 'y': 0.5, 'theta': 0.0, 'radius': 0.065},
+    'target': {'x': 1.7, 'y': 0.5, 'radius': 0.05},
+    'obstacles': [{'x': 1.0, 'y': 0.5, 'A': 0.2, 'B': 0.1, 'omega': 0.0}]})
+
+
+@pytest.fixture
+def monitor():
+    import os
+    os.environ.update({k: v for k, v in ros_env(DOMAIN).items() if k.startswith('ROS_')})
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN, args=[])
+    node = MonitorNode('', ctx, WORLD, sim=True)
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def _drive(node, xy):
+    for x, y in xy:
+        for _ in range(SAMPLE_EVERY):          # every SAMPLE_EVERY-th sample is checked
+            node._sample(np.array([x, y, 0.0]))
+
+
+def test_a_disc_at_a_side_is_left_arena_not_a_collision(monitor):
+    r = WORLD.robot_radius
+    _drive(monitor, [(0.3, 0.5), (0.3, 0.3), (0.3, r + 0.01)])
+    assert monitor.left_at is None                       # 1 cm from the bottom side
+    _drive(monitor, [(0.3, r + 0.5 * COLLISION_TOLERANCE)])
+    assert monitor.left_at is not None and monitor.collided_at is None
+    # the clearance is the obstacles' only: closest at the start, 0.5 m from its tip
+    assert monitor.min_clearance == pytest.approx(0.5 - r)
+
+
+@pytest.mark.parametrize('xy', [(2.0 - 0.065, 0.5), (0.5, 1.0 - 0.066), (0.06, 0.5)])
+def test_every_side_counts(monitor, xy):
+    _drive(monitor, [xy])
+    assert monitor.left_at is not None
+
+
+def test_a_disc_at_an_obstacle_is_a_collision(monitor):
+    r = WORLD.robot_radius
+    _drive(monitor, [(1.0 - 0.2 - r - 0.001, 0.5)])
+    assert monitor.collided_at is not None and monitor.left_at is None
