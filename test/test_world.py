@@ -120,6 +120,8 @@ BAD = [
     ('[0.0, 3.0, 0.0, 3.0]', '[3.0, 0.0, 0.0, 3.0]', 'arena', 'xmin < xmax'),
     ('target: {x: 2.7', 'target: {x: 3.7', 'target', 'outside the arena'),
     ('robot: {x: 0.3, y: 0.3,', 'robot: {x: 0.3, y: 0.06,', 'robot', 'crosses a side'),
+    # 0.065 - 0.01 = 0.055 m short of a target of radius 0.05 in the corner
+    ('target: {x: 2.7, y: 2.7', 'target: {x: 2.99, y: 2.7', 'target', 'no closer than 0.055'),
     ('A: 0.3, B: 0.1', 'A: big, B: 0.1', 'obstacles[0].A', 'must be a number'),
     ('radius: 0.065', 'radius: true', 'robot.radius', 'must be a number'),
 ]
@@ -198,3 +200,11 @@ def test_start_touching_but_not_overlapping_is_allowed():
                            'target': {'x': 1.5, 'y': 0, 'radius': 0.05},
                            'obstacles': [{'x': d, 'y': 0, 'A': 0.2, 'B': 0.2, 'omega': 0}]})
     assert math.isclose(w.obstacles[0, 0], d)
+
+
+@pytest.mark.parametrize('x,y', [(2.97, 2.7), (2.97, 2.97), (0.03, 2.7)])
+def test_a_target_the_disc_can_reach_within_the_arena_is_accepted_near_a_side(tmp_path, x, y):
+    # the centre 0.035 m (and, in the corner, 0.049 m) short of the target: within its 0.05 m
+    text = GOOD.replace('target: {x: 2.7, y: 2.7', f'target: {{x: {x}, y: {y}')
+    w = world_files.load_world(_write(tmp_path, text))
+    assert w.target.tolist() == [x, y]

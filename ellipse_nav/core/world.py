@@ -238,7 +238,8 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
     WorldError
         On unknown or missing keys, non-numbers, NaN/inf, non-positive sizes,
         ``B > A``, an empty arena, a start or target outside the arena, a
-        robot disc that crosses a side of the arena, the
+        robot disc that crosses a side of the arena, a target that the disc
+        cannot reach without crossing one, the
         robot disc overlapping an obstacle at the start, or the target centre
         inside an obstacle. The message names source, field and reason.
     """
@@ -279,6 +280,14 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
         raise WorldError(src, 'robot', f'the robot\'s disc (radius {robot_radius}) crosses a side '
                                        f'of the arena {arena.tolist()}: its centre is {side:.3g} m '
                                        'from it (the run would end left_arena at once)')
+    # where the robot's centre may be without its disc crossing a side
+    lo, hi = arena[[0, 2]] + robot_radius, arena[[1, 3]] - robot_radius
+    gap = float(np.hypot(*np.maximum(np.maximum(lo - target, target - hi), 0.0)))
+    if gap > target_radius:
+        raise WorldError(src, 'target', f'unreachable within the arena: a robot disc (radius '
+                                        f'{robot_radius}) that crosses no side gets no closer '
+                                        f'than {gap:.3g} m to it, more than its radius '
+                                        f'{target_radius}')
 
     obs_raw = data.get('obstacles', [])
     if obs_raw is None:
