@@ -205,6 +205,23 @@ def test_the_arena_sides_are_walls_the_disc_must_clear(gap, expected):
         assert res.shortest >= math.hypot(2.0, 0.5 - gap) + math.hypot(2.0, 4.5 - gap) - 0.05
 
 
+@pytest.mark.parametrize('target, obstacles, expected', [
+    ((4.97, 2.5), [], 'path'),                   # the disc's centre gets 0.035 m from it
+    ((0.04, 4.96), [], 'path'),                  # in a corner: 0.035 m
+    ((0.02, 4.98), [], 'no_path'),               # in a corner: 0.064 m, out of reach
+    ((2.5, 2.64), [[2.5, 2.5, 0.3, 0.1, 0.0]], 'path'),       # 0.025 m from the disc's reach
+    ((2.5, 2.605), [[2.5, 2.5, 0.3, 0.1, 0.0]], 'no_path'),   # 0.06 m: out of reach
+])
+def test_a_target_whose_own_cell_is_blocked_is_reached_from_within_its_radius(
+        target, obstacles, expected):
+    # the robot has arrived when its centre is within R_T = 0.05 m of the target, so a
+    # target closer than R_R to a side or an obstacle can still be reached
+    res, = oracle.solve([make_world(obstacles, target=target)])
+    assert res.status == expected
+    if expected == 'path':
+        assert res.shortest >= res.straight
+
+
 def test_moving_world_is_not_decided():
     w = make_world([[2.5, 2.5, 0.2, 0.1, 0.0]])
     w.velocities[:] = [0.02, 0.0]

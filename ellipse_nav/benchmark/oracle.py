@@ -21,6 +21,12 @@ pitch ``h``; two grids bracket the continuous answer:
   collision-free path; its length is an upper bound of the shortest path
   (16-connectivity: at most 2.7 % above the continuous optimum on the same
   free space).
+- the robot has arrived when its centre is within ``R_T`` of the target
+  (the simulator's ``reached``): a path to the target's own cell gives the
+  length; a target closer than ``R_R`` to a side or an obstacle, whose cell
+  is blocked, is reached from a free cell whose centre is within ``R_T``,
+  and is ``no_path`` only if every optimistic cell with a point within
+  ``R_T`` is closed.
 - when the two disagree the world is re-decided on a grid 4x finer; if it
   is still undecided it is ``marginal`` (a passage within about
   ``h / 4`` of ``2 R_R``).
@@ -42,9 +48,10 @@ import numpy as np
 from ellipse_nav.core.grid import SQRT2, SQRT5, cell_of, clearance_field, grid_distances
 
 
-VERSION = 2
+VERSION = 3
 """Changes when a verdict can change: cached verdicts of another version are recomputed
-(2: the arena's sides count as walls)."""
+(2: the arena's sides count as walls; 3: a target whose own cell is blocked is reached
+from a cell within its radius)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,8 +103,30 @@ def _with_sides(field: np.ndarray, arena: np.ndarray, h: float) -> np.ndarray:
     return np.minimum(field, side)
 
 
-def _decide(field, start, target, arena, h, radius, need_length):
-    """Return (status (W,) str array, length (W,)) for one robot radius."""
+def _goal_cells(target, t_cell, arena, h, reach, nx, ny):
+    """Cells round each target cell, ``(j, i, d)`` of shape (W, K): ``d`` centre-target [m].
+
+    The window covers every cell whose centre is within ``reach`` [m] of the
+    target (cells past the grid's edge repeat its edge cells).
+    """
+    k = int(math.ceil(reach / h)) + 1
+    dj, di = (a.ravel() for a in np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1),
+                                             indexing='ij'))
+    j = np.clip(t_cell[:, :1] + dj, 0, ny - 1)
+    i = np.clip(t_cell[:, 1:] + di, 0, nx - 1)
+    d = np.hypot(arena[0] + (i + 0.5) * h - target[:, :1], arena[2] + (j + 0.5) * h - target[:, 1:])
+    return j, i, d
+
+
+def _decide(field, start, target, r_t, arena, h, radius, need_length):
+    """Return (status (W,) str array, length (W,)) for one robot radius.
+
+    The robot has arrived when its centre is within ``r_t`` (W,) of the
+    target. A path to the target's own cell gives the length; where that cell
+    is blocked (a target within ``R_R`` of a side or an obstacle), a path to
+    a cell whose centre is within ``r_t`` counts, and ``no_path`` needs every
+    cell with a point within ``r_t`` closed on the optimistic grid.
+    """
     w_count, ny, nx = field.shape
     s_cell, t_cell = cell_of(start, arena, h, nx, ny), cell_of(target, arena, h, nx, ny)
     rows = np.arange(w_count)
@@ -105,18 +134,26 @@ def _decide(field, start, target, arena, h, radius, need_length):
     status = np.full(w_count, 'marginal', dtype=object)
     length = np.full(w_count, np.nan)
     dist = grid_distances(pess, s_cell, h)
-    reach = np.isfinite(dist[rows, t_cell[:, 0], t_cell[:, 1]])
+    gj, gi, gd = _goal_cells(target, t_cell, arena, h, float(np.max(r_t)) + h, nx, ny)
+    to_goal = dist[rows, t_cell[:, 0], t_cell[:, 1]]
+    inner = (gd <= r_t[:, None]) & np.isfinite(dist[rows[:, None], gj, gi])
+    near = np.where(inner, dist[rows[:, None], gj, gi] + gd, np.inf).min(axis=1)
+    reach = np.isfinite(to_goal) | np.isfinite(near)
     if need_length:
         centre = np.stack([arena[0] + (s_cell[:, 1] + 0.5) * h, arena[2] + (s_cell[:, 0] + 0.5) * h], -1)
         t_centre = np.stack([arena[0] + (t_cell[:, 1] + 0.5) * h, arena[2] + (t_cell[:, 0] + 0.5) * h], -1)
-        length = (dist[rows, t_cell[:, 0], t_cell[:, 1]] + np.linalg.norm(start - centre, axis=-1)
-                  + np.linalg.norm(target - t_centre, axis=-1))
+        # the target's cell if reached, else the nearest cell within r_t (+ r_t: subtracted later)
+        end = np.where(np.isfinite(to_goal), to_goal + np.linalg.norm(target - t_centre, axis=-1),
+                       near)
+        length = end + np.linalg.norm(start - centre, axis=-1)
     status[reach] = 'path'
     rest = np.flatnonzero(~reach)
     if rest.size:
         opt = field[rest] >= radius - h / SQRT2
         d_opt = grid_distances(opt, s_cell[rest], h)
-        closed = ~np.isfinite(d_opt[np.arange(rest.size), t_cell[rest, 0], t_cell[rest, 1]])
+        k = np.arange(rest.size)[:, None]
+        touch = gd[rest] <= (r_t[rest] + h / SQRT2)[:, None]
+        closed = ~np.any(touch & np.isfinite(d_opt[k, gj[rest], gi[rest]]), axis=1)
         status[rest[closed]] = 'no_path'
     length[status != 'path'] = np.nan
     return status, length
@@ -158,8 +195,8 @@ def solve(worlds: Sequence, h: float = 0.02, margin: float = 0.06, refine: int =
     straight = np.maximum(np.linalg.norm(target - start, axis=-1) - r_t, 0.0)
     cmax = radius + margin + 2 * h
     field = _with_sides(clearance_field(b.obstacles, b.valid, arena, h, cmax), arena, h)
-    status, length = _decide(field, start, target, arena, h, radius, True)
-    m_status, _ = _decide(field, start, target, arena, h, radius + margin, False)
+    status, length = _decide(field, start, target, r_t, arena, h, radius, True)
+    m_status, _ = _decide(field, start, target, r_t, arena, h, radius + margin, False)
     del field
     length = length - r_t
     grid = np.full(len(worlds), h)
@@ -168,7 +205,7 @@ def solve(worlds: Sequence, h: float = 0.02, margin: float = 0.06, refine: int =
         hf = h / refine
         sub = _with_sides(clearance_field(b.obstacles[fine], b.valid[fine], arena, hf,
                                           radius + 2 * hf), arena, hf)
-        st, ln = _decide(sub, start[fine], target[fine], arena, hf, radius, True)
+        st, ln = _decide(sub, start[fine], target[fine], r_t[fine], arena, hf, radius, True)
         status[fine], length[fine] = st, ln - r_t[fine]
         grid[fine] = hf
     moving = np.any(b.velocities != 0.0, axis=(1, 2))
