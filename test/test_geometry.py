@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from ellipse_nav.core import geometry
 from ellipse_nav.core.geometry import dot2, from_frame, to_frame, wrap_angle
 
 
@@ -26,3 +27,14 @@ def test_frames_round_trip_across_the_angle_wrap():
     np.testing.assert_allclose(from_frame(to_frame(p, o, angle), o, angle), p, atol=1e-12)
     np.testing.assert_allclose(to_frame(p, o, angle), to_frame(p, o, wrap_angle(angle)),
                                atol=1e-12)
+
+
+@pytest.mark.parametrize('shape', [(), (1,), (3, 4)])
+def test_stack_last_equals_numpy_stack_values_and_dtype(shape):
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=shape), rng.normal(size=shape)
+    for arrays in ((a, b), (a, b, a * b), (np.ones(shape, dtype=np.int8), np.zeros(shape, int))):
+        got = geometry.stack_last(*arrays)
+        want = np.stack(arrays, -1)
+        assert got.dtype == want.dtype and got.shape == want.shape
+        assert np.array_equal(got, want)

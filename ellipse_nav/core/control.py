@@ -18,7 +18,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ellipse_nav.core.geometry import wrap_angle
+from ellipse_nav.core.geometry import stack_last, wrap_angle
 
 
 class GainsError(ValueError):
@@ -265,7 +265,7 @@ def controlled_point(pose: np.ndarray, l1: float) -> np.ndarray:
     """
     pose = np.asarray(pose, dtype=float)
     theta = pose[..., 2]
-    return np.stack([pose[..., 0] + l1 * np.cos(theta), pose[..., 1] + l1 * np.sin(theta)], -1)
+    return stack_last(pose[..., 0] + l1 * np.cos(theta), pose[..., 1] + l1 * np.sin(theta))
 
 
 def attraction(pose: np.ndarray, target_xy: np.ndarray,

@@ -31,8 +31,8 @@ import math
 
 import numpy as np
 
-from ellipse_nav.core.geometry import (dot2, from_frame, norm2, rotate_vectors, to_frame,
-                                        wrap_angle)
+from ellipse_nav.core.geometry import (dot2, from_frame, norm2, rotate_vectors, stack_last,
+                                        to_frame, wrap_angle)
 
 H, K, A, B, OMEGA = range(5)
 
@@ -550,7 +550,7 @@ def _segment_quadratic(e, p0, p1):
     """Normalised-frame start ``u0`` and step ``du`` of the segment."""
     e = _as_ellipses(e)
     p0, p1 = _as_points(p0, 'p0'), _as_points(p1, 'p1')
-    scale = np.stack([e[..., A], e[..., B]], axis=-1)
+    scale = stack_last(e[..., A], e[..., B])
     both = to_local(e[..., None, :], np.stack(np.broadcast_arrays(p0, p1), axis=-2))
     u0 = both[..., 0, :] / scale
     du = both[..., 1, :] / scale - u0
@@ -644,7 +644,7 @@ def ray_intersect(e: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> n
     if not (np.isfinite(norm).all() and (norm > 0.0).all()):
         raise EllipseError('ray directions must be finite and non-zero')
     dirn = direction / norm[..., None]
-    scale = np.stack([e[..., A], e[..., B]], axis=-1)
+    scale = stack_last(e[..., A], e[..., B])
     u0 = to_local(e, origin) / scale
     du = rotate_vectors(dirn, -e[..., OMEGA]) / scale
     qa = dot2(du, du)

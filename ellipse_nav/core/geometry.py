@@ -4,6 +4,27 @@ from __future__ import annotations
 import numpy as np
 
 
+def stack_last(*arrays: np.ndarray) -> np.ndarray:
+    """``numpy.stack(arrays, -1)`` for arrays of one shape, without its checks.
+
+    The same values and dtype; a few microseconds faster a call, which is
+    most of the call on the small arrays of one robot's control step.
+
+    Parameters
+    ----------
+    *arrays : numpy.ndarray, shape (...)
+        All of the same shape.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., len(arrays))
+    """
+    out = np.empty(arrays[0].shape + (len(arrays),), dtype=np.result_type(*arrays))
+    for k, a in enumerate(arrays):
+        out[..., k] = a
+    return out
+
+
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
     """Wrap angles to [-pi, pi).
 
@@ -58,7 +79,7 @@ def to_frame(points: np.ndarray, origin: np.ndarray, angle: np.ndarray | float) 
     """
     d = np.asarray(points, dtype=float) - np.asarray(origin, dtype=float)
     c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+    return stack_last(c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1])
 
 
 def from_frame(points: np.ndarray, origin: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
@@ -80,7 +101,7 @@ def from_frame(points: np.ndarray, origin: np.ndarray, angle: np.ndarray | float
     """
     p = np.asarray(points, dtype=float)
     c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], -1) \
+    return stack_last(c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]) \
         + np.asarray(origin, dtype=float)
 
 
@@ -99,7 +120,7 @@ def rotate_vectors(vectors: np.ndarray, angle: np.ndarray | float) -> np.ndarray
     """
     v = np.asarray(vectors, dtype=float)
     c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], -1)
+    return stack_last(c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1])
 
 
 def norm2(x: np.ndarray, y: np.ndarray) -> np.ndarray:

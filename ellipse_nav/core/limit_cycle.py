@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ellipse_nav.core.geometry import to_frame
+from ellipse_nav.core.geometry import stack_last, to_frame
 
 CLOCKWISE = 1
 COUNTER_CLOCKWISE = -1
@@ -61,7 +61,7 @@ def field(local_xy: np.ndarray, a: np.ndarray, b: np.ndarray, direction: np.ndar
     x, y, a, b, f = _shape(local_xy, a, b)
     d = np.asarray(direction, dtype=float)
     r = a / b
-    return np.stack([d * r * y + mu * x * f, -d * x / r + mu * y * f], -1)
+    return stack_last(d * r * y + mu * x * f, -d * x / r + mu * y * f)
 
 
 def field_jacobian(local_xy: np.ndarray, a: np.ndarray, b: np.ndarray,

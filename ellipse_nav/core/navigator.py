@@ -74,7 +74,7 @@ import numpy as np
 
 from ellipse_nav.core import conflicts, control, ellipse, limit_cycle, selection
 from ellipse_nav.core.control import NavGains
-from ellipse_nav.core.geometry import norm2, rotate_vectors, to_frame, wrap_angle
+from ellipse_nav.core.geometry import norm2, rotate_vectors, stack_last, to_frame, wrap_angle
 
 MODE_ATTRACTION = 0
 MODE_AVOIDANCE = 1
@@ -550,7 +550,7 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
         direction = np.where(free, along, direction).astype(np.int8)
     omega = obstacle[:, 4]
     local = to_frame(pose[:, :2], obstacle[:, :2], omega)
-    heading = np.stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])], -1) * gains.v_nominal
+    heading = stack_last(np.cos(pose[:, 2]), np.sin(pose[:, 2])) * gains.v_nominal
     local_vel = rotate_vectors(heading, -omega)
     theta_local, theta_d_dot = limit_cycle.heading_and_rate(
         local, local_vel, a, b, direction, gains.mu)
@@ -561,7 +561,7 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
         scale = np.maximum(np.cos(theta_e), gains.slow_turn_floor)
         v = v * scale
         w = theta_d_dot * scale + gains.kp * theta_e
-    orbit = np.stack([obstacle[:, 0], obstacle[:, 1], a, b, omega], -1)
+    orbit = stack_last(obstacle[:, 0], obstacle[:, 1], a, b, omega)
     return v, w, theta_e, theta_d, direction, repulsive, orbit
 
 
@@ -616,7 +616,7 @@ def guard_command(pose: np.ndarray, v: np.ndarray, w: np.ndarray, obstacles: np.
     rows, d, q = rows[known], d[known], q[known]
     normal = (pose[rows, :2] - q) * np.sign(d)[:, None]        # outwards from the obstacle
     normal /= np.maximum(norm2(normal[:, 0], normal[:, 1]), 1e-12)[:, None]
-    heading = np.stack([np.cos(pose[rows, 2]), np.sin(pose[rows, 2])], -1)
+    heading = stack_last(np.cos(pose[rows, 2]), np.sin(pose[rows, 2]))
     closing = -np.sum(normal * heading, axis=1) * v[rows]       # [m/s], > 0 towards it
     allowed = gains.guard_rate * np.maximum(d - gains.robot_radius - gains.guard_clearance, 0.0)
     factor = np.where(closing > allowed + GUARD_TANGENT, allowed / np.maximum(closing, 1e-12), 1.0)
