@@ -215,15 +215,17 @@ class MissionMonitor:
 
     @property
     def outcome(self) -> str | None:
-        """``collision``, ``left_arena``, ``reached`` or None (still running)."""
-        with self.node.lock:
-            if self.node.collided_at is not None:
-                return 'collision'
-            if self.node.left_at is not None:
-                return 'left_arena'
-            if self.node.reached_at is not None:
-                return 'reached'
-        return None
+        """The first of ``collision``, ``left_arena``, ``reached`` to happen, or None (running).
+
+        bringup polls this every 50 ms: a contact after the target was
+        reached is not the mission's outcome.
+        """
+        n = self.node
+        with n.lock:
+            events = [(t, name) for t, name in ((n.collided_at, 'collision'),
+                                                (n.left_at, 'left_arena'),
+                                                (n.reached_at, 'reached')) if t is not None]
+        return min(events)[1] if events else None
 
     def summary(self, outcome: str, culprit: str | None = None) -> dict[str, Any]:
         """Return the one-line JSON report as a dict."""

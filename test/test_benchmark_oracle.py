@@ -222,6 +222,29 @@ def test_a_target_whose_own_cell_is_blocked_is_reached_from_within_its_radius(
         assert res.shortest >= res.straight
 
 
+@pytest.mark.parametrize('where', ['side', 'corner', 'obstacle'])
+def test_the_verdict_follows_the_distance_from_the_disc_s_reach_to_the_target(where):
+    # g: how far the target lies beyond the nearest centre a disc can take, against
+    # R_T = 0.05 m; within the grids' resolution the oracle may say marginal, never wrong
+    gaps = [0.01, 0.03, 0.04, 0.046, 0.049, 0.051, 0.054, 0.06, 0.064]
+    for g in gaps:
+        if where == 'side':         # beyond x = 5 - R_R, the right side's limit
+            target, obstacles = (5.0 - R_R + g, 2.5), []
+        elif where == 'corner':     # along the diagonal beyond (5 - R_R, 5 - R_R)
+            target, obstacles = (5.0 - R_R + g / math.sqrt(2), 5.0 - R_R + g / math.sqrt(2)), []
+        else:                       # above a flat ellipse whose top is y = 2.6
+            target, obstacles = (2.5, 2.6 + R_R - g), [[2.5, 2.5, 0.3, 0.1, 0.0]]
+        res, = oracle.solve([make_world(obstacles, target=target)])
+        if g < 0.05:
+            assert res.status != 'no_path', (g, res)
+        else:
+            assert res.status != 'path', (g, res)
+        if g <= 0.03:
+            assert res.status == 'path', (g, res)
+        if g >= 0.06 and where != 'obstacle':
+            assert res.status == 'no_path', (g, res)
+
+
 def test_moving_world_is_not_decided():
     w = make_world([[2.5, 2.5, 0.2, 0.1, 0.0]])
     w.velocities[:] = [0.02, 0.0]

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import rclpy
 
-from ellipse_nav.bringup_monitor import COLLISION_TOLERANCE, SAMPLE_EVERY, MonitorNode
+from ellipse_nav.bringup_monitor import (COLLISION_TOLERANCE, SAMPLE_EVERY, MissionMonitor,
+                                         MonitorNode)
 from ellipse_nav.core.world import world_from_dict
 from helpers_ros import ros_env
 
@@ -60,3 +61,25 @@ def test_a_disc_at_an_obstacle_is_a_collision(monitor):
     r = WORLD.robot_radius
     _drive(monitor, [(1.0 - 0.2 - r - 0.001, 0.5)])
     assert monitor.collided_at is not None and monitor.left_at is None
+
+
+@pytest.mark.parametrize('events, outcome', [
+    ({'reached_at': 1.0, 'left_at': 1.2}, 'reached'),       # touched the side after arriving
+    ({'reached_at': 1.2, 'left_at': 1.0}, 'left_arena'),
+    ({'collided_at': 2.0, 'left_at': 1.5}, 'left_arena'),
+    ({'collided_at': 1.5, 'left_at': 2.0, 'reached_at': 3.0}, 'collision'),
+    ({}, None),
+])
+def test_the_mission_outcome_is_its_first_event_and_times_it(monitor, events, outcome):
+    # the fixture only sets the environment here; MissionMonitor makes its own context
+    mission = MissionMonitor('', WORLD, sim=True, goal=None)
+    mission.start()
+    try:
+        mission.node.moving_since = 0.25
+        for name, t in events.items():
+            setattr(mission.node, name, t)
+        assert mission.outcome == outcome
+        if outcome is not None:
+            assert mission.summary(outcome)['time'] == pytest.approx(min(events.values()) - 0.25)
+    finally:
+        mission.shutdown()

@@ -168,3 +168,30 @@ def test_first_dead_names_the_culprit(scripts):
         sup.wait_any(0.05)
     assert sup.first_dead() == ('sup_b', -9)
     sup.stop()
+
+
+@pytest.mark.parametrize('outcome, code', [('reached', bringup.EXIT_OK),
+                                           ('collision', bringup.EXIT_COLLISION),
+                                           ('left_arena', bringup.EXIT_COLLISION)])
+def test_until_goal_exit_code_and_json_outcome(outcome, code):
+    class Sup:                      # every child alive
+        def first_dead(self):
+            return None
+
+        def wait_any(self, _timeout):
+            pass
+
+    class Monitor:
+        printed: list = []
+
+        @property
+        def outcome(self):
+            return outcome
+
+        def print_summary(self, name, culprit=None):
+            self.printed.append(name)
+
+    monitor = Monitor()
+    args = bringup.build_parser().parse_args(['--sim', '--until-goal', '--timeout', '60'])
+    assert bringup.supervise(Sup(), bringup._Stop(), monitor, args) == code
+    assert monitor.printed == [outcome]

@@ -87,6 +87,28 @@ class Rig:
 
 # ------------------------------------------------------------------ estimator
 
+def _ir_publishers(rig):
+    """``pose`` and ``ir/<name>`` publishers of the probe, matched by the estimator."""
+    pose_pub = rig.node.create_publisher(PoseStamped, 'pose', qos.SENSOR)
+    ir_pubs = [rig.node.create_publisher(Range, f'ir/{n}', qos.SENSOR)
+               for n in core_ir.SENSOR_NAMES]
+    assert wait_until(lambda: all(p.get_subscription_count() > 0 for p in ir_pubs)
+                      and pose_pub.get_subscription_count() > 0, 10.0)
+    return pose_pub, ir_pubs
+
+
+def _publish_scan(rig, pubs, pose, obstacles):
+    """Publish ``pose`` and the IR ranges it reads of ``obstacles`` (1, N, 5); return them."""
+    pose_pub, ir_pubs = pubs
+    scan = core_ir.scan(pose[None], obstacles, n_rays=1)
+    stamp = rig.stamp()
+    pose_pub.publish(conversions.array_to_pose_stamped(pose, 'world', stamp))
+    for k, pub in enumerate(ir_pubs):
+        pub.publish(conversions.make_range(
+            float(scan.ranges[0, k]), f'ir_{core_ir.SENSOR_NAMES[k]}', stamp,
+            min_range=0.005, max_range=0.12, field_of_view=0.35))
+    return scan.ranges[0], stamp
+
 def test_estimator_fits_an_ir_obstacle_and_merges_camera_and_map(tmp_path):
     world = tmp_path / 'map.yaml'
     world.write_text('name: m\narena: [0.0, 3.0, 0.0, 3.0]\n'
@@ -96,25 +118,15 @@ def test_estimator_fits_an_ir_obstacle_and_merges_camera_and_map(tmp_path):
     rig = Rig(EllipseEstimatorNode, {'map_file': str(world)})
     try:
         rig.listen(MarkerArray, 'obstacles', qos.LATCHED)
-        pose_pub = rig.node.create_publisher(PoseStamped, 'pose', qos.SENSOR)
         cam_pub = rig.node.create_publisher(MarkerArray, 'obstacles/camera', qos.LATCHED)
-        ir_pubs = [rig.node.create_publisher(Range, f'ir/{n}', qos.SENSOR)
-                   for n in core_ir.SENSOR_NAMES]
-        assert wait_until(lambda: all(p.get_subscription_count() > 0 for p in ir_pubs)
-                          and pose_pub.get_subscription_count() > 0, 10.0)
+        pubs = _ir_publishers(rig)
         truth = np.array([1.5, 1.5, 0.15, 0.08, 0.4])      # seen by IR only
         camera = np.array([[0.5, 2.5, 0.1, 0.1, 0.0]])
         # the robot drives past the obstacle, its right side facing it
         for i in range(60):
             x = 1.2 + 0.6 * i / 60
             pose = np.array([x, 1.5 + 0.08 + 0.065 + 0.05, 0.0])
-            scan = core_ir.scan(pose[None], truth[None, None], n_rays=1)
-            stamp = rig.stamp()
-            pose_pub.publish(conversions.array_to_pose_stamped(pose, 'world', stamp))
-            for k, pub in enumerate(ir_pubs):
-                pub.publish(conversions.make_range(
-                    float(scan.ranges[0, k]), f'ir_{core_ir.SENSOR_NAMES[k]}', stamp,
-                    min_range=0.005, max_range=0.12, field_of_view=0.35))
+            _, stamp = _publish_scan(rig, pubs, pose, truth[None, None])
             if i % 10 == 0:
                 cam_pub.publish(conversions.ellipses_to_marker_array(
                     camera, [0], 'camera', 'world', stamp))
@@ -160,6 +172,38 @@ def test_estimator_publishes_the_arena_sides_as_walls_when_asked():
         assert np.min(d_mid, axis=1) == pytest.approx(0.0, abs=1e-6)     # each side touched
         assert np.all(ell.distance_only(walls[None], corners[:, None]) > 0.0)
         assert np.all(ell.distance_only(walls[None], inside[:, None]) > 0.09)
+    finally:
+        rig.close()
+
+
+@pytest.mark.parametrize('walls', [True, False])
+def test_estimator_explains_ir_hits_on_a_known_wall_instead_of_tracking_them(walls):
+    # the robot drives along the bottom side, its right sensors seeing the wall; with the
+    # walls known the hits are explained, without them the tracker fits the wall
+    from ellipse_nav.core.navigator import arena_walls
+    wall = arena_walls([0.0, 3.0, 0.0, 3.0])[None]
+    rig = Rig(EllipseEstimatorNode, {'walls': str(walls).lower(), 'arena': '[0.0, 3.0, 0.0, 3.0]'})
+    try:
+        rig.listen(MarkerArray, 'obstacles', qos.LATCHED)
+        pubs = _ir_publishers(rig)
+        hits = 0
+        for i in range(60):
+            ranges, _ = _publish_scan(rig, pubs, np.array([1.0 + 0.6 * i / 60, 0.105, 0.0]), wall)
+            hits += int(np.sum(ranges < 0.12))
+            time.sleep(0.05)
+        assert hits >= 60                                   # the sensors did see the wall
+
+        def ir_tracks():
+            msg = rig.last('obstacles')
+            keys = conversions.marker_array_to_ellipses(msg)[1] if msg is not None else []
+            return [k for k in keys if k[0] == 'ir']
+        if walls:
+            # half a second of estimator output after the last hit: time for a fit
+            t_end = time.monotonic()
+            assert wait_until(lambda: len(rig.since('obstacles', t_end)) >= 10, 5.0)
+            assert ir_tracks() == []
+        else:
+            assert wait_until(lambda: len(ir_tracks()) > 0, 5.0)
     finally:
         rig.close()
 

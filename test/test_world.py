@@ -120,7 +120,7 @@ BAD = [
     ('[0.0, 3.0, 0.0, 3.0]', '[3.0, 0.0, 0.0, 3.0]', 'arena', 'xmin < xmax'),
     ('target: {x: 2.7', 'target: {x: 3.7', 'target', 'outside the arena'),
     ('robot: {x: 0.3, y: 0.3,', 'robot: {x: 0.3, y: 0.06,', 'robot', 'crosses a side'),
-    # 0.065 - 0.01 = 0.055 m short of a target of radius 0.05 in the corner
+    # 0.065 - 0.01 = 0.055 m short of a target of radius 0.05 near the right side
     ('target: {x: 2.7, y: 2.7', 'target: {x: 2.99, y: 2.7', 'target', 'no closer than 0.055'),
     ('A: 0.3, B: 0.1', 'A: big, B: 0.1', 'obstacles[0].A', 'must be a number'),
     ('radius: 0.065', 'radius: true', 'robot.radius', 'must be a number'),

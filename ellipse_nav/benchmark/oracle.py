@@ -22,11 +22,11 @@ pitch ``h``; two grids bracket the continuous answer:
   (16-connectivity: at most 2.7 % above the continuous optimum on the same
   free space).
 - the robot has arrived when its centre is within ``R_T`` of the target
-  (the simulator's ``reached``): a path to the target's own cell gives the
-  length; a target closer than ``R_R`` to a side or an obstacle, whose cell
-  is blocked, is reached from a free cell whose centre is within ``R_T``,
-  and is ``no_path`` only if every optimistic cell with a point within
-  ``R_T`` is closed.
+  (the simulator's ``reached``): a path on the pessimistic grid to any cell
+  whose centre is within ``R_T`` is a ``path`` (so is one to the target's
+  own cell, which gives the length when it is reached), and ``no_path``
+  needs every optimistic cell with a point within ``R_T`` closed. This
+  matters for a target near a side or an obstacle (its own cell blocked).
 - when the two disagree the world is re-decided on a grid 4x finer; if it
   is still undecided it is ``marginal`` (a passage within about
   ``h / 4`` of ``2 R_R``).
@@ -122,10 +122,11 @@ def _decide(field, start, target, r_t, arena, h, radius, need_length):
     """Return (status (W,) str array, length (W,)) for one robot radius.
 
     The robot has arrived when its centre is within ``r_t`` (W,) of the
-    target. A path to the target's own cell gives the length; where that cell
-    is blocked (a target within ``R_R`` of a side or an obstacle), a path to
-    a cell whose centre is within ``r_t`` counts, and ``no_path`` needs every
-    cell with a point within ``r_t`` closed on the optimistic grid.
+    target: a pessimistic path to the target's own cell or to any cell whose
+    centre is within ``r_t`` is a path (the length comes from the own cell
+    when that is reached, else from the nearest such cell: an upper bound
+    either way), and ``no_path`` needs every optimistic cell with a point
+    within ``r_t`` closed.
     """
     w_count, ny, nx = field.shape
     s_cell, t_cell = cell_of(start, arena, h, nx, ny), cell_of(target, arena, h, nx, ny)
