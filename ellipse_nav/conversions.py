@@ -17,9 +17,12 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, PoseStamped, Quaternion, Twist
 from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Range
 from std_msgs.msg import ColorRGBA, Float64, Header, String
 from visualization_msgs.msg import Marker, MarkerArray
+
+from ellipse_nav import cdr
 
 DEFAULT_HEIGHT = 0.1
 """Default cylinder height [m] of obstacle markers."""
@@ -37,7 +40,12 @@ def yaw_to_quaternion(yaw: float) -> Quaternion:
 
 def quaternion_to_yaw(q: Quaternion) -> float:
     """Return the yaw [rad] in [-pi, pi] of a quaternion (roll, pitch ignored)."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return _yaw(q.x, q.y, q.z, q.w)
+
+
+def _yaw(x: float, y: float, z: float, w: float) -> float:
+    """:func:`quaternion_to_yaw` of the components ``(x, y, z, w)``."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def stamp_to_seconds(stamp: Time) -> float:
@@ -299,16 +307,27 @@ def marker_to_ellipse(marker: Marker) -> np.ndarray:
     ValueError
         If the marker is not a CYLINDER, or has non-finite or non-positive sizes.
     """
-    if marker.type != Marker.CYLINDER:
-        raise ValueError(f'marker {marker.ns}/{marker.id} is type {marker.type}, not CYLINDER')
-    x, y, yaw = pose_to_array(marker.pose)
-    a, b = 0.5 * float(marker.scale.x), 0.5 * float(marker.scale.y)
-    _check_finite((a, b), f'marker {marker.ns}/{marker.id} scale')
+    p, q = marker.pose.position, marker.pose.orientation
+    return np.array(_cylinder_to_ellipse(marker.ns, marker.id, marker.type, (p.x, p.y),
+                                         (q.x, q.y, q.z, q.w), (marker.scale.x, marker.scale.y)),
+                    dtype=float)
+
+
+def _cylinder_to_ellipse(ns: str, marker_id: int, marker_type: int, xy: Sequence[float],
+                         xyzw: Sequence[float], scale_xy: Sequence[float]
+                         ) -> tuple[float, float, float, float, float]:
+    """:func:`marker_to_ellipse` on a marker's fields (message or raw bytes alike), a tuple."""
+    if marker_type != Marker.CYLINDER:
+        raise ValueError(f'marker {ns}/{marker_id} is type {marker_type}, not CYLINDER')
+    yaw = _yaw(*xyzw)
+    _check_finite((xy[0], xy[1], yaw), 'pose')
+    a, b = 0.5 * float(scale_xy[0]), 0.5 * float(scale_xy[1])
+    _check_finite((a, b), f'marker {ns}/{marker_id} scale')
     if not (a > 0.0 and b > 0.0):
-        raise ValueError(f'marker {marker.ns}/{marker.id} has a non-positive scale')
+        raise ValueError(f'marker {ns}/{marker_id} has a non-positive scale')
     if b > a:
         a, b, yaw = b, a, yaw + 0.5 * math.pi
-    return np.array([x, y, a, b, math.atan2(math.sin(yaw), math.cos(yaw))], dtype=float)
+    return (float(xy[0]), float(xy[1]), a, b, math.atan2(math.sin(yaw), math.cos(yaw)))
 
 
 def ellipses_to_marker_array(ellipses: np.ndarray, ids: Sequence[int], ns: str, frame_id: str,
@@ -353,6 +372,45 @@ def marker_array_to_ellipses(msg: MarkerArray) -> tuple[np.ndarray, list[tuple[s
         except ValueError:
             continue
         keys.append((marker.ns, int(marker.id)))
+    return np.array(rows, dtype=float).reshape(-1, 5), keys
+
+
+_MARKER_READER = cdr.SequenceReader(MarkerArray)
+_MARKER_FIELDS = [_MARKER_READER.names.index(name) for name in (
+    'ns', 'id', 'type', 'action', 'pose.position.x', 'pose.position.y', 'pose.orientation.x',
+    'pose.orientation.y', 'pose.orientation.z', 'pose.orientation.w', 'scale.x', 'scale.y')]
+
+
+def raw_marker_array_to_ellipses(raw: bytes) -> tuple[np.ndarray, list[tuple[str, int]]]:
+    """:func:`marker_array_to_ellipses` of a serialized MarkerArray (a ``raw=True`` message).
+
+    Reads the markers' fields from the bytes (:mod:`ellipse_nav.cdr`, about ten
+    times faster than rclpy's deserializer, which a 45-marker array keeps busy
+    for about 5 ms); bytes the reader refuses go through rclpy's deserializer,
+    so the result is the same either way.
+
+    Raises
+    ------
+    Exception
+        Whatever ``rclpy.serialization.deserialize_message`` raises on bytes
+        that are not a MarkerArray at all.
+    """
+    try:
+        markers = _MARKER_READER.read(raw)
+    except ValueError:
+        return marker_array_to_ellipses(deserialize_message(raw, MarkerArray))
+    rows, keys = [], []
+    for values in markers:
+        ns, marker_id, marker_type, action, x, y, qx, qy, qz, qw, sx, sy = (
+            values[i] for i in _MARKER_FIELDS)
+        if action != Marker.ADD:
+            continue
+        try:
+            rows.append(_cylinder_to_ellipse(ns, marker_id, marker_type, (x, y),
+                                             (qx, qy, qz, qw), (sx, sy)))
+        except ValueError:
+            continue
+        keys.append((ns, int(marker_id)))
     return np.array(rows, dtype=float).reshape(-1, 5), keys
 
 

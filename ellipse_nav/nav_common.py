@@ -22,7 +22,6 @@ from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Range
-from visualization_msgs.msg import MarkerArray
 
 from ellipse_nav import conversions
 from ellipse_nav.core import ir as core_ir
@@ -255,10 +254,19 @@ class NavInputs:
         self.pose_time = now
         return True
 
-    def set_obstacles(self, msg: MarkerArray, now: float) -> None:
-        """Store the full obstacle set of a MarkerArray (invalid markers skipped)."""
-        self.obstacles, self.obstacle_keys = conversions.marker_array_to_ellipses(msg)
+    def set_raw_obstacles(self, raw: bytes, now: float) -> bool:
+        """Store the full obstacle set of a serialized MarkerArray (invalid markers skipped).
+
+        ``raw`` is what a ``raw=True`` subscription gives. Returns False,
+        keeping the previous set and its time, if the bytes are no MarkerArray
+        at all (rclpy's deserializer refused them too).
+        """
+        try:
+            self.obstacles, self.obstacle_keys = conversions.raw_marker_array_to_ellipses(raw)
+        except Exception:  # noqa: BLE001 - rclpy raises various types on bad bytes
+            return False
         self.obstacles_time = now
+        return True
 
     def set_goal(self, msg: PoseStamped, frame_id: str, logger) -> bool:
         """Store a goal message if it is usable; say why not, or what the new goal is.

@@ -146,7 +146,10 @@ class NavigationControllerNode(Node):
         self._pub_target = self.create_publisher(PointStamped, 'nav/target', qos.LATCHED)
         self._shown_target: np.ndarray | None = None           # last point on nav/target
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
-        self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, qos.LATCHED)
+        # raw: read from the bytes (conversions.raw_marker_array_to_ellipses), ten times
+        # faster than rclpy's deserializer, which would hold up the next pose
+        self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, qos.LATCHED,
+                                 raw=True)
         self.create_subscription(PoseStamped, 'goal', self._on_goal, qos.COMMAND)
         self._ir.subscribe(self, qos.SENSOR)           # R11: the raw ranges guard the speed
         self._timer = self.create_timer(self._period, self.step)
@@ -190,8 +193,10 @@ class NavigationControllerNode(Node):
         self._timer.reset()   # next timer step one full period after this one
         self.step()
 
-    def _on_obstacles(self, msg: MarkerArray) -> None:
-        self._inputs.set_obstacles(msg, time.monotonic())
+    def _on_obstacles(self, raw: bytes) -> None:
+        if not self._inputs.set_raw_obstacles(raw, time.monotonic()):
+            self.get_logger().error('an obstacles message that is no MarkerArray: ignored',
+                                    throttle_duration_sec=2.0)
 
     def _on_goal(self, msg: PoseStamped) -> None:
         if self._inputs.set_goal(msg, self._live.current[0].frame_id, self.get_logger()):

@@ -1,0 +1,161 @@
+"""The raw CDR reader agrees with rclpy's own deserializer, field by field."""
+import math
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import Point, PoseStamped
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import CompressedImage
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray, MeshFile, UVCoordinate
+
+from ellipse_nav import cdr, conversions
+from ellipse_nav.nav_common import NavInputs
+
+READER = cdr.SequenceReader(MarkerArray)
+TEXTS = ['', 'a', 'map', 'walls', 'été', '障害物', 'x' * 13, 'frame/with/slashes']
+
+
+def _text(rng) -> str:
+    return TEXTS[int(rng.integers(len(TEXTS)))] * int(rng.integers(1, 3))
+
+
+def _header(rng) -> Header:
+    return Header(stamp=Time(sec=int(rng.integers(-2**31, 2**31)),
+                             nanosec=int(rng.integers(0, 10**9))), frame_id=_text(rng))
+
+
+def random_marker(rng) -> Marker:
+    """A marker with every field set, sequences of random lengths (0 included)."""
+    m = Marker(header=_header(rng), ns=_text(rng), id=int(rng.integers(-2**31, 2**31)),
+               type=int(rng.choice([Marker.CYLINDER, Marker.CUBE, Marker.SPHERE])),
+               action=int(rng.choice([Marker.ADD, Marker.DELETE, Marker.DELETEALL])))
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = rng.normal(0.0, 3.0, 3)
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    (m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
+     m.pose.orientation.w) = (float(v) for v in q)
+    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in rng.uniform(0.01, 1.0, 3))
+    m.color = ColorRGBA(r=0.25, g=0.5, b=float(np.float32(rng.uniform())), a=1.0)
+    m.lifetime = Duration(sec=int(rng.integers(0, 100)), nanosec=int(rng.integers(0, 10**9)))
+    m.frame_locked = bool(rng.integers(2))
+    m.points = [Point(x=float(x), y=1.0, z=-2.0) for x in rng.normal(size=rng.integers(0, 4))]
+    m.colors = [ColorRGBA(r=0.5) for _ in range(int(rng.integers(0, 3)))]
+    m.texture_resource = _text(rng)
+    m.texture = CompressedImage(header=_header(rng), format=_text(rng),
+                                data=bytes(rng.integers(0, 256, rng.integers(0, 9)).tolist()))
+    m.uv_coordinates = [UVCoordinate(u=0.5, v=0.25) for _ in range(int(rng.integers(0, 3)))]
+    m.text = _text(rng)
+    m.mesh_resource = _text(rng)
+    m.mesh_file = MeshFile(filename=_text(rng),
+                           data=bytes(rng.integers(0, 256, rng.integers(0, 6)).tolist()))
+    m.mesh_use_embedded_materials = bool(rng.integers(2))
+    return m
+
+
+def _leaf(msg, name: str):
+    for part in name.split('.'):
+        msg = getattr(msg, part)
+    return msg
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_every_leaf_of_every_marker_is_read_as_rclpy_serialized_it(seed):
+    rng = np.random.default_rng(seed)
+    markers = [random_marker(rng) for _ in range(int(rng.integers(0, 12)))]
+    rows = READER.read(serialize_message(MarkerArray(markers=markers)))
+    assert len(rows) == len(markers)
+    for marker, row in zip(markers, rows):
+        expected = tuple(_leaf(marker, name) for name in READER.names)
+        assert row == expected
+
+
+def test_the_leaves_are_every_field_of_a_marker_that_is_not_a_sequence():
+    names = set(READER.names)
+    assert {'ns', 'id', 'type', 'action', 'pose.orientation.w', 'scale.y', 'frame_locked',
+            'texture.header.stamp.nanosec', 'texture.format', 'mesh_file.filename',
+            'mesh_use_embedded_materials'} <= names
+    assert not {'points', 'colors', 'uv_coordinates', 'texture.data', 'mesh_file.data'} & names
+
+
+def test_a_truncated_message_is_refused_at_every_length():
+    rng = np.random.default_rng(7)
+    raw = serialize_message(MarkerArray(markers=[random_marker(rng) for _ in range(3)]))
+    for n in range(len(raw) - 4):    # the last bytes can be the payload's padding
+        with pytest.raises(ValueError):
+            READER.read(raw[:n])
+
+
+def test_other_encodings_and_impossible_counts_are_refused():
+    raw = serialize_message(MarkerArray(markers=[Marker()]))
+    with pytest.raises(ValueError, match='little-endian'):
+        READER.read(b'\x00\x00' + raw[2:])           # big-endian CDR
+    with pytest.raises(ValueError, match='elements'):
+        READER.read(raw[:4] + b'\xff\xff\xff\x7f' + raw[8:])
+    with pytest.raises(ValueError, match='left'):
+        READER.read(raw + bytes(8))
+
+
+def test_a_string_without_its_nul_is_refused():
+    raw = bytearray(serialize_message(MarkerArray(markers=[Marker(ns='abc')])))
+    at = bytes(raw).index(b'abc\x00')
+    raw[at + 3] = ord('d')
+    with pytest.raises(ValueError, match='NUL'):
+        READER.read(bytes(raw))
+
+
+def test_only_a_message_made_of_one_sequence_of_messages_is_read():
+    with pytest.raises(ValueError, match='one sequence'):
+        cdr.SequenceReader(PoseStamped)
+
+
+def _cylinder(x, y, a, b, yaw, ns='map', marker_id=0) -> Marker:
+    return conversions.ellipse_to_marker((x, y, a, b, yaw), marker_id, ns, 'world', Time())
+
+
+def test_raw_obstacles_equal_the_message_path_on_valid_and_invalid_markers():
+    rng = np.random.default_rng(3)
+    markers = [random_marker(rng) for _ in range(40)]
+    markers += [_cylinder(1.0, 2.0, 0.2, 0.2, 0.5, marker_id=1),              # a = b
+                _cylinder(0.5, 0.5, 0.1, 0.3, math.pi - 1e-9, marker_id=2),   # wraps past pi
+                _cylinder(0.5, 0.5, 0.3, 0.1, -math.pi, marker_id=3),
+                _cylinder(0.0, 0.0, 0.2, 0.1, 0.0, marker_id=4),
+                _cylinder(0.0, 0.0, 0.2, 0.1, 0.0, marker_id=5)]
+    markers[-2].pose.position.x = float('nan')
+    markers[-1].scale.x = 0.0                                                # zero size
+    msg = MarkerArray(markers=markers)
+    fast, fast_keys = conversions.raw_marker_array_to_ellipses(serialize_message(msg))
+    slow, slow_keys = conversions.marker_array_to_ellipses(msg)
+    assert fast_keys == slow_keys and ('map', 1) in fast_keys and ('map', 4) not in fast_keys
+    np.testing.assert_array_equal(fast, slow)
+    wrapped = fast[fast_keys.index(('map', 2))]
+    assert wrapped[2] == pytest.approx(0.3) and -math.pi <= wrapped[4] <= math.pi
+
+
+def test_bytes_the_reader_refuses_go_through_rclpy(monkeypatch):
+    msg = MarkerArray(markers=[_cylinder(1.0, 1.0, 0.3, 0.1, 0.2, marker_id=7)])
+
+    def refuse(_raw):
+        raise ValueError('refused')
+    monkeypatch.setattr(conversions._MARKER_READER, 'read', refuse)
+    ellipses, keys = conversions.raw_marker_array_to_ellipses(serialize_message(msg))
+    assert keys == [('map', 7)]
+    np.testing.assert_allclose(ellipses, [[1.0, 1.0, 0.3, 0.1, 0.2]])
+
+
+def test_unreadable_obstacles_keep_the_last_set_and_its_time():
+    inputs = NavInputs()
+    good = serialize_message(MarkerArray(markers=[_cylinder(1.0, 1.0, 0.3, 0.1, 0.2)]))
+    assert inputs.set_raw_obstacles(good, 5.0)
+    assert not inputs.set_raw_obstacles(good[:20], 6.0)
+    assert inputs.obstacles_time == 5.0 and inputs.obstacle_keys == [('map', 0)]
+
+
+@pytest.mark.parametrize('element, end', [('double', 24), ('geometry_msgs/Point', 56),
+                                          ('float', 12), ('uint8', 6)])
+def test_a_sequence_inside_an_element_is_skipped_past_its_alignment_padding(element, end):
+    # payload offset 0: the count (2), then each element aligned to its largest primitive:
+    # doubles start at 8 (not 4) after the count, floats and bytes right after it
+    buf = memoryview(b'\x02\x00\x00\x00' + bytes(60))
+    assert cdr._skip(cdr._skip_for(element), buf, 0) == end
