@@ -12,15 +12,24 @@ Prints, for each obstacle count,
 - ``latency``: from publishing a ``pose`` here to receiving the ``cmd_vel``
   it causes from a ``navigation_controller`` running as its own process
   (ping-pong: one pose, wait for its command, next pose; both ends rclpy,
-  so this is the real end-to-end DDS + Python cost);
+  so this is the real end-to-end DDS + Python cost), while a third process
+  sends the obstacles at ``ellipse_estimator``'s rate (20 Hz), as in the
+  running graph;
 - ``rate``: with poses at 30 Hz (the camera) the gaps between consecutive
   ``cmd_vel``: the controller must command at least every control period
   (50 Hz); a gap above 1.5 periods counts as a miss;
 - ``plan``: one R12 plan (``planner.plan_paths``, from the start to the
-  goal round the same obstacles), which the controller computes inside one
-  step whenever the robot has made no progress for ``replan_after``. The
-  benchmark's robot never moves, so such steps also fall within the
-  ``latency`` and ``rate`` samples (about one per ``replan_after``).
+  goal round the same obstacles), which the controller computes in a worker
+  thread whenever the robot has made no progress for ``replan_after``. The
+  benchmark's robot never moves, so such plans run during the ``latency``
+  and ``rate`` samples (about one per ``replan_after``; ``--no-replan``:
+  none);
+- ``decode``: reading the obstacles off the wire, by rclpy's deserializer
+  and by the raw reader the controller uses (:mod:`ellipse_nav.cdr`);
+- ``floor``: the same ping-pong with an echo node (``pose`` -> a zero
+  ``cmd_vel`` at once, rclpy in another process) instead of the
+  controller: what rclpy and DDS cost on this machine before any
+  computation, the part of ``latency`` no controller code can remove.
 
 With ``--rules`` it prints instead, without ROS, the time of
 ``navigator.navigation_step`` alone for each obstacle count and several
@@ -59,7 +68,9 @@ def random_obstacles(n: int, seed: int = 0) -> np.ndarray:
 
 
 def percentiles(samples: list[float]) -> str:
-    """'p50 .. p99 .. max ..' in milliseconds."""
+    """'p50 .. p99 .. max ..' in milliseconds ('no samples' for none)."""
+    if len(samples) == 0:
+        return 'no samples'
     s = np.asarray(samples) * 1e3
     return (f'p50 {np.percentile(s, 50):.3f} ms  p99 {np.percentile(s, 99):.3f} ms  '
             f'max {s.max():.3f} ms  (n={len(s)})')
@@ -163,14 +174,18 @@ class _Client:
         from visualization_msgs.msg import MarkerArray
         from ellipse_nav import qos
         self.rclpy = rclpy
+        self.domain = domain
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain, args=[])
         self.node = rclpy.create_node('benchmark_graph_client', context=self.ctx)
         self.pose_pub = self.node.create_publisher(PoseStamped, 'pose', qos.SENSOR)
-        self.obs_pub = self.node.create_publisher(MarkerArray, 'obstacles', qos.LATCHED)
         self.arrivals: list[float] = []
         self.event = threading.Event()
-        self.node.create_subscription(Twist, 'cmd_vel', self._on_cmd, qos.COMMAND)
+        self.cmd_sub = self.node.create_subscription(Twist, 'cmd_vel', self._on_cmd,
+                                                     qos.COMMAND)
+        self._obstacles_seen = -1
+        self.node.create_subscription(MarkerArray, 'obstacles', self._on_obstacles,
+                                      qos.LATCHED, raw=True)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -183,6 +198,18 @@ class _Client:
             except Exception:  # noqa: BLE001 - shut down under us
                 return
 
+    def cmd_publishers(self) -> int:
+        """How many publishers of ``cmd_vel`` this client's subscription has matched."""
+        return self.cmd_sub.get_publisher_count()
+
+    def obstacles_seen(self) -> int:
+        """How many obstacles the last ``obstacles`` message held (-1: none came)."""
+        return self._obstacles_seen
+
+    def _on_obstacles(self, raw: bytes) -> None:
+        from ellipse_nav import conversions
+        self._obstacles_seen = len(conversions.raw_marker_array_to_ellipses(raw)[1])
+
     def _on_cmd(self, _msg) -> None:
         self.arrivals.append(time.perf_counter())
         self.event.set()
@@ -193,12 +220,6 @@ class _Client:
         t = time.perf_counter()
         self.pose_pub.publish(msg)
         return t
-
-    def publish_obstacles(self, obstacles: np.ndarray) -> None:
-        from ellipse_nav import conversions
-        self.obs_pub.publish(conversions.ellipses_to_marker_array(
-            obstacles, list(range(len(obstacles))), 'map', 'world',
-            self.node.get_clock().now().to_msg()))
 
     def close(self) -> None:
         self.ctx.try_shutdown()
@@ -214,21 +235,13 @@ def _wait(predicate, timeout: float) -> bool:
     return predicate()
 
 
-def latency_and_rate(client: _Client, n_obstacles: int, samples: int
-                     ) -> tuple[list[float], list[float], int]:
-    """Ping-pong latencies [s]; then cmd_vel gaps [s] with 30 Hz poses, and lost pings."""
-    obstacles = random_obstacles(n_obstacles)
-    client.publish_obstacles(obstacles)
-    # Warm up: the controller must be commanding (fresh pose and obstacles).
-    n0, end = len(client.arrivals), time.monotonic() + 10.0
-    while len(client.arrivals) < n0 + 5 and time.monotonic() < end:
-        client.publish_pose(START)
-        time.sleep(0.01)
+def ping_pong(client: _Client, samples: int) -> tuple[list[float], int]:
+    """Latencies [s] of ``samples`` poses, each sent when the last one's command came back.
+
+    Returns the latencies and how many pings got no command within 0.5 s.
+    """
     latencies, lost = [], 0
     for i in range(samples):
-        if i % 20 == 0:
-            client.publish_obstacles(obstacles)   # keep them fresh (obstacles_timeout)
-            time.sleep(0.005)
         client.event.clear()
         n_before = len(client.arrivals)
         t0 = client.publish_pose(START + [0.001 * (i % 50), 0.0, 0.0])
@@ -237,19 +250,153 @@ def latency_and_rate(client: _Client, n_obstacles: int, samples: int
         else:
             lost += 1
         time.sleep(0.004)
-    # Control rate with 30 Hz poses for 3 s.
-    time.sleep(0.05)
-    start = len(client.arrivals)
-    end = time.monotonic() + 3.0
-    k = 0
-    while time.monotonic() < end:
-        if k % 15 == 0:
-            client.publish_obstacles(obstacles)
-        client.publish_pose(START + [0.001 * (k % 50), 0.0, 0.0])
-        k += 1
-        time.sleep(1.0 / 30.0)
-    gaps = list(np.diff(client.arrivals[start:]))
+    return latencies, lost
+
+
+def _warm_up(client: _Client, timeout: float = 10.0) -> None:
+    """Send poses until five commands have come back (or ``timeout`` [s])."""
+    n0, end = len(client.arrivals), time.monotonic() + timeout
+    while len(client.arrivals) < n0 + 5 and time.monotonic() < end:
+        client.publish_pose(START)
+        time.sleep(0.01)
+
+
+def estimator_rate() -> float:
+    """``ellipse_estimator``'s default rate [Hz]: how often the graph sends ``obstacles``."""
+    from ellipse_nav.ellipse_estimator import SPECS
+    return float(next(spec.default for spec in SPECS if spec.name == 'rate'))
+
+
+def latency_and_rate(client: _Client, n_obstacles: int, samples: int
+                     ) -> tuple[list[float], list[float], int]:
+    """Ping-pong latencies [s]; then cmd_vel gaps [s] with 30 Hz poses, and lost pings.
+
+    Meanwhile another process sends ``n_obstacles`` obstacles at the
+    estimator's rate, as ``ellipse_estimator`` does in the running graph.
+    """
+    stream = _start([sys.executable, '-m', 'ellipse_nav.benchmark_graph', '--stream',
+                     str(n_obstacles)], client.domain)
+    try:
+        if not _wait(lambda: client.obstacles_seen() == n_obstacles, 20.0):
+            raise RuntimeError(f'no stream of {n_obstacles} obstacles within 20 s')
+        _warm_up(client)      # the controller must be commanding (fresh pose and obstacles)
+        latencies, lost = ping_pong(client, samples)
+        # Control rate with 30 Hz poses for 3 s.
+        time.sleep(0.05)
+        start = len(client.arrivals)
+        end = time.monotonic() + 3.0
+        k = 0
+        while time.monotonic() < end:
+            client.publish_pose(START + [0.001 * (k % 50), 0.0, 0.0])
+            k += 1
+            time.sleep(1.0 / 30.0)
+        gaps = list(np.diff(client.arrivals[start:]))
+    finally:
+        _stop(stream)
     return latencies, gaps, lost
+
+
+def stream_main(n_obstacles: int) -> int:
+    """Send ``n_obstacles`` obstacles at the estimator's rate, once two nodes subscribe.
+
+    The first message goes out only when both the controller and the
+    benchmark's client are matched, so the client's receiving it means the
+    controller has it too.
+    """
+    from visualization_msgs.msg import MarkerArray
+    from ellipse_nav import conversions, qos
+    obstacles = random_obstacles(n_obstacles)
+
+    def setup(node) -> None:
+        pub = node.create_publisher(MarkerArray, 'obstacles', qos.LATCHED)
+
+        def send() -> None:
+            if pub.get_subscription_count() >= 2:
+                pub.publish(conversions.ellipses_to_marker_array(
+                    obstacles, list(range(n_obstacles)), 'map', 'world',
+                    node.get_clock().now().to_msg()))
+        node.create_timer(1.0 / estimator_rate(), send)
+    return _spin_helper('benchmark_graph_obstacles', setup)
+
+
+def decode_times(n_obstacles: int, samples: int = 50) -> tuple[list[float], list[float]]:
+    """Times [s] to read ``n_obstacles`` obstacles off the wire: rclpy's, then the raw reader."""
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import deserialize_message, serialize_message
+    from visualization_msgs.msg import MarkerArray
+    from ellipse_nav import conversions
+    raw = serialize_message(conversions.ellipses_to_marker_array(
+        random_obstacles(n_obstacles), list(range(n_obstacles)), 'map', 'world', Time()))
+    rclpy_times, raw_times = [], []
+    for _ in range(samples):
+        tic = time.perf_counter()
+        conversions.marker_array_to_ellipses(deserialize_message(raw, MarkerArray))
+        rclpy_times.append(time.perf_counter() - tic)
+        tic = time.perf_counter()
+        conversions.raw_marker_array_to_ellipses(raw)
+        raw_times.append(time.perf_counter() - tic)
+    return rclpy_times, raw_times
+
+
+def echo_main() -> int:
+    """The floor's other end: answer every ``pose`` with a zero ``cmd_vel`` at once."""
+    from geometry_msgs.msg import PoseStamped, Twist
+    from ellipse_nav import qos
+
+    def setup(node) -> None:
+        pub = node.create_publisher(Twist, 'cmd_vel', qos.COMMAND)
+        node.create_subscription(PoseStamped, 'pose', lambda _msg: pub.publish(Twist()),
+                                 qos.SENSOR)
+    return _spin_helper('benchmark_graph_echo', setup)
+
+
+def _spin_helper(name: str, setup) -> int:
+    """Run a helper node ``name``, made by ``setup(node)``, until SIGINT or shutdown."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    rclpy.init(args=[])
+    node = rclpy.create_node(name)
+    try:
+        setup(node)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def _start(argv: list[str], domain: int) -> subprocess.Popen:
+    """Start a process on ROS domain ``domain``, in its own session, output discarded."""
+    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+                            start_new_session=True,
+                            env={**os.environ, 'ROS_DOMAIN_ID': str(domain)})
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """SIGINT, then SIGKILL after 5 s."""
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(5.0)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def floor(client: _Client, samples: int) -> tuple[list[float], int] | None:
+    """Ping-pong with :func:`echo_main` in another process: rclpy's own round trip [s]."""
+    proc = _start([sys.executable, '-m', 'ellipse_nav.benchmark_graph', '--echo'],
+                  client.domain)
+    try:
+        if not _wait(lambda: client.pose_pub.get_subscription_count() > 0
+                     and client.cmd_publishers() > 0, 20.0):
+            print('the echo node did not come up in 20 s', file=sys.stderr)
+            return None
+        _warm_up(client)
+        return ping_pong(client, samples)
+    finally:
+        _stop(proc)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -263,7 +410,13 @@ def main(argv: list[str] | None = None) -> int:
                         'every replan_after seconds)')
     p.add_argument('--rules', action='store_true',
                    help='time navigation_step alone per rule set (no ROS graph)')
+    p.add_argument('--echo', action='store_true', help=argparse.SUPPRESS)   # floor's node
+    p.add_argument('--stream', type=int, help=argparse.SUPPRESS)   # the obstacles' node
     args = p.parse_args(argv)
+    if args.echo:
+        return echo_main()
+    if args.stream is not None:
+        return stream_main(args.stream)
     if args.rules:
         print(f'benchmark_graph --rules: {os.cpu_count()} CPUs, {args.samples} samples per case',
               flush=True)
@@ -278,11 +431,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f'step     {n:4d} obstacles: {percentiles(times)}', flush=True)
     for n in args.obstacles:
         print(f'plan     {n:4d} obstacles: {percentiles(plan_times(n))}', flush=True)
+    for n in args.obstacles:
+        slow, fast = decode_times(n)
+        print(f'decode   {n:4d} obstacles: rclpy {percentiles(slow)}; raw {percentiles(fast)}',
+              flush=True)
     exe = Path(sys.executable).parent / 'navigation_controller'
-    log = open(os.devnull, 'wb')
     extra = ['--ros-args', '-p', 'replan:=false'] if args.no_replan else []
-    proc = subprocess.Popen([str(exe), *extra], stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True, env=dict(os.environ))
+    proc = _start([str(exe), *extra], args.domain)
     client = _Client(args.domain)
     try:
         if not _wait(lambda: client.pose_pub.get_subscription_count() > 0, 20.0):
@@ -297,14 +452,19 @@ def main(argv: list[str] | None = None) -> int:
                   f'{len(gaps) / max(sum(gaps), 1e-9):.1f} Hz, largest gap '
                   f'{max(gaps) * 1e3:.1f} ms, {misses} gaps > {1.5 * period * 1e3:.0f} ms '
                   f'of {len(gaps)}', flush=True)
+        _stop(proc)
+        if not _wait(lambda: client.pose_pub.get_subscription_count() == 0, 10.0):
+            print('navigation_controller still subscribed 10 s after SIGINT', file=sys.stderr)
+            return 1
+        echo = floor(client, args.samples)
+        if echo is None:
+            return 1
+        print(f'floor    (an echo node: pose -> zero cmd_vel, no computation): '
+              f'{percentiles(echo[0])}  lost {echo[1]}', flush=True)
     finally:
         client.close()
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(5.0)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+        if proc.poll() is None:
+            _stop(proc)
     return 0
 
 

@@ -1,7 +1,9 @@
-"""``benchmark_graph --rules``: the navigator-only timing table (no ROS graph)."""
+"""``benchmark_graph``: the navigator-only timing table (``--rules``, no ROS graph) and the floor."""
 import re
 
 from ellipse_nav import benchmark_graph
+
+DOMAIN = 50          # this module's ROS domain (the floor test's client and echo node)
 
 
 def test_rules_prints_every_rule_set_computed_and_cached(capsys):
@@ -25,3 +27,47 @@ def test_the_navigator_timing_uses_every_sample_after_the_warm_up():
 def test_plan_times_are_one_sample_per_plan_after_the_warm_up():
     times = benchmark_graph.plan_times(12, samples=3)
     assert len(times) == 3 and all(t > 0.0 for t in times)
+
+
+def test_percentiles_says_so_when_every_ping_was_lost():
+    assert benchmark_graph.percentiles([]) == 'no samples'
+
+
+def test_the_floor_is_a_round_trip_through_a_separate_echo_process():
+    # ROS: the client on its own Context and this module's domain; the echo node is a
+    # child process, found by waiting for matched endpoints (never a fixed sleep).
+    client = benchmark_graph._Client(DOMAIN)
+    try:
+        result = benchmark_graph.floor(client, 30)
+        assert result is not None, 'the echo node never matched the client'
+        latencies, lost = result
+        assert len(latencies) + lost == 30
+        assert len(latencies) >= 15          # a lost ping waits 0.5 s: at most a few
+        assert all(0.0 < t < 0.5 for t in latencies)
+        # floor stops the echo process: its publisher is gone afterwards
+        assert benchmark_graph._wait(lambda: client.cmd_publishers() == 0, 10.0)
+    finally:
+        client.close()
+
+
+def test_ping_pong_counts_a_ping_with_no_answer_as_lost():
+    client = benchmark_graph._Client(DOMAIN)
+    try:                                      # nobody echoes on this domain
+        latencies, lost = benchmark_graph.ping_pong(client, 2)
+        assert latencies == [] and lost == 2
+    finally:
+        client.close()
+
+
+def test_the_whole_benchmark_prints_every_measure(capsys):
+    # the controller, the obstacle stream and the echo node are real processes on DOMAIN
+    assert benchmark_graph.main(['--domain', str(DOMAIN), '--obstacles', '3',
+                                 '--samples', '10', '--no-replan']) == 0
+    out = capsys.readouterr().out
+    for kind in ('step', 'plan', 'decode', 'latency', 'floor'):
+        line = next(ln for ln in out.splitlines() if ln.startswith(kind))
+        assert re.search(r'p50 [0-9.]+ ms', line), line
+    latency = next(ln for ln in out.splitlines() if ln.startswith('latency'))
+    assert '(n=' in latency and int(re.search(r'lost (\d+)', latency).group(1)) <= 5
+    rate = next(ln for ln in out.splitlines() if ln.startswith('rate'))
+    assert float(re.search(r'cmd_vel at ([0-9.]+) Hz', rate).group(1)) > 25.0
