@@ -41,12 +41,14 @@ Use a ROS_DOMAIN_ID nobody else uses (``--domain``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 import threading
 import time
+import traceback
 from pathlib import Path
 
 import numpy as np
@@ -184,6 +186,7 @@ class _Client:
         self.cmd_sub = self.node.create_subscription(Twist, 'cmd_vel', self._on_cmd,
                                                      qos.COMMAND)
         self._obstacles_seen = -1
+        self._watch_obstacles = False     # read obstacle messages (only until the stream is up)
         self.node.create_subscription(MarkerArray, 'obstacles', self._on_obstacles,
                                       qos.LATCHED, raw=True)
         self.executor = SingleThreadedExecutor(context=self.ctx)
@@ -195,20 +198,31 @@ class _Client:
         while self.ctx.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - shut down under us
-                return
+            except Exception:  # noqa: BLE001 - shut down under us, or a callback's bug
+                if not self.ctx.ok():
+                    return
+                traceback.print_exc()
 
     def cmd_publishers(self) -> int:
         """How many publishers of ``cmd_vel`` this client's subscription has matched."""
         return self.cmd_sub.get_publisher_count()
 
-    def obstacles_seen(self) -> int:
-        """How many obstacles the last ``obstacles`` message held (-1: none came)."""
-        return self._obstacles_seen
+    def wait_for_obstacles(self, n_obstacles: int, timeout: float) -> bool:
+        """Wait until an ``obstacles`` message holds ``n_obstacles`` obstacles.
+
+        Messages are read only while this waits, so that the 20 Hz stream
+        costs the client nothing during the measurements (a raw take).
+        """
+        self._obstacles_seen, self._watch_obstacles = -1, True
+        try:
+            return _wait(lambda: self._obstacles_seen == n_obstacles, timeout)
+        finally:
+            self._watch_obstacles = False
 
     def _on_obstacles(self, raw: bytes) -> None:
-        from ellipse_nav import conversions
-        self._obstacles_seen = len(conversions.raw_marker_array_to_ellipses(raw)[1])
+        if self._watch_obstacles:
+            from ellipse_nav import conversions
+            self._obstacles_seen = len(conversions.raw_marker_array_to_ellipses(raw)[1])
 
     def _on_cmd(self, _msg) -> None:
         self.arrivals.append(time.perf_counter())
@@ -277,7 +291,7 @@ def latency_and_rate(client: _Client, n_obstacles: int, samples: int
     stream = _start([sys.executable, '-m', 'ellipse_nav.benchmark_graph', '--stream',
                      str(n_obstacles)], client.domain)
     try:
-        if not _wait(lambda: client.obstacles_seen() == n_obstacles, 20.0):
+        if not client.wait_for_obstacles(n_obstacles, 20.0):
             raise RuntimeError(f'no stream of {n_obstacles} obstacles within 20 s')
         _warm_up(client)      # the controller must be commanding (fresh pose and obstacles)
         latencies, lost = ping_pong(client, samples)
@@ -299,9 +313,9 @@ def latency_and_rate(client: _Client, n_obstacles: int, samples: int
 def stream_main(n_obstacles: int) -> int:
     """Send ``n_obstacles`` obstacles at the estimator's rate, once two nodes subscribe.
 
-    The first message goes out only when both the controller and the
-    benchmark's client are matched, so the client's receiving it means the
-    controller has it too.
+    The stream starts only when both the controller and the benchmark's
+    client are matched (then goes on whatever the count), so that both get
+    its first message.
     """
     from visualization_msgs.msg import MarkerArray
     from ellipse_nav import conversions, qos
@@ -309,9 +323,11 @@ def stream_main(n_obstacles: int) -> int:
 
     def setup(node) -> None:
         pub = node.create_publisher(MarkerArray, 'obstacles', qos.LATCHED)
+        started = []
 
         def send() -> None:
-            if pub.get_subscription_count() >= 2:
+            if started or pub.get_subscription_count() >= 2:
+                started.append(True)
                 pub.publish(conversions.ellipses_to_marker_array(
                     obstacles, list(range(n_obstacles)), 'map', 'world',
                     node.get_clock().now().to_msg()))
@@ -351,13 +367,16 @@ def echo_main() -> int:
 
 
 def _spin_helper(name: str, setup) -> int:
-    """Run a helper node ``name``, made by ``setup(node)``, until SIGINT or shutdown."""
+    """Run a helper node ``name``, made by ``setup(node)``, until SIGINT or its parent dies."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
     rclpy.init(args=[])
     node = rclpy.create_node(name)
+    parent = os.getppid()
     try:
         setup(node)
+        # a benchmark killed outright (SIGKILL) cannot stop its helpers: they stop themselves
+        node.create_timer(0.5, lambda: os.getppid() != parent and rclpy.try_shutdown())
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -422,10 +441,26 @@ def main(argv: list[str] | None = None) -> int:
               flush=True)
         print_rules(args.obstacles, args.samples)
         return 0
-    os.environ['ROS_DOMAIN_ID'] = str(args.domain)
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     print(f'benchmark_graph: ROS_DOMAIN_ID={args.domain}, {os.cpu_count()} CPUs, '
           f'{args.samples} samples per case', flush=True)
+    with _discovery_on_this_host():
+        return _graph(args)
+
+
+@contextlib.contextmanager
+def _discovery_on_this_host():
+    """ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set, for this process and its children."""
+    before = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']
+
+
+def _graph(args: argparse.Namespace) -> int:
+    """Every measure but ``--rules``: in this process, then against real processes."""
     for n in args.obstacles:
         times = step_times(n, args.samples, args.domain, not args.no_replan)
         print(f'step     {n:4d} obstacles: {percentiles(times)}', flush=True)

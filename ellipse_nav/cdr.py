@@ -7,7 +7,8 @@ times a second in a 40-obstacle room, takes about 5 ms, and 160 markers
 20 ms. The executor serves nothing else meanwhile, so a ``pose`` arriving
 then waits (docs/usage.md, Performance). A node that needs a few plain fields
 of each element subscribes with ``raw=True`` and reads them here from the
-bytes, about ten times faster, falling back to rclpy's deserializer
+bytes (about 0.5 ms for 40 markers; 4-5 times faster than rclpy once the
+markers are turned into ellipses), falling back to rclpy's deserializer
 whenever this reader refuses the bytes (``ValueError``).
 
 What is read is what rmw_fastrtps sends by default, plain CDR (XCDR1)
@@ -83,7 +84,11 @@ class _Skip:
 
 def _compile(cls: type, prefix: str, plan: list, names: list[str]) -> None:
     """Append the reading plan of message ``cls`` to ``plan``, its leaf names to ``names``."""
-    for field, type_name in cls.get_fields_and_field_types().items():
+    fields = cls.get_fields_and_field_types()
+    if not fields:    # an empty message (std_msgs/Empty) still takes one byte on the wire
+        _primitive(plan, 'B')
+        names.append(prefix + 'structure_needs_at_least_one_member')
+    for field, type_name in fields.items():
         name = prefix + field
         seq = _SEQUENCE.match(type_name)
         array = _ARRAY.match(type_name)
@@ -224,8 +229,8 @@ def _string(buf: memoryview, pos: int) -> tuple[str, int]:
         return '', pos
     if pos + n > len(buf) or buf[pos + n - 1] != 0:
         raise ValueError(f'a string of {n} bytes at {pos} is truncated or not NUL-terminated')
-    try:
-        return str(buf[pos:pos + n - 1], 'utf-8'), pos + n
+    try:   # up to the first NUL, as rclpy's deserializer reads it (strlen)
+        return str(buf[pos:pos + n - 1], 'utf-8').split('\0', 1)[0], pos + n
     except UnicodeDecodeError as exc:
         raise ValueError(f'a string at {pos} is not UTF-8') from exc
 

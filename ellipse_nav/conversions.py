@@ -375,19 +375,43 @@ def marker_array_to_ellipses(msg: MarkerArray) -> tuple[np.ndarray, list[tuple[s
     return np.array(rows, dtype=float).reshape(-1, 5), keys
 
 
-_MARKER_READER = cdr.SequenceReader(MarkerArray)
-_MARKER_FIELDS = [_MARKER_READER.names.index(name) for name in (
-    'ns', 'id', 'type', 'action', 'pose.position.x', 'pose.position.y', 'pose.orientation.x',
-    'pose.orientation.y', 'pose.orientation.z', 'pose.orientation.w', 'scale.x', 'scale.y')]
+_MARKER_FIELDS = ('ns', 'id', 'type', 'action', 'pose.position.x', 'pose.position.y',
+                  'pose.orientation.x', 'pose.orientation.y', 'pose.orientation.z',
+                  'pose.orientation.w', 'scale.x', 'scale.y')
+_marker_reader: list = []     # [(SequenceReader, indices of _MARKER_FIELDS)] or [None]
+
+
+def _raw_markers():
+    """The raw MarkerArray reader, made on first use (None if this rclpy's Marker is unreadable)."""
+    if not _marker_reader:
+        try:
+            reader = cdr.SequenceReader(MarkerArray)
+            _marker_reader.append((reader, [reader.names.index(f) for f in _MARKER_FIELDS]))
+        except ValueError:
+            _marker_reader.append(None)
+    return _marker_reader[0]
 
 
 def raw_marker_array_to_ellipses(raw: bytes) -> tuple[np.ndarray, list[tuple[str, int]]]:
-    """:func:`marker_array_to_ellipses` of a serialized MarkerArray (a ``raw=True`` message).
+    """:func:`marker_array_to_ellipses` of a serialized MarkerArray.
 
-    Reads the markers' fields from the bytes (:mod:`ellipse_nav.cdr`, about ten
-    times faster than rclpy's deserializer, which a 45-marker array keeps busy
-    for about 5 ms); bytes the reader refuses go through rclpy's deserializer,
-    so the result is the same either way.
+    Reads the markers' fields from the bytes (:mod:`ellipse_nav.cdr`, 4-5
+    times faster than rclpy's deserializer, which a 45-marker array keeps
+    busy for about 5 ms); bytes the reader refuses go through rclpy's
+    deserializer, so the result is the same either way.
+
+    Parameters
+    ----------
+    raw : bytes
+        A MarkerArray as a ``raw=True`` subscription gives it (CDR,
+        encapsulation header included).
+
+    Returns
+    -------
+    ellipses : numpy.ndarray, shape (M, 5)
+        ``(h, k, A, B, omega)`` [m, m, m, m, rad] of the valid CYLINDER ADD markers.
+    keys : list of (str, int)
+        Their ``(ns, id)``, in the same order.
 
     Raises
     ------
@@ -395,14 +419,18 @@ def raw_marker_array_to_ellipses(raw: bytes) -> tuple[np.ndarray, list[tuple[str
         Whatever ``rclpy.serialization.deserialize_message`` raises on bytes
         that are not a MarkerArray at all.
     """
+    found = _raw_markers()
     try:
-        markers = _MARKER_READER.read(raw)
+        if found is None:
+            raise ValueError('no raw reader for this Marker')
+        reader, fields = found
+        markers = reader.read(raw)
     except ValueError:
         return marker_array_to_ellipses(deserialize_message(raw, MarkerArray))
     rows, keys = [], []
     for values in markers:
         ns, marker_id, marker_type, action, x, y, qx, qy, qz, qw, sx, sy = (
-            values[i] for i in _MARKER_FIELDS)
+            values[i] for i in fields)
         if action != Marker.ADD:
             continue
         try:

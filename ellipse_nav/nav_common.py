@@ -254,19 +254,29 @@ class NavInputs:
         self.pose_time = now
         return True
 
-    def set_raw_obstacles(self, raw: bytes, now: float) -> bool:
+    def set_raw_obstacles(self, raw: bytes, now: float) -> str | None:
         """Store the full obstacle set of a serialized MarkerArray (invalid markers skipped).
 
-        ``raw`` is what a ``raw=True`` subscription gives. Returns False,
-        keeping the previous set and its time, if the bytes are no MarkerArray
-        at all (rclpy's deserializer refused them too).
+        Parameters
+        ----------
+        raw : bytes
+            What a ``raw=True`` subscription gives.
+        now : float
+            Arrival time [s, monotonic].
+
+        Returns
+        -------
+        str or None
+            None if stored; else why not (the bytes are no MarkerArray at
+            all: rclpy's deserializer refused them too), the previous set
+            and its time kept.
         """
         try:
             self.obstacles, self.obstacle_keys = conversions.raw_marker_array_to_ellipses(raw)
-        except Exception:  # noqa: BLE001 - rclpy raises various types on bad bytes
-            return False
+        except Exception as exc:  # noqa: BLE001 - rclpy raises various types on bad bytes
+            return f'{type(exc).__name__}: {exc}'
         self.obstacles_time = now
-        return True
+        return None
 
     def set_goal(self, msg: PoseStamped, frame_id: str, logger) -> bool:
         """Store a goal message if it is usable; say why not, or what the new goal is.

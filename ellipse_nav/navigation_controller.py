@@ -146,7 +146,7 @@ class NavigationControllerNode(Node):
         self._pub_target = self.create_publisher(PointStamped, 'nav/target', qos.LATCHED)
         self._shown_target: np.ndarray | None = None           # last point on nav/target
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
-        # raw: read from the bytes (conversions.raw_marker_array_to_ellipses), ten times
+        # raw: read from the bytes (conversions.raw_marker_array_to_ellipses), 4-5 times
         # faster than rclpy's deserializer, which would hold up the next pose
         self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, qos.LATCHED,
                                  raw=True)
@@ -194,9 +194,10 @@ class NavigationControllerNode(Node):
         self.step()
 
     def _on_obstacles(self, raw: bytes) -> None:
-        if not self._inputs.set_raw_obstacles(raw, time.monotonic()):
-            self.get_logger().error('an obstacles message that is no MarkerArray: ignored',
-                                    throttle_duration_sec=2.0)
+        error = self._inputs.set_raw_obstacles(raw, time.monotonic())
+        if error is not None:
+            self.get_logger().error(f'an obstacles message that is no MarkerArray, ignored '
+                                    f'({error})', throttle_duration_sec=2.0)
 
     def _on_goal(self, msg: PoseStamped) -> None:
         if self._inputs.set_goal(msg, self._live.current[0].frame_id, self.get_logger()):

@@ -43,7 +43,7 @@ def test_the_floor_is_a_round_trip_through_a_separate_echo_process():
         latencies, lost = result
         assert len(latencies) + lost == 30
         assert len(latencies) >= 15          # a lost ping waits 0.5 s: at most a few
-        assert all(0.0 < t < 0.5 for t in latencies)
+        assert all(0.0 < t < 1.0 for t in latencies)   # a ping waits 0.5 s after its publish
         # floor stops the echo process: its publisher is gone afterwards
         assert benchmark_graph._wait(lambda: client.cmd_publishers() == 0, 10.0)
     finally:

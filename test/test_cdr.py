@@ -4,10 +4,12 @@ import math
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped
-from rclpy.serialization import serialize_message
+from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import CompressedImage
-from std_msgs.msg import ColorRGBA, Header
+from std_msgs.msg import ColorRGBA, Empty, Header
 from visualization_msgs.msg import Marker, MarkerArray, MeshFile, UVCoordinate
 
 from ellipse_nav import cdr, conversions
@@ -56,7 +58,7 @@ def random_marker(rng) -> Marker:
 
 def _leaf(msg, name: str):
     for part in name.split('.'):
-        msg = getattr(msg, part)
+        msg = msg[int(part)] if part.isdigit() else getattr(msg, part)
     return msg
 
 
@@ -136,20 +138,72 @@ def test_raw_obstacles_equal_the_message_path_on_valid_and_invalid_markers():
 def test_bytes_the_reader_refuses_go_through_rclpy(monkeypatch):
     msg = MarkerArray(markers=[_cylinder(1.0, 1.0, 0.3, 0.1, 0.2, marker_id=7)])
 
-    def refuse(_raw):
-        raise ValueError('refused')
-    monkeypatch.setattr(conversions._MARKER_READER, 'read', refuse)
-    ellipses, keys = conversions.raw_marker_array_to_ellipses(serialize_message(msg))
-    assert keys == [('map', 7)]
-    np.testing.assert_allclose(ellipses, [[1.0, 1.0, 0.3, 0.1, 0.2]])
+    class Refusing:
+        def read(self, _raw):
+            raise ValueError('refused')
+    for reader in ((Refusing(), []), None):       # refused bytes; no reader for this Marker
+        monkeypatch.setattr(conversions, '_raw_markers', lambda r=reader: r)
+        ellipses, keys = conversions.raw_marker_array_to_ellipses(serialize_message(msg))
+        assert keys == [('map', 7)]
+        np.testing.assert_allclose(ellipses, [[1.0, 1.0, 0.3, 0.1, 0.2]])
 
 
 def test_unreadable_obstacles_keep_the_last_set_and_its_time():
     inputs = NavInputs()
     good = serialize_message(MarkerArray(markers=[_cylinder(1.0, 1.0, 0.3, 0.1, 0.2)]))
-    assert inputs.set_raw_obstacles(good, 5.0)
-    assert not inputs.set_raw_obstacles(good[:20], 6.0)
+    assert inputs.set_raw_obstacles(good, 5.0) is None
+    error = inputs.set_raw_obstacles(good[:20], 6.0)
+    assert isinstance(error, str) and error
     assert inputs.obstacles_time == 5.0 and inputs.obstacle_keys == [('map', 0)]
+
+
+def test_a_string_ends_at_its_first_nul_as_rclpy_reads_it():
+    raw = serialize_message(MarkerArray(markers=[_cylinder(1.0, 1.0, 0.3, 0.1, 0.2)]))
+    at = raw.index(b'map\x00')
+    patched = raw[:at] + b'm\x00p\x00' + raw[at + 4:]   # ns 'm\0p', same length on the wire
+    assert conversions.raw_marker_array_to_ellipses(patched)[1] == [('m', 0)]
+    assert conversions.marker_array_to_ellipses(
+        deserialize_message(patched, MarkerArray))[1] == [('m', 0)]
+
+
+def _read_message(msg) -> tuple:
+    """Every leaf of ``msg`` read from its bytes by the reader's plan for its class."""
+    plan, names = [], []
+    cdr._compile(type(msg), '', plan, names)
+    buf = memoryview(serialize_message(msg))[4:]
+    values = []
+    end = cdr._read(plan, buf, 0, values)
+    assert len(buf) - end < 4
+    return names, values
+
+
+def test_fixed_arrays_nested_messages_and_their_sequences_are_read_or_skipped():
+    odom = Odometry(child_frame_id='base_link')
+    odom.header.frame_id = 'odom'
+    odom.pose.pose.position.x = 1.5
+    odom.pose.covariance = [float(i) for i in range(36)]       # double[36]
+    odom.twist.twist.angular.z = -0.25
+    names, values = _read_message(odom)
+    assert values == [_leaf(odom, n) for n in names]
+    assert 'pose.covariance.35' in names and values[names.index('pose.covariance.35')] == 35.0
+    status = DiagnosticStatus(level=b'\x02', name='bridge', message='ok', hardware_id='k3',
+                              values=[KeyValue(key='a', value='bb'), KeyValue(key='ccc')])
+    names, values = _read_message(status)        # sequence<KeyValue>: skipped, strings inside
+    assert names == ['level', 'name', 'message', 'hardware_id']
+    assert values == [2, 'bridge', 'ok', 'k3']
+
+
+def test_an_empty_message_takes_its_one_byte():
+    plan, names = [], []
+    cdr._compile(Empty, '', plan, names)
+    assert names == ['structure_needs_at_least_one_member']
+    assert cdr._read(plan, memoryview(serialize_message(Empty()))[4:], 0, []) == 1
+
+
+def test_a_sequence_of_strings_is_skipped_string_by_string():
+    buf = memoryview(b'\x02\x00\x00\x00' + b'\x02\x00\x00\x00a\x00\x00\x00'
+                     + b'\x01\x00\x00\x00\x00')
+    assert cdr._skip(cdr._skip_for('string'), buf, 0) == 17
 
 
 @pytest.mark.parametrize('element, end', [('double', 24), ('geometry_msgs/Point', 56),
