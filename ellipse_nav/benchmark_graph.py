@@ -24,8 +24,10 @@ Prints, for each obstacle count,
   benchmark's robot never moves, so such plans run during the ``latency``
   and ``rate`` samples (about one per ``replan_after``; ``--no-replan``:
   none);
-- ``decode``: reading the obstacles off the wire, by rclpy's deserializer
-  and by the raw reader the controller uses (:mod:`ellipse_nav.cdr`);
+- ``encode``, ``decode``: writing the obstacles (Marker objects and rclpy's
+  serializer, or the raw writer the estimator uses) and reading them (rclpy's
+  deserializer, or the raw reader of the controller and the selector;
+  :mod:`ellipse_nav.cdr`);
 - ``floor``: the same ping-pong with an echo node (``pose`` -> a zero
   ``cmd_vel`` at once, rclpy in another process) instead of the
   controller: what rclpy and DDS cost on this machine before any
@@ -328,30 +330,48 @@ def stream_main(n_obstacles: int) -> int:
         def send() -> None:
             if started or pub.get_subscription_count() >= 2:
                 started.append(True)
-                pub.publish(conversions.ellipses_to_marker_array(
-                    obstacles, list(range(n_obstacles)), 'map', 'world',
+                pub.publish(conversions.ellipse_groups_to_raw_marker_array(   # as the estimator
+                    [(obstacles, list(range(n_obstacles)), 'map')], 'world',
                     node.get_clock().now().to_msg()))
         node.create_timer(1.0 / estimator_rate(), send)
     return _spin_helper('benchmark_graph_obstacles', setup)
 
 
-def decode_times(n_obstacles: int, samples: int = 50) -> tuple[list[float], list[float]]:
-    """Times [s] to read ``n_obstacles`` obstacles off the wire: rclpy's, then the raw reader."""
+def codec_times(n_obstacles: int, samples: int = 50) -> dict[str, list[float]]:
+    """Times [s] to write and read ``n_obstacles`` obstacles, through rclpy and raw.
+
+    Returns
+    -------
+    dict
+        ``encode rclpy`` (Marker objects, then rclpy's serializer), ``encode
+        raw`` (:func:`conversions.ellipse_groups_to_raw_marker_array`),
+        ``decode rclpy`` (rclpy's deserializer, then the markers' ellipses)
+        and ``decode raw`` (:func:`conversions.raw_marker_array_to_ellipses`),
+        ``samples`` times each.
+    """
     from builtin_interfaces.msg import Time
     from rclpy.serialization import deserialize_message, serialize_message
     from visualization_msgs.msg import MarkerArray
     from ellipse_nav import conversions
-    raw = serialize_message(conversions.ellipses_to_marker_array(
-        random_obstacles(n_obstacles), list(range(n_obstacles)), 'map', 'world', Time()))
-    rclpy_times, raw_times = [], []
+    ellipses, ids = random_obstacles(n_obstacles), list(range(n_obstacles))
+    raw = conversions.ellipse_groups_to_raw_marker_array([(ellipses, ids, 'map')], 'world',
+                                                         Time())
+    steps = {
+        'encode rclpy': lambda: serialize_message(conversions.ellipses_to_marker_array(
+            ellipses, ids, 'map', 'world', Time())),
+        'encode raw': lambda: conversions.ellipse_groups_to_raw_marker_array(
+            [(ellipses, ids, 'map')], 'world', Time()),
+        'decode rclpy': lambda: conversions.marker_array_to_ellipses(
+            deserialize_message(raw, MarkerArray)),
+        'decode raw': lambda: conversions.raw_marker_array_to_ellipses(raw),
+    }
+    times: dict[str, list[float]] = {name: [] for name in steps}
     for _ in range(samples):
-        tic = time.perf_counter()
-        conversions.marker_array_to_ellipses(deserialize_message(raw, MarkerArray))
-        rclpy_times.append(time.perf_counter() - tic)
-        tic = time.perf_counter()
-        conversions.raw_marker_array_to_ellipses(raw)
-        raw_times.append(time.perf_counter() - tic)
-    return rclpy_times, raw_times
+        for name, step in steps.items():
+            tic = time.perf_counter()
+            step()
+            times[name].append(time.perf_counter() - tic)
+    return times
 
 
 def echo_main() -> int:
@@ -467,9 +487,10 @@ def _graph(args: argparse.Namespace) -> int:
     for n in args.obstacles:
         print(f'plan     {n:4d} obstacles: {percentiles(plan_times(n))}', flush=True)
     for n in args.obstacles:
-        slow, fast = decode_times(n)
-        print(f'decode   {n:4d} obstacles: rclpy {percentiles(slow)}; raw {percentiles(fast)}',
-              flush=True)
+        times = codec_times(n)
+        for kind in ('encode', 'decode'):
+            print(f'{kind}   {n:4d} obstacles: rclpy {percentiles(times[kind + " rclpy"])}; '
+                  f'raw {percentiles(times[kind + " raw"])}', flush=True)
     exe = Path(sys.executable).parent / 'navigation_controller'
     extra = ['--ros-args', '-p', 'replan:=false'] if args.no_replan else []
     proc = _start([str(exe), *extra], args.domain)

@@ -252,3 +252,71 @@ def _skip(op: _Skip, buf: memoryview, pos: int) -> int:
     if pos > len(buf):
         raise ValueError('truncated message')
     return pos
+
+
+class SequenceWriter:
+    """Write a message whose only field is a sequence, from its elements' leaves.
+
+    The inverse of :class:`SequenceReader`, for publishing with
+    ``Publisher.publish(bytes)``: every sequence inside an element goes out
+    empty; the rest is what the leaves say. rclpy's deserializer reads them
+    as the same message rclpy's serializer would have sent (test/test_cdr.py
+    checks it); the padding is zeros, where rclpy leaves whatever its buffer
+    held.
+
+    Parameters
+    ----------
+    msg_cls : type
+        As for :class:`SequenceReader`.
+
+    Attributes
+    ----------
+    names : list of str
+        The element's leaf names; :meth:`write` takes each element's values
+        in this order.
+    """
+
+    def __init__(self, msg_cls: type) -> None:
+        reader = SequenceReader(msg_cls)
+        self.names, self._plan = reader.names, reader._plan
+
+    def write(self, rows: list[tuple[Any, ...]]) -> bytes:
+        """The serialized message (encapsulation header included) of elements ``rows``.
+
+        Parameters
+        ----------
+        rows : list of tuple
+            One tuple per element, values in the order of :attr:`names`.
+
+        Raises
+        ------
+        ValueError
+            If a row has the wrong length or a value does not fit its field.
+        """
+        out = bytearray(_U32.pack(len(rows)))
+        for row in rows:
+            if len(row) != len(self.names):
+                raise ValueError(f'{len(row)} values for {len(self.names)} leaves')
+            _write(self._plan, out, iter(row))
+        return ENCAPSULATION_CDR_LE + b'\x00\x00' + bytes(out)
+
+
+def _write(plan: list, out: bytearray, values) -> None:
+    """Append one element's plan to ``out`` (payload-relative offsets), values from ``values``."""
+    try:
+        for op in plan:
+            if op.__class__ is _Run:
+                s, _ = op.layout(len(out))
+                out += s.pack(*(next(values) for _ in op.items))
+            elif op == 's':
+                text = next(values)
+                if not isinstance(text, str):
+                    raise ValueError(f'a string field given {text!r}')
+                data = text.encode('utf-8') + b'\0'
+                out += bytes(-len(out) % 4)
+                out += _U32.pack(len(data)) + data
+            else:                       # a sequence inside an element: empty
+                out += bytes(-len(out) % 4)
+                out += _U32.pack(0)
+    except struct.error as exc:
+        raise ValueError(f'a value does not fit its field: {exc}') from exc

@@ -34,8 +34,14 @@ DEFAULT_HEIGHT = 0.1
 
 def yaw_to_quaternion(yaw: float) -> Quaternion:
     """Return the quaternion of a rotation by ``yaw`` [rad] about +z."""
+    x, y, z, w = _yaw_xyzw(yaw)
+    return Quaternion(x=x, y=y, z=z, w=w)
+
+
+def _yaw_xyzw(yaw: float) -> tuple[float, float, float, float]:
+    """:func:`yaw_to_quaternion` as its components ``(x, y, z, w)``."""
     half = 0.5 * float(yaw)
-    return Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))
+    return 0.0, 0.0, math.sin(half), math.cos(half)
 
 
 def quaternion_to_yaw(q: Quaternion) -> float:
@@ -285,18 +291,25 @@ def ellipse_to_marker(ellipse: Sequence[float], marker_id: int, ns: str, frame_i
     ValueError
         If the ellipse has a non-finite value or a non-positive semi-axis.
     """
-    h, k, a, b, omega = (float(v) for v in ellipse[:5])
-    _check_finite((h, k, a, b, omega), f'ellipse {marker_id}')
-    if not (a > 0.0 and b > 0.0):
-        raise ValueError(f'ellipse {marker_id} has a non-positive semi-axis: A={a}, B={b}')
-    if b > a:  # keep A >= B on the wire: swap and turn the major axis
-        a, b, omega = b, a, omega + 0.5 * math.pi
+    h, k, a, b, omega = _wire_ellipse(ellipse, marker_id)
     m = Marker(header=header(frame_id, stamp), ns=ns, id=int(marker_id),
                type=Marker.CYLINDER, action=Marker.ADD)
     m.pose = array_to_pose((h, k, omega), z=0.5 * height)
     m.scale.x, m.scale.y, m.scale.z = 2.0 * a, 2.0 * b, float(height)
     m.color = _COLOURS.get(ns, _COLOURS['map'])
     return m
+
+
+def _wire_ellipse(ellipse: Sequence[float], marker_id: int
+                  ) -> tuple[float, float, float, float, float]:
+    """``(h, k, A, B, omega)`` checked, with ``A >= B`` (swapped, major axis turned)."""
+    h, k, a, b, omega = (float(v) for v in ellipse[:5])
+    _check_finite((h, k, a, b, omega), f'ellipse {marker_id}')
+    if not (a > 0.0 and b > 0.0):
+        raise ValueError(f'ellipse {marker_id} has a non-positive semi-axis: A={a}, B={b}')
+    if b > a:  # keep A >= B on the wire: swap and turn the major axis
+        a, b, omega = b, a, omega + 0.5 * math.pi
+    return h, k, a, b, omega
 
 
 def marker_to_ellipse(marker: Marker) -> np.ndarray:
@@ -440,6 +453,83 @@ def raw_marker_array_to_ellipses(raw: bytes) -> tuple[np.ndarray, list[tuple[str
             continue
         keys.append((ns, int(marker_id)))
     return np.array(rows, dtype=float).reshape(-1, 5), keys
+
+
+_marker_writer: list = []    # [(SequenceWriter, default leaves, {leaf name: index})]
+
+
+def _raw_writer():
+    """The raw MarkerArray writer, made on first use (ValueError if this Marker is unwritable)."""
+    if not _marker_writer:
+        writer = cdr.SequenceWriter(MarkerArray)
+        default = Marker()
+        leaves = []
+        for name in writer.names:
+            value = default
+            for part in name.split('.'):
+                value = getattr(value, part)
+            leaves.append(value)
+        _marker_writer.append((writer, leaves, {n: i for i, n in enumerate(writer.names)}))
+    return _marker_writer[0]
+
+
+def ellipse_groups_to_raw_marker_array(
+        groups: Sequence[tuple[np.ndarray, Sequence[int], str]], frame_id: str, stamp: Time,
+        height: float = DEFAULT_HEIGHT) -> bytes:
+    """The serialized MarkerArray of several :func:`ellipses_to_marker_array` in one.
+
+    The message is a DELETEALL marker for the first group's namespace, then
+    every group's CYLINDER markers (the estimator's ``obstacles``), as
+    :func:`ellipses_to_marker_array` makes them; written here about three
+    times faster than building the Marker objects for rclpy to serialize.
+    Publish it with ``Publisher.publish(bytes)``.
+
+    Parameters
+    ----------
+    groups : sequence of (ellipses, ids, ns)
+        ``ellipses`` array_like of shape (M, 5) ``(h, k, A, B, omega)``
+        [m, m, m, m, rad], ``ids`` M ints, ``ns`` the source (``map``,
+        ``walls``, ``camera``, ``ir``); at least one group.
+    frame_id : str
+    stamp : builtin_interfaces.msg.Time
+    height : float
+        Cylinder height [m].
+
+    Raises
+    ------
+    ValueError
+        As :func:`ellipses_to_marker_array`: an ellipse with a non-finite
+        value or a non-positive semi-axis, ids and ellipses of different lengths.
+    """
+    writer, leaves, at = _raw_writer()
+    head = list(leaves)
+    head[at['header.stamp.sec']], head[at['header.stamp.nanosec']] = stamp.sec, stamp.nanosec
+    head[at['header.frame_id']] = frame_id
+    delete_all = list(head)
+    delete_all[at['ns']], delete_all[at['action']] = groups[0][2], Marker.DELETEALL
+    rows = [tuple(delete_all)]
+    head[at['type']], head[at['action']] = Marker.CYLINDER, Marker.ADD
+    head[at['pose.position.z']], head[at['scale.z']] = 0.5 * height, float(height)
+    pose = [at[f'pose.{n}'] for n in ('position.x', 'position.y', 'orientation.x',
+                                      'orientation.y', 'orientation.z', 'orientation.w')]
+    size_x, size_y, rgba = at['scale.x'], at['scale.y'], [at[f'color.{c}'] for c in 'rgba']
+    for ellipses, ids, ns in groups:
+        ellipses = np.asarray(ellipses, dtype=float).reshape(-1, 5)
+        if len(ids) != len(ellipses):
+            raise ValueError(f'{len(ids)} ids for {len(ellipses)} ellipses')
+        colour = _COLOURS.get(ns, _COLOURS['map'])
+        for i, c in zip(rgba, (colour.r, colour.g, colour.b, colour.a)):
+            head[i] = c
+        head[at['ns']] = ns
+        for ellipse, marker_id in zip(ellipses, ids):
+            h, k, a, b, omega = _wire_ellipse(ellipse, marker_id)
+            row = list(head)
+            row[at['id']] = int(marker_id)
+            for i, v in zip(pose, (h, k, *_yaw_xyzw(omega))):
+                row[i] = v
+            row[size_x], row[size_y] = 2.0 * a, 2.0 * b
+            rows.append(tuple(row))
+    return writer.write(rows)
 
 
 def delete_marker(ns: str, marker_id: int, frame_id: str, stamp: Time) -> Marker:

@@ -64,10 +64,16 @@ def test_the_whole_benchmark_prints_every_measure(capsys):
     assert benchmark_graph.main(['--domain', str(DOMAIN), '--obstacles', '3',
                                  '--samples', '10', '--no-replan']) == 0
     out = capsys.readouterr().out
-    for kind in ('step', 'plan', 'decode', 'latency', 'floor'):
+    for kind in ('step', 'plan', 'encode', 'decode', 'latency', 'floor'):
         line = next(ln for ln in out.splitlines() if ln.startswith(kind))
         assert re.search(r'p50 [0-9.]+ ms', line), line
     latency = next(ln for ln in out.splitlines() if ln.startswith('latency'))
     assert '(n=' in latency and int(re.search(r'lost (\d+)', latency).group(1)) <= 5
     rate = next(ln for ln in out.splitlines() if ln.startswith('rate'))
     assert float(re.search(r'cmd_vel at ([0-9.]+) Hz', rate).group(1)) > 25.0
+
+
+def test_the_codec_times_cover_both_ways_both_codecs():
+    times = benchmark_graph.codec_times(5, samples=3)
+    assert sorted(times) == ['decode raw', 'decode rclpy', 'encode raw', 'encode rclpy']
+    assert all(len(t) == 3 and min(t) > 0.0 for t in times.values())

@@ -213,3 +213,69 @@ def test_a_sequence_inside_an_element_is_skipped_past_its_alignment_padding(elem
     # doubles start at 8 (not 4) after the count, floats and bytes right after it
     buf = memoryview(b'\x02\x00\x00\x00' + bytes(60))
     assert cdr._skip(cdr._skip_for(element), buf, 0) == end
+
+
+WRITER = cdr.SequenceWriter(MarkerArray)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_the_writer_makes_rclpys_message_for_markers_with_empty_sequences(seed):
+    rng = np.random.default_rng(100 + seed)
+    markers = [random_marker(rng) for _ in range(int(rng.integers(0, 10)))]
+    for m in markers:          # what the writer cannot say: it writes every sequence empty
+        m.points, m.colors, m.uv_coordinates = [], [], []
+        m.texture.data, m.mesh_file.data = b'', b''
+    raw = serialize_message(MarkerArray(markers=markers))
+    # the same message; not always the same bytes: rclpy leaves padding as it finds it
+    assert deserialize_message(WRITER.write(READER.read(raw)), MarkerArray) \
+        == deserialize_message(raw, MarkerArray)
+
+
+def test_the_writer_refuses_rows_that_do_not_fit():
+    row = list(READER.read(serialize_message(MarkerArray(markers=[Marker()])))[0])
+    with pytest.raises(ValueError, match='leaves'):
+        WRITER.write([tuple(row[:-1])])
+    bad_string = list(row)
+    bad_string[READER.names.index('ns')] = None
+    with pytest.raises(ValueError, match='string'):
+        WRITER.write([tuple(bad_string)])
+    too_big = list(row)
+    too_big[READER.names.index('id')] = 2**31
+    with pytest.raises(ValueError, match='fit'):
+        WRITER.write([tuple(too_big)])
+
+
+def _groups(rng):
+    def ellipses(n):
+        a = rng.uniform(0.05, 0.4, n)
+        return np.column_stack([rng.uniform(0, 3, n), rng.uniform(0, 3, n), a,
+                                a * rng.uniform(0.2, 1.5, n),        # some B > A: swapped
+                                rng.uniform(-math.pi, math.pi, n)])
+    circle = np.array([[1.0, 1.0, 0.2, 0.2, math.pi]])               # a = b, yaw at +pi
+    return [(ellipses(3), [1, 2, 3], 'map'), (np.zeros((0, 5)), [], 'walls'),
+            (circle, [7], 'camera'), (ellipses(12), list(range(100, 112)), 'ir')]
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_raw_obstacles_are_the_message_of_the_marker_array_path(seed):
+    groups = _groups(np.random.default_rng(seed))
+    stamp = Time(sec=1234 + seed, nanosec=5678)
+    msg = conversions.ellipses_to_marker_array(*groups[0], 'world', stamp, 0.15)
+    for ellipses, ids, ns in groups[1:]:
+        msg.markers += conversions.ellipses_to_marker_array(
+            ellipses, ids, ns, 'world', stamp, 0.15, delete_first=False).markers
+    raw = conversions.ellipse_groups_to_raw_marker_array(groups, 'world', stamp, 0.15)
+    assert deserialize_message(raw, MarkerArray) \
+        == deserialize_message(serialize_message(msg), MarkerArray)
+
+
+def test_raw_obstacles_refuse_what_the_marker_path_refuses():
+    stamp = Time()
+    for ellipses, ids in (([[0.0, 0.0, 0.0, 0.1, 0.0]], [0]),            # zero semi-axis
+                          ([[0.0, float('inf'), 0.2, 0.1, 0.0]], [0]),   # non-finite
+                          ([[0.0, 0.0, 0.2, 0.1, 0.0]], [0, 1])):        # ids don't match
+        with pytest.raises(ValueError):
+            conversions.ellipses_to_marker_array(ellipses, ids, 'map', 'world', stamp)
+        with pytest.raises(ValueError):
+            conversions.ellipse_groups_to_raw_marker_array([(ellipses, ids, 'map')], 'world',
+                                                           stamp)
