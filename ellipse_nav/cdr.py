@@ -57,6 +57,7 @@ class _Run:
 
     def __init__(self) -> None:
         self.items: list[tuple[str, int]] = []      # (struct code, size [bytes])
+        self.bools: list[int] = []                   # indices of the boolean items
         self._layouts: dict[int, tuple[struct.Struct, int]] = {}
 
     def layout(self, pos: int) -> tuple[struct.Struct, int]:
@@ -113,6 +114,8 @@ def _compile(cls: type, prefix: str, plan: list, names: list[str]) -> None:
 def _primitive(plan: list, code: str) -> None:
     if not plan or not isinstance(plan[-1], _Run):
         plan.append(_Run())
+    if code == '?':
+        plan[-1].bools.append(len(plan[-1].items))
     plan[-1].items.append((code, struct.calcsize(code)))
 
 
@@ -307,7 +310,11 @@ def _write(plan: list, out: bytearray, values) -> None:
         for op in plan:
             if op.__class__ is _Run:
                 s, _ = op.layout(len(out))
-                out += s.pack(*(next(values) for _ in op.items))
+                run = [next(values) for _ in op.items]
+                for i in op.bools:          # struct would take any truthy value for a bool
+                    if not isinstance(run[i], bool):
+                        raise ValueError(f'a boolean field given {run[i]!r}')
+                out += s.pack(*run)
             elif op == 's':
                 text = next(values)
                 if not isinstance(text, str):
@@ -318,5 +325,5 @@ def _write(plan: list, out: bytearray, values) -> None:
             else:                       # a sequence inside an element: empty
                 out += bytes(-len(out) % 4)
                 out += _U32.pack(0)
-    except struct.error as exc:
+    except (struct.error, OverflowError) as exc:
         raise ValueError(f'a value does not fit its field: {exc}') from exc

@@ -17,7 +17,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, PoseStamped, Quaternion, Twist
 from nav_msgs.msg import Odometry
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Range
 from std_msgs.msg import ColorRGBA, Float64, Header, String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -455,13 +455,17 @@ def raw_marker_array_to_ellipses(raw: bytes) -> tuple[np.ndarray, list[tuple[str
     return np.array(rows, dtype=float).reshape(-1, 5), keys
 
 
-_marker_writer: list = []    # [(SequenceWriter, default leaves, {leaf name: index})]
+_marker_writer: list = []    # [(SequenceWriter, default leaves, {leaf name: index})] or [None]
 
 
 def _raw_writer():
-    """The raw MarkerArray writer, made on first use (ValueError if this Marker is unwritable)."""
+    """The raw MarkerArray writer, made on first use (None if this rclpy's Marker is unwritable)."""
     if not _marker_writer:
-        writer = cdr.SequenceWriter(MarkerArray)
+        try:
+            writer = cdr.SequenceWriter(MarkerArray)
+        except ValueError:
+            _marker_writer.append(None)
+            return None
         default = Marker()
         leaves = []
         for name in writer.names:
@@ -471,6 +475,15 @@ def _raw_writer():
             leaves.append(value)
         _marker_writer.append((writer, leaves, {n: i for i, n in enumerate(writer.names)}))
     return _marker_writer[0]
+
+
+def _serialized_groups(groups, frame_id: str, stamp: Time, height: float) -> bytes:
+    """:func:`ellipse_groups_to_raw_marker_array` through Marker objects and rclpy."""
+    msg = MarkerArray()
+    for i, (ellipses, ids, ns) in enumerate(groups):
+        msg.markers += ellipses_to_marker_array(ellipses, ids, ns, frame_id, stamp, height,
+                                                delete_first=i == 0).markers
+    return serialize_message(msg)
 
 
 def ellipse_groups_to_raw_marker_array(
@@ -501,7 +514,10 @@ def ellipse_groups_to_raw_marker_array(
         As :func:`ellipses_to_marker_array`: an ellipse with a non-finite
         value or a non-positive semi-axis, ids and ellipses of different lengths.
     """
-    writer, leaves, at = _raw_writer()
+    found = _raw_writer()
+    if found is None:
+        return _serialized_groups(groups, frame_id, stamp, height)
+    writer, leaves, at = found
     head = list(leaves)
     head[at['header.stamp.sec']], head[at['header.stamp.nanosec']] = stamp.sec, stamp.nanosec
     head[at['header.frame_id']] = frame_id

@@ -239,10 +239,12 @@ def test_the_writer_refuses_rows_that_do_not_fit():
     bad_string[READER.names.index('ns')] = None
     with pytest.raises(ValueError, match='string'):
         WRITER.write([tuple(bad_string)])
-    too_big = list(row)
-    too_big[READER.names.index('id')] = 2**31
-    with pytest.raises(ValueError, match='fit'):
-        WRITER.write([tuple(too_big)])
+    for name, value, match in (('id', 2**31, 'fit'), ('color.r', 1e39, 'fit'),
+                               ('frame_locked', 'no', 'boolean')):
+        bad = list(row)
+        bad[READER.names.index(name)] = value
+        with pytest.raises(ValueError, match=match):
+            WRITER.write([tuple(bad)])
 
 
 def _groups(rng):
@@ -256,17 +258,31 @@ def _groups(rng):
             (circle, [7], 'camera'), (ellipses(12), list(range(100, 112)), 'ir')]
 
 
-@pytest.mark.parametrize('seed', range(3))
-def test_raw_obstacles_are_the_message_of_the_marker_array_path(seed):
-    groups = _groups(np.random.default_rng(seed))
-    stamp = Time(sec=1234 + seed, nanosec=5678)
+def _marker_path(groups, stamp) -> MarkerArray:
+    """What the estimator published before it wrote the bytes itself."""
     msg = conversions.ellipses_to_marker_array(*groups[0], 'world', stamp, 0.15)
     for ellipses, ids, ns in groups[1:]:
         msg.markers += conversions.ellipses_to_marker_array(
             ellipses, ids, ns, 'world', stamp, 0.15, delete_first=False).markers
+    return deserialize_message(serialize_message(msg), MarkerArray)
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_raw_obstacles_are_the_message_of_the_marker_array_path(seed):
+    groups = _groups(np.random.default_rng(seed))
+    if seed == 2:    # no map (the usual case), walls, and a source without a colour of its own
+        groups = [(np.zeros((0, 5)), [], 'map'), (groups[3][0], groups[3][1], 'walls'),
+                  (groups[0][0], groups[0][1], 'other')]
+    stamp = Time(sec=1234 + seed, nanosec=5678)
     raw = conversions.ellipse_groups_to_raw_marker_array(groups, 'world', stamp, 0.15)
-    assert deserialize_message(raw, MarkerArray) \
-        == deserialize_message(serialize_message(msg), MarkerArray)
+    assert deserialize_message(raw, MarkerArray) == _marker_path(groups, stamp)
+
+
+def test_without_a_raw_writer_the_obstacles_go_through_rclpy(monkeypatch):
+    groups = _groups(np.random.default_rng(9))
+    monkeypatch.setattr(conversions, '_raw_writer', lambda: None)
+    raw = conversions.ellipse_groups_to_raw_marker_array(groups, 'world', Time(sec=3), 0.15)
+    assert deserialize_message(raw, MarkerArray) == _marker_path(groups, Time(sec=3))
 
 
 def test_raw_obstacles_refuse_what_the_marker_path_refuses():
