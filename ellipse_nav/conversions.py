@@ -9,7 +9,9 @@ so that nothing downstream ever sees NaN from the wire.
 """
 from __future__ import annotations
 
+import functools
 import math
+import operator
 from typing import Sequence
 
 import numpy as np
@@ -376,33 +378,43 @@ def marker_array_to_ellipses(msg: MarkerArray) -> tuple[np.ndarray, list[tuple[s
     DELETE/DELETEALL entries and invalid markers are skipped (invalid content
     is not an obstacle we can avoid; the publisher is responsible for it).
     """
+    return _cylinders_to_ellipses(
+        (m.ns, m.id, m.type, m.action, (m.pose.position.x, m.pose.position.y),
+         (m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
+          m.pose.orientation.w), (m.scale.x, m.scale.y)) for m in msg.markers)
+
+
+def _cylinders_to_ellipses(markers) -> tuple[np.ndarray, list[tuple[str, int]]]:
+    """Ellipses (M, 5) and keys of ``(ns, id, type, action, xy, xyzw, scale_xy)`` fields.
+
+    DELETE/DELETEALL entries and invalid markers are skipped.
+    """
     rows, keys = [], []
-    for marker in msg.markers:
-        if marker.action != Marker.ADD:
+    for ns, marker_id, marker_type, action, xy, xyzw, scale_xy in markers:
+        if action != Marker.ADD:
             continue
         try:
-            rows.append(marker_to_ellipse(marker))
+            rows.append(_cylinder_to_ellipse(ns, marker_id, marker_type, xy, xyzw, scale_xy))
         except ValueError:
             continue
-        keys.append((marker.ns, int(marker.id)))
+        keys.append((ns, int(marker_id)))
     return np.array(rows, dtype=float).reshape(-1, 5), keys
 
 
 _MARKER_FIELDS = ('ns', 'id', 'type', 'action', 'pose.position.x', 'pose.position.y',
                   'pose.orientation.x', 'pose.orientation.y', 'pose.orientation.z',
                   'pose.orientation.w', 'scale.x', 'scale.y')
-_marker_reader: list = []     # [(SequenceReader, indices of _MARKER_FIELDS)] or [None]
-
-
+@functools.cache
 def _raw_markers():
-    """The raw MarkerArray reader, made on first use (None if this rclpy's Marker is unreadable)."""
-    if not _marker_reader:
-        try:
-            reader = cdr.SequenceReader(MarkerArray)
-            _marker_reader.append((reader, [reader.names.index(f) for f in _MARKER_FIELDS]))
-        except ValueError:
-            _marker_reader.append(None)
-    return _marker_reader[0]
+    """The raw MarkerArray reader and the indices of ``_MARKER_FIELDS``, made on first use.
+
+    None if this rclpy's Marker has a field the reader cannot read.
+    """
+    try:
+        reader = cdr.SequenceReader(MarkerArray)
+    except ValueError:
+        return None
+    return reader, [reader.names.index(f) for f in _MARKER_FIELDS]
 
 
 def raw_marker_array_to_ellipses(raw: bytes) -> tuple[np.ndarray, list[tuple[str, int]]]:
@@ -440,41 +452,30 @@ def raw_marker_array_to_ellipses(raw: bytes) -> tuple[np.ndarray, list[tuple[str
         markers = reader.read(raw)
     except ValueError:
         return marker_array_to_ellipses(deserialize_message(raw, MarkerArray))
-    rows, keys = [], []
-    for values in markers:
-        ns, marker_id, marker_type, action, x, y, qx, qy, qz, qw, sx, sy = (
-            values[i] for i in fields)
-        if action != Marker.ADD:
-            continue
-        try:
-            rows.append(_cylinder_to_ellipse(ns, marker_id, marker_type, (x, y),
-                                             (qx, qy, qz, qw), (sx, sy)))
-        except ValueError:
-            continue
-        keys.append((ns, int(marker_id)))
-    return np.array(rows, dtype=float).reshape(-1, 5), keys
+    pick = operator.itemgetter(*fields)
+    return _cylinders_to_ellipses(
+        (ns, marker_id, marker_type, action, (x, y), (qx, qy, qz, qw), (sx, sy))
+        for ns, marker_id, marker_type, action, x, y, qx, qy, qz, qw, sx, sy
+        in map(pick, markers))
 
 
-_marker_writer: list = []    # [(SequenceWriter, default leaves, {leaf name: index})] or [None]
-
-
+@functools.cache
 def _raw_writer():
-    """The raw MarkerArray writer, made on first use (None if this rclpy's Marker is unwritable)."""
-    if not _marker_writer:
-        try:
-            writer = cdr.SequenceWriter(MarkerArray)
-        except ValueError:
-            _marker_writer.append(None)
-            return None
-        default = Marker()
-        leaves = []
-        for name in writer.names:
-            value = default
-            for part in name.split('.'):
-                value = getattr(value, part)
-            leaves.append(value)
-        _marker_writer.append((writer, leaves, {n: i for i, n in enumerate(writer.names)}))
-    return _marker_writer[0]
+    """The raw MarkerArray writer, a default Marker's leaves and ``{leaf name: index}``.
+
+    Made on first use; None if this rclpy's Marker has a field the writer cannot write.
+    """
+    try:
+        writer = cdr.SequenceWriter(MarkerArray)
+    except ValueError:
+        return None
+    leaves = []
+    for name in writer.names:
+        value = Marker()
+        for part in name.split('.'):
+            value = getattr(value, part)
+        leaves.append(value)
+    return writer, leaves, {n: i for i, n in enumerate(writer.names)}
 
 
 def _serialized_groups(groups, frame_id: str, stamp: Time, height: float) -> bytes:
