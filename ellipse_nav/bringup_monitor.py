@@ -8,8 +8,9 @@ measure path length and clearance and to detect collisions (robot disc
 touching a true obstacle, Eberly distance, within :data:`COLLISION_TOLERANCE`)
 and ``left_arena`` (the disc touching a side of the world's arena, where
 ``fake_khepera`` holds it, as the benchmark's simulator names a run whose disc
-crosses one). With ``--record`` it writes
-``trajectory.csv`` and the plots.
+crosses one). It also collects ``nav/step_time``, the controller's own
+time per step, for the summary's ``step_ms``. With ``--record`` it writes
+``trajectory.csv``, ``modes.csv``, ``steps.csv`` and the plots.
 """
 from __future__ import annotations
 
@@ -46,6 +47,22 @@ and a contact lasts (the fake holds the disc at the obstacle), so none is missed
 CSV_FIELDS = ('t', 'x', 'y', 'theta', 'est_x', 'est_y', 'est_theta', 'mode',
               'v_cmd', 'w_cmd', 'v1', 'v2', 'clearance')
 
+MAX_STEP_SAMPLES = 1_000_000
+"""Step times kept (5.5 hours at 50 Hz); later ones are not recorded."""
+
+
+def step_stats(seconds: list[float]) -> dict[str, float | int] | None:
+    """p50, p99 and max [ms] and the count of step times given in seconds; None if none.
+
+    Percentiles are numpy's default (linear interpolation between samples).
+    """
+    if not seconds:
+        return None
+    ms = np.asarray(seconds, dtype=float) * 1e3
+    p50, p99 = np.percentile(ms, [50.0, 99.0])
+    return {'p50': round(float(p50), 3), 'p99': round(float(p99), 3),
+            'max': round(float(ms.max()), 3), 'n': int(ms.size)}
+
 
 def _best_effort(depth: int = 10) -> QoSProfile:
     # Compatible with reliable and best-effort publishers alike.
@@ -73,6 +90,7 @@ class MonitorNode(Node):
         self.v1 = math.nan
         self.v2 = math.nan
         self.rows: list[tuple] = []
+        self.steps: list[tuple[float, float]] = []      # (t [s], controller step [s])
         self.path_length = 0.0
         self.min_clearance = math.inf
         self.last_truth: np.ndarray | None = None
@@ -88,6 +106,7 @@ class MonitorNode(Node):
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd, _best_effort())
         self.create_subscription(Float64, 'nav/lyapunov/attraction', self._on_v1, _best_effort())
         self.create_subscription(Float64, 'nav/lyapunov/avoidance', self._on_v2, _best_effort())
+        self.create_subscription(Float64, 'nav/step_time', self._on_step, _best_effort(100))
         if sim:
             self.create_subscription(PoseStamped, 'sim/pose', self._on_truth, qos.SENSOR)
             self.create_subscription(MarkerArray, 'sim/obstacles', self._on_sim_obstacles,
@@ -128,6 +147,12 @@ class MonitorNode(Node):
 
     def _on_v2(self, msg: Float64) -> None:
         self.v2 = float(msg.data)
+
+    def _on_step(self, msg: Float64) -> None:
+        value = float(msg.data)
+        if math.isfinite(value) and value >= 0.0 and len(self.steps) < MAX_STEP_SAMPLES:
+            with self.lock:
+                self.steps.append((self.now(), value))
 
     def _on_sim_obstacles(self, msg: MarkerArray) -> None:
         ellipses, _ = conversions.marker_array_to_ellipses(msg)
@@ -246,6 +271,7 @@ class MissionMonitor:
                 'final_distance': round(float(np.hypot(*(final[:2] - self.goal))), 4)
                 if final is not None and np.all(np.isfinite(self.goal)) else None,
                 'world': getattr(self.world, 'name', None),
+                'step_ms': step_stats([s for _, s in n.steps]),
             }
         if culprit is not None:
             out['culprit'] = culprit
@@ -270,7 +296,7 @@ class MissionMonitor:
         self._thread.join(2.0)
 
     def record(self, directory: Path, log: Callable[[str], None]) -> None:
-        """Write ``trajectory.csv``, ``modes.csv`` and the plots into ``directory``."""
+        """Write ``trajectory.csv``, ``modes.csv``, ``steps.csv`` and the plots into ``directory``."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         n = self.node
@@ -282,6 +308,12 @@ class MissionMonitor:
             writer = csv.writer(stream)
             writer.writerow(('t', 'mode'))
             writer.writerows(n.modes_seen)
+        with n.lock:
+            steps = list(n.steps)
+        with open(directory / 'steps.csv', 'w', newline='', encoding='utf-8') as stream:
+            writer = csv.writer(stream)
+            writer.writerow(('t', 'step_time'))
+            writer.writerows(steps)
         log(f'recorded {len(n.rows)} samples in {directory / "trajectory.csv"}')
         try:
             self._plot(directory)

@@ -140,6 +140,9 @@ class NavigationControllerNode(Node):
         self._pub_cmd = self.create_publisher(Twist, 'cmd_vel', qos.COMMAND)
         self._pub_v1 = self.create_publisher(Float64, 'nav/lyapunov/attraction', qos.TELEMETRY)
         self._pub_v2 = self.create_publisher(Float64, 'nav/lyapunov/avoidance', qos.TELEMETRY)
+        # the time each navigated step took until its cmd_vel went out [s], as this process
+        # ran it (other processes share the CPU): what a pose waits for its command
+        self._pub_step = self.create_publisher(Float64, 'nav/step_time', qos.TELEMETRY)
         self._pub_orbit = self.create_publisher(Marker, 'nav/limit_cycle', qos.LATCHED)
         self._pub_mode = self.create_publisher(String, 'nav/mode', qos.LATCHED)
         self._pub_plan = self.create_publisher(Marker, 'nav/plan', qos.LATCHED)
@@ -241,6 +244,7 @@ class NavigationControllerNode(Node):
             v = w = 0.0
         self._pub_cmd.publish(conversions.array_to_twist((v, w)))
         self.step_times.append(time.perf_counter() - start)
+        self._pub_step.publish(conversions.make_float64(self.step_times[-1]))
         if len(self.step_times) > 10000:
             del self.step_times[:5000]
         if self._stopped_reason is not None:

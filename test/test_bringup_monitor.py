@@ -10,7 +10,7 @@ import pytest
 import rclpy
 
 from ellipse_nav.bringup_monitor import (COLLISION_TOLERANCE, SAMPLE_EVERY, MissionMonitor,
-                                         MonitorNode)
+                                         MonitorNode, step_stats)
 from ellipse_nav.core.world import world_from_dict
 from helpers_ros import ros_env
 
@@ -83,3 +83,17 @@ def test_the_mission_outcome_is_its_first_event_and_times_it(monitor, events, ou
             assert mission.summary(outcome)['time'] == pytest.approx(min(events.values()) - 0.25)
     finally:
         mission.shutdown()
+
+
+def test_step_stats_in_milliseconds():
+    assert step_stats([]) is None
+    # 1 .. 100 ms: numpy's linear percentiles are 50.5 and 99.01 ms
+    stats = step_stats([k * 1e-3 for k in range(100, 0, -1)])
+    assert stats == {'p50': 50.5, 'p99': 99.01, 'max': 100.0, 'n': 100}
+
+
+def test_step_times_refuse_what_no_step_takes(monitor):
+    from std_msgs.msg import Float64
+    for value in (0.002, -1.0, float('nan'), float('inf'), 0.004):
+        monitor._on_step(Float64(data=value))
+    assert [s for _, s in monitor.steps] == [0.002, 0.004]

@@ -11,11 +11,13 @@ the default room.
 """
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ellipse_nav.resources import config_path
@@ -76,6 +78,25 @@ def test_reaches_the_target_without_collision(missions, world):
     # --record wrote the CSV and both plots
     for name in ('trajectory.csv', 'modes.csv', 'trajectory.png', 'lyapunov.png'):
         assert (tmp / world / name).stat().st_size > 0, name
+
+
+def test_step_times_reported(missions):
+    """nav/step_time reaches the summary's step_ms and --record's steps.csv, in ms and s."""
+    results, tmp = missions
+    _, summary, text = results['default']
+    stats = summary['step_ms']
+    assert stats is not None, f'{summary}\n{text[-3000:]}'
+    with open(tmp / 'default' / 'steps.csv', newline='', encoding='utf-8') as stream:
+        rows = list(csv.DictReader(stream))
+    seconds = np.array([float(r['step_time']) for r in rows])
+    assert stats['n'] == len(rows)
+    # a step follows every pose (30 Hz) and the 50 Hz timer: at least 40 a second in motion
+    assert stats['n'] >= 40 * summary['time'], summary
+    assert stats['p50'] == pytest.approx(1e3 * np.median(seconds), abs=1e-3)
+    assert stats['max'] == pytest.approx(1e3 * seconds.max(), abs=1e-3)
+    assert 0.0 < stats['p50'] <= stats['p99'] <= stats['max'] < 1000.0, stats
+    times = np.array([float(r['t']) for r in rows])
+    assert np.all(np.diff(times) >= 0.0)
 
 
 def test_two_robots_in_one_graph(missions):
