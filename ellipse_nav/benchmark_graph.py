@@ -8,13 +8,18 @@ Prints, for each obstacle count,
 
 - ``step``: the controller node's own step (inputs -> navigator ->
   ``cmd_vel`` and telemetry published), measured in this process on a
-  ``NavigationControllerNode`` with ``perf_counter``;
+  ``NavigationControllerNode`` with ``perf_counter``, one step every
+  control period (20 ms) as the node runs them; then ``back to back``: the
+  same steps without a pause, on a warm CPU, which on this machine is
+  about 40 % faster and is not what the running node gets;
 - ``latency``: from publishing a ``pose`` here to receiving the ``cmd_vel``
   it causes from a ``navigation_controller`` running as its own process
   (ping-pong: one pose, wait for its command, next pose; both ends rclpy,
   so this is the real end-to-end DDS + Python cost), while a third process
-  sends the obstacles at ``ellipse_estimator``'s rate (20 Hz), as in the
-  running graph;
+  sends the obstacles at ``ellipse_estimator``'s rate (20 Hz) and a fourth
+  the nine ``ir/<name>`` ranges (nothing seen, ``+inf``) at
+  ``khepera_bridge``'s cycle rate (50 Hz, 450 messages a second), as in the
+  running graph (``--no-ir``: no ranges);
 - ``rate``: with poses at 30 Hz (the camera) the gaps between consecutive
   ``cmd_vel``: the controller must command at least every control period
   (50 Hz); a gap above 1.5 periods counts as a miss;
@@ -44,6 +49,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import signal
 import subprocess
@@ -56,6 +62,9 @@ from pathlib import Path
 import numpy as np
 
 START = np.array([0.3, 0.3, 0.785])
+
+IR_WATCHED = 'back'
+"""The one ``ir/<name>`` the client also reads, to know that the IR stream has started."""
 
 
 def random_obstacles(n: int, seed: int = 0) -> np.ndarray:
@@ -141,8 +150,13 @@ def plan_times(n_obstacles: int, samples: int = 20) -> list[float]:
 
 
 def step_times(n_obstacles: int, samples: int, domain: int,
-               replan: bool = True) -> list[float]:
-    """Time of ``NavigationControllerNode.step`` with ``n_obstacles`` obstacles [s]."""
+               replan: bool = True, period: float | None = None) -> list[float]:
+    """Time of ``NavigationControllerNode.step`` with ``n_obstacles`` obstacles [s].
+
+    ``period`` [s]: one step every ``period``, as the node's control loop
+    runs them; None: back to back (a warm CPU: on this machine such steps
+    take about 40 % less than steps 20 ms apart).
+    """
     import rclpy
     from ellipse_nav.navigation_controller import NavigationControllerNode
     ctx = rclpy.Context()
@@ -154,7 +168,11 @@ def step_times(n_obstacles: int, samples: int, domain: int,
         node._inputs.obstacles = obstacles
         node._inputs.obstacle_keys = [('map', i) for i in range(len(obstacles))]
         out = []
+        tick = time.monotonic()
         for i in range(samples + 20):
+            if period is not None:
+                tick += period
+                time.sleep(max(0.0, tick - time.monotonic()))
             now = time.monotonic()
             node._inputs.pose = START + [0.001 * (i % 50), 0.0, 0.0]
             node._inputs.pose_time = now
@@ -175,6 +193,7 @@ class _Client:
         import rclpy
         from geometry_msgs.msg import PoseStamped, Twist
         from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import Range
         from visualization_msgs.msg import MarkerArray
         from ellipse_nav import qos
         self.rclpy = rclpy
@@ -191,6 +210,9 @@ class _Client:
         self._watch_obstacles = False     # read obstacle messages (only until the stream is up)
         self.node.create_subscription(MarkerArray, 'obstacles', self._on_obstacles,
                                       qos.LATCHED, raw=True)
+        self.ir_seen = False
+        self.node.create_subscription(Range, f'ir/{IR_WATCHED}', self._on_ir, qos.SENSOR,
+                                      raw=True)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -225,6 +247,9 @@ class _Client:
         if self._watch_obstacles:
             from ellipse_nav import conversions
             self._obstacles_seen = len(conversions.raw_marker_array_to_ellipses(raw)[1])
+
+    def _on_ir(self, _raw: bytes) -> None:
+        self.ir_seen = True
 
     def _on_cmd(self, _msg) -> None:
         self.arrivals.append(time.perf_counter())
@@ -277,22 +302,40 @@ def _warm_up(client: _Client, timeout: float = 10.0) -> None:
         time.sleep(0.01)
 
 
+def control_rate() -> float:
+    """``navigation_controller``'s default control rate [Hz]."""
+    from ellipse_nav.navigation_controller import SPECS
+    return float(next(spec.default for spec in SPECS if spec.name == 'control_rate'))
+
+
 def estimator_rate() -> float:
     """``ellipse_estimator``'s default rate [Hz]: how often the graph sends ``obstacles``."""
     from ellipse_nav.ellipse_estimator import SPECS
     return float(next(spec.default for spec in SPECS if spec.name == 'rate'))
 
 
-def latency_and_rate(client: _Client, n_obstacles: int, samples: int
+def bridge_rate() -> float:
+    """``khepera_bridge``'s default cycle rate [Hz]: how often the graph sends each ``ir/<name>``."""
+    from ellipse_nav.khepera_bridge import SPECS
+    return float(next(spec.default for spec in SPECS if spec.name == 'rate_hz'))
+
+
+def latency_and_rate(client: _Client, n_obstacles: int, samples: int, ir: bool = True
                      ) -> tuple[list[float], list[float], int]:
     """Ping-pong latencies [s]; then cmd_vel gaps [s] with 30 Hz poses, and lost pings.
 
     Meanwhile another process sends ``n_obstacles`` obstacles at the
-    estimator's rate, as ``ellipse_estimator`` does in the running graph.
+    estimator's rate, as ``ellipse_estimator`` does in the running graph,
+    and with ``ir`` a third the IR ranges at the bridge's rate.
     """
     stream = _start([sys.executable, '-m', 'ellipse_nav.benchmark_graph', '--stream',
                      str(n_obstacles)], client.domain)
+    ranges = _start([sys.executable, '-m', 'ellipse_nav.benchmark_graph', '--ir-stream'],
+                    client.domain) if ir else None
     try:
+        client.ir_seen = False
+        if ranges is not None and not _wait(lambda: client.ir_seen, 20.0):
+            raise RuntimeError('no IR stream within 20 s')
         if not client.wait_for_obstacles(n_obstacles, 20.0):
             raise RuntimeError(f'no stream of {n_obstacles} obstacles within 20 s')
         _warm_up(client)      # the controller must be commanding (fresh pose and obstacles)
@@ -309,7 +352,38 @@ def latency_and_rate(client: _Client, n_obstacles: int, samples: int
         gaps = list(np.diff(client.arrivals[start:]))
     finally:
         _stop(stream)
+        if ranges is not None:
+            _stop(ranges)
     return latencies, gaps, lost
+
+
+def ir_stream_main() -> int:
+    """Send every ``ir/<name>`` (``+inf``: nothing seen) at the bridge's rate, as it does.
+
+    The stream starts once the controller has matched every topic (and the
+    client ``ir/IR_WATCHED`` too), so the client's first range means that the
+    controller gets them all.
+    """
+    from sensor_msgs.msg import Range
+    from ellipse_nav import conversions, qos
+    from ellipse_nav.core.ir import SENSOR_NAMES
+
+    def setup(node) -> None:
+        pubs = [node.create_publisher(Range, f'ir/{name}', qos.SENSOR) for name in SENSOR_NAMES]
+        need = [2 if name == IR_WATCHED else 1 for name in SENSOR_NAMES]
+        started = []
+
+        def send() -> None:
+            if not started and any(p.get_subscription_count() < n for p, n in zip(pubs, need)):
+                return
+            started.append(True)
+            stamp = node.get_clock().now().to_msg()
+            for name, pub in zip(SENSOR_NAMES, pubs):
+                pub.publish(conversions.make_range(math.inf, f'ir_{name}', stamp,
+                                                   min_range=0.01, max_range=0.12,
+                                                   field_of_view=0.35))
+        node.create_timer(1.0 / bridge_rate(), send)
+    return _spin_helper('benchmark_graph_ir', setup)
 
 
 def stream_main(n_obstacles: int) -> int:
@@ -450,12 +524,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--rules', action='store_true',
                    help='time navigation_step alone per rule set (no ROS graph)')
     p.add_argument('--echo', action='store_true', help=argparse.SUPPRESS)   # floor's node
+    p.add_argument('--no-ir', action='store_true',
+                   help='no ir/<name> stream during the latency and rate samples')
     p.add_argument('--stream', type=int, help=argparse.SUPPRESS)   # the obstacles' node
+    p.add_argument('--ir-stream', action='store_true', help=argparse.SUPPRESS)  # the ranges'
     args = p.parse_args(argv)
     if args.echo:
         return echo_main()
     if args.stream is not None:
         return stream_main(args.stream)
+    if args.ir_stream:
+        return ir_stream_main()
     if args.rules:
         print(f'benchmark_graph --rules: {os.cpu_count()} CPUs, {args.samples} samples per case',
               flush=True)
@@ -481,9 +560,12 @@ def _discovery_on_this_host():
 
 def _graph(args: argparse.Namespace) -> int:
     """Every measure but ``--rules``: in this process, then against real processes."""
+    period = 1.0 / control_rate()
     for n in args.obstacles:
-        times = step_times(n, args.samples, args.domain, not args.no_replan)
-        print(f'step     {n:4d} obstacles: {percentiles(times)}', flush=True)
+        paced = step_times(n, args.samples, args.domain, not args.no_replan, period)
+        warm = step_times(n, args.samples, args.domain, not args.no_replan, None)
+        print(f'step     {n:4d} obstacles: {percentiles(paced)}; back to back '
+              f'{percentiles(warm)}', flush=True)
     for n in args.obstacles:
         print(f'plan     {n:4d} obstacles: {percentiles(plan_times(n))}', flush=True)
     for n in args.obstacles:
@@ -500,7 +582,7 @@ def _graph(args: argparse.Namespace) -> int:
             print('navigation_controller did not subscribe to pose in 20 s', file=sys.stderr)
             return 1
         for n in args.obstacles:
-            lat, gaps, lost = latency_and_rate(client, n, args.samples)
+            lat, gaps, lost = latency_and_rate(client, n, args.samples, not args.no_ir)
             period = 1.0 / 50.0
             misses = int(np.sum(np.asarray(gaps) > 1.5 * period))
             print(f'latency  {n:4d} obstacles: {percentiles(lat)}  lost {lost}', flush=True)

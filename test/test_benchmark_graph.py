@@ -1,5 +1,6 @@
 """``benchmark_graph``: the navigator-only timing table (``--rules``, no ROS graph) and the floor."""
 import re
+import time
 
 from ellipse_nav import benchmark_graph
 
@@ -60,13 +61,16 @@ def test_ping_pong_counts_a_ping_with_no_answer_as_lost():
 
 
 def test_the_whole_benchmark_prints_every_measure(capsys):
-    # the controller, the obstacle stream and the echo node are real processes on DOMAIN
+    # the controller, the obstacle and IR streams and the echo node are real processes on
+    # DOMAIN; the latency would raise if the IR stream never reached the controller
     assert benchmark_graph.main(['--domain', str(DOMAIN), '--obstacles', '3',
                                  '--samples', '10', '--no-replan']) == 0
     out = capsys.readouterr().out
     for kind in ('step', 'plan', 'encode', 'decode', 'latency', 'floor'):
         line = next(ln for ln in out.splitlines() if ln.startswith(kind))
         assert re.search(r'p50 [0-9.]+ ms', line), line
+    step = next(ln for ln in out.splitlines() if ln.startswith('step'))
+    assert re.search(r'back to back p50 [0-9.]+ ms', step), step
     latency = next(ln for ln in out.splitlines() if ln.startswith('latency'))
     assert '(n=' in latency and int(re.search(r'lost (\d+)', latency).group(1)) <= 5
     rate = next(ln for ln in out.splitlines() if ln.startswith('rate'))
@@ -77,3 +81,11 @@ def test_the_codec_times_cover_both_ways_both_codecs():
     times = benchmark_graph.codec_times(5, samples=3)
     assert sorted(times) == ['decode raw', 'decode rclpy', 'encode raw', 'encode rclpy']
     assert all(len(t) == 3 and min(t) > 0.0 for t in times.values())
+
+
+def test_paced_steps_wait_for_their_period():
+    start = time.monotonic()
+    times = benchmark_graph.step_times(3, 5, DOMAIN, replan=False, period=0.05)
+    assert len(times) == 5 and min(times) > 0.0
+    # 20 warm-up steps and 5 samples, each after its 50 ms tick
+    assert time.monotonic() - start >= 25 * 0.05 * 0.99
