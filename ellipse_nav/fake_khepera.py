@@ -43,6 +43,7 @@ from visualization_msgs.msg import MarkerArray
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ellipse as ell
 from ellipse_nav.core import ir as core_ir
+from ellipse_nav.core.geometry import ray_box_exit
 from ellipse_nav.core import khepera as k3
 from ellipse_nav.core.world import World, world_from_dict
 from ellipse_nav.world_files import load_world
@@ -237,19 +238,24 @@ class Arena:
 
     def ray_distances(self, headings: np.ndarray, radius: float, cone: float, rays: int,
                       max_range: float) -> np.ndarray:
-        """Nearest obstacle distance along each body sensor's cone, shape (S,) [m]."""
+        """Nearest obstacle or side distance along each body sensor's cone, shape (S,) [m].
+
+        The sides are walls to the IR sensors too, as a real room's are
+        (``ellipse_estimator`` explains such hits by its ``walls``).
+        """
         x, y, th = self.pose
         angles = th + headings
         origins = np.stack([x + radius * np.cos(angles), y + radius * np.sin(angles)], -1)
-        near = self._near(origins, max_range) if len(self.obstacles) else self.obstacles
-        if not len(near):
-            return np.full(len(headings), np.inf)
         spread = np.linspace(-0.5 * cone, 0.5 * cone, rays) if rays > 1 else np.zeros(1)
         ray_angles = angles[:, None] + spread[None, :]                       # (S, R)
         dirs = np.stack([np.cos(ray_angles), np.sin(ray_angles)], -1)        # (S, R, 2)
+        sides = ray_box_exit(origins[:, None, :], dirs, self.world.arena).min(axis=1)
+        near = self._near(origins, max_range) if len(self.obstacles) else self.obstacles
+        if not len(near):
+            return sides
         org = np.broadcast_to(origins[:, None, None, :], dirs.shape[:2] + (len(near), 2))
         dist = ell.ray_intersect(near[None, None, :, :], org, dirs[:, :, None, :])
-        return dist.min(axis=(1, 2))
+        return np.minimum(dist.min(axis=(1, 2)), sides)
 
 
 class FakeKheperaNode(Node):

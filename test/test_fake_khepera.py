@@ -271,17 +271,36 @@ def test_moving_obstacles_wait_for_the_robot_when_asked():
     assert held.obstacles[0, 0] == pytest.approx(1.5 + 0.1 * 1.02)
 
 
-def test_the_arena_sides_stop_the_disc_like_an_obstacle():
+def _empty_box(robot_x: float):
+    """An Arena of a 1 m box without obstacles, the robot at (robot_x, 0.5) facing +x."""
     from ellipse_nav.core.world import world_from_dict
     from ellipse_nav.fake_khepera import Arena
-    world = world_from_dict({
+    return Arena(world_from_dict({
         'name': 'box', 'arena': [0.0, 1.0, 0.0, 1.0],
-        'robot': {'x': 0.5, 'y': 0.5, 'theta': 0.0, 'radius': 0.065},
-        'target': {'x': 0.2, 'y': 0.2, 'radius': 0.05}, 'obstacles': []})
-    arena = Arena(world, 0.0885, t0=0.0)
+        'robot': {'x': robot_x, 'y': 0.5, 'theta': 0.0, 'radius': 0.065},
+        'target': {'x': 0.2, 'y': 0.2, 'radius': 0.05}, 'obstacles': []}), 0.0885, t0=0.0)
+
+
+def test_the_arena_sides_stop_the_disc_like_an_obstacle():
+    arena = _empty_box(0.5)
     for i in range(1, 101):                       # 1 m straight at the right side, 1 cm a step
         arena.step(0.01 * i, 0.01, 0.01)
     assert 1.0 - 0.065 - 0.011 <= arena.pose[0] <= 1.0 - 0.065   # held at the side
     assert arena.collisions == 1
     arena.step(1.02, -0.1, -0.1)                  # backing away is allowed
     assert arena.pose[0] < 1.0 - 0.065 - 0.09
+
+
+def test_the_ir_sensors_see_the_arena_sides():
+    from ellipse_nav.core import ir as core_ir
+    arena = _empty_box(0.9)
+    headings = np.deg2rad(core_ir.SENSOR_HEADINGS_DEG)
+    d = arena.ray_distances(headings, 0.065, 0.35, 5, 0.25)
+    front = [core_ir.SENSOR_NAMES.index(n) for n in ('front_left', 'front_right')]
+    # the right side, 0.1 m ahead of the centre: the ray of each front cone (+-0.175 rad
+    # about +-13 deg) nearest the x axis meets it first
+    sx = 0.9 + 0.065 * np.cos(headings[front])
+    nearest = np.abs(headings[front]) - 0.175
+    assert d[front] == pytest.approx((1.0 - sx) / np.cos(nearest), abs=1e-9)
+    back = core_ir.SENSOR_NAMES.index('back')
+    assert d[back] == pytest.approx(0.9 - 0.065, abs=1e-9)   # straight at the left side

@@ -38,3 +38,30 @@ def test_stack_last_equals_numpy_stack_values_and_dtype(shape):
         want = np.stack(arrays, -1)
         assert got.dtype == want.dtype and got.shape == want.shape
         assert np.array_equal(got, want)
+
+
+def test_ray_box_exit_meets_the_side_it_reaches_first():
+    box = np.array([0.0, 2.0, -1.0, 1.0])
+    rng = np.random.default_rng(7)
+    origins = rng.uniform([0.0, -1.0], [2.0, 1.0], size=(200, 2))
+    angles = rng.uniform(-np.pi, np.pi, 200)
+    angles[:8] = [0.0, 0.5 * np.pi, np.pi, -0.5 * np.pi, -np.pi, 0.25 * np.pi, 1e-12, np.pi - 1e-12]
+    dirs = np.stack([np.cos(angles), np.sin(angles)], -1)
+    t = geometry.ray_box_exit(origins, dirs, box)
+    hit = origins + t[:, None] * dirs
+    # the exit point is on the boundary ...
+    on_side = np.minimum.reduce([np.abs(hit[:, 0] - 0.0), np.abs(hit[:, 0] - 2.0),
+                                 np.abs(hit[:, 1] + 1.0), np.abs(hit[:, 1] - 1.0)])
+    assert np.all(on_side < 1e-9)
+    # ... and every point before it is inside (marching in 1 mm steps)
+    s = np.linspace(0.0, 1.0, 1001)[None, :, None] * (t[:, None, None] - 1e-9)
+    inner = origins[:, None, :] + s * dirs[:, None, :]
+    assert np.all((inner[..., 0] >= -1e-12) & (inner[..., 0] <= 2.0 + 1e-12)
+                  & (inner[..., 1] >= -1.0 - 1e-12) & (inner[..., 1] <= 1.0 + 1e-12))
+
+
+def test_ray_box_exit_axis_rays_and_corners():
+    box = [0.0, 1.0, 0.0, 1.0]
+    o = np.array([[0.25, 0.5], [0.25, 0.5], [0.5, 0.5], [1.0, 0.5]])
+    d = np.array([[1.0, 0.0], [-1.0, 0.0], [np.sqrt(0.5), np.sqrt(0.5)], [1.0, 0.0]])
+    assert geometry.ray_box_exit(o, d, box) == pytest.approx([0.75, 0.25, np.sqrt(0.5), 0.0])

@@ -157,3 +157,34 @@ def dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     numpy.ndarray, shape (...)
     """
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
+def ray_box_exit(origins: np.ndarray, directions: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Distance along rays from inside an axis-aligned box to its boundary.
+
+    For a room's walls seen from inside: the smallest positive ``t`` with
+    ``origin + t direction`` on a side.
+
+    Parameters
+    ----------
+    origins : array_like, shape (..., 2)
+        Ray origins [m]; inside ``box`` (a point outside or on a side gives 0).
+    directions : array_like, shape (..., 2)
+        Unit directions, broadcast against ``origins``.
+    box : array_like, shape (4,)
+        ``xmin, xmax, ymin, ymax`` [m].
+
+    Returns
+    -------
+    numpy.ndarray, shape (...)
+        [m], finite for any non-zero direction.
+    """
+    o = np.asarray(origins, dtype=float)
+    d = np.asarray(directions, dtype=float)
+    xmin, xmax, ymin, ymax = (float(v) for v in box)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        tx = np.where(d[..., 0] > 0.0, (xmax - o[..., 0]) / d[..., 0],
+                      np.where(d[..., 0] < 0.0, (xmin - o[..., 0]) / d[..., 0], np.inf))
+        ty = np.where(d[..., 1] > 0.0, (ymax - o[..., 1]) / d[..., 1],
+                      np.where(d[..., 1] < 0.0, (ymin - o[..., 1]) / d[..., 1], np.inf))
+    return np.maximum(np.minimum(tx, ty), 0.0)
