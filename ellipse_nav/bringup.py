@@ -124,7 +124,7 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     specs += [
         ChildSpec('khepera_bridge', 'khepera_bridge', {BRIDGE_PORT_PARAM: port}),
         ChildSpec('camera_pose_adapter', 'camera_pose_adapter', camera_sizes(world)),
-        ChildSpec('ellipse_estimator', 'ellipse_estimator', {**robot, **room_walls(world)}),
+        ChildSpec('ellipse_estimator', 'ellipse_estimator', room_walls(world)),
         ChildSpec('action_selector', 'action_selector', {**goal, **robot}),
         ChildSpec('navigation_controller', 'navigation_controller', {**goal, **robot}),
     ]

@@ -195,3 +195,18 @@ def test_until_goal_exit_code_and_json_outcome(outcome, code):
     args = bringup.build_parser().parse_args(['--sim', '--until-goal', '--timeout', '60'])
     assert bringup.supervise(Sup(), bringup._Stop(), monitor, args) == code
     assert monitor.printed == [outcome]
+
+
+@pytest.mark.parametrize('mode', [['--sim'], ['--robot', '--port', '/dev/ttyUSB7']])
+def test_every_parameter_bringup_sets_is_declared_by_its_node(mode):
+    # rclpy ignores an undeclared override silently: a wrong name would change nothing
+    import importlib
+    from ellipse_nav.world_files import load_world
+    from ellipse_nav.resources import config_path
+    args = bringup.build_parser().parse_args(mode)
+    world = load_world(config_path('worlds', 'default.yaml')) if '--sim' in mode else None
+    if world is not None:
+        args.world = config_path('worlds', 'default.yaml')
+    for spec in bringup.child_specs(args, world):
+        declared = {s.name for s in importlib.import_module(f'ellipse_nav.{spec.name}').SPECS}
+        assert set(spec.params) <= declared, (spec.name, set(spec.params) - declared)
