@@ -37,10 +37,9 @@ from rclpy.node import Node
 from visualization_msgs.msg import MarkerArray
 
 from ellipse_nav import conversions, qos
-from ellipse_nav.core import ellipse as ell
 from ellipse_nav.core import ir as core_ir
 from ellipse_nav.core.navigator import arena_walls
-from ellipse_nav.core.tracking import ObstacleTracker
+from ellipse_nav.core.tracking import KNOWN_DISTANCE, ObstacleTracker, unexplained
 from ellipse_nav.nav_common import IR_SPECS, RangeInputs, run_node
 from ellipse_nav.params import LiveSettings, ParamSpec
 
@@ -59,8 +58,8 @@ SPECS = (
               0.01, 10.0),
     ParamSpec('camera_timeout', 10.0, 'camera obstacles are kept at their last seen place '
               'this long after the camera went silent, then dropped', 's', 0.01, 3600.0),
-    ParamSpec('known_distance', 0.06, 'IR points this close to a known (camera, map or wall) '
-              'obstacle are explained by it', 'm', 0.0, 1.0),
+    ParamSpec('known_distance', KNOWN_DISTANCE, 'IR points this close to a known (camera, '
+              'map or wall) obstacle are explained by it', 'm', 0.0, 1.0),
     ParamSpec('map_file', '', 'world file whose obstacles are a static map (empty: none)',
               read_only=True),
     ParamSpec('walls', False, "publish the sides of arena as wall obstacles (ns walls)",
@@ -175,10 +174,8 @@ class EllipseEstimatorNode(Node):
         ids_ir, ellipses_ir = [], np.zeros((0, 5))
         if values['use_ir']:
             points, sensors = self.hit_points(now, values)
-            if len(points) and len(known):
-                far = np.min(ell.distance_only(known[None], points[:, None]), axis=1) \
-                    > values['known_distance']
-                points, sensors = points[far], sensors[far]
+            far = unexplained(points, known, values['known_distance'])
+            points, sensors = points[far], sensors[far]
             with self._work:
                 self._pending.append((now - self._t0, points, sensors))
                 self._work.notify()

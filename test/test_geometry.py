@@ -65,3 +65,10 @@ def test_ray_box_exit_axis_rays_and_corners():
     o = np.array([[0.25, 0.5], [0.25, 0.5], [0.5, 0.5], [1.0, 0.5]])
     d = np.array([[1.0, 0.0], [-1.0, 0.0], [np.sqrt(0.5), np.sqrt(0.5)], [1.0, 0.0]])
     assert geometry.ray_box_exit(o, d, box) == pytest.approx([0.75, 0.25, np.sqrt(0.5), 0.0])
+
+
+def test_ray_box_exit_broadcasts_one_box_per_row():
+    boxes = np.array([[0.0, 1.0, 0.0, 1.0], [0.0, 3.0, 0.0, 3.0]])
+    o = np.full((2, 3, 2), 0.5)
+    d = np.broadcast_to([1.0, 0.0], (2, 3, 2))
+    assert np.allclose(geometry.ray_box_exit(o, d, boxes[:, None, :]), [[0.5] * 3, [2.5] * 3])

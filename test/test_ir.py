@@ -187,3 +187,17 @@ def test_range_points_along_the_sensor_axes():
     unit = np.array([np.cos(np.deg2rad(13)), np.sin(np.deg2rad(13))])
     np.testing.assert_allclose(pts[0, 3], (0.065 + 0.05) * unit)
     assert np.all(np.isnan(np.delete(pts[0], 3, axis=0)))
+
+
+def test_scan_sees_each_robots_own_arena_sides():
+    # two robots facing +x, 5 cm (body to side) from the right side of their own box
+    boxes = np.array([[0.0, 1.0, 0.0, 1.0], [0.0, 3.0, 0.0, 3.0]])
+    pose = np.array([[1.0 - ir.MOUNT_RADIUS - 0.05, 0.5, 0.0],
+                     [3.0 - ir.MOUNT_RADIUS - 0.05, 0.5, 0.0]])
+    none = np.zeros((2, 0, 5))
+    seen = ir.scan(pose, none, box=boxes)
+    for i in FRONT:
+        assert seen.ranges[:, i] == pytest.approx([0.05, 0.05], abs=0.004)
+    for i in BACK:
+        assert np.all(seen.ranges[:, i] == np.inf)        # the left sides are beyond range
+    assert np.all(ir.scan(pose, none).ranges == np.inf)  # no box: no sides

@@ -364,3 +364,33 @@ def test_a_world_perceives_the_same_noise_alone_as_in_a_batch():
     np.testing.assert_array_equal(batch.trace.pose[:, 1], alone.trace.pose[:, 0])
     other_seed = S.simulate([worlds[1]], S.EllipticMethod(), seed=5, record=True, t_max=6.0)
     assert not np.array_equal(other_seed.trace.pose[:, 0], alone.trace.pose[:, 0])
+
+
+@pytest.mark.parametrize('filtered', [True, False])
+def test_ir_sensors_see_the_sides_which_the_walls_explain(filtered):
+    # the robot drives along the bottom side, its disc 4 cm from it: the right-hand sensors
+    # see the side; with the wall ellipses the tracker gets none of those points
+    from ellipse_nav.core import ir as _ir
+    from ellipse_nav.core.navigator import arena_walls
+    arena = np.array([[0.0, 3.0, -1.0, 1.0]])
+    perception = S._IRPerception(1, period=0.1, noise=0.0, max_tracks=16,
+                                 rng=np.random.default_rng(0), tracker_options={},
+                                 arena=arena, walls=arena_walls(arena) if filtered else None)
+    none, running = np.zeros((1, 0, 5)), np.ones(1, dtype=bool)
+    right = _ir.SENSOR_NAMES.index('right_90')
+    for k in range(10):
+        pose = np.array([[0.3 + 0.02 * k, -1.0 + 0.065 + 0.04, 0.0]])
+        _, valid = perception(0.1 * k, pose, none, none[..., 0].astype(bool), running)
+        assert perception.ranges[0, right] == pytest.approx(0.04 + 0.065 - _ir.MOUNT_RADIUS
+                                                            * np.cos(np.deg2rad(13.0)), abs=0.01)
+    assert valid.any() != filtered          # unfiltered, the side became a tracked obstacle
+
+
+def test_ir_sensors_do_not_see_the_sides_without_walls():
+    from ellipse_nav.core import ir as _ir
+    perception = S._IRPerception(1, period=0.1, noise=0.0, max_tracks=16,
+                                 rng=np.random.default_rng(0), tracker_options={})
+    pose = np.array([[0.3, -1.0 + 0.065 + 0.04, 0.0]])
+    none = np.zeros((1, 0, 5))
+    perception(0.0, pose, none, none[..., 0].astype(bool), np.ones(1, dtype=bool))
+    assert np.all(np.isinf(perception.ranges)) and perception.ranges.shape == (1, _ir.N_SENSORS)

@@ -151,3 +151,18 @@ def test_touching_fitted_obstacles_are_not_merged():
     assert len(ids) == 2
     ids, ell = tr.update(0.1, [[0.33, 0.02]], np.array([0.2, 0.2]))       # near both
     assert len(ids) == 2 and len(tr.tracks) == 2
+
+
+def test_unexplained_keeps_the_points_no_known_ellipse_is_near():
+    from ellipse_nav.core.tracking import KNOWN_DISTANCE, unexplained
+    known = np.array([[0.0, 0.0, 0.2, 0.1, 0.0], [2.0, 0.0, 0.1, 0.1, 0.0]])
+    points = np.array([[0.2 + 0.5 * KNOWN_DISTANCE, 0.0],     # near the first, outside
+                       [0.0, 0.0],                            # inside the first
+                       [0.0, 0.1 + 2.0 * KNOWN_DISTANCE],     # beyond the first's reach
+                       [2.0, 0.1 + 0.9 * KNOWN_DISTANCE],     # near the second
+                       [1.0, 0.0]])                           # between them, far from both
+    assert unexplained(points, known).tolist() == [False, False, True, False, True]
+    assert unexplained(points, known[:0]).tolist() == [True] * 5
+    assert unexplained(points[:0], known).shape == (0,)
+    assert unexplained(points, known, known_distance=0.0).tolist() == [True, False, True,
+                                                                        True, True]

@@ -298,10 +298,12 @@ def _perception_text(opt: dict) -> str:
         # the survey leaves these at simulate()'s defaults: quote them, do not copy them
         from ellipse_nav.core.simulation import simulate
         defaults = inspect.signature(simulate).parameters
-        return (f'the 9 body IR sensors ray-cast onto the true obstacles (simulate() defaults: '
-                f'{100 * defaults["ir_noise"].default:g} % reading noise, a scan every '
-                f'{defaults["ir_period"].default:g} s), hit points fitted and tracked per '
-                'world (WLS ellipses), and the arena walls')
+        from ellipse_nav.core.tracking import KNOWN_DISTANCE
+        return (f'the 9 body IR sensors ray-cast onto the true obstacles and the arena\'s '
+                f'sides (simulate() defaults: {100 * defaults["ir_noise"].default:g} % reading '
+                f'noise, a scan every {defaults["ir_period"].default:g} s), hit points fitted '
+                f'and tracked per world (WLS ellipses) but for those within '
+                f'{KNOWN_DISTANCE:g} m of the arena walls, which the methods perceive exactly')
     return f'true ellipses with noise sigma {opt["noise"][0]} m / {opt["noise"][1]} rad'
 
 

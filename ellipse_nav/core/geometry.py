@@ -171,8 +171,8 @@ def ray_box_exit(origins: np.ndarray, directions: np.ndarray, box: np.ndarray) -
         Ray origins [m]; inside ``box`` (a point outside or on a side gives 0).
     directions : array_like, shape (..., 2)
         Unit directions, broadcast against ``origins``.
-    box : array_like, shape (4,)
-        ``xmin, xmax, ymin, ymax`` [m].
+    box : array_like, shape (..., 4)
+        ``xmin, xmax, ymin, ymax`` [m], broadcast against ``origins[..., 0]``.
 
     Returns
     -------
@@ -181,7 +181,8 @@ def ray_box_exit(origins: np.ndarray, directions: np.ndarray, box: np.ndarray) -
     """
     o = np.asarray(origins, dtype=float)
     d = np.asarray(directions, dtype=float)
-    xmin, xmax, ymin, ymax = (float(v) for v in box)
+    box = np.asarray(box, dtype=float)
+    xmin, xmax, ymin, ymax = (box[..., i] for i in range(4))
     with np.errstate(divide='ignore', invalid='ignore'):
         tx = np.where(d[..., 0] > 0.0, (xmax - o[..., 0]) / d[..., 0],
                       np.where(d[..., 0] < 0.0, (xmin - o[..., 0]) / d[..., 0], np.inf))

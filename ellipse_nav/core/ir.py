@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ellipse_nav.core import ellipse as _ellipse
-from ellipse_nav.core.geometry import wrap_angle
+from ellipse_nav.core.geometry import ray_box_exit, wrap_angle
 
 __all__ = [
     'SENSOR_NAMES', 'SENSOR_HEADINGS_DEG', 'SENSOR_HEADINGS', 'MOUNT_RADIUS', 'CONE_ANGLE', 'N_SENSORS',
@@ -251,7 +251,7 @@ class IRScan:
 def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIBRATION,
          noise: float = 0.0, rng: np.random.Generator | None = None, n_rays: int = 5,
          cone: float = CONE_ANGLE, mount_radius: float = MOUNT_RADIUS,
-         headings=SENSOR_HEADINGS) -> IRScan:
+         headings=SENSOR_HEADINGS, box=None) -> IRScan:
     """Simulate the body IR sensors of W robots against true obstacles.
 
     Parameters
@@ -273,6 +273,9 @@ def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIB
         [m]
     headings : array_like, shape (S,)
         [rad], robot frame.
+    box : array_like, shape (W, 4), optional
+        Each robot's arena ``xmin, xmax, ymin, ymax`` [m]: its sides are
+        walls to the sensors too, as a room's are. None: no sides.
 
     Returns
     -------
@@ -298,6 +301,10 @@ def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIB
     ee = e[:, None, None, :, :]
     vv = None if valid is None else np.asarray(valid, dtype=bool)[:, None, None, :]
     t = ray_cast(ray_origin, ray_heading, ee, vv)                       # (W,S,R)
+    if box is not None:
+        dirs = np.stack([np.cos(ray_heading), np.sin(ray_heading)], -1)
+        box = np.asarray(box, dtype=float).reshape(p.shape[0], 4)
+        t = np.minimum(t, ray_box_exit(ray_origin, dirs, box[:, None, None, :]))
     best = np.argmin(t, axis=-1)
     true_range = np.take_along_axis(t, best[..., None], -1)[..., 0]
     best_heading = np.take_along_axis(ray_heading, best[..., None], -1)[..., 0]

@@ -462,11 +462,18 @@ def nearest_distance(obstacles: np.ndarray, valid: np.ndarray, points: np.ndarra
 
 
 class _IRPerception:
-    """IR perception for W worlds: scans, one tracker per world, padded fits."""
+    """IR perception for W worlds: scans, one tracker per world, padded fits.
 
-    def __init__(self, n_worlds, *, period, noise, max_tracks, rng, tracker_options):
+    With ``arena`` (W, 4) the sensors see the arena's sides too, and the
+    points that ``walls`` (W, K, 5) explain (``tracking.unexplained``) do
+    not reach the tracker, as in ``ellipse_estimator``.
+    """
+
+    def __init__(self, n_worlds, *, period, noise, max_tracks, rng, tracker_options,
+                 arena=None, walls=None):
         from ellipse_nav.core.tracking import ObstacleTracker
         self.trackers = [ObstacleTracker(**tracker_options) for _ in range(n_worlds)]
+        self.arena, self.walls = arena, walls
         self.period = period
         self.noise = noise
         self.max_tracks = max_tracks
@@ -480,11 +487,15 @@ class _IRPerception:
         if t + 1e-9 < self.next_time:
             return self.obstacles, self.valid
         self.next_time = t + self.period
-        sc = _ir.scan(pose, true_obstacles, true_valid, noise=self.noise, rng=self.rng)
+        from ellipse_nav.core.tracking import unexplained
+        sc = _ir.scan(pose, true_obstacles, true_valid, noise=self.noise, rng=self.rng,
+                      box=self.arena)
         self.ranges = sc.ranges
         pts = _ir.range_points(sc.sensor_xy, sc.sensor_heading, sc.ranges)
         for i in np.flatnonzero(running):
             ok = np.isfinite(pts[i, :, 0])
+            if self.walls is not None and ok.any():
+                ok[ok] = unexplained(pts[i][ok], self.walls[i])
             _ids, ell = self.trackers[i].update(t, pts[i][ok], sc.sensor_xy[i][ok])
             m = min(len(ell), self.max_tracks)
             self.obstacles[i] = PAD_ELLIPSE
@@ -524,7 +535,10 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     walls : bool
         Every method also perceives the arena's four sides as flat wall
         ellipses (``navigator.arena_walls``), exactly, as a robot knows its
-        room from a static map; they come after the obstacles.
+        room from a static map; they come after the obstacles. In the IR
+        mode the sensors also see the sides (a room's walls reflect), and
+        the tracker gets only the points the wall ellipses do not explain
+        (within ``tracking.KNOWN_DISTANCE``), as ``ellipse_estimator`` does.
     noise : (float, float)
         Standard deviations of the ellipse-perception noise: position and
         semi-axes [m], omega [rad]. ``(0, 0)`` for perfect perception.
@@ -604,10 +618,15 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     pose = sw.robot.copy()
     pose[:, 2] = wrap_angle(pose[:, 2])
     method.reset(n_w)
+    wall_rows = None
+    if walls:
+        from ellipse_nav.core.navigator import arena_walls
+        wall_rows = arena_walls(arena)
     ir_perception = None
     if perception == 'ir':
         ir_perception = _IRPerception(n_w, period=ir_period, noise=ir_noise, max_tracks=max_tracks,
-                                      rng=rng, tracker_options=tracker_options or {})
+                                      rng=rng, tracker_options=tracker_options or {},
+                                      arena=arena if walls else None, walls=wall_rows)
 
     outcome = np.full(n_w, RUNNING)
     t_end = np.full(n_w, np.nan)
@@ -656,10 +675,6 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         return new_running
 
     running = check(0.0, np.ones(n_w, dtype=bool))
-    wall_rows = None
-    if walls:
-        from ellipse_nav.core.navigator import arena_walls
-        wall_rows = arena_walls(arena)
     next_progress = progress_every
     t = 0.0
     pass_ranges = ir_perception is not None and getattr(method, 'uses_ranges', False)

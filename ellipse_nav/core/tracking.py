@@ -26,11 +26,40 @@ import numpy as np
 from ellipse_nav.core import ellipse as _ellipse
 from ellipse_nav.core import fitting as _fitting
 
-__all__ = ['TrackerError', 'Track', 'ObstacleTracker', 'cluster_points']
+__all__ = ['TrackerError', 'Track', 'ObstacleTracker', 'cluster_points', 'unexplained',
+           'KNOWN_DISTANCE']
+
+KNOWN_DISTANCE = 0.06
+"""[m] An IR point this close to a known obstacle (map, camera, wall) is explained by it."""
 
 
 class TrackerError(ValueError):
     """Invalid tracker settings or inputs."""
+
+
+def unexplained(points: np.ndarray, known: np.ndarray,
+                known_distance: float = KNOWN_DISTANCE) -> np.ndarray:
+    """Which points no known obstacle explains, so that they go to the tracker.
+
+    Parameters
+    ----------
+    points : array_like, shape (M, 2)
+        IR hit points [m], finite.
+    known : array_like, shape (K, 5)
+        Known ellipses ``(h, k, A, B, omega)`` (a map, the camera's, walls).
+    known_distance : float
+        [m] A point within this Eberly distance of a known ellipse (or
+        inside one) is explained by it.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (M,)
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    known = np.asarray(known, dtype=float).reshape(-1, 5)
+    if not len(points) or not len(known):
+        return np.ones(len(points), dtype=bool)
+    return np.min(_ellipse.distance_only(known[None], points[:, None]), axis=1) > known_distance
 
 
 @dataclass
