@@ -20,6 +20,7 @@ import math
 import sys
 import threading
 import time
+from array import array
 from pathlib import Path
 from typing import Any, Callable
 
@@ -48,20 +49,22 @@ CSV_FIELDS = ('t', 'x', 'y', 'theta', 'est_x', 'est_y', 'est_theta', 'mode',
               'v_cmd', 'w_cmd', 'v1', 'v2', 'clearance')
 
 MAX_STEP_SAMPLES = 1_000_000
-"""Step times kept (5.5 hours at 50 Hz); later ones are not recorded."""
+"""Step times kept (16 MB; 4 hours at the 65 Hz a step follows each pose and the timer);
+later ones are counted as ``dropped`` in the summary, not kept."""
 
 
-def step_stats(seconds: list[float]) -> dict[str, float | int] | None:
+def step_stats(seconds, dropped: int = 0) -> dict[str, float | int] | None:
     """p50, p99 and max [ms] and the count of step times given in seconds; None if none.
 
     Percentiles are numpy's default (linear interpolation between samples).
+    ``dropped`` (steps received past :data:`MAX_STEP_SAMPLES`) is reported as given.
     """
-    if not seconds:
-        return None
     ms = np.asarray(seconds, dtype=float) * 1e3
+    if not ms.size:
+        return None
     p50, p99 = np.percentile(ms, [50.0, 99.0])
     return {'p50': round(float(p50), 3), 'p99': round(float(p99), 3),
-            'max': round(float(ms.max()), 3), 'n': int(ms.size)}
+            'max': round(float(ms.max()), 3), 'n': int(ms.size), 'dropped': int(dropped)}
 
 
 def _best_effort(depth: int = 10) -> QoSProfile:
@@ -90,7 +93,10 @@ class MonitorNode(Node):
         self.v1 = math.nan
         self.v2 = math.nan
         self.rows: list[tuple] = []
-        self.steps: list[tuple[float, float]] = []      # (t [s], controller step [s])
+        self.step_t = array('d')          # arrival [s] of each nav/step_time
+        self.step_s = array('d')          # the controller's step [s]
+        self.steps_dropped = 0
+        self.steps_closed = False         # the summary is out: later steps are not the mission's
         self.path_length = 0.0
         self.min_clearance = math.inf
         self.last_truth: np.ndarray | None = None
@@ -106,7 +112,8 @@ class MonitorNode(Node):
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd, _best_effort())
         self.create_subscription(Float64, 'nav/lyapunov/attraction', self._on_v1, _best_effort())
         self.create_subscription(Float64, 'nav/lyapunov/avoidance', self._on_v2, _best_effort())
-        self.create_subscription(Float64, 'nav/step_time', self._on_step, _best_effort(100))
+        self.create_subscription(Float64, 'nav/step_time', self._on_step,   # none lost
+                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         if sim:
             self.create_subscription(PoseStamped, 'sim/pose', self._on_truth, qos.SENSOR)
             self.create_subscription(MarkerArray, 'sim/obstacles', self._on_sim_obstacles,
@@ -150,9 +157,16 @@ class MonitorNode(Node):
 
     def _on_step(self, msg: Float64) -> None:
         value = float(msg.data)
-        if math.isfinite(value) and value >= 0.0 and len(self.steps) < MAX_STEP_SAMPLES:
-            with self.lock:
-                self.steps.append((self.now(), value))
+        if not (math.isfinite(value) and value >= 0.0):
+            return
+        with self.lock:
+            if self.steps_closed:
+                return
+            if len(self.step_s) >= MAX_STEP_SAMPLES:
+                self.steps_dropped += 1
+                return
+            self.step_t.append(self.now())
+            self.step_s.append(value)
 
     def _on_sim_obstacles(self, msg: MarkerArray) -> None:
         ellipses, _ = conversions.marker_array_to_ellipses(msg)
@@ -271,7 +285,7 @@ class MissionMonitor:
                 'final_distance': round(float(np.hypot(*(final[:2] - self.goal))), 4)
                 if final is not None and np.all(np.isfinite(self.goal)) else None,
                 'world': getattr(self.world, 'name', None),
-                'step_ms': step_stats([s for _, s in n.steps]),
+                'step_ms': step_stats(n.step_s, n.steps_dropped),
             }
         if culprit is not None:
             out['culprit'] = culprit
@@ -283,6 +297,8 @@ class MissionMonitor:
             return
         self._summary_printed = True
         self.final_outcome = outcome
+        with self.node.lock:          # steps.csv then holds exactly the steps summarised
+            self.node.steps_closed = True
         sys.stdout.write(json.dumps(self.summary(outcome, culprit)) + '\n')
         sys.stdout.flush()
 
@@ -309,7 +325,7 @@ class MissionMonitor:
             writer.writerow(('t', 'mode'))
             writer.writerows(n.modes_seen)
         with n.lock:
-            steps = list(n.steps)
+            steps = list(zip(n.step_t, n.step_s))
         with open(directory / 'steps.csv', 'w', newline='', encoding='utf-8') as stream:
             writer = csv.writer(stream)
             writer.writerow(('t', 'step_time'))

@@ -89,11 +89,24 @@ def test_step_stats_in_milliseconds():
     assert step_stats([]) is None
     # 1 .. 100 ms: numpy's linear percentiles are 50.5 and 99.01 ms
     stats = step_stats([k * 1e-3 for k in range(100, 0, -1)])
-    assert stats == {'p50': 50.5, 'p99': 99.01, 'max': 100.0, 'n': 100}
+    assert stats == {'p50': 50.5, 'p99': 99.01, 'max': 100.0, 'n': 100, 'dropped': 0}
+    assert step_stats([0.001], dropped=3)['dropped'] == 3
 
 
 def test_step_times_refuse_what_no_step_takes(monitor):
     from std_msgs.msg import Float64
     for value in (0.002, -1.0, float('nan'), float('inf'), 0.004):
         monitor._on_step(Float64(data=value))
-    assert [s for _, s in monitor.steps] == [0.002, 0.004]
+    assert list(monitor.step_s) == [0.002, 0.004] and len(monitor.step_t) == 2
+    monitor.steps_closed = True                       # the summary is out
+    monitor._on_step(Float64(data=0.003))
+    assert list(monitor.step_s) == [0.002, 0.004]
+
+
+def test_step_times_past_the_cap_are_counted_not_kept(monitor, monkeypatch):
+    from std_msgs.msg import Float64
+    from ellipse_nav import bringup_monitor
+    monkeypatch.setattr(bringup_monitor, 'MAX_STEP_SAMPLES', 2)
+    for value in (0.001, 0.002, 0.003, 0.004):
+        monitor._on_step(Float64(data=value))
+    assert list(monitor.step_s) == [0.001, 0.002] and monitor.steps_dropped == 2
