@@ -10,8 +10,8 @@ Prints, for each obstacle count,
   ``cmd_vel`` and telemetry published), measured in this process on a
   ``NavigationControllerNode`` with ``perf_counter``, one step every
   control period (20 ms) as the node runs them; then ``back to back``: the
-  same steps without a pause, on a warm CPU, which on this machine is
-  about 40 % faster and is not what the running node gets;
+  same steps without a pause, on a warm CPU, which on this machine take
+  17-50 % less (2026-12-20) and is not what the running node gets;
 - ``latency``: from publishing a ``pose`` here to receiving the ``cmd_vel``
   it causes from a ``navigation_controller`` running as its own process
   (ping-pong: one pose, wait for its command, next pose; both ends rclpy,
@@ -155,7 +155,7 @@ def step_times(n_obstacles: int, samples: int, domain: int,
 
     ``period`` [s]: one step every ``period``, as the node's control loop
     runs them; None: back to back (a warm CPU: on this machine such steps
-    take about 40 % less than steps 20 ms apart).
+    take 17-50 % less than steps 20 ms apart, 2026-12-20).
     """
     import rclpy
     from ellipse_nav.navigation_controller import NavigationControllerNode
@@ -211,8 +211,8 @@ class _Client:
         self.node.create_subscription(MarkerArray, 'obstacles', self._on_obstacles,
                                       qos.LATCHED, raw=True)
         self.ir_seen = False
-        self.node.create_subscription(Range, f'ir/{IR_WATCHED}', self._on_ir, qos.SENSOR,
-                                      raw=True)
+        self._ir_sub = None
+        self._range_type, self._sensor_qos = Range, qos.SENSOR
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -247,6 +247,21 @@ class _Client:
         if self._watch_obstacles:
             from ellipse_nav import conversions
             self._obstacles_seen = len(conversions.raw_marker_array_to_ellipses(raw)[1])
+
+    def wait_for_ir(self, timeout: float) -> bool:
+        """Wait for a range on ``ir/IR_WATCHED``: the IR stream has started.
+
+        The subscription lives only while this waits, so that the stream
+        costs the client nothing during the measurements.
+        """
+        self.ir_seen = False
+        self._ir_sub = self.node.create_subscription(
+            self._range_type, f'ir/{IR_WATCHED}', self._on_ir, self._sensor_qos, raw=True)
+        try:
+            return _wait(lambda: self.ir_seen, timeout)
+        finally:
+            self.node.destroy_subscription(self._ir_sub)
+            self._ir_sub = None
 
     def _on_ir(self, _raw: bytes) -> None:
         self.ir_seen = True
@@ -330,12 +345,13 @@ def latency_and_rate(client: _Client, n_obstacles: int, samples: int, ir: bool =
     """
     stream = _start([sys.executable, '-m', 'ellipse_nav.benchmark_graph', '--stream',
                      str(n_obstacles)], client.domain)
-    ranges = _start([sys.executable, '-m', 'ellipse_nav.benchmark_graph', '--ir-stream'],
-                    client.domain) if ir else None
+    ranges = None
     try:
-        client.ir_seen = False
-        if ranges is not None and not _wait(lambda: client.ir_seen, 20.0):
-            raise RuntimeError('no IR stream within 20 s')
+        if ir:
+            ranges = _start([sys.executable, '-m', 'ellipse_nav.benchmark_graph',
+                             '--ir-stream'], client.domain)
+            if not client.wait_for_ir(20.0):
+                raise RuntimeError('no IR stream within 20 s')
         if not client.wait_for_obstacles(n_obstacles, 20.0):
             raise RuntimeError(f'no stream of {n_obstacles} obstacles within 20 s')
         _warm_up(client)      # the controller must be commanding (fresh pose and obstacles)
@@ -367,6 +383,9 @@ def ir_stream_main() -> int:
     from sensor_msgs.msg import Range
     from ellipse_nav import conversions, qos
     from ellipse_nav.core.ir import SENSOR_NAMES
+    from ellipse_nav.khepera_bridge import SPECS
+    defaults = {spec.name: spec.default for spec in SPECS}
+    max_range, field_of_view = defaults['ir_max_range'], defaults['ir_field_of_view']
 
     def setup(node) -> None:
         pubs = [node.create_publisher(Range, f'ir/{name}', qos.SENSOR) for name in SENSOR_NAMES]
@@ -380,8 +399,8 @@ def ir_stream_main() -> int:
             stamp = node.get_clock().now().to_msg()
             for name, pub in zip(SENSOR_NAMES, pubs):
                 pub.publish(conversions.make_range(math.inf, f'ir_{name}', stamp,
-                                                   min_range=0.01, max_range=0.12,
-                                                   field_of_view=0.35))
+                                                   min_range=0.01, max_range=max_range,
+                                                   field_of_view=field_of_view))
         node.create_timer(1.0 / bridge_rate(), send)
     return _spin_helper('benchmark_graph_ir', setup)
 
@@ -583,7 +602,6 @@ def _graph(args: argparse.Namespace) -> int:
             return 1
         for n in args.obstacles:
             lat, gaps, lost = latency_and_rate(client, n, args.samples, not args.no_ir)
-            period = 1.0 / 50.0
             misses = int(np.sum(np.asarray(gaps) > 1.5 * period))
             print(f'latency  {n:4d} obstacles: {percentiles(lat)}  lost {lost}', flush=True)
             print(f'rate     {n:4d} obstacles: poses at 30 Hz -> cmd_vel at '

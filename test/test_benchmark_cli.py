@@ -353,3 +353,16 @@ def test_the_report_counts_every_failure(survey):
         rows = [ln for ln in text.splitlines() if ln.startswith(f'| {m} | ')
                 and ln.count('|') == 7]
         assert sum(int(ln.split('|')[-2]) for ln in rows) == failed
+
+
+def test_results_record_the_ir_model_and_the_report_describes_it(survey):
+    from ellipse_nav.benchmark.report import _perception_text
+    from ellipse_nav.core.simulation import IR_MODEL
+    assert json.loads((survey / 'results.json').read_text())['meta']['ir_model'] == IR_MODEL
+    opt = {'perception': 'ir'}
+    assert "arena's sides" in _perception_text(opt, 2) and 'of the arena walls' in \
+        _perception_text(opt, 2)
+    # results from before the sides were simulated keep their own description
+    assert "sides" not in _perception_text(opt, 1)
+    assert _perception_text({'perception': 'ellipse', 'noise': [0.01, 0.05]}) == \
+        'true ellipses with noise sigma 0.01 m / 0.05 rad'

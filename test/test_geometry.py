@@ -72,3 +72,9 @@ def test_ray_box_exit_broadcasts_one_box_per_row():
     o = np.full((2, 3, 2), 0.5)
     d = np.broadcast_to([1.0, 0.0], (2, 3, 2))
     assert np.allclose(geometry.ray_box_exit(o, d, boxes[:, None, :]), [[0.5] * 3, [2.5] * 3])
+
+
+def test_ray_box_exit_is_zero_on_or_outside_the_box():
+    o = np.array([[2.0, 0.5], [0.5, -1.0], [1.0, 0.5], [0.0, 0.0]])
+    d = np.array([[-1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])
+    assert geometry.ray_box_exit(o, d, [0.0, 1.0, 0.0, 1.0]).tolist() == [0.0] * 4

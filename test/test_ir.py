@@ -201,3 +201,10 @@ def test_scan_sees_each_robots_own_arena_sides():
     for i in BACK:
         assert np.all(seen.ranges[:, i] == np.inf)        # the left sides are beyond range
     assert np.all(ir.scan(pose, none).ranges == np.inf)  # no box: no sides
+
+
+def test_scan_takes_one_box_for_every_robot():
+    pose = np.array([[1.0 - ir.MOUNT_RADIUS - 0.05, 0.5, 0.0], [0.5, 0.5, 0.0]])
+    s = ir.scan(pose, np.zeros((2, 0, 5)), box=[0.0, 1.0, 0.0, 1.0])
+    assert s.ranges[0, FRONT[0]] == pytest.approx(0.05, abs=0.004)
+    assert np.all(s.ranges[1] == np.inf)                  # 0.435 m from every side

@@ -166,3 +166,12 @@ def test_unexplained_keeps_the_points_no_known_ellipse_is_near():
     assert unexplained(points[:0], known).shape == (0,)
     assert unexplained(points, known, known_distance=0.0).tolist() == [True, False, True,
                                                                         True, True]
+
+
+def test_unexplained_ignores_non_finite_inputs():
+    from ellipse_nav.core.tracking import unexplained
+    known = np.array([[0.0, 0.0, 0.2, 0.1, 0.0], [np.nan, 0.0, 0.1, 0.1, 0.0]])
+    points = np.array([[1.0, 0.0], [0.2, 0.0], [np.nan, 0.0], [np.inf, 1.0]])
+    # the NaN ellipse explains nothing; non-finite points are no obstacle evidence
+    assert unexplained(points, known).tolist() == [True, False, False, False]
+    assert unexplained(points, known[1:]).tolist() == [True, True, False, False]

@@ -22,6 +22,7 @@ from pathlib import Path
 from ellipse_nav.benchmark import survey as _survey
 from ellipse_nav.benchmark.worlds import (SurveyConfig, read_worlds, survey_worlds, world_paths,
                                           write_worlds)
+from ellipse_nav.core.simulation import IR_MODEL
 from ellipse_nav.core.world import WorldError
 from ellipse_nav.simulate import add_stuck_arguments
 
@@ -108,7 +109,7 @@ def _meta(args, options, timing, extra) -> dict:
                         'stuck_roam': options.stuck_roam if math.isfinite(options.stuck_roam)
                         else None},
             'parameters': _survey.method_parameters(replan=options.replan), 'timing': timing,
-            **extra}
+            'ir_model': IR_MODEL, **extra}
 
 
 def print_speed(timing: dict, dt: float, out=None) -> None:

@@ -292,19 +292,25 @@ def _stuck_text(opt: dict) -> str:
             'point')
 
 
-def _perception_text(opt: dict) -> str:
-    """What the methods perceived, in words, for the report header."""
-    if opt['perception'] == 'ir':
-        # the survey leaves these at simulate()'s defaults: quote them, do not copy them
-        from ellipse_nav.core.simulation import simulate
-        defaults = inspect.signature(simulate).parameters
-        from ellipse_nav.core.tracking import KNOWN_DISTANCE
-        return (f'the 9 body IR sensors ray-cast onto the true obstacles and the arena\'s '
-                f'sides (simulate() defaults: {100 * defaults["ir_noise"].default:g} % reading '
-                f'noise, a scan every {defaults["ir_period"].default:g} s), hit points fitted '
-                f'and tracked per world (WLS ellipses) but for those within '
-                f'{KNOWN_DISTANCE:g} m of the arena walls, which the methods perceive exactly')
-    return f'true ellipses with noise sigma {opt["noise"][0]} m / {opt["noise"][1]} rad'
+def _perception_text(opt: dict, ir_model: int = 1) -> str:
+    """What the methods perceived, in words, for the report header.
+
+    ``ir_model``: ``simulation.IR_MODEL`` of the run (results without one are 1).
+    """
+    if opt['perception'] != 'ir':
+        return f'true ellipses with noise sigma {opt["noise"][0]} m / {opt["noise"][1]} rad'
+    # the survey leaves these at simulate()'s defaults: quote them, do not copy them
+    from ellipse_nav.core.simulation import simulate
+    from ellipse_nav.core.tracking import KNOWN_DISTANCE
+    defaults = inspect.signature(simulate).parameters
+    seen, walls = ('obstacles', 'and the arena walls') if ir_model < 2 else (
+        "obstacles and the arena's sides",
+        f'but for those within {KNOWN_DISTANCE:g} m of the arena walls, which the methods '
+        'perceive exactly')
+    return (f'the 9 body IR sensors ray-cast onto the true {seen} (simulate() defaults: '
+            f'{100 * defaults["ir_noise"].default:g} % reading noise, a scan every '
+            f'{defaults["ir_period"].default:g} s), hit points fitted and tracked per world '
+            f'(WLS ellipses) {walls}')
 
 
 def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8) -> Path:
@@ -343,7 +349,7 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
         'from existing results.',
         '',
         f'- Worlds: {c["worlds"]} ({json.dumps(meta.get("survey", {}))})',
-        f'- Perception: `{opt["perception"]}`, {_perception_text(opt)}, seed {opt["seed"]}; '
+        f'- Perception: `{opt["perception"]}`, {_perception_text(opt, meta.get("ir_model", 1))}, seed {opt["seed"]}; '
         f'dt {opt["dt"]} s, time limit {opt["t_max"]} s',
         '- Oracle (true robot-inflated obstacles and arena sides, '
         f'grid {opt["oracle_h"]} m bracketing): '

@@ -168,7 +168,8 @@ def ray_box_exit(origins: np.ndarray, directions: np.ndarray, box: np.ndarray) -
     Parameters
     ----------
     origins : array_like, shape (..., 2)
-        Ray origins [m]; inside ``box`` (a point outside or on a side gives 0).
+        Ray origins [m]; a point on a side or outside the box gives 0 (a
+        sensor at or past a wall touches it).
     directions : array_like, shape (..., 2)
         Unit directions, broadcast against ``origins``.
     box : array_like, shape (..., 4)
@@ -188,4 +189,5 @@ def ray_box_exit(origins: np.ndarray, directions: np.ndarray, box: np.ndarray) -
                       np.where(d[..., 0] < 0.0, (xmin - o[..., 0]) / d[..., 0], np.inf))
         ty = np.where(d[..., 1] > 0.0, (ymax - o[..., 1]) / d[..., 1],
                       np.where(d[..., 1] < 0.0, (ymin - o[..., 1]) / d[..., 1], np.inf))
-    return np.maximum(np.minimum(tx, ty), 0.0)
+    inside = (o[..., 0] > xmin) & (o[..., 0] < xmax) & (o[..., 1] > ymin) & (o[..., 1] < ymax)
+    return np.where(inside, np.minimum(tx, ty), 0.0)

@@ -273,9 +273,10 @@ def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIB
         [m]
     headings : array_like, shape (S,)
         [rad], robot frame.
-    box : array_like, shape (W, 4), optional
-        Each robot's arena ``xmin, xmax, ymin, ymax`` [m]: its sides are
-        walls to the sensors too, as a room's are. None: no sides.
+    box : array_like, shape (W, 4) or (4,), optional
+        Each robot's arena (or one for all) ``xmin, xmax, ymin, ymax`` [m]:
+        its sides are walls to the sensors too, as a room's are. None: no
+        sides.
 
     Returns
     -------
@@ -303,7 +304,7 @@ def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIB
     t = ray_cast(ray_origin, ray_heading, ee, vv)                       # (W,S,R)
     if box is not None:
         dirs = np.stack([np.cos(ray_heading), np.sin(ray_heading)], -1)
-        box = np.asarray(box, dtype=float).reshape(p.shape[0], 4)
+        box = np.broadcast_to(np.asarray(box, dtype=float), (p.shape[0], 4))
         t = np.minimum(t, ray_box_exit(ray_origin, dirs, box[:, None, None, :]))
     best = np.argmin(t, axis=-1)
     true_range = np.take_along_axis(t, best[..., None], -1)[..., 0]

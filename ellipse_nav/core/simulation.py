@@ -48,6 +48,11 @@ STUCK_TIME = 30.0
 STUCK_ROAM = 1.0
 """[m] Default ``simulate(stuck_roam=)``: new ground is this far from where a run has been."""
 
+IR_MODEL = 2
+"""What the IR mode simulates: 1, the sensors see the obstacles only; 2 (since
+2026-12-20), they see the arena's sides too and the tracker gets only the
+points the wall ellipses do not explain. Recorded with survey results."""
+
 # Same values as navigator.MODE_* (docs/design.md); repeated so that the
 # simulator and the baselines do not need the navigator to import.
 MODE_ATTRACTION, MODE_AVOIDANCE, MODE_REACHED = 0, 1, 2

@@ -44,9 +44,11 @@ def unexplained(points: np.ndarray, known: np.ndarray,
     Parameters
     ----------
     points : array_like, shape (M, 2)
-        IR hit points [m], finite.
+        IR hit points [m]; a non-finite one is never unexplained (it is no
+        evidence of an obstacle).
     known : array_like, shape (K, 5)
-        Known ellipses ``(h, k, A, B, omega)`` (a map, the camera's, walls).
+        Known ellipses ``(h, k, A, B, omega)`` (a map, the camera's, walls);
+        rows with a non-finite value are ignored.
     known_distance : float
         [m] A point within this Eberly distance of a known ellipse (or
         inside one) is explained by it.
@@ -57,9 +59,14 @@ def unexplained(points: np.ndarray, known: np.ndarray,
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     known = np.asarray(known, dtype=float).reshape(-1, 5)
-    if not len(points) or not len(known):
-        return np.ones(len(points), dtype=bool)
-    return np.min(_ellipse.distance_only(known[None], points[:, None]), axis=1) > known_distance
+    known = known[np.all(np.isfinite(known), axis=1)]
+    finite = np.all(np.isfinite(points), axis=1)
+    if not len(known) or not finite.any():
+        return finite
+    out = np.zeros(len(points), dtype=bool)
+    d = _ellipse.distance_only(known[None], points[finite][:, None])
+    out[finite] = np.min(d, axis=1) > known_distance
+    return out
 
 
 @dataclass
