@@ -366,3 +366,20 @@ def test_results_record_the_ir_model_and_the_report_describes_it(survey):
     assert "sides" not in _perception_text(opt, 1)
     assert _perception_text({'perception': 'ellipse', 'noise': [0.01, 0.05]}) == \
         'true ellipses with noise sigma 0.01 m / 0.05 rad'
+
+
+def test_the_step_cost_fit_recovers_a_fixed_and_a_per_world_part():
+    from ellipse_nav.benchmark.survey import fit_step_cost
+    # 3 ms a batch step + 50 us a running world; the third batch lost worlds on the way
+    rows = [(n, steps * (3e-3 + 50e-6 * running), steps, int(steps * running))
+            for n, steps, running in ((1, 100, 1.0), (10, 100, 10.0), (400, 200, 350.0))]
+    fixed, per_world = fit_step_cost(rows)
+    assert fixed == pytest.approx(3e-3) and per_world == pytest.approx(50e-6)
+
+
+def test_scale_prints_every_batch_and_the_fit(capsys):
+    assert cli.main(['scale', '--batch', '1', '3', '--t-max', '0.1']) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [ln.split(':')[0] for ln in lines] == ['batch     1', 'batch     3', 'fit']
+    assert '(5 steps, 3.0 worlds running on average)' in lines[1]
+    assert cli.main(['scale', '--method', 'elliptic,apf']) == 2     # one method at a time

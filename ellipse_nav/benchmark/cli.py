@@ -5,6 +5,7 @@
                       --out DIR --doc docs/benchmark.md]
     benchmark run WORLD.yaml ... | --worlds DIR [--methods ...] [--plot]
     benchmark report DIR [--doc docs/benchmark.md]
+    benchmark scale [--batch 1 10 50 200 500] [--t-max 3]
 
 No ROS graph is needed. Progress goes to stderr; results, speed and the
 summary go to stdout and to files in DIR.
@@ -89,6 +90,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('dir', type=Path)
     g.add_argument('--doc', type=Path, default=None)
     g.add_argument('--gallery', type=int, default=8)
+    c = sub.add_parser('scale', help='time per batch step against batch size: the fixed '
+                                     'and the per-world cost of a survey step')
+    c.add_argument('--batch', type=_positive_int, nargs='+', default=[1, 10, 50, 200, 500],
+                   help='batch sizes (the first N survey worlds each)')
+    c.add_argument('--t-max', type=float, default=3.0, help='simulated time per batch [s]')
+    c.add_argument('--seed', type=int, default=0, help='seed of the worlds')
+    c.add_argument('--method', type=_methods, default=('elliptic',), help='one method')
     return parser
 
 
@@ -203,11 +211,28 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_scale(args) -> int:
+    """``benchmark scale``: ms per batch step for each batch size, and a straight-line fit."""
+    if len(args.method) != 1:
+        raise ValueError('scale times one method at a time')
+    rows = _survey.batch_scaling(args.batch, args.t_max, args.seed, args.method[0])
+    for size, wall, batch_steps, robot_steps in rows:
+        print(f'batch {size:5d}: {wall / batch_steps * 1e3:7.2f} ms per batch step, '
+              f'{wall / robot_steps * 1e6:7.1f} us per robot-step ({batch_steps} steps, '
+              f'{robot_steps / batch_steps:.1f} worlds running on average)', flush=True)
+    if len(rows) >= 2:
+        fixed, per_world = _survey.fit_step_cost(rows)
+        print(f'fit: {fixed * 1e3:.2f} ms per batch step + {per_world * 1e6:.1f} us per '
+              f'running world', flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     """Console entry point ``benchmark``."""
     args = build_parser().parse_args(argv)
     try:
-        return {'survey': cmd_survey, 'run': cmd_run, 'report': cmd_report}[args.command](args)
+        return {'survey': cmd_survey, 'run': cmd_run, 'report': cmd_report,
+                'scale': cmd_scale}[args.command](args)
     except (WorldError, ValueError, OSError) as exc:
         print(f'benchmark: error: {exc}', file=sys.stderr)
         return 2

@@ -183,6 +183,40 @@ class OracleCache:
         return [self.table[digest(w)] for w in worlds]
 
 
+def batch_scaling(sizes: list[int], t_max: float, seed: int = 0,
+                  name: str = 'elliptic') -> list[tuple[int, float, int, int]]:
+    """Time ``t_max`` simulated seconds of the first N survey worlds, for each N in ``sizes``.
+
+    The survey's cost per batch step is a fixed part (numpy calls whatever
+    the batch size) plus a part per running world; this measures both.
+
+    Returns
+    -------
+    list of (N, wall [s], batch steps, robot steps)
+    """
+    from ellipse_nav.benchmark.worlds import survey_worlds
+    worlds = list(survey_worlds(max(sizes), seed))
+    rows = []
+    for n in sizes:
+        tic = time.perf_counter()
+        res = simulate(worlds[:n], make_method(name), t_max=t_max, seed=seed)
+        rows.append((n, time.perf_counter() - tic, int(res.steps.max()), int(res.steps.sum())))
+    return rows
+
+
+def fit_step_cost(rows: list[tuple[int, float, int, int]]) -> tuple[float, float]:
+    """Least-squares ``wall per batch step = fixed + per_world x running worlds`` [s, s].
+
+    ``rows`` as :func:`batch_scaling` returns them (at least two sizes); the
+    running worlds of a row are its robot steps over its batch steps.
+    """
+    worlds = np.array([r[3] / r[2] for r in rows])
+    per_step = np.array([r[1] / r[2] for r in rows])
+    design = np.stack([np.ones_like(worlds), worlds], -1)
+    (fixed, per_world), *_ = np.linalg.lstsq(design, per_step, rcond=None)
+    return float(fixed), float(per_world)
+
+
 def solve_oracle(worlds: list, h: float, margin: float, batch: int = 50) -> list:
     """The oracle's verdicts, ``batch`` worlds at a time (bounded grid memory)."""
     out = []
