@@ -11,7 +11,7 @@ Prints, for each obstacle count,
   ``NavigationControllerNode`` with ``perf_counter``, one step every
   control period (20 ms) as the node runs them; then ``back to back``: the
   same steps without a pause, on a warm CPU, which on this machine take
-  17-50 % less (2026-12-20) and is not what the running node gets;
+  12-50 % less (2026-12-20) and is not what the running node gets;
 - ``latency``: from publishing a ``pose`` here to receiving the ``cmd_vel``
   it causes from a ``navigation_controller`` running as its own process
   (ping-pong: one pose, wait for its command, next pose; both ends rclpy,
@@ -155,7 +155,7 @@ def step_times(n_obstacles: int, samples: int, domain: int,
 
     ``period`` [s]: one step every ``period``, as the node's control loop
     runs them; None: back to back (a warm CPU: on this machine such steps
-    take 17-50 % less than steps 20 ms apart, 2026-12-20).
+    take 12-50 % less than steps 20 ms apart, 2026-12-20).
     """
     import rclpy
     from ellipse_nav.navigation_controller import NavigationControllerNode

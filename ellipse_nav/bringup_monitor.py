@@ -22,7 +22,7 @@ import threading
 import time
 from array import array
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import rclpy
@@ -53,13 +53,13 @@ MAX_STEP_SAMPLES = 1_000_000
 later ones are counted as ``dropped`` in the summary, not kept."""
 
 
-def step_stats(seconds, dropped: int = 0) -> dict[str, float | int] | None:
+def step_stats(seconds: Sequence[float], dropped: int = 0) -> dict[str, float | int] | None:
     """p50, p99 and max [ms] and the count of step times given in seconds; None if none.
 
     Percentiles are numpy's default (linear interpolation between samples).
     ``dropped`` (steps received past :data:`MAX_STEP_SAMPLES`) is reported as given.
     """
-    ms = np.asarray(seconds, dtype=float) * 1e3
+    ms = np.array(seconds, dtype=float) * 1e3     # a copy: no view may pin an array('d')
     if not ms.size:
         return None
     p50, p99 = np.percentile(ms, [50.0, 99.0])
@@ -112,7 +112,8 @@ class MonitorNode(Node):
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd, _best_effort())
         self.create_subscription(Float64, 'nav/lyapunov/attraction', self._on_v1, _best_effort())
         self.create_subscription(Float64, 'nav/lyapunov/avoidance', self._on_v2, _best_effort())
-        self.create_subscription(Float64, 'nav/step_time', self._on_step,   # none lost
+        # reliable: none lost while the monitor keeps within the publisher's 10 samples
+        self.create_subscription(Float64, 'nav/step_time', self._on_step,
                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         if sim:
             self.create_subscription(PoseStamped, 'sim/pose', self._on_truth, qos.SENSOR)

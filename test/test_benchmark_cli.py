@@ -383,3 +383,9 @@ def test_scale_prints_every_batch_and_the_fit(capsys):
     assert [ln.split(':')[0] for ln in lines] == ['batch     1', 'batch     3', 'fit']
     assert '(5 steps, 3.0 worlds running on average)' in lines[1]
     assert cli.main(['scale', '--method', 'elliptic,apf']) == 2     # one method at a time
+
+
+def test_the_step_cost_fit_needs_two_batch_sizes():
+    from ellipse_nav.benchmark.survey import fit_step_cost
+    with pytest.raises(ValueError, match='two different'):
+        fit_step_cost([(5, 1.0, 100, 500), (5, 1.1, 100, 500)])

@@ -220,7 +220,7 @@ def cmd_scale(args) -> int:
         print(f'batch {size:5d}: {wall / batch_steps * 1e3:7.2f} ms per batch step, '
               f'{wall / robot_steps * 1e6:7.1f} us per robot-step ({batch_steps} steps, '
               f'{robot_steps / batch_steps:.1f} worlds running on average)', flush=True)
-    if len(rows) >= 2:
+    if len(set(args.batch)) >= 2:
         fixed, per_world = _survey.fit_step_cost(rows)
         print(f'fit: {fixed * 1e3:.2f} ms per batch step + {per_world * 1e6:.1f} us per '
               f'running world', flush=True)

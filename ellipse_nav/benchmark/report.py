@@ -303,14 +303,14 @@ def _perception_text(opt: dict, ir_model: int = 1) -> str:
     from ellipse_nav.core.simulation import simulate
     from ellipse_nav.core.tracking import KNOWN_DISTANCE
     defaults = inspect.signature(simulate).parameters
-    seen, walls = ('obstacles', 'and the arena walls') if ir_model < 2 else (
+    seen, walls = ('obstacles', ', and the arena walls') if ir_model < 2 else (
         "obstacles and the arena's sides",
-        f'but for those within {KNOWN_DISTANCE:g} m of the arena walls, which the methods '
+        f' but for those within {KNOWN_DISTANCE:g} m of the arena walls, which the methods '
         'perceive exactly')
     return (f'the 9 body IR sensors ray-cast onto the true {seen} (simulate() defaults: '
             f'{100 * defaults["ir_noise"].default:g} % reading noise, a scan every '
             f'{defaults["ir_period"].default:g} s), hit points fitted and tracked per world '
-            f'(WLS ellipses) {walls}')
+            f'(WLS ellipses){walls}')
 
 
 def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8) -> Path:
@@ -349,7 +349,8 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
         'from existing results.',
         '',
         f'- Worlds: {c["worlds"]} ({json.dumps(meta.get("survey", {}))})',
-        f'- Perception: `{opt["perception"]}`, {_perception_text(opt, meta.get("ir_model", 1))}, seed {opt["seed"]}; '
+        f'- Perception: `{opt["perception"]}`, '
+        f'{_perception_text(opt, meta.get("ir_model", 1))}, seed {opt["seed"]}; '
         f'dt {opt["dt"]} s, time limit {opt["t_max"]} s',
         '- Oracle (true robot-inflated obstacles and arena sides, '
         f'grid {opt["oracle_h"]} m bracketing): '

@@ -188,7 +188,19 @@ def batch_scaling(sizes: list[int], t_max: float, seed: int = 0,
     """Time ``t_max`` simulated seconds of the first N survey worlds, for each N in ``sizes``.
 
     The survey's cost per batch step is a fixed part (numpy calls whatever
-    the batch size) plus a part per running world; this measures both.
+    the batch size) plus a part per running world; this measures both. A
+    short run of one world first warms the code up (imports, caches).
+
+    Parameters
+    ----------
+    sizes : list of int
+        Batch sizes N (> 0).
+    t_max : float
+        Simulated time per batch [s].
+    seed : int
+        Seed of the worlds (``survey_worlds``) and of the perception noise.
+    name : str
+        Method (``make_method``).
 
     Returns
     -------
@@ -196,6 +208,7 @@ def batch_scaling(sizes: list[int], t_max: float, seed: int = 0,
     """
     from ellipse_nav.benchmark.worlds import survey_worlds
     worlds = list(survey_worlds(max(sizes), seed))
+    simulate(worlds[:1], make_method(name), t_max=0.1, seed=seed)      # warm-up, not timed
     rows = []
     for n in sizes:
         tic = time.perf_counter()
@@ -205,12 +218,27 @@ def batch_scaling(sizes: list[int], t_max: float, seed: int = 0,
 
 
 def fit_step_cost(rows: list[tuple[int, float, int, int]]) -> tuple[float, float]:
-    """Least-squares ``wall per batch step = fixed + per_world x running worlds`` [s, s].
+    """Least-squares ``wall per batch step = fixed + per_world x running worlds``.
 
-    ``rows`` as :func:`batch_scaling` returns them (at least two sizes); the
-    running worlds of a row are its robot steps over its batch steps.
+    Parameters
+    ----------
+    rows : list of (N, wall [s], batch steps, robot steps)
+        As :func:`batch_scaling` returns them; the running worlds of a row
+        are its robot steps over its batch steps.
+
+    Returns
+    -------
+    (fixed, per_world) : tuple of float
+        [s per batch step], [s per running world and batch step].
+
+    Raises
+    ------
+    ValueError
+        If fewer than two different numbers of running worlds are given.
     """
     worlds = np.array([r[3] / r[2] for r in rows])
+    if np.unique(worlds).size < 2:
+        raise ValueError('the fit needs at least two different batch sizes')
     per_step = np.array([r[1] / r[2] for r in rows])
     design = np.stack([np.ones_like(worlds), worlds], -1)
     (fixed, per_world), *_ = np.linalg.lstsq(design, per_step, rcond=None)
