@@ -112,9 +112,7 @@ class MonitorNode(Node):
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd, _best_effort())
         self.create_subscription(Float64, 'nav/lyapunov/attraction', self._on_v1, _best_effort())
         self.create_subscription(Float64, 'nav/lyapunov/avoidance', self._on_v2, _best_effort())
-        # reliable: none lost while the monitor keeps within the publisher's 10 samples
-        self.create_subscription(Float64, 'nav/step_time', self._on_step,
-                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_subscription(Float64, 'nav/step_time', self._on_step, qos.RECORD)  # none lost
         if sim:
             self.create_subscription(PoseStamped, 'sim/pose', self._on_truth, qos.SENSOR)
             self.create_subscription(MarkerArray, 'sim/obstacles', self._on_sim_obstacles,

@@ -142,7 +142,7 @@ class NavigationControllerNode(Node):
         self._pub_v2 = self.create_publisher(Float64, 'nav/lyapunov/avoidance', qos.TELEMETRY)
         # the time each navigated step took until its cmd_vel went out [s], as this process
         # ran it (other processes share the CPU): what a pose waits for its command
-        self._pub_step = self.create_publisher(Float64, 'nav/step_time', qos.TELEMETRY)
+        self._pub_step = self.create_publisher(Float64, 'nav/step_time', qos.RECORD)
         self._pub_orbit = self.create_publisher(Marker, 'nav/limit_cycle', qos.LATCHED)
         self._pub_mode = self.create_publisher(String, 'nav/mode', qos.LATCHED)
         self._pub_plan = self.create_publisher(Marker, 'nav/plan', qos.LATCHED)
