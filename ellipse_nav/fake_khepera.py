@@ -43,7 +43,6 @@ from visualization_msgs.msg import MarkerArray
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ellipse as ell
 from ellipse_nav.core import ir as core_ir
-from ellipse_nav.core.geometry import ray_box_exit
 from ellipse_nav.core import khepera as k3
 from ellipse_nav.core.world import World, world_from_dict
 from ellipse_nav.world_files import load_world
@@ -243,19 +242,12 @@ class Arena:
         The sides are walls to the IR sensors too, as a real room's are
         (``ellipse_estimator`` explains such hits by its ``walls``).
         """
-        x, y, th = self.pose
-        angles = th + headings
-        origins = np.stack([x + radius * np.cos(angles), y + radius * np.sin(angles)], -1)
-        spread = np.linspace(-0.5 * cone, 0.5 * cone, rays) if rays > 1 else np.zeros(1)
-        ray_angles = angles[:, None] + spread[None, :]                       # (S, R)
-        dirs = np.stack([np.cos(ray_angles), np.sin(ray_angles)], -1)        # (S, R, 2)
-        sides = ray_box_exit(origins[:, None, :], dirs, self.world.arena).min(axis=1)
-        near = self._near(origins, max_range) if len(self.obstacles) else self.obstacles
-        if not len(near):
-            return sides
-        org = np.broadcast_to(origins[:, None, None, :], dirs.shape[:2] + (len(near), 2))
-        dist = ell.ray_intersect(near[None, None, :, :], org, dirs[:, :, None, :])
-        return np.minimum(dist.min(axis=(1, 2)), sides)
+        # only the obstacles whose bounding circle comes within range of a sensor
+        sensors, _ = core_ir.sensor_poses(self.pose, radius, headings)
+        near = self._near(sensors, max_range) if len(self.obstacles) else self.obstacles
+        fan = core_ir.cone_cast(self.pose[None], near[None], n_rays=rays, cone=cone,
+                                mount_radius=radius, headings=headings, box=self.world.arena)
+        return fan.t.min(axis=-1)[0]
 
 
 class FakeKheperaNode(Node):

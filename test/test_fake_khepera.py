@@ -304,3 +304,44 @@ def test_the_ir_sensors_see_the_arena_sides():
     assert d[front] == pytest.approx((1.0 - sx) / np.cos(nearest), abs=1e-9)
     back = core_ir.SENSOR_NAMES.index('back')
     assert d[back] == pytest.approx(0.9 - 0.065, abs=1e-9)   # straight at the left side
+
+
+def _ray_circle(origin: np.ndarray, angle: float, centre: np.ndarray, r: float) -> float:
+    """Distance along a ray to a circle, from the quadratic in closed form (inf: a miss)."""
+    u = np.array([np.cos(angle), np.sin(angle)])
+    rel = origin - centre
+    b, c = float(rel @ u), float(rel @ rel) - r * r
+    disc = b * b - c
+    if disc < 0.0:
+        return np.inf
+    t = -b - np.sqrt(disc)
+    return t if t >= 0.0 else np.inf
+
+
+def _ray_box(origin: np.ndarray, angle: float, side: float) -> float:
+    """Distance along a ray from inside the box [0, side]^2 to its boundary."""
+    u = np.array([np.cos(angle), np.sin(angle)])
+    exits = [((side if c > 0 else 0.0) - o) / c for o, c in zip(origin, u) if abs(c) > 1e-12]
+    return min(exits)
+
+
+def test_the_ir_sensors_see_an_obstacle_at_the_nearest_ray_of_each_cone():
+    from ellipse_nav.core import ir as core_ir
+    from ellipse_nav.core.world import world_from_dict
+    from ellipse_nav.fake_khepera import Arena
+    centre, r = np.array([0.75, 0.55]), 0.06           # ahead and a little to the left
+    arena = Arena(world_from_dict({
+        'name': 'one', 'arena': [0.0, 3.0, 0.0, 3.0],
+        'robot': {'x': 0.6, 'y': 0.5, 'theta': 0.0, 'radius': 0.065},
+        'target': {'x': 2.5, 'y': 2.5, 'radius': 0.05},
+        'obstacles': [{'x': centre[0], 'y': centre[1], 'A': r, 'B': r, 'omega': 0.3}]}),
+        0.0885, t0=0.0)
+    headings = np.deg2rad(core_ir.SENSOR_HEADINGS_DEG)
+    d = arena.ray_distances(headings, 0.065, 0.35, 5, 0.25)
+    for s, heading in enumerate(headings):
+        origin = np.array([0.6, 0.5]) + 0.065 * np.array([np.cos(heading), np.sin(heading)])
+        rays = [min(_ray_circle(origin, heading + o, centre, r), _ray_box(origin, heading + o, 3.0))
+                for o in np.linspace(-0.175, 0.175, 5)]
+        assert d[s] == pytest.approx(min(rays), abs=1e-9), core_ir.SENSOR_NAMES[s]
+    assert np.isfinite(d[core_ir.SENSOR_NAMES.index('front_left')])
+    assert d[core_ir.SENSOR_NAMES.index('back')] == pytest.approx(0.6 - 0.065, abs=1e-9)

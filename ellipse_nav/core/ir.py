@@ -24,7 +24,8 @@ from ellipse_nav.core.geometry import ray_box_exit, wrap_angle
 __all__ = [
     'SENSOR_NAMES', 'SENSOR_HEADINGS_DEG', 'SENSOR_HEADINGS', 'MOUNT_RADIUS', 'CONE_ANGLE', 'N_SENSORS',
     'CalibrationError', 'Calibration', 'DEFAULT_CALIBRATION', 'reading_to_range',
-    'range_to_reading', 'sensor_poses', 'ray_cast', 'IRScan', 'scan', 'range_points',
+    'range_to_reading', 'sensor_poses', 'ray_cast', 'ConeCast', 'cone_cast', 'IRScan', 'scan',
+    'range_points',
 ]
 
 #: Body sensor names in the order of the ``N`` reply (khepera3.md).
@@ -248,25 +249,44 @@ class IRScan:
     sensor_heading: np.ndarray
 
 
-def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIBRATION,
-         noise: float = 0.0, rng: np.random.Generator | None = None, n_rays: int = 5,
-         cone: float = CONE_ANGLE, mount_radius: float = MOUNT_RADIUS,
-         headings=SENSOR_HEADINGS, box=None) -> IRScan:
-    """Simulate the body IR sensors of W robots against true obstacles.
+@dataclass(frozen=True)
+class ConeCast:
+    """Every ray of every body sensor's cone, for W robots (:func:`cone_cast`).
+
+    Attributes
+    ----------
+    t : numpy.ndarray, shape (W, S, R)
+        Distance along each ray to the first obstacle boundary or arena side
+        [m]; 0 for a sensor touching or inside an obstacle, ``+inf`` for none.
+    ray_heading : numpy.ndarray, shape (W, S, R)
+        World heading of each ray [rad].
+    sensor_xy : numpy.ndarray, shape (W, S, 2)
+        Sensor positions [m].
+    sensor_heading : numpy.ndarray, shape (W, S)
+        Sensor axis headings in the world [rad].
+    """
+
+    t: np.ndarray
+    ray_heading: np.ndarray
+    sensor_xy: np.ndarray
+    sensor_heading: np.ndarray
+
+
+def cone_cast(pose, ellipses, valid=None, *, n_rays: int = 5, cone: float = CONE_ANGLE,
+              mount_radius: float = MOUNT_RADIUS, headings=SENSOR_HEADINGS,
+              box=None) -> ConeCast:
+    """Cast ``n_rays`` rays spread evenly over each body sensor's cone.
+
+    The geometry shared by :func:`scan` (the survey's sensors) and
+    ``fake_khepera`` (the simulated robot's), before any calibration.
 
     Parameters
     ----------
     pose : array_like, shape (W, 3)
     ellipses : array_like, shape (W, N, 5)
     valid : array_like of bool, shape (W, N), optional
-    calibration : Calibration
-    noise : float
-        Relative standard deviation of the raw reading (multiplicative
-        zero-mean Gaussian, e.g. 0.05 for 5 %); 0 for a noise-free scan.
-    rng : numpy.random.Generator, optional
-        Required when ``noise > 0``.
     n_rays : int
-        Rays spread evenly over the cone (>= 1; 1 = the axis only).
+        Rays per cone (>= 1; 1 = the axis only).
     cone : float
         Full cone angle [rad].
     mount_radius : float
@@ -277,6 +297,52 @@ def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIB
         Each robot's arena (or one for all) ``xmin, xmax, ymin, ymax`` [m]:
         its sides are walls to the sensors too, as a room's are. None: no
         sides.
+
+    Returns
+    -------
+    ConeCast
+
+    Raises
+    ------
+    ValueError
+        If ``n_rays < 1``.
+    """
+    if n_rays < 1:
+        raise ValueError(f'n_rays must be >= 1, got {n_rays}')
+    p = np.atleast_2d(np.asarray(pose, dtype=float))
+    e = np.asarray(ellipses, dtype=float).reshape(p.shape[0], -1, 5)
+    xy, heading = sensor_poses(p, mount_radius, headings)             # (W,S,2), (W,S)
+    offsets = np.linspace(-cone / 2, cone / 2, n_rays) if n_rays > 1 else np.zeros(1)
+    ray_heading = heading[..., None] + offsets                         # (W,S,R)
+    ray_origin = np.broadcast_to(xy[:, :, None, :], ray_heading.shape + (2,))
+    vv = None if valid is None else np.asarray(valid, dtype=bool)[:, None, None, :]
+    t = ray_cast(ray_origin, ray_heading, e[:, None, None, :, :], vv)   # (W,S,R)
+    if box is not None:
+        dirs = np.stack([np.cos(ray_heading), np.sin(ray_heading)], -1)
+        box = np.broadcast_to(np.asarray(box, dtype=float), (p.shape[0], 4))
+        t = np.minimum(t, ray_box_exit(ray_origin, dirs, box[:, None, None, :]))
+    return ConeCast(t=t, ray_heading=ray_heading, sensor_xy=xy, sensor_heading=heading)
+
+
+def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIBRATION,
+         noise: float = 0.0, rng: np.random.Generator | None = None, n_rays: int = 5,
+         cone: float = CONE_ANGLE, mount_radius: float = MOUNT_RADIUS,
+         headings=SENSOR_HEADINGS, box=None) -> IRScan:
+    """Simulate the body IR sensors of W robots against true obstacles.
+
+    The nearest of each cone's rays (:func:`cone_cast`) is the reflection
+    the sensor reports, through the calibration and the reading noise.
+
+    Parameters
+    ----------
+    pose, ellipses, valid, n_rays, cone, mount_radius, headings, box
+        As for :func:`cone_cast`.
+    calibration : Calibration
+    noise : float
+        Relative standard deviation of the raw reading (multiplicative
+        zero-mean Gaussian, e.g. 0.05 for 5 %); 0 for a noise-free scan.
+    rng : numpy.random.Generator, optional
+        Required when ``noise > 0``.
 
     Returns
     -------
@@ -291,21 +357,9 @@ def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIB
         raise ValueError(f'noise must be >= 0, got {noise}')
     if noise > 0 and rng is None:
         raise ValueError('noise > 0 needs an rng (numpy.random.Generator)')
-    if n_rays < 1:
-        raise ValueError(f'n_rays must be >= 1, got {n_rays}')
-    p = np.atleast_2d(np.asarray(pose, dtype=float))
-    e = np.asarray(ellipses, dtype=float).reshape(p.shape[0], -1, 5)
-    xy, heading = sensor_poses(p, mount_radius, headings)             # (W,S,2), (W,S)
-    offsets = np.linspace(-cone / 2, cone / 2, n_rays) if n_rays > 1 else np.zeros(1)
-    ray_heading = heading[..., None] + offsets                         # (W,S,R)
-    ray_origin = np.broadcast_to(xy[:, :, None, :], ray_heading.shape + (2,))
-    ee = e[:, None, None, :, :]
-    vv = None if valid is None else np.asarray(valid, dtype=bool)[:, None, None, :]
-    t = ray_cast(ray_origin, ray_heading, ee, vv)                       # (W,S,R)
-    if box is not None:
-        dirs = np.stack([np.cos(ray_heading), np.sin(ray_heading)], -1)
-        box = np.broadcast_to(np.asarray(box, dtype=float), (p.shape[0], 4))
-        t = np.minimum(t, ray_box_exit(ray_origin, dirs, box[:, None, None, :]))
+    fan = cone_cast(pose, ellipses, valid, n_rays=n_rays, cone=cone,
+                    mount_radius=mount_radius, headings=headings, box=box)
+    t, ray_heading, xy, heading = fan.t, fan.ray_heading, fan.sensor_xy, fan.sensor_heading
     best = np.argmin(t, axis=-1)
     true_range = np.take_along_axis(t, best[..., None], -1)[..., 0]
     best_heading = np.take_along_axis(ray_heading, best[..., None], -1)[..., 0]
