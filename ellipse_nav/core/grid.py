@@ -216,15 +216,18 @@ def _unsettled(dist: np.ndarray, free: np.ndarray, h: float, tol: float) -> np.n
 
 
 def _sweep_pair(dist: np.ndarray, blocked: np.ndarray, j_fwd: np.ndarray, j_bwd: np.ndarray,
-                h: float) -> None:
+                h: float, first: int = 0) -> None:
     """One Gauss-Seidel sweep down the rows and one up, in place on padded ``dist``.
 
     Each row takes the best of its moves from the two rows before it in the
-    sweep's direction, then the exact shortest distances along itself.
+    sweep's direction, then the exact shortest distances along itself. The
+    down sweep starts at row ``first``: the rows before it must be all
+    ``inf`` (in the first sweep, the rows before every source's row), which
+    it would leave as they are.
     """
     ny = blocked.shape[1]
     c1, c2, c5 = h, h * SQRT2, h * SQRT5
-    for order, sign in ((range(ny), 1), (range(ny - 1, -1, -1), -1)):
+    for order, sign in ((range(first, ny), 1), (range(ny - 1, -1, -1), -1)):
         for r in order:
             rr = r + _PAD
             q1, q2 = dist[:, rr - sign], dist[:, rr - 2 * sign]   # the two rows before
@@ -272,9 +275,11 @@ def grid_distances(free: np.ndarray, source: np.ndarray, h: float, max_rounds: i
     j_fwd, j_bwd = _segment_offsets(free, np.arange(nx) * h)
     blocked = np.where(free, 0.0, np.inf)
     todo = np.arange(w_count)
+    first = int(source[:, 0].min()) if w_count else 0   # all inf before the sources' rows
     for _ in range(max_rounds):
         before = dist[:, _PAD:-_PAD, _PAD:-_PAD].copy()
-        _sweep_pair(dist, blocked, j_fwd, j_bwd, h)
+        _sweep_pair(dist, blocked, j_fwd, j_bwd, h, first)
+        first = 0
         with np.errstate(invalid='ignore'):
             going = np.any(before - dist[:, _PAD:-_PAD, _PAD:-_PAD] > tol, axis=(1, 2))
         if going.any():
