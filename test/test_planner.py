@@ -310,7 +310,7 @@ def test_keep_drops_the_forgotten_robots():
     rp.squeezed[:], rp.detour[:] = [True, False, True], [False, True, True]
     before = {k: (list(v) if isinstance(v, list) else v.copy()) for k, v in vars(rp).items()
               if isinstance(v, (list, np.ndarray))}
-    assert len(before) == 13                                 # every per-robot field below
+    assert len(before) == 16                                 # every per-robot field below
     rp.keep(np.array([False, True, True]))
     for name, old in before.items():
         new = getattr(rp, name)
@@ -488,3 +488,33 @@ def test_a_grid_made_elsewhere_is_waited_for_then_adopted():
     assert np.allclose(rp.paths[0][0], [0.0, 0.01])           # from where the robot is now
     sub = _drive(rp, [(0.0, 0.01)], obstacle)[0]
     assert np.hypot(*sub) == pytest.approx(OPT.lookahead, abs=OPT.pitch)
+
+
+def test_followers_step_together_as_each_would_alone():
+    # paths of 3, 40 and 12 points (the padded rows differ in length), one robot without
+    paths = [np.array([[0.0, 0.0], [0.3, 0.0], [0.35, 0.0]]),
+             np.stack([np.linspace(0.0, 2.0, 40), np.sin(np.linspace(0.0, 3.0, 40))], -1),
+             np.stack([np.linspace(0.0, -1.0, 12), np.linspace(0.0, 0.5, 12)], -1),
+             None]
+    xy = np.array([[0.05, 0.02], [0.6, 0.5], [-0.3, 0.2], [1.0, 1.0]])
+    target = np.array([[0.4, 0.0], [2.0, 0.1], [-1.0, 0.5], [3.0, 3.0]])
+    batch = Replanner(4, OPT, R_R)
+    for i, path in enumerate(paths):
+        batch._start(i, path, 0.0)
+    together = batch._carrots(np.arange(3), xy[:3], target[:3], 1.0)
+    for i, path in enumerate(paths[:3]):
+        alone = Replanner(1, OPT, R_R)
+        alone._start(0, path, 0.0)
+        assert np.array_equal(alone._carrot(0, xy[i], target[i], 1.0), together[i])
+        assert alone.index[0] == batch.index[i] and alone.best_arc[0] == batch.best_arc[i]
+    # the 3-point path's rest (0.35 m of arc) is within the 0.4 m lookahead: dropped
+    assert np.array_equal(together[0], target[0]) and batch.paths[0] is None
+    assert list(batch.following()) == [False, True, True, False]
+    # robot 1 steers to the point lookahead (arc) past the path point nearest it
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(paths[1], axis=0).T))])
+    within = paths[1][arc <= 3.0 * OPT.lookahead]            # the window from the start
+    k = int(np.argmin(np.hypot(*(within - xy[1]).T)))
+    s = arc[k] + OPT.lookahead
+    j = int(np.searchsorted(arc, s))
+    expected = paths[1][j - 1] + (s - arc[j - 1]) / (arc[j] - arc[j - 1]) * (paths[1][j] - paths[1][j - 1])
+    assert together[1] == pytest.approx(expected, abs=1e-12)

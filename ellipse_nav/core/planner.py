@@ -412,6 +412,10 @@ class Replanner:
         self.paths: list = [None] * n_robots        # (P, 2) points, or None
         self.arc: list = [None] * n_robots          # (P,) arc length along the path [m]
         self.index = np.zeros(n_robots, dtype=int)  # path point reached
+        # the paths again as padded rows, so that every follower steps at once
+        self._rows_xy = np.zeros((n_robots, 1, 2))      # path points [m]
+        self._rows_arc = np.full((n_robots, 1), np.inf)  # their arc lengths, inf after the end
+        self._rows_n = np.zeros(n_robots, dtype=int)     # points per path (0: none)
         self.best_arc = np.zeros(n_robots)          # farthest arc length reached [m]
         self.plans = np.zeros(n_robots, dtype=int)  # plans made so far, per robot
         self.fields: list = [None] * n_robots       # the last GoalField, for reuse
@@ -430,6 +434,8 @@ class Replanner:
         keep = np.flatnonzero(m)
         self.paths = [self.paths[i] for i in keep]
         self.arc = [self.arc[i] for i in keep]
+        self._rows_xy, self._rows_arc = self._rows_xy[m], self._rows_arc[m]
+        self._rows_n = self._rows_n[m]
         self.fields = [self.fields[i] for i in keep]
         self.field_t, self.field_start = self.field_t[m], self.field_start[m]
         self.planned = [self.planned[i] for i in keep]
@@ -437,7 +443,7 @@ class Replanner:
 
     def following(self) -> np.ndarray:
         """Which robots follow a path, shape (W,) bool."""
-        return np.array([p is not None for p in self.paths], dtype=bool)
+        return self._rows_n > 0
 
     def sub_targets(self, pose: np.ndarray, target: np.ndarray, obstacles: np.ndarray,
                     valid: np.ndarray, dt: float, make_grid=None) -> np.ndarray:
@@ -472,8 +478,9 @@ class Replanner:
         self.best_t = np.where(better, t, self.best_t)
         self.detour &= ~better
         out = target.copy()
-        for i in np.flatnonzero(self.following()):
-            out[i] = self._carrot(i, xy[i], target[i], t)
+        following = np.flatnonzero(self._rows_n > 0)
+        if following.size:
+            out[following] = self._carrots(following, xy[following], target[following], t)
         stalled = np.flatnonzero(t - self.best_t >= opt.after)
         for i in stalled:
             if self._plan(i, xy[i], target[i], obstacles, valid, t, make_grid):
@@ -542,23 +549,58 @@ class Replanner:
         self.best_arc[i] = 0.0
         self.arc[i] = None if path is None else np.concatenate(
             [[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+        self._set_row(i, path, self.arc[i])
+
+    def _set_row(self, i: int, path: np.ndarray | None, arc: np.ndarray | None) -> None:
+        """Robot ``i``'s padded row: ``path`` (P, 2) and its ``arc`` (P,), or none."""
+        n = 0 if path is None else len(path)
+        width = self._rows_arc.shape[1]
+        if n > width:                                       # room for the longest path
+            grow = max(n, 2 * width) - width
+            self._rows_xy = np.pad(self._rows_xy, ((0, 0), (0, grow), (0, 0)))
+            self._rows_arc = np.pad(self._rows_arc, ((0, 0), (0, grow)),
+                                    constant_values=np.inf)
+        self._rows_arc[i] = np.inf
+        if n:
+            self._rows_xy[i, :n], self._rows_arc[i, :n] = path, arc
+        self._rows_n[i] = n
 
     def _carrot(self, i: int, xy: np.ndarray, target: np.ndarray, t: float) -> np.ndarray:
         """Robot ``i``'s sub-target on its path; the path is dropped near its end."""
-        path, arc, opt = self.paths[i], self.arc[i], self.options
-        k0 = self.index[i]
-        stop = int(np.searchsorted(arc, arc[k0] + 3.0 * opt.lookahead, side='right'))
-        seg = path[k0:max(stop, k0 + 1)]
-        k = k0 + int(np.argmin(np.hypot(seg[:, 0] - xy[0], seg[:, 1] - xy[1])))
-        if arc[k] > self.best_arc[i] + opt.progress:       # progress along the path
-            self.best_arc[i] = arc[k]
-            self.best_t[i] = t
-        self.index[i] = k
-        s = arc[self.index[i]] + opt.lookahead
-        if s >= arc[-1]:
-            self.paths[i] = self.arc[i] = None              # the rest is in reach: the target
-            self.best_t[i] = t
-            return target
-        j = int(np.searchsorted(arc, s))
-        f = (s - arc[j - 1]) / (arc[j] - arc[j - 1])
-        return path[j - 1] + f * (path[j] - path[j - 1])
+        return self._carrots(np.array([i]), xy[None], target[None], t)[0]
+
+    def _carrots(self, rows: np.ndarray, xy: np.ndarray, target: np.ndarray,
+                 t: float) -> np.ndarray:
+        """The sub-targets of the robots ``rows`` on their paths, shape (F, 2) [m].
+
+        Each robot takes the path point nearest it within ``3 lookahead`` of
+        arc past the point it reached, and steers to the point ``lookahead``
+        further along; a path whose rest is within reach is dropped (the
+        target itself). ``xy``, ``target``: shape (F, 2) [m].
+        """
+        opt = self.options
+        arc, pts, k0 = self._rows_arc[rows], self._rows_xy[rows], self.index[rows]
+        r, col = np.arange(rows.size), np.arange(arc.shape[1])
+        reach = (arc[r, k0] + 3.0 * opt.lookahead)[:, None]
+        window = (col >= k0[:, None]) & ((arc <= reach) | (col == k0[:, None]))
+        gap = np.hypot(pts[..., 0] - xy[:, None, 0], pts[..., 1] - xy[:, None, 1])
+        k = np.argmin(np.where(window, gap, np.inf), axis=1)
+        arc_k = arc[r, k]
+        ahead = arc_k > self.best_arc[rows] + opt.progress     # progress along the path
+        self.best_arc[rows[ahead]] = arc_k[ahead]
+        self.best_t[rows[ahead]] = t
+        self.index[rows] = k
+        s = arc_k + opt.lookahead
+        done = s >= arc[r, self._rows_n[rows] - 1]
+        out = np.array(target, dtype=float)
+        for i in rows[done]:                                # the rest is in reach: the target
+            self.paths[i] = self.arc[i] = None
+            self._set_row(i, None, None)
+        self.best_t[rows[done]] = t
+        go = np.flatnonzero(~done)
+        if go.size:
+            j = np.count_nonzero(arc[go] < s[go, None], axis=1)
+            a0, a1 = arc[go, j - 1], arc[go, j]
+            f = ((s[go] - a0) / (a1 - a0))[:, None]
+            out[go] = pts[go, j - 1] + f * (pts[go, j] - pts[go, j - 1])
+        return out
