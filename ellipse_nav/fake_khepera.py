@@ -240,7 +240,10 @@ class Arena:
         """Nearest obstacle or side distance along each body sensor's cone, shape (S,) [m].
 
         The sides are walls to the IR sensors too, as a real room's are
-        (``ellipse_estimator`` explains such hits by its ``walls``).
+        (``ellipse_estimator`` explains such hits by its ``walls``). A sensor
+        touching or inside an obstacle (a moving one can reach it) reads 0.
+        The cones are :func:`ellipse_nav.core.ir.cone_cast`'s, as the
+        survey's sensors.
         """
         # only the obstacles whose bounding circle comes within range of a sensor
         sensors, _ = core_ir.sensor_poses(self.pose, radius, headings)

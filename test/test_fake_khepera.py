@@ -343,5 +343,10 @@ def test_the_ir_sensors_see_an_obstacle_at_the_nearest_ray_of_each_cone():
         rays = [min(_ray_circle(origin, heading + o, centre, r), _ray_box(origin, heading + o, 3.0))
                 for o in np.linspace(-0.175, 0.175, 5)]
         assert d[s] == pytest.approx(min(rays), abs=1e-9), core_ir.SENSOR_NAMES[s]
-    assert np.isfinite(d[core_ir.SENSOR_NAMES.index('front_left')])
+    assert d[core_ir.SENSOR_NAMES.index('front_left')] < 0.2      # the obstacle, not a side
     assert d[core_ir.SENSOR_NAMES.index('back')] == pytest.approx(0.6 - 0.065, abs=1e-9)
+    # an obstacle moved onto a sensor (the disc itself is held off): that sensor reads 0
+    arena.obstacles = np.array([[0.665, 0.5, 0.02, 0.02, 0.0]])     # round the front sensors
+    d = arena.ray_distances(headings, 0.065, 0.35, 5, 0.25)
+    front = [core_ir.SENSOR_NAMES.index(n) for n in ('front_left', 'front_right')]
+    assert np.all(d[front] == 0.0) and np.all(d[[i for i in range(9) if i not in front]] > 0)

@@ -360,7 +360,7 @@ def test_a_stall_off_the_path_reuses_the_grid_made_for_the_same_target_and_obsta
     rp = Replanner(1, ReplanOptions(after=1.0, reuse=10.0), R_R)
 
     def stall_off_path(obstacles, target=(2.0, 0.0), at=(-0.3, 0.0)):
-        rp.paths[0] = rp.arc[0] = None                          # as when the rest was in reach
+        rp.drop(0)                                              # as when the rest was in reach
         _drive(rp, [at] * 2, obstacles, target)
 
     _drive(rp, [(0.0, 0.0)] * 3, [disc])                       # t = 1: the first plan
@@ -383,7 +383,7 @@ def test_a_stall_off_the_path_reuses_the_grid_made_for_the_same_target_and_obsta
     assert len(calls) == 6
     fresh = Replanner(1, ReplanOptions(after=1.0, reuse=0.0), R_R)
     _drive(fresh, [(0.0, 0.0)] * 3, [disc])
-    fresh.paths[0] = fresh.arc[0] = None
+    fresh.drop(0)
     _drive(fresh, [(-0.3, 0.0)] * 2, [disc])
     assert fresh.plans[0] == 2 and len(calls) == 8             # reuse 0: every plan afresh
 
@@ -490,31 +490,53 @@ def test_a_grid_made_elsewhere_is_waited_for_then_adopted():
     assert np.hypot(*sub) == pytest.approx(OPT.lookahead, abs=OPT.pitch)
 
 
-def test_followers_step_together_as_each_would_alone():
-    # paths of 3, 40 and 12 points (the padded rows differ in length), one robot without
-    paths = [np.array([[0.0, 0.0], [0.3, 0.0], [0.35, 0.0]]),
-             np.stack([np.linspace(0.0, 2.0, 40), np.sin(np.linspace(0.0, 3.0, 40))], -1),
-             np.stack([np.linspace(0.0, -1.0, 12), np.linspace(0.0, 0.5, 12)], -1),
-             None]
-    xy = np.array([[0.05, 0.02], [0.6, 0.5], [-0.3, 0.2], [1.0, 1.0]])
-    target = np.array([[0.4, 0.0], [2.0, 0.1], [-1.0, 0.5], [3.0, 3.0]])
-    batch = Replanner(4, OPT, R_R)
-    for i, path in enumerate(paths):
-        batch._start(i, path, 0.0)
-    together = batch._carrots(np.arange(3), xy[:3], target[:3], 1.0)
-    for i, path in enumerate(paths[:3]):
-        alone = Replanner(1, OPT, R_R)
-        alone._start(0, path, 0.0)
-        assert np.array_equal(alone._carrot(0, xy[i], target[i], 1.0), together[i])
-        assert alone.index[0] == batch.index[i] and alone.best_arc[0] == batch.best_arc[i]
-    # the 3-point path's rest (0.35 m of arc) is within the 0.4 m lookahead: dropped
-    assert np.array_equal(together[0], target[0]) and batch.paths[0] is None
-    assert list(batch.following()) == [False, True, True, False]
-    # robot 1 steers to the point lookahead (arc) past the path point nearest it
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(paths[1], axis=0).T))])
-    within = paths[1][arc <= 3.0 * OPT.lookahead]            # the window from the start
-    k = int(np.argmin(np.hypot(*(within - xy[1]).T)))
-    s = arc[k] + OPT.lookahead
+
+def _carrot_by_hand(path, arc, k0, best_arc, xy, target, opt):
+    """One robot's carrot step by searchsorted on its own path: (sub-target, k, best_arc, dropped)."""
+    stop = int(np.searchsorted(arc, arc[k0] + 3.0 * opt.lookahead, side='right'))
+    seg = path[k0:max(stop, k0 + 1)]
+    k = k0 + int(np.argmin(np.hypot(seg[:, 0] - xy[0], seg[:, 1] - xy[1])))
+    best_arc = max(best_arc, arc[k]) if arc[k] > best_arc + opt.progress else best_arc
+    s = arc[k] + opt.lookahead
+    if s >= arc[-1]:
+        return target, k, best_arc, True
     j = int(np.searchsorted(arc, s))
-    expected = paths[1][j - 1] + (s - arc[j - 1]) / (arc[j] - arc[j - 1]) * (paths[1][j] - paths[1][j - 1])
-    assert together[1] == pytest.approx(expected, abs=1e-12)
+    f = (s - arc[j - 1]) / (arc[j] - arc[j - 1])
+    return path[j - 1] + f * (path[j] - path[j - 1]), k, best_arc, False
+
+
+def test_followers_step_together_as_each_would_alone_by_hand():
+    # paths of 1, 3, 40, 12 and 43 points (padded rows of other lengths), a robot without
+    line = np.stack([np.linspace(0.0, 2.0, 40), np.sin(np.linspace(0.0, 3.0, 40))], -1)
+    out_x = np.linspace(0.0, 1.0, 21)
+    u_turn = np.vstack([np.stack([out_x, 0.0 * out_x], -1), [[1.0, 0.05]],
+                        np.stack([out_x[::-1], 0.1 + 0.0 * out_x], -1)])  # out along y 0, back along 0.1
+    paths = [np.array([[0.5, 0.5]]), np.array([[0.0, 0.0], [0.3, 0.0], [0.35, 0.0]]), line,
+             np.array([[0.0, 0.0], [0.0, 0.1], [0.1, 0.1], [0.1, 0.0], [0.3, 0.0], [0.6, 0.0],
+                       [0.9, 0.0], [1.2, 0.0], [1.5, 0.0], [1.8, 0.0], [2.1, 0.0], [2.4, 0.0]]),
+             u_turn, u_turn, None]
+    target = np.array([[0.5, 0.5], [0.4, 0.0], [2.0, 0.1], [2.5, 0.0], [0.0, 0.1], [0.0, 0.1],
+                       [3.0, 3.0]])
+    # robot 4 reaches x = 0.5, then is pushed back to 0.2: nothing behind the point
+    # reached counts; robot 5 stands by the turn, whose nearest points are 1.0-1.1 m of
+    # arc along: within 3 lookahead (1.2 m), not within 2
+    u_xy = [(0.5, 0.0), (0.2, 0.0), (0.2, 0.02)]
+    rp = Replanner(len(paths), OPT, R_R)
+    for i, path in enumerate(paths):
+        rp._start(i, path, 0.0)
+    hand = [None if p is None else [p, np.concatenate([[0.0], np.cumsum(
+        np.hypot(*np.diff(p, axis=0).T))]), 0, 0.0] for p in paths]
+    assert list(rp.following()) == [True] * 6 + [False]
+    for step in range(12):                        # along the paths: the indices grow
+        xy = np.array([[0.5, 0.5], [0.05, 0.0], [0.15 * step, np.sin(0.22 * step) + 0.05],
+                       [0.05 + 0.2 * step, 0.05], u_xy[min(step, 2)], (0.98, 0.03), [1.0, 1.0]])
+        rows = np.flatnonzero(rp.following())
+        got = rp._carrots(rows, xy[rows], target[rows], float(step))
+        for g, i in zip(got, rows):
+            path, arc, k0, best = hand[i]
+            want, k, best, dropped = _carrot_by_hand(path, arc, k0, best, xy[i], target[i], OPT)
+            assert np.array_equal(g, want), (step, i)
+            assert rp.index[i] == k and rp.best_arc[i] == best and (rp.paths[i] is None) == dropped
+            hand[i][2:] = [k, best]
+        assert not rp.following()[0] and not rp.following()[1]   # 1 and 3 points: in reach
+    assert rp.index[2] > 10 and rp.index[3] > 5 and rp.index[4] >= 10 and rp.index[5] >= 20

@@ -275,7 +275,8 @@ def grid_distances(free: np.ndarray, source: np.ndarray, h: float, max_rounds: i
     j_fwd, j_bwd = _segment_offsets(free, np.arange(nx) * h)
     blocked = np.where(free, 0.0, np.inf)
     todo = np.arange(w_count)
-    first = int(source[:, 0].min()) if w_count else 0   # all inf before the sources' rows
+    # every row before the sources' rows is inf (the down sweep reads only rows before)
+    first = int(np.clip(source[:, 0].min(), 0, ny)) if w_count else 0
     for _ in range(max_rounds):
         before = dist[:, _PAD:-_PAD, _PAD:-_PAD].copy()
         _sweep_pair(dist, blocked, j_fwd, j_bwd, h, first)

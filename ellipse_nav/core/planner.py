@@ -551,6 +551,11 @@ class Replanner:
             [[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
         self._set_row(i, path, self.arc[i])
 
+    def drop(self, i: int) -> None:
+        """Robot ``i`` follows no path any more (it steers to its target)."""
+        self.paths[i] = self.arc[i] = None
+        self._set_row(i, None, None)
+
     def _set_row(self, i: int, path: np.ndarray | None, arc: np.ndarray | None) -> None:
         """Robot ``i``'s padded row: ``path`` (P, 2) and its ``arc`` (P,), or none."""
         n = 0 if path is None else len(path)
@@ -584,7 +589,8 @@ class Replanner:
         reach = (arc[r, k0] + 3.0 * opt.lookahead)[:, None]
         window = (col >= k0[:, None]) & ((arc <= reach) | (col == k0[:, None]))
         gap = np.hypot(pts[..., 0] - xy[:, None, 0], pts[..., 1] - xy[:, None, 1])
-        k = np.argmin(np.where(window, gap, np.inf), axis=1)
+        gap = np.where(window, gap, np.inf)
+        k = np.where(np.isfinite(gap.min(axis=1)), np.argmin(gap, axis=1), k0)   # NaN xy: stay
         arc_k = arc[r, k]
         ahead = arc_k > self.best_arc[rows] + opt.progress     # progress along the path
         self.best_arc[rows[ahead]] = arc_k[ahead]
@@ -594,8 +600,7 @@ class Replanner:
         done = s >= arc[r, self._rows_n[rows] - 1]
         out = np.array(target, dtype=float)
         for i in rows[done]:                                # the rest is in reach: the target
-            self.paths[i] = self.arc[i] = None
-            self._set_row(i, None, None)
+            self.drop(i)
         self.best_t[rows[done]] = t
         go = np.flatnonzero(~done)
         if go.size:
