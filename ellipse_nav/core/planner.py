@@ -478,7 +478,7 @@ class Replanner:
         self.best_t = np.where(better, t, self.best_t)
         self.detour &= ~better
         out = target.copy()
-        following = np.flatnonzero(self._rows_n > 0)
+        following = np.flatnonzero(self.following())
         if following.size:
             out[following] = self._carrots(following, xy[following], target[following], t)
         stalled = np.flatnonzero(t - self.best_t >= opt.after)
