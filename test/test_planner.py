@@ -113,6 +113,64 @@ def test_the_fallback_grid_reuses_the_first_clearance_grid_and_equals_one_made_a
     assert np.array_equal(field.clearance, fresh.clearance)
 
 
+def _every_try_in_order(start, goal, obstacles, valid, detour):
+    """goal_field by brute force: every (box, clearance) grid made afresh, the first that passes."""
+    obstacles, valid = obstacles[None], valid[None]
+    small = planner._box(np.stack([start, goal]), OPT.pad)
+    large = planner._box(np.concatenate([[start, goal], obstacles[0][valid[0], :2]]), OPT.pad)
+    boxes = [small] + ([large] if np.any(large[1] > small[1]) else [])
+    clearances = sorted({OPT.clearance, OPT.mid_clearance, OPT.min_clearance}, reverse=True)
+    tries = [(b, c) for c in clearances for b in boxes] if detour else \
+        [(b, c) for b in boxes for c in clearances]
+    for box, c in tries:
+        field, _ = planner._make_field(start, goal, obstacles, valid, R_R, c, OPT, box)
+        if field.path_from(start) is not None:
+            break
+    return field, len(boxes)
+
+
+def _shut_in():
+    """The robot inside a closed ring of discs, and a disc far off (so there are two boxes)."""
+    return np.vstack([_ring((0.0, 0.0), 0.6, 0.15), [_disc(3.5, 3.0, 0.2)]])
+
+
+@pytest.mark.parametrize('detour', [False, True])
+@pytest.mark.parametrize('case', ['open', 'gap for the last try', 'squeeze', 'round a group',
+                                  'shut in'])
+def test_the_grid_is_the_one_trying_every_grid_in_order_gives(case, detour):
+    goal = np.array([0.0, 1.0]) if case in ('squeeze', 'round a group') else np.array([2.0, 0.0])
+    obstacles = {
+        'open': np.array([_disc(1.0, 0.0, 0.3)]),
+        'gap for the last try': _ring((2.0, 0.0), 0.6, 0.15, gap_at=np.pi, gap=2 * (R_R + 0.04)),
+        'squeeze': _wall_with_a_squeeze(),
+        'round a group': np.array([_disc(x, 0.5, 0.1) for x in np.arange(-1.2, 1.21, 0.18)]),
+        'shut in': _shut_in()}[case]
+    start, valid = np.zeros(2), np.ones(len(obstacles), bool)
+    want, n_boxes = _every_try_in_order(start, goal, obstacles, valid, detour)
+    got = planner.goal_field(start, goal, obstacles, valid, R_R, OPT, detour)
+    assert np.array_equal(got.dist, want.dist)
+    assert np.array_equal(got.clearance, want.clearance)
+    assert (got.squeeze, got.pitch) == (want.squeeze, want.pitch)
+    assert np.array_equal(got.origin, want.origin)
+    assert (got.path_from(start) is None) == (case == 'shut in')
+    if case in ('round a group', 'shut in'):
+        assert n_boxes == 2                       # a second box to skip grids on
+
+
+@pytest.mark.parametrize('detour', [False, True])
+def test_a_robot_shut_in_makes_half_the_grids(monkeypatch, detour):
+    # three clearances on two boxes: the smallest clearance fails on each box, so the
+    # larger ones are not tried there (a smaller clearance frees more cells)
+    made = []
+    real = planner.grid.grid_distances
+    monkeypatch.setattr(planner.grid, 'grid_distances', lambda *a: made.append(1) or real(*a))
+    obstacles = _shut_in()
+    field = planner.goal_field(np.zeros(2), np.array([2.0, 0.0]), obstacles,
+                               np.ones(len(obstacles), bool), R_R, OPT, detour)
+    assert field.path_from(np.zeros(2)) is None
+    assert len(made) == 3          # the first try, then each box's smallest clearance
+
+
 def test_a_way_round_a_group_that_leaves_the_box_of_robot_and_goal_is_found():
     # a wall of discs across the way, 2.4 m long, the goal 0.5 m behind its middle: the
     # way round passes 1.2 m to the side, beyond the first box (pad 1 m)

@@ -286,6 +286,12 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     ``min_clearance`` try let through), the long way round comes before the
     next squeeze.
 
+    The result is that of making every try in this order, but after a try
+    that fails, a box's ``min_clearance`` grid is made before its larger
+    clearances, and where it finds no path they are skipped: a smaller
+    clearance frees a superset of the cells, so they would fail too. A
+    robot with no path anywhere makes three grids, not six.
+
     Parameters
     ----------
     start, goal : array_like, shape (2,)
@@ -318,11 +324,27 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     tries = [(b, c) for c in clearances for b in range(len(boxes))] if detour else \
         [(b, c) for b in range(len(boxes)) for c in clearances]
     raws: dict = {}
+    made: dict = {}
+
+    def passes(b: int, clearance: float) -> bool:
+        """Whether ``start`` reaches the goal on box ``b`` at ``clearance`` (grids made once)."""
+        if (b, clearance) not in made:
+            if b not in raws:                     # one clearance grid per box, the widest
+                raws[b] = _box_raw(obstacles, valid, robot_radius, clearances[0], options,
+                                   boxes[b])
+            field = _make_field(*args, clearance, options, boxes[b], raws[b])[0]
+            made[b, clearance] = field, field.path_from(start) is not None
+        return made[b, clearance][1]
+
+    failed = False
     for b, clearance in tries:
-        field, raws[b] = _make_field(*args, clearance, options, boxes[b], raws.get(b))
-        if field.path_from(start) is not None:
-            return field
-    return field
+        # after a failure, a box's smallest clearance first: no path there, none at all
+        if failed and clearance != clearances[-1] and not passes(b, clearances[-1]):
+            continue
+        if passes(b, clearance):
+            return made[b, clearance][0]
+        failed = True
+    return made[tries[-1]][0]                     # the last try is never skipped
 
 
 def _box(points: np.ndarray, pad: float) -> tuple:
@@ -341,13 +363,11 @@ def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options,
     grid clipped lower is the same grid).
     """
     origin, extent = box
-    h = max(options.pitch, float(extent.max()) / MAX_CELLS)    # far goals: coarser cells
+    h = _pitch(extent, options)
     arena = np.array([0.0, extent[0], 0.0, extent[1]])
     need = robot_radius + clearance
     if raw is None:
-        local = obstacles.copy()
-        local[..., :2] -= origin
-        raw = grid.clearance_field(local, valid, arena, h, need + 2.0 * h)[0]
+        raw = _box_raw(obstacles, valid, robot_radius, clearance, options, box)
     field = np.minimum(raw, need + 2.0 * h)
     nx, ny = grid.grid_shape(arena, h)
     s_cell = grid.cell_of(start - origin, arena, h, nx, ny)
@@ -363,6 +383,25 @@ def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options,
     return GoalField(dist, origin, h, goal.copy(), obstacles[0][valid[0]].copy(),
                      field - robot_radius, options.min_clearance, options.escape_radius,
                      options.min_clearance == clearance < options.clearance), raw
+
+
+def _pitch(extent: np.ndarray, options: ReplanOptions) -> float:
+    """The grid pitch on a box of ``extent`` (2,) [m]: coarser cells for far goals [m]."""
+    return max(options.pitch, float(extent.max()) / MAX_CELLS)
+
+
+def _box_raw(obstacles, valid, robot_radius, clearance, options, box) -> np.ndarray:
+    """The clearance grid :func:`_make_field` needs at ``clearance`` on ``box``, shape (ny, nx) [m].
+
+    True distances up to ``R_R + clearance + 2 h``, clipped there; the grid
+    of a smaller clearance is this one clipped lower.
+    """
+    origin, extent = box
+    h = _pitch(extent, options)
+    local = obstacles.copy()
+    local[..., :2] -= origin
+    arena = np.array([0.0, extent[0], 0.0, extent[1]])
+    return grid.clearance_field(local, valid, arena, h, robot_radius + clearance + 2.0 * h)[0]
 
 
 def _centres(nx: int, ny: int, h: float) -> np.ndarray:
