@@ -149,6 +149,18 @@ def plan_times(n_obstacles: int, samples: int = 20) -> list[float]:
     return times[2:]
 
 
+def _next_tick(tick: float, period: float, now: float) -> float:
+    """The next tick after ``tick`` that is not past ``now`` [s], on the grid of ``period``.
+
+    As an rcl timer does, ticks missed by a late step are skipped, not
+    caught up (steps back to back would be timed on a warm CPU).
+    """
+    tick += period
+    if tick < now:
+        tick += math.ceil((now - tick) / period) * period
+    return tick
+
+
 def step_times(n_obstacles: int, samples: int, domain: int,
                replan: bool = True, period: float | None = None) -> list[float]:
     """Time of ``NavigationControllerNode.step`` with ``n_obstacles`` obstacles [s].
@@ -171,7 +183,7 @@ def step_times(n_obstacles: int, samples: int, domain: int,
         tick = time.monotonic()
         for i in range(samples + 20):
             if period is not None:
-                tick += period
+                tick = _next_tick(tick, period, time.monotonic())
                 time.sleep(max(0.0, tick - time.monotonic()))
             now = time.monotonic()
             node._inputs.pose = START + [0.001 * (i % 50), 0.0, 0.0]

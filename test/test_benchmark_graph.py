@@ -89,3 +89,12 @@ def test_paced_steps_wait_for_their_period():
     assert len(times) == 5 and min(times) > 0.0
     # 20 warm-up steps and 5 samples, each after its 50 ms tick
     assert time.monotonic() - start >= 25 * 0.05 * 0.99
+
+
+def test_a_late_step_skips_the_ticks_it_missed_instead_of_catching_up():
+    period = 0.02
+    assert benchmark_graph._next_tick(1.0, period, 1.005) == 1.0 + period     # on time
+    # 2.5 periods late: the next tick is the first one of the grid after now
+    nxt = benchmark_graph._next_tick(1.0, period, 1.0 + 3.5 * period)
+    assert abs(nxt - (1.0 + 4 * period)) < 1e-12
+    assert nxt >= 1.0 + 3.5 * period
