@@ -72,3 +72,29 @@ def test_dwa_holds_commands_between_replans_and_respects_the_window():
     assert v[0] == pytest.approx(m.params.acc_v * m.params.period)
     assert np.all(v[:5] == v[0])                 # held for the 0.1 s period
     assert v[5] == pytest.approx(2 * m.params.acc_v * m.params.period)
+
+
+@pytest.mark.parametrize('method', METHODS, ids=lambda m: m.name)
+def test_compacting_the_batch_changes_nothing(method):
+    # worlds that end at different times; with compaction each step sees only the running ones
+    worlds = [world([], start=(2.2, 0.5, 0.0), name='near'),
+              world([[1.5, 0.52, 0.3, 0.12, 0.3]], name='round'),
+              world([], start=(1.2, 1.0, 2.0), name='turn'),
+              world([[1.4, 0.5, 0.2, 0.2, 0.0]], start=(0.5, 0.6, 0.0), name='disc')]
+
+    class Sized(method):
+        def step(self, pose, *args):
+            self.sizes.add(pose.shape[0])
+            return super().step(pose, *args)
+
+    ma, mb = Sized(), Sized()
+    ma.sizes, mb.sizes = set(), set()
+    a = simulate(worlds, ma, t_max=40.0, seed=2, compact_below=0.0, record=True)
+    b = simulate(worlds, mb, t_max=40.0, seed=2, compact_below=0.9, record=True)
+    assert ma.sizes == {4} and min(mb.sizes) < 4          # b really was compacted
+    assert len(set(a.time.tolist())) > 2                  # worlds ended at different times
+    assert a.outcome == b.outcome
+    for field in ('time', 'path_length', 'min_clearance', 'final_pose',
+                  'angular_acceleration_integral'):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    np.testing.assert_array_equal(a.trace.pose, b.trace.pose)

@@ -84,6 +84,9 @@ class ApfMethod:
     def reset(self, n_worlds: int) -> None:
         """APF has no memory."""
 
+    def keep(self, mask: np.ndarray) -> None:
+        """Later steps get only the worlds where ``mask`` (W,) is True; APF has nothing to drop."""
+
     def force(self, pose: np.ndarray, target: np.ndarray, obstacles: np.ndarray,
               valid: np.ndarray) -> tuple:
         """Return the total force ``(W, 2)`` and the index of the strongest repeller (W,)."""
@@ -194,6 +197,11 @@ class DwaMethod:
         self.v = np.zeros(n_worlds)
         self.w = np.zeros(n_worlds)
         self.since = np.full(n_worlds, np.inf)
+
+    def keep(self, mask: np.ndarray) -> None:
+        """Forget the worlds where ``mask`` (W,) is False; later steps get only the others."""
+        m = np.asarray(mask, dtype=bool)
+        self.v, self.w, self.since = self.v[m], self.w[m], self.since[m]
 
     def _nearest(self, pose, obstacles, valid):
         k = min(self.params.k_obstacles, obstacles.shape[1])

@@ -9,7 +9,10 @@ every run that did not reach its target is saved as
 record's ``path_file``, for the failure gallery and for anyone looking into
 a failure: the exact run, no replay. Memory is
 bounded by the chunk size, not by the number of worlds; ``results.json`` is
-assembled from the JSONL file at the end, again streaming.
+assembled from the JSONL file at the end, again streaming. A batch steps
+until its last world ends, and its last few worlds cost nearly as much a
+step as many, so each extra chunk adds such a tail: 1000 worlds took 176 s
+of simulation in chunks of 250 and 98 s in one (2 jobs, 2026-12-20).
 
 With ``jobs > 1`` each chunk is split into ``jobs`` contiguous batches run
 in worker processes (the oracle too); the results are written in world
@@ -88,7 +91,7 @@ class SurveyOptions:
     perception: str = 'ellipse'
     noise: tuple = (0.01, 0.05)
     seed: int = 0
-    chunk: int = 250
+    chunk: int = 1000
     dt: float = 0.02
     t_max: float = 200.0
     stuck_time: float = STUCK_TIME

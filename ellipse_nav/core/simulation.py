@@ -581,8 +581,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     progress_every : float
         [s] of simulated time.
     compact_below : float
-        When the method has a ``keep(mask)`` method (EllipticMethod and
-        CircularMethod do) and the fraction of still-running worlds in the
+        When the method has a ``keep(mask)`` method (the benchmark's four
+        methods do) and the fraction of still-running worlds in the
         batch falls to this, the batch is compacted: the method forgets the
         ended worlds and is stepped only for the running ones.
 
