@@ -155,7 +155,16 @@ class DwaParams:
         [m]
     safety : float
         Arcs whose clearance drops below this are inadmissible unless they
-        do not get closer [m]; about 3 sigma of the perception noise.
+        do not get closer [m]; about 3 sigma of the perceived distance
+        (position and semi-axis noise of 1 cm each: about 1.4 cm).
+    escape_gain : float
+        Within ``safety`` an arc is admissible only if its clearance stays
+        at least this much above the current one all along [m], or it turns
+        in place (v = 0). On noisy perception a value below 0 lets the
+        robot creep in, one draw at a time.
+
+    The defaults were chosen on 100 worlds of seed 2 (docs/experiments.md),
+    not on the worlds reported.
     """
 
     period: float = 0.1
@@ -169,10 +178,11 @@ class DwaParams:
     k_obstacles: int = 8
     w_goal: float = 1.0
     w_clear: float = 2.0
-    w_speed: float = 0.3
+    w_speed: float = 3.0
     w_heading: float = 0.05
     clear_cap: float = 0.3
-    safety: float = 0.03
+    safety: float = 0.04
+    escape_gain: float = 0.002
 
 
 class DwaMethod:
@@ -241,9 +251,9 @@ class DwaMethod:
         heading = np.abs(wrap_angle(bearing - cur[..., 2]))
         stoppable = v <= np.sqrt(2.0 * p.acc_v * np.maximum(clear, 0.0))
         # Admissible: keeps the safety distance and can stop in time; once
-        # inside the safety distance (noise, a turn), any arc that does not
-        # get closer is allowed so the robot can back out of it.
-        escaping = (clear > 0.0) & (clear >= clear_now[:, None] - 1e-4)
+        # inside the safety distance (noise, a turn), an arc that gains
+        # escape_gain all along, or a turn in place, so the robot can back out.
+        escaping = (clear > 0.0) & ((clear >= clear_now[:, None] + p.escape_gain) | (v == 0.0))
         ok = ((clear > p.safety) | escaping) & stoppable
         cost = (p.w_goal * goal - p.w_clear * np.minimum(clear, p.clear_cap)
                 - p.w_speed * v + p.w_heading * heading)
