@@ -389,3 +389,13 @@ def test_the_step_cost_fit_needs_two_batch_sizes():
     from ellipse_nav.benchmark.survey import fit_step_cost
     with pytest.raises(ValueError, match='two different'):
         fit_step_cost([(5, 1.0, 100, 500), (5, 1.1, 100, 500)])
+
+
+def test_the_report_lists_the_parameters_of_the_methods_run_only(tmp_path):
+    rc = cli.main(['survey', '--runs', '2', '--obstacles', '4', '--methods', 'apf', '--t-max',
+                   '5', '--out', str(tmp_path), '--gallery', '0', '--no-progress'])
+    assert rc == 0
+    text = (tmp_path / 'report.md').read_text()
+    params = text.split('## Method parameters', 1)[1]
+    assert '- **apf**:' in params and '- **robot limits (all)**:' in params
+    assert not any(f'- **{m}**:' in params for m in ('elliptic', 'circular', 'dwa'))

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ellipse_nav.benchmark.survey import METHODS
 from ellipse_nav.core.control import NavGains
 from ellipse_nav.core.simulation import STUCK_TIME
 
@@ -90,7 +91,10 @@ def plot_distributions(worlds: list, methods: list, path: Path) -> Path:
             data = [np.maximum(d, 1e-6) for d in data]
         ax.boxplot(data, showfliers=True, flierprops={'markersize': 2})
         ax.set_xticks(range(1, len(methods) + 1), methods)
-        if log:
+        if not any(np.isfinite(d).any() for d in data):
+            ax.text(0.5, 0.5, 'no run reached', ha='center', va='center',
+                    transform=ax.transAxes)
+        elif log:
             ax.set_yscale('log')
         ax.set_title(label, fontsize=9)
         if field == 'path_ratio':
@@ -440,6 +444,8 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
               'summed over worlds; simulated-s per wall-s = robot-steps x dt / wall.', '']
     lines += ['## Method parameters', '']
     for m, params in meta['parameters'].items():
+        if m in METHODS and m not in methods:
+            continue                                   # a method not run here
         lines.append(f'- **{m}**: ' + ', '.join(f'{k} = {v}' for k, v in params.items()))
     lines.append('')
     text = '\n'.join(lines)
