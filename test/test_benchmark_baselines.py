@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ellipse_nav.benchmark.baselines import ApfMethod, DwaMethod
+from ellipse_nav.benchmark.baselines import ApfMethod, DwaMethod, DwaParams
 from ellipse_nav.core.simulation import simulate
 from ellipse_nav.core.world import World
 
@@ -98,3 +98,32 @@ def test_compacting_the_batch_changes_nothing(method):
                   'angular_acceleration_integral'):
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     np.testing.assert_array_equal(a.trace.pose, b.trace.pose)
+
+
+def _first_period(params):
+    """DWA's command 2 cm from a disc, moving past it towards a target behind it, no noise.
+
+    Returns ``(v, clearance now, clearance gained over one period)`` [m/s, m, m].
+    """
+    from ellipse_nav.core import ellipse, kinematics
+    disc = np.array([[[1.5, 1.0, 0.3, 0.3, 0.0]]])
+    pose = np.array([[1.5, 1.0 - 0.3 - R_R - 0.02, 0.0]])      # heading along the tangent
+    method = DwaMethod(params=params)
+    method.reset(1)
+    v, w, _ = method.plan(pose, np.array([[2.5, 1.0]]), disc, np.ones((1, 1), bool),
+                          (np.array([0.1]), np.array([0.0])))
+    now = ellipse.distance_only(disc, pose[:, None, :2])[0, 0] - R_R
+    after = kinematics.integrate(pose, v, w, params.period)
+    gained = ellipse.distance_only(disc, after[:, None, :2])[0, 0] - R_R - now
+    return float(v[0]), now, gained
+
+
+def test_dwa_within_its_safety_distance_moves_only_to_gain_clearance():
+    params = DwaParams()
+    v, now, gained = _first_period(params)
+    assert now < params.safety                                 # inside: the escape rule
+    assert v == 0.0 or gained >= params.escape_gain - 1e-9
+    assert gained >= -1e-12
+    # the rule before: an arc past the disc that gains almost nothing was allowed
+    v_old, _, gained_old = _first_period(DwaParams(escape_gain=-1e-4))
+    assert v_old > 0.0 and gained_old < params.escape_gain

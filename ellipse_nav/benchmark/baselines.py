@@ -160,11 +160,14 @@ class DwaParams:
     escape_gain : float
         Within ``safety`` an arc is admissible only if its clearance stays
         at least this much above the current one all along [m], or it turns
-        in place (v = 0). On noisy perception a value below 0 lets the
-        robot creep in, one draw at a time.
+        in place (v = 0). With a value below 0 (0.1 mm before), noisy
+        draws let the robot creep into an obstacle in a reported world; at
+        2 mm it still touches a long flat one it drives along
+        (docs/experiments.md).
 
-    The defaults were chosen on 100 worlds of seed 2 (docs/experiments.md),
-    not on the worlds reported.
+    ``w_speed`` and ``safety`` were chosen on 100 worlds of seed 2, not on
+    the worlds reported; ``escape_gain`` was added after a collision in a
+    reported world (78 of seed 0), and costs 3 of them reached there.
     """
 
     period: float = 0.1
@@ -221,15 +224,20 @@ class DwaMethod:
         sel = np.take_along_axis(obstacles, idx[..., None], axis=1)
         return sel, np.take_along_axis(valid, idx, axis=1)
 
-    def plan(self, pose, target, obstacles, valid) -> tuple:
-        """Choose ``(v, w)`` for every world (W,) from the dynamic window."""
+    def plan(self, pose, target, obstacles, valid, held=None) -> tuple:
+        """Choose ``(v, w)`` for every world (W,) from the dynamic window.
+
+        ``held``: the commands ``(v, w)`` (each (W,)) the window is centred
+        on, by default every world's held command.
+        """
         p, g = self.params, self.gains
         n = pose.shape[0]
+        v_held, w_held = (self.v, self.w) if held is None else held
         dv, dw = p.acc_v * p.period, p.acc_w * p.period
         sv = np.linspace(-1.0, 1.0, p.n_v)
         sw = np.linspace(-1.0, 1.0, p.n_w)
-        v = np.clip(self.v[:, None] + dv * sv[None, :], 0.0, g.v_nominal)          # (W, n_v)
-        w = np.clip(self.w[:, None] + dw * sw[None, :], -p.w_max, p.w_max)        # (W, n_w)
+        v = np.clip(v_held[:, None] + dv * sv[None, :], 0.0, g.v_nominal)          # (W, n_v)
+        w = np.clip(w_held[:, None] + dw * sw[None, :], -p.w_max, p.w_max)        # (W, n_w)
         v = np.repeat(v, p.n_w, axis=1)
         w = np.tile(w, (1, p.n_v))                                                 # (W, S)
         v, w, _ = control.saturate(v, w, g, v_cap=g.v_nominal)
@@ -267,7 +275,7 @@ class DwaMethod:
                                   - pose[:, 2]))
         turn = np.where(turn == 0, 1.0, turn)
         v_best = np.where(none, 0.0, v_best)
-        w_best = np.where(none, np.clip(self.w + dw * turn, -p.w_max, p.w_max), w_best)
+        w_best = np.where(none, np.clip(w_held + dw * turn, -p.w_max, p.w_max), w_best)
         return v_best, w_best, none
 
     def step(self, pose, target, obstacles, valid, dt) -> MethodOutput:
@@ -280,7 +288,8 @@ class DwaMethod:
         mode = np.full(n, MODE_ATTRACTION)
         if due.any():
             idx = np.flatnonzero(due)
-            v, w, none = self.plan(pose[idx], target[idx], obstacles[idx], valid[idx])
+            v, w, none = self.plan(pose[idx], target[idx], obstacles[idx], valid[idx],
+                                   (self.v[idx], self.w[idx]))
             self.v[idx], self.w[idx] = v, w
             self.since[idx] = 0.0
             mode[idx[none]] = MODE_AVOIDANCE
