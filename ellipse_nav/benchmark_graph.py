@@ -150,10 +150,12 @@ def plan_times(n_obstacles: int, samples: int = 20) -> list[float]:
 
 
 def _next_tick(tick: float, period: float, now: float) -> float:
-    """The next tick after ``tick`` that is not past ``now`` [s], on the grid of ``period``.
+    """The first tick of the grid ``tick + k period`` (k >= 1) at or after ``now`` [s].
 
-    As an rcl timer does, ticks missed by a late step are skipped, not
-    caught up (steps back to back would be timed on a warm CPU).
+    Taken when a step starts, as an rcl timer takes its next call time: a
+    step late by less than a period is followed by one step at once, and
+    the ticks a later step missed are skipped, not caught up (a run of
+    steps back to back would be timed on a warm CPU).
     """
     tick += period
     if tick < now:
@@ -183,8 +185,8 @@ def step_times(n_obstacles: int, samples: int, domain: int,
         tick = time.monotonic()
         for i in range(samples + 20):
             if period is not None:
-                tick = _next_tick(tick, period, time.monotonic())
                 time.sleep(max(0.0, tick - time.monotonic()))
+                tick = _next_tick(tick, period, time.monotonic())   # as rcl: at the call
             now = time.monotonic()
             node._inputs.pose = START + [0.001 * (i % 50), 0.0, 0.0]
             node._inputs.pose_time = now

@@ -87,8 +87,8 @@ def test_paced_steps_wait_for_their_period():
     start = time.monotonic()
     times = benchmark_graph.step_times(3, 5, DOMAIN, replan=False, period=0.05)
     assert len(times) == 5 and min(times) > 0.0
-    # 20 warm-up steps and 5 samples, each after its 50 ms tick
-    assert time.monotonic() - start >= 25 * 0.05 * 0.99
+    # 20 warm-up steps and 5 samples, the first at once and each next one 50 ms later
+    assert time.monotonic() - start >= 24 * 0.05 * 0.99
 
 
 def test_a_late_step_skips_the_ticks_it_missed_instead_of_catching_up():

@@ -135,12 +135,14 @@ def _shut_in():
 
 
 @pytest.mark.parametrize('detour', [False, True])
-@pytest.mark.parametrize('case', ['open', 'gap for the last try', 'squeeze', 'round a group',
-                                  'shut in'])
+@pytest.mark.parametrize('case', ['open', 'gap for the middle try', 'gap for the last try',
+                                  'squeeze', 'round a group', 'shut in'])
 def test_the_grid_is_the_one_trying_every_grid_in_order_gives(case, detour):
     goal = np.array([0.0, 1.0]) if case in ('squeeze', 'round a group') else np.array([2.0, 0.0])
     obstacles = {
         'open': np.array([_disc(1.0, 0.0, 0.3)]),
+        'gap for the middle try': _ring((2.0, 0.0), 0.6, 0.15, gap_at=np.pi,
+                                        gap=2 * (R_R + 0.0675)),
         'gap for the last try': _ring((2.0, 0.0), 0.6, 0.15, gap_at=np.pi, gap=2 * (R_R + 0.04)),
         'squeeze': _wall_with_a_squeeze(),
         'round a group': np.array([_disc(x, 0.5, 0.1) for x in np.arange(-1.2, 1.21, 0.18)]),
@@ -153,6 +155,8 @@ def test_the_grid_is_the_one_trying_every_grid_in_order_gives(case, detour):
     assert (got.squeeze, got.pitch) == (want.squeeze, want.pitch)
     assert np.array_equal(got.origin, want.origin)
     assert (got.path_from(start) is None) == (case == 'shut in')
+    if case == 'gap for the middle try':
+        assert not got.squeeze                    # the 4.5 cm try, not the 1 cm one
     if case in ('round a group', 'shut in'):
         assert n_boxes == 2                       # a second box to skip grids on
 

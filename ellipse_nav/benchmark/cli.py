@@ -53,9 +53,9 @@ def _add_run_options(p: argparse.ArgumentParser, default_methods: str) -> None:
                    default=(0.01, 0.05), help='ellipse-perception noise [m] [rad] (default 0.01 0.05)')
     p.add_argument('--sim-seed', type=int, default=0, help='seed of the perception noise')
     p.add_argument('--chunk', type=_positive_int, default=1000,
-                   help='worlds in memory at once, stepped as one batch (memory ~ chunk); a '
-                        'batch steps until its last world ends, at about 4 ms a step however '
-                        'few run, so small chunks are slow (default 1000)')
+                   help='worlds in memory at once, stepped as one batch; a batch steps until '
+                        'its last world ends, at about 4 ms a step however few run, so small '
+                        'chunks are slow (default 1000)')
     p.add_argument('--jobs', type=_positive_int, default=1,
                    help='worker processes; each chunk is split over them (e.g. the number '
                         'of cores)')

@@ -275,8 +275,8 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     ``goal`` grown by ``options.pad``; where no try passes there, they run
     again on the box of ``start``,
     ``goal`` and every obstacle centre grown by ``options.pad`` (the way
-    round a group may leave the first box). The last grid tried is
-    returned, whether ``start`` reaches the goal on it or not
+    round a group may leave the first box). The last grid of that order
+    is returned, whether ``start`` reaches the goal on it or not
     (:meth:`GoalField.path_from` tells). Cells within ``escape_radius`` of
     the start need only ``min_clearance``.
 
@@ -290,7 +290,9 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     that fails, a box's ``min_clearance`` grid is made before its larger
     clearances, and where it finds no path they are skipped: a smaller
     clearance frees a superset of the cells, so they would fail too. A
-    robot with no path anywhere makes three grids, not six.
+    robot with no path anywhere makes the first grid and one per box (3,
+    not 6, with two boxes); where the first try fails and the middle one
+    passes, it makes 3 grids instead of 2.
 
     Parameters
     ----------
@@ -308,9 +310,9 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     Returns
     -------
     GoalField
-        The first grid tried on which ``start`` reaches the goal, else the
-        last one tried (the second box's ``min_clearance`` grid where there
-        is a second box). Its ``squeeze`` tells whether a ``min_clearance``
+        The first grid of the order on which ``start`` reaches the goal,
+        else the last of the order (the second box's ``min_clearance`` grid
+        where there is a second box). Its ``squeeze`` tells whether a ``min_clearance``
         try made it.
     """
     start, goal = np.asarray(start, float), np.asarray(goal, float)
