@@ -312,8 +312,8 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
     GoalField
         The first grid of the order on which ``start`` reaches the goal,
         else the last of the order (the second box's ``min_clearance`` grid
-        where there is a second box). Its ``squeeze`` tells whether a ``min_clearance``
-        try made it.
+        where there is a second box). Its ``squeeze`` tells whether a
+        ``min_clearance`` try made it.
     """
     start, goal = np.asarray(start, float), np.asarray(goal, float)
     obstacles, valid = np.asarray(obstacles, float)[None], np.asarray(valid, bool)[None]
@@ -393,10 +393,10 @@ def _pitch(extent: np.ndarray, options: ReplanOptions) -> float:
 
 
 def _box_raw(obstacles, valid, robot_radius, clearance, options, box) -> np.ndarray:
-    """The clearance grid :func:`_make_field` needs at ``clearance`` on ``box``, shape (ny, nx) [m].
+    """The clearance grid :func:`_make_field` needs at ``clearance`` on ``box`` [m].
 
-    True distances up to ``R_R + clearance + 2 h``, clipped there; the grid
-    of a smaller clearance is this one clipped lower.
+    Shape (ny, nx): true distances up to ``R_R + clearance + 2 h``, clipped
+    there; the grid of a smaller clearance is this one clipped lower.
     """
     origin, extent = box
     h = _pitch(extent, options)
