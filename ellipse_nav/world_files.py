@@ -19,11 +19,21 @@ from ellipse_nav.core.world import World, WorldError, save_world, world_from_dic
 __all__ = ['load_world', 'save_world', 'WorldError']
 
 
-class _StrictLoader(yaml.SafeLoader):
-    """SafeLoader that refuses duplicate keys (PyYAML silently keeps the last)."""
+_SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+"""libyaml's parser where PyYAML was built with it: a world file parses about
+four times faster (``benchmark run --worlds`` may read 1000 of them); the
+constructor and the resolver stay PyYAML's Python ones, so both read a file
+alike."""
+
+# YAML 1.2 floats: PyYAML follows YAML 1.1, where 1e-1, NaN and inf are strings,
+# so a world with B: 1e-1 would be refused as "not a number".
+_FLOAT_12 = re.compile(r"""^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)?
+                  |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                  |\.?(?:inf|Inf|INF)
+                  |\.?(?:nan|NaN|NAN))$""", re.X)
 
 
-def _mapping_without_duplicates(loader: _StrictLoader, node: yaml.MappingNode) -> dict:
+def _mapping_without_duplicates(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict:
     seen = set()
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=True)
@@ -34,18 +44,21 @@ def _mapping_without_duplicates(loader: _StrictLoader, node: yaml.MappingNode) -
     return loader.construct_mapping(node, deep=True)
 
 
-_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
-                              _mapping_without_duplicates)
+def strict_loader(base: type = _SAFE_LOADER) -> type:
+    """A ``base`` loader that refuses duplicate keys and reads YAML 1.2 floats.
 
-# YAML 1.2 floats: PyYAML follows YAML 1.1, where 1e-1, NaN and inf are strings,
-# so a world with B: 1e-1 would be refused as "not a number".
-_StrictLoader.add_implicit_resolver(
-    'tag:yaml.org,2002:float',
-    re.compile(r"""^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)?
-                  |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-                  |\.?(?:inf|Inf|INF)
-                  |\.?(?:nan|NaN|NAN))$""", re.X),
-    list('-+0123456789.iInN'))
+    PyYAML silently keeps the last of two equal keys. ``base`` is
+    ``yaml.CSafeLoader`` or ``yaml.SafeLoader``.
+    """
+    loader = type('StrictLoader', (base,), {})
+    loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
+                           _mapping_without_duplicates)
+    loader.add_implicit_resolver('tag:yaml.org,2002:float', _FLOAT_12,
+                                 list('-+0123456789.iInN'))
+    return loader
+
+
+_StrictLoader = strict_loader()
 
 
 def load_world(path: str | Path) -> World:

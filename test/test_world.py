@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+import yaml
 
 from ellipse_nav import world_files
 from ellipse_nav.core import world as W
@@ -21,6 +22,25 @@ obstacles:
   - {x: 1.0, y: 2.0, A: 0.2, B: 0.1, omega: 0.0, vx: 0.01, vy: -0.02}
   - {x: 2.0, y: 2.0, A: 0.4, B: 0.05, omega: 1.0}
 """
+
+
+@pytest.fixture(params=['libyaml', 'python'])
+def parser(request, monkeypatch):
+    """Each YAML-level test under both parsers: libyaml's where PyYAML has it, PyYAML's own."""
+    if request.param == 'libyaml':
+        if not hasattr(yaml, 'CSafeLoader'):
+            pytest.skip('this PyYAML was built without libyaml')
+        base = yaml.CSafeLoader
+    else:
+        base = yaml.SafeLoader
+    monkeypatch.setattr(world_files, '_StrictLoader', world_files.strict_loader(base))
+    return request.param
+
+
+def test_the_fast_parser_is_used_where_pyyaml_has_it():
+    if not hasattr(yaml, 'CSafeLoader'):
+        pytest.skip('this PyYAML was built without libyaml')
+    assert issubclass(world_files._StrictLoader, yaml.CSafeLoader)
 
 
 def _write(tmp_path, text, name='w.yaml'):
@@ -60,7 +80,7 @@ def test_wall_and_trap_have_the_shapes_asked_for():
     assert moving.moving and np.sum(np.any(moving.velocities != 0, axis=1)) >= 2
 
 
-def test_round_trip_through_save(tmp_path):
+def test_round_trip_through_save(tmp_path, parser):
     w = world_files.load_world(_write(tmp_path, GOOD))
     out = W.save_world(w, tmp_path / 'sub' / 'copy.yaml')
     w2 = world_files.load_world(out)
@@ -71,7 +91,7 @@ def test_round_trip_through_save(tmp_path):
     assert w2.velocities[0].tolist() == [0.0, 0.0]
 
 
-def test_block_style_yaml_is_read_too(tmp_path):
+def test_block_style_yaml_is_read_too(tmp_path, parser):
     text = """\
 # comment
 name: "block style"
@@ -128,7 +148,7 @@ BAD = [
 
 
 @pytest.mark.parametrize('old,new,field,reason', BAD, ids=[b[2] + ':' + b[3] for b in BAD])
-def test_bad_world_names_file_field_and_reason(tmp_path, old, new, field, reason):
+def test_bad_world_names_file_field_and_reason(tmp_path, old, new, field, reason, parser):
     assert old in GOOD
     path = _write(tmp_path, GOOD.replace(old, new, 1), 'bad_world.yaml')
     with pytest.raises(W.WorldError) as info:
@@ -150,7 +170,7 @@ def test_bad_world_names_file_field_and_reason(tmp_path, old, new, field, reason
     ('- 1\n- 2\n', 'mapping'),
     ('name: t\n---\nname: u\n', 'one world per file'),
 ])
-def test_malformed_yaml_is_refused_with_file_and_line(tmp_path, text, words):
+def test_malformed_yaml_is_refused_with_file_and_line(tmp_path, text, words, parser):
     path = _write(tmp_path, text, 'broken.yaml')
     with pytest.raises(W.WorldError) as info:
         world_files.load_world(path)
