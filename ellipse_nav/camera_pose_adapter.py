@@ -15,8 +15,10 @@
   stamp (so camera latency is compensated) and extrapolated to now with the
   odometry twist. This also bridges camera dropouts, for at most
   ``dead_reckoning_timeout``; then nothing is published, the pose goes
-  stale and the controller stops the robot. Without odometry the detection
-  itself is published.
+  stale and the controller stops the robot. Without odometry, or while it
+  has been silent for ``odom_gap`` (a serial hiccup), the detection itself
+  is published, so the pose never waits on a stalled odometry stream while
+  the camera sees the robot.
 - ``camera/obstacles`` (PoseArray; detection ``i`` = row ``i`` of the table
   ``obstacle_sizes`` = ``[A0, B0, A1, B1, ...]``, ``A <= 0`` or missing rows
   use ``default_obstacle_size``) -> ``obstacles/camera`` (MarkerArray of
@@ -64,6 +66,8 @@ SPECS = (
               's', 0.01, 10.0),
     ParamSpec('use_odometry', True, 'bring detections forward and bridge dropouts with odom'),
     ParamSpec('odom_timeout', 0.5, 'odometry older than this is not used', 's', 0.01, 10.0),
+    ParamSpec('odom_gap', 0.1, 'odometry silent this long: detections are published as they '
+              'come', 's', 0.01, 10.0),
     ParamSpec('dead_reckoning_timeout', 2.0, 'longest dropout bridged by odometry; then the '
               'pose goes stale', 's', 0.0, 60.0),
     ParamSpec('rate', 10.0, 'rate of the stale-pose watchdog', 'Hz', 1.0, 500.0,
@@ -226,6 +230,18 @@ class CameraPoseAdapterNode(Node):
         _, received, pose = self._odom[-1]
         return pose if time.monotonic() - received <= values['odom_timeout'] else None
 
+    def _odom_silent(self, values: dict) -> bool:
+        """No odometry received for ``odom_gap`` (or ``odom_timeout``): it carries no pose now.
+
+        The fused pose goes out on odometry messages; without this, a pause
+        in odometry shorter than ``odom_timeout`` (0.5 s) would hold the
+        pose back longer than the controller's ``pose_timeout`` (0.3 s).
+        """
+        if not self._odom:
+            return True
+        silent = time.monotonic() - self._odom[-1][1]
+        return silent > min(values['odom_gap'], values['odom_timeout'])
+
     def _odom_at(self, stamp: float) -> np.ndarray | None:
         """Odometry pose at ``stamp`` [s]: interpolated, or the nearest end of the history.
 
@@ -281,9 +297,9 @@ class CameraPoseAdapterNode(Node):
         if self._bridging_logged or self._stale_logged:
             self.get_logger().info('camera back')
         self._bridging_logged = self._stale_logged = False
-        if self._fix_odom is None or self._odom_latest(values) is None:
-            self._publish(pose, values)   # camera only: publish the detection itself
-        # with odometry, the next odometry message publishes the fused pose
+        if self._fix_odom is None or self._odom_silent(values):
+            self._publish(pose, values)   # no odometry flowing: the detection itself
+        # odometry flowing: its next message publishes the fused pose
 
     def _plausible(self, pose: np.ndarray, stamp: float, values: dict, now: float) -> bool:
         """Is ``pose`` (detected at ``stamp``) reachable from the last fix?

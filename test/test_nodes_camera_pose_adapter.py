@@ -195,6 +195,28 @@ def test_odometry_bridges_a_dropout_then_the_pose_goes_stale(rig):
     # ... and then stopped (1 s of odometry without a pose): stale for the controller
 
 
+def test_a_pause_in_odometry_does_not_hold_the_pose_back(rig):
+    """Odometry silent for less than odom_timeout (a serial hiccup) while the camera sees.
+
+    The fused pose goes out on odometry messages; from odom_gap (0.1 s) on the
+    detections go out themselves, so the pose never waits out odom_timeout
+    (0.5 s), longer than the controller's pose_timeout (0.3 s).
+    """
+    _drive(rig, (0.0, 0.0), 0.1, 0.6, odom=True)
+    t_stop = time.monotonic()
+    _drive(rig, (0.06, 0.0), 0.1, 0.4)            # the camera goes on, the odometry does not
+    t_end = time.monotonic()
+    time.sleep(0.05)
+    with rig.lock:
+        times = np.array([t for t, _ in rig.poses if t > t_stop - 0.2]) - t_stop
+        last = rig.poses[-1][1]
+    assert times.size > 0 and times[0] < 0.0          # poses came before the pause ...
+    gaps = np.diff(np.append(times[times <= t_end - t_stop], t_end - t_stop))
+    assert gaps.max() < 0.3, gaps                     # ... and no gap a controller stops for
+    assert np.sum(times > 0.15) >= 5, times            # the detections, at the camera's rate
+    assert last == pytest.approx([0.06 + 0.1 * 11 / 30, 0.0, 0.0], abs=1e-6)
+
+
 def test_camera_obstacles_get_their_sizes_from_the_table():
     r = Rig(obstacle_sizes='[0.3,0.1,0.0,0.0]', default_obstacle_size='[0.05,0.04]')
     try:
