@@ -116,8 +116,9 @@ class Rig:
     def detect(self, pose):
         self.cam.publish(conversions.array_to_pose_stamped(pose, 'camera', self.stamp()))
 
-    def send_odom(self, pose, vw=(0.0, 0.0)):
-        self.odom.publish(conversions.make_odometry(pose, vw, self.stamp()))
+    def send_odom(self, pose, vw=(0.0, 0.0), stamp=None):
+        self.odom.publish(conversions.make_odometry(pose, vw,
+                                                    self.stamp() if stamp is None else stamp))
 
     def poses_after(self, t):
         with self.lock:
@@ -181,9 +182,14 @@ def test_odometry_bridges_a_dropout_then_the_pose_goes_stale(rig):
     # camera and odometry together, then the camera stops and odometry goes on
     _drive(rig, (0.0, 0.0), 0.1, 0.6, odom=True)
     t_drop = time.monotonic()
-    for i in range(int(3.0 * 50)):
-        x = 0.1 * (0.6 + i / 50.0)
-        rig.send_odom([x, 0.0, 0.0], (0.1, 0.0))
+    t0 = rig.node.get_clock().now()
+    for _ in range(int(3.0 * 50)):
+        # the pose at the message's own stamp, as a real odometry gives it: the adapter
+        # extrapolates each to now with the twist, so a pose off its stamp by the sender's
+        # jitter would step back by v times that jitter once messages queue up
+        now = rig.node.get_clock().now()
+        x = 0.06 + 0.1 * (now - t0).nanoseconds * 1e-9
+        rig.send_odom([x, 0.0, 0.0], (0.1, 0.0), stamp=now.to_msg())
         time.sleep(0.02)
     bridged = [(t, p) for t, p in rig.poses if t > t_drop]
     times = np.array([t for t, _ in bridged]) - t_drop
