@@ -66,8 +66,9 @@ SPECS = (
               's', 0.01, 10.0),
     ParamSpec('use_odometry', True, 'bring detections forward and bridge dropouts with odom'),
     ParamSpec('odom_timeout', 0.5, 'odometry older than this is not used', 's', 0.01, 10.0),
-    ParamSpec('odom_gap', 0.1, 'odometry silent this long: detections are published as they '
-              'come', 's', 0.01, 10.0),
+    ParamSpec('odom_gap', 0.1, 'odometry silent this long (keep it above the odometry '
+              'period, at most odom_timeout): detections are published as they come', 's',
+              0.01, 10.0),
     ParamSpec('dead_reckoning_timeout', 2.0, 'longest dropout bridged by odometry; then the '
               'pose goes stale', 's', 0.0, 60.0),
     ParamSpec('rate', 10.0, 'rate of the stale-pose watchdog', 'Hz', 1.0, 500.0,
@@ -177,6 +178,9 @@ class CameraPoseAdapterNode(Node):
         default = np.asarray(values['default_obstacle_size'], dtype=float)
         if default.shape != (2,) or not np.all(default > 0) or not np.all(np.isfinite(default)):
             raise ValueError('default_obstacle_size must be [A, B] with A, B > 0')
+        if values['odom_gap'] > values['odom_timeout']:
+            raise ValueError(f'odom_gap ({values["odom_gap"]} s) must not exceed odom_timeout '
+                             f'({values["odom_timeout"]} s)')
         return dict(values), Calibration(values)
 
     # ---------------------------------------------------------------- odometry
@@ -231,16 +235,18 @@ class CameraPoseAdapterNode(Node):
         return pose if time.monotonic() - received <= values['odom_timeout'] else None
 
     def _odom_silent(self, values: dict) -> bool:
-        """No odometry received for ``odom_gap`` (or ``odom_timeout``): it carries no pose now.
+        """No odometry received for ``odom_gap`` (<= ``odom_timeout``): it carries no pose now.
 
         The fused pose goes out on odometry messages; without this, a pause
         in odometry shorter than ``odom_timeout`` (0.5 s) would hold the
         pose back longer than the controller's ``pose_timeout`` (0.3 s).
+        Silence is counted from when the odometry callback last ran: after a
+        stall of this process itself, one queued detection may go out before
+        the queued odometry, behind it by the robot's motion in the stall.
         """
         if not self._odom:
             return True
-        silent = time.monotonic() - self._odom[-1][1]
-        return silent > min(values['odom_gap'], values['odom_timeout'])
+        return time.monotonic() - self._odom[-1][1] > values['odom_gap']
 
     def _odom_at(self, stamp: float) -> np.ndarray | None:
         """Odometry pose at ``stamp`` [s]: interpolated, or the nearest end of the history.
@@ -268,7 +274,10 @@ class CameraPoseAdapterNode(Node):
             odom = self._odom_latest(values)
         if self._fix is None or odom is None or self._fix_odom is None:
             return None
-        return compose(self._fix, relative(self._fix_odom, odom))
+        # odometry that came after the fix's stamp brackets it now (a fix taken while
+        # odometry paused was paired with the last odometry before the pause)
+        at_fix = self._odom_at(self._fix_stamp) if self._fix_stamp > 0.0 else self._fix_odom
+        return compose(self._fix, relative(at_fix, odom))
 
     # ---------------------------------------------------------------- camera
     def _on_detection(self, msg: PoseStamped) -> None:
@@ -293,7 +302,10 @@ class CameraPoseAdapterNode(Node):
         if not self._plausible(pose, stamp, values, now):
             return
         self._fix, self._fix_time, self._fix_stamp = pose, now, stamp
-        self._fix_odom = self._odom_at(stamp) if values['use_odometry'] else None
+        self._fix_odom = None
+        if values['use_odometry'] and self._odom:
+            # an unstamped detection is of now: the newest odometry, not the oldest kept
+            self._fix_odom = self._odom_at(stamp) if stamp > 0.0 else self._odom[-1][2]
         if self._bridging_logged or self._stale_logged:
             self.get_logger().info('camera back')
         self._bridging_logged = self._stale_logged = False

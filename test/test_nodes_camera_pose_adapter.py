@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
@@ -58,6 +59,12 @@ def test_bad_calibration_is_refused(values, match):
         Calibration({**DEFAULTS, **values})
 
 
+def test_odom_gap_above_odom_timeout_is_refused():
+    CameraPoseAdapterNode._build({**DEFAULTS, 'odom_gap': 0.5, 'odom_timeout': 0.5})
+    with pytest.raises(ValueError, match='odom_gap .* must not exceed odom_timeout'):
+        CameraPoseAdapterNode._build({**DEFAULTS, 'odom_gap': 0.6, 'odom_timeout': 0.5})
+
+
 def test_compose_and_relative_are_inverse_across_the_angle_wrap():
     a = np.array([0.3, -1.2, 3.1])
     b = np.array([0.5, 0.2, 3.0])   # a (+) b turns past +pi
@@ -85,7 +92,8 @@ class Rig:
         self.cam = self.node.create_publisher(PoseStamped, 'camera/robot_pose', qos.SENSOR)
         self.cam_obs = self.node.create_publisher(PoseArray, 'camera/obstacles', qos.SENSOR)
         self.odom = self.node.create_publisher(Odometry, 'odom', qos.SENSOR)
-        self.node.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
+        self.pose_sub = self.node.create_subscription(PoseStamped, 'pose', self._on_pose,
+                                                      qos.SENSOR)
         self.node.create_subscription(MarkerArray, 'obstacles/camera', self._on_obs, qos.LATCHED)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.adapter)
@@ -93,7 +101,8 @@ class Rig:
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
         assert wait_until(lambda: self.cam.get_subscription_count() > 0
-                          and self.odom.get_subscription_count() > 0, 10.0)
+                          and self.odom.get_subscription_count() > 0
+                          and self.pose_sub.get_publisher_count() > 0, 10.0)
 
     def _spin(self):
         while self.ctx.ok():
@@ -208,19 +217,74 @@ def test_a_pause_in_odometry_does_not_hold_the_pose_back(rig):
     detections go out themselves, so the pose never waits out odom_timeout
     (0.5 s), longer than the controller's pose_timeout (0.3 s).
     """
-    _drive(rig, (0.0, 0.0), 0.1, 0.6, odom=True)
+    _drive(rig, (0.0, 0.0), 0.1, 0.6, odom=True)   # 18 odometry messages, 18 detections
     t_stop = time.monotonic()
     _drive(rig, (0.06, 0.0), 0.1, 0.4)            # the camera goes on, the odometry does not
     t_end = time.monotonic()
-    time.sleep(0.05)
+    last = [0.06 + 0.1 * 11 / 30, 0.0, 0.0]      # the last detection
+    assert wait_until(lambda: rig.poses_after(t_end - 0.2)
+                      and np.allclose(rig.poses_after(t_end - 0.2)[-1], last, atol=1e-6), 2.0)
     with rig.lock:
-        times = np.array([t for t, _ in rig.poses if t > t_stop - 0.2]) - t_stop
-        last = rig.poses[-1][1]
-    assert times.size > 0 and times[0] < 0.0          # poses came before the pause ...
-    gaps = np.diff(np.append(times[times <= t_end - t_stop], t_end - t_stop))
-    assert gaps.max() < 0.3, gaps                     # ... and no gap a controller stops for
+        times = np.array([t for t, _ in rig.poses]) - t_stop
+    # while odometry flowed, a pose per odometry message (the first detection before any
+    # odometry may go out too), no detection of its own besides
+    assert np.sum(times < 0.0) <= 18 + 1, times
+    gaps = np.diff(np.append(times[(times > -0.2) & (times <= t_end - t_stop)], t_end - t_stop))
+    assert gaps.max() < 0.3, gaps                     # no gap a controller stops for
     assert np.sum(times > 0.15) >= 5, times            # the detections, at the camera's rate
-    assert last == pytest.approx([0.06 + 0.1 * 11 / 30, 0.0, 0.0], abs=1e-6)
+
+
+def test_a_fix_taken_while_odometry_paused_is_not_moved_twice(rig):
+    """Odometry resumes after a pause in which the camera saw the robot, then the camera stops.
+
+    The fused pose is the last fix moved by the odometry since that fix's stamp. A fix
+    taken in the pause was paired with the last odometry before it, so the whole pause's
+    motion was added again (3 cm here); now the odometry bracketing its stamp is used.
+    """
+    t0 = time.monotonic()
+    stamp0 = rig.node.get_clock().now()
+
+    def truth():
+        """The robot at 0.1 m/s along x, and the stamp of that instant."""
+        now = rig.node.get_clock().now()
+        return np.array([0.1 * (now - stamp0).nanoseconds * 1e-9, 0.0, 0.0]), now.to_msg()
+
+    for phase, duration in (('both', 0.6), ('camera', 0.3), ('odometry', 0.6)):
+        end = time.monotonic() + duration
+        while time.monotonic() < end:
+            pose, stamp = truth()
+            if phase != 'camera':
+                rig.send_odom(pose, (0.1, 0.0), stamp=stamp)
+            if phase != 'odometry':
+                rig.cam.publish(conversions.array_to_pose_stamped(pose, 'camera', stamp))
+            time.sleep(0.02)
+    t_resume = t0 + 0.9 + 0.05
+    with rig.lock:
+        after = [(t, p) for t, p in rig.poses if t > t_resume]
+    assert len(after) > 10
+    # each pose against where the robot was when it arrived (within a few ms of it)
+    errors = [abs(p[0] - 0.1 * (t - t0)) for t, p in after]
+    assert max(errors) < 0.01, max(errors)
+
+
+def test_an_unstamped_detection_is_fused_with_the_newest_odometry(rig):
+    """A tracker that leaves the stamp at zero: its detection is of now, not of the oldest
+    odometry kept (1 s of motion back here, which the fused pose would add again)."""
+    t0 = time.monotonic()
+    stamp0 = rig.node.get_clock().now()
+    sent = False
+    while time.monotonic() < t0 + 1.5:
+        now = rig.node.get_clock().now()
+        pose = np.array([0.1 * (now - stamp0).nanoseconds * 1e-9, 0.0, 0.0])
+        rig.send_odom(pose, (0.1, 0.0), stamp=now.to_msg())
+        if not sent and time.monotonic() > t0 + 1.0:
+            rig.cam.publish(conversions.array_to_pose_stamped(pose, 'camera', Time()))  # stamp 0
+            sent, t_sent = True, time.monotonic()
+        time.sleep(0.02)
+    with rig.lock:
+        after = [(t, p) for t, p in rig.poses if t > t_sent + 0.05]
+    assert len(after) > 10
+    assert max(abs(p[0] - 0.1 * (t - t0)) for t, p in after) < 0.01
 
 
 def test_camera_obstacles_get_their_sizes_from_the_table():
