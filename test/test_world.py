@@ -169,6 +169,9 @@ def test_bad_world_names_file_field_and_reason(tmp_path, old, new, field, reason
     ('', 'empty'),
     ('- 1\n- 2\n', 'mapping'),
     ('name: t\n---\nname: u\n', 'one world per file'),
+    ('name: t\nrobot: {x:\t0.3}\n', 'line 2'),                 # libyaml alone would accept it
+    ('name: t\narena: [0, 1,\t0, 1]  # a tab\tin a comment\n', 'a tab'),
+    ('name: ' + '[' * 5000 + ']' * 5000 + '\n', 'nesting'),
 ])
 def test_malformed_yaml_is_refused_with_file_and_line(tmp_path, text, words, parser):
     path = _write(tmp_path, text, 'broken.yaml')
