@@ -21,7 +21,7 @@ __all__ = ['load_world', 'save_world', 'WorldError']
 
 _SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 """libyaml's parser where PyYAML was built with it: 200 survey worlds load in
-1.2 s instead of 4.5 s (``benchmark run --worlds`` may read 1000 of them).
+0.9 s instead of 4.8-5.1 s (``benchmark run --worlds`` may read 1000 of them).
 The constructor and the resolver stay PyYAML's Python ones. The two parsers
 differ on tabs between tokens (libyaml accepts them), so :func:`load_world`
 refuses every tab outside a comment before parsing."""
