@@ -156,6 +156,7 @@ class CameraPoseAdapterNode(Node):
         self._fix: np.ndarray | None = None        # last accepted world pose
         self._fix_time = -math.inf                  # monotonic time of it
         self._fix_odom: np.ndarray | None = None    # odom pose at the fix
+        self._fix_pending = False                   # no odometry of the fix's stamp yet
         self._fix_stamp = -math.inf                 # header stamp [s] of the fix
         self._reject_since: float | None = None
         self._odom = collections.deque(maxlen=200)  # (stamp [s], monotonic, pose)
@@ -198,6 +199,12 @@ class CameraPoseAdapterNode(Node):
         stamp = conversions.stamp_to_seconds(msg.header.stamp)
         self._odom.append((stamp, time.monotonic(), pose))
         self._odom_vw = (stamp, vw)
+        if self._fix_pending and stamp >= self._fix_stamp:
+            # odometry now brackets the fix: without this, a fix taken while odometry paused
+            # stayed paired with the last odometry before the pause, and the first fused
+            # pose added the pause's motion again
+            self._fix_odom = self._odom_at(self._fix_stamp)
+            self._fix_pending = False
         values, _ = self._live.current
         if not values['use_odometry'] or self._fix is None:
             return
@@ -274,10 +281,7 @@ class CameraPoseAdapterNode(Node):
             odom = self._odom_latest(values)
         if self._fix is None or odom is None or self._fix_odom is None:
             return None
-        # odometry that came after the fix's stamp brackets it now (a fix taken while
-        # odometry paused was paired with the last odometry before the pause)
-        at_fix = self._odom_at(self._fix_stamp) if self._fix_stamp > 0.0 else self._fix_odom
-        return compose(self._fix, relative(at_fix, odom))
+        return compose(self._fix, relative(self._fix_odom, odom))
 
     # ---------------------------------------------------------------- camera
     def _on_detection(self, msg: PoseStamped) -> None:
@@ -302,10 +306,13 @@ class CameraPoseAdapterNode(Node):
         if not self._plausible(pose, stamp, values, now):
             return
         self._fix, self._fix_time, self._fix_stamp = pose, now, stamp
-        self._fix_odom = None
+        self._fix_odom, self._fix_pending = None, False
         if values['use_odometry'] and self._odom:
             # an unstamped detection is of now: the newest odometry, not the oldest kept
             self._fix_odom = self._odom_at(stamp) if stamp > 0.0 else self._odom[-1][2]
+            # no odometry of the fix's instant yet (odometry late or paused): pair the fix
+            # again with the first odometry at or after its stamp (see _on_odom)
+            self._fix_pending = stamp > 0.0 and self._odom[-1][0] < stamp
         if self._bridging_logged or self._stale_logged:
             self.get_logger().info('camera back')
         self._bridging_logged = self._stale_logged = False

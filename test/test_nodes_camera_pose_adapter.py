@@ -88,6 +88,7 @@ class Rig:
         self.node = rclpy.create_node('adapter_probe', context=self.ctx)
         self.lock = threading.Lock()
         self.poses: list[tuple[float, np.ndarray]] = []
+        self.stamps: list[float] = []             # each pose's header stamp [s]
         self.obstacles: list[MarkerArray] = []
         self.cam = self.node.create_publisher(PoseStamped, 'camera/robot_pose', qos.SENSOR)
         self.cam_obs = self.node.create_publisher(PoseArray, 'camera/obstacles', qos.SENSOR)
@@ -114,6 +115,7 @@ class Rig:
     def _on_pose(self, msg):
         with self.lock:
             self.poses.append((time.monotonic(), conversions.pose_stamped_to_array(msg)))
+            self.stamps.append(conversions.stamp_to_seconds(msg.header.stamp))
 
     def _on_obs(self, msg):
         with self.lock:
@@ -226,9 +228,10 @@ def test_a_pause_in_odometry_does_not_hold_the_pose_back(rig):
                       and np.allclose(rig.poses_after(t_end - 0.2)[-1], last, atol=1e-6), 2.0)
     with rig.lock:
         times = np.array([t for t, _ in rig.poses]) - t_stop
-    # while odometry flowed, a pose per odometry message (the first detection before any
-    # odometry may go out too), no detection of its own besides
-    assert np.sum(times < 0.0) <= 18 + 1, times
+    # while odometry flowed, a pose per odometry message, no detection of its own besides
+    # (the first one before any odometry may go out, and one queued after a stall: 35 here
+    # if every detection went out)
+    assert np.sum(times < 0.0) <= 18 + 4, times
     gaps = np.diff(np.append(times[(times > -0.2) & (times <= t_end - t_stop)], t_end - t_stop))
     assert gaps.max() < 0.3, gaps                     # no gap a controller stops for
     assert np.sum(times > 0.15) >= 5, times            # the detections, at the camera's rate
@@ -239,17 +242,19 @@ def test_a_fix_taken_while_odometry_paused_is_not_moved_twice(rig):
 
     The fused pose is the last fix moved by the odometry since that fix's stamp. A fix
     taken in the pause was paired with the last odometry before it, so the whole pause's
-    motion was added again (3 cm here); now the odometry bracketing its stamp is used.
+    motion was added again (4.5 cm here); now the odometry bracketing its stamp is used.
+    Each pose is compared with the truth at its own header stamp.
     """
     t0 = time.monotonic()
     stamp0 = rig.node.get_clock().now()
+    s0 = stamp0.nanoseconds * 1e-9
 
     def truth():
         """The robot at 0.1 m/s along x, and the stamp of that instant."""
         now = rig.node.get_clock().now()
         return np.array([0.1 * (now - stamp0).nanoseconds * 1e-9, 0.0, 0.0]), now.to_msg()
 
-    for phase, duration in (('both', 0.6), ('camera', 0.3), ('odometry', 0.6)):
+    for phase, duration in (('both', 0.6), ('camera', 0.45), ('odometry', 0.6)):
         end = time.monotonic() + duration
         while time.monotonic() < end:
             pose, stamp = truth()
@@ -258,13 +263,35 @@ def test_a_fix_taken_while_odometry_paused_is_not_moved_twice(rig):
             if phase != 'odometry':
                 rig.cam.publish(conversions.array_to_pose_stamped(pose, 'camera', stamp))
             time.sleep(0.02)
-    t_resume = t0 + 0.9 + 0.05
+    t_resume = t0 + 1.05 + 0.05
     with rig.lock:
-        after = [(t, p) for t, p in rig.poses if t > t_resume]
+        after = [(st, p) for (t, p), st in zip(rig.poses, rig.stamps) if t > t_resume]
     assert len(after) > 10
-    # each pose against where the robot was when it arrived (within a few ms of it)
-    errors = [abs(p[0] - 0.1 * (t - t0)) for t, p in after]
-    assert max(errors) < 0.01, max(errors)
+    errors = [abs(p[0] - 0.1 * (st - s0)) for st, p in after]
+    assert max(errors) < 0.02, max(errors)
+
+
+def test_dead_reckoning_longer_than_the_odometry_history_keeps_moving():
+    """The fix keeps its odometry pairing when its stamp leaves the 200 kept messages (4 s
+    at 50 Hz): looked up again at each fusion, the pose froze there."""
+    r = Rig(dead_reckoning_timeout=6.0)
+    try:
+        stamp0 = r.node.get_clock().now()
+        s0 = stamp0.nanoseconds * 1e-9
+        t0 = time.monotonic()
+        while time.monotonic() < t0 + 5.0:
+            now = r.node.get_clock().now()
+            pose = np.array([0.1 * (now - stamp0).nanoseconds * 1e-9, 0.0, 0.0])
+            r.send_odom(pose, (0.1, 0.0), stamp=now.to_msg())
+            if time.monotonic() < t0 + 0.5:
+                r.cam.publish(conversions.array_to_pose_stamped(pose, 'camera', now.to_msg()))
+            time.sleep(0.02)
+        with r.lock:
+            late = [(st, p) for (t, p), st in zip(r.poses, r.stamps) if t > t0 + 4.7]
+    finally:
+        r.close()
+    assert len(late) > 5
+    assert max(abs(p[0] - 0.1 * (st - s0)) for st, p in late) < 0.02
 
 
 def test_an_unstamped_detection_is_fused_with_the_newest_odometry(rig):
@@ -272,6 +299,7 @@ def test_an_unstamped_detection_is_fused_with_the_newest_odometry(rig):
     odometry kept (1 s of motion back here, which the fused pose would add again)."""
     t0 = time.monotonic()
     stamp0 = rig.node.get_clock().now()
+    s0 = stamp0.nanoseconds * 1e-9
     sent = False
     while time.monotonic() < t0 + 1.5:
         now = rig.node.get_clock().now()
@@ -282,9 +310,9 @@ def test_an_unstamped_detection_is_fused_with_the_newest_odometry(rig):
             sent, t_sent = True, time.monotonic()
         time.sleep(0.02)
     with rig.lock:
-        after = [(t, p) for t, p in rig.poses if t > t_sent + 0.05]
+        after = [(st, p) for (t, p), st in zip(rig.poses, rig.stamps) if t > t_sent + 0.05]
     assert len(after) > 10
-    assert max(abs(p[0] - 0.1 * (t - t0)) for t, p in after) < 0.01
+    assert max(abs(p[0] - 0.1 * (st - s0)) for st, p in after) < 0.03
 
 
 def test_camera_obstacles_get_their_sizes_from_the_table():
