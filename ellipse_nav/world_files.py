@@ -23,8 +23,9 @@ _SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 """libyaml's parser where PyYAML was built with it: 200 survey worlds load in
 0.9 s instead of 4.8-5.1 s (``benchmark run --worlds`` may read 1000 of them).
 The constructor and the resolver stay PyYAML's Python ones. The two parsers
-differ on tabs between tokens (libyaml accepts them), so :func:`load_world`
-refuses every tab outside a comment before parsing."""
+differ on tabs between tokens (libyaml accepts them), so a file with a tab
+anywhere but in its indentation (refused first) goes to PyYAML's own parser,
+on every build alike."""
 
 # YAML 1.2 floats: PyYAML follows YAML 1.1, where 1e-1, NaN and inf are strings,
 # so a world with B: 1e-1 would be refused as "not a number".
@@ -70,6 +71,7 @@ def strict_loader(base: type = _SAFE_LOADER) -> type:
 
 
 _StrictLoader = strict_loader()
+_PURE_LOADER = strict_loader(yaml.SafeLoader)
 
 
 def load_world(path: str | Path) -> World:
@@ -99,10 +101,9 @@ def load_world(path: str | Path) -> World:
         if line[:len(line) - len(line.lstrip())].count('\t'):
             raise WorldError(src, f'line {number}', 'a tab in the indentation (YAML indents '
                              'with spaces)')
-        if '\t' in line.split('#', 1)[0]:
-            raise WorldError(src, f'line {number}', 'a tab (world files separate with spaces)')
     try:
-        data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - SafeConstructor only
+        loader = _PURE_LOADER if '\t' in text else _StrictLoader
+        data = yaml.load(text, Loader=loader)  # noqa: S506 - SafeConstructor only
     except yaml.composer.ComposerError as exc:
         if 'single document' in str(exc):
             raise WorldError(src, '', 'one world per file: found a second YAML document') from exc

@@ -170,7 +170,8 @@ def test_bad_world_names_file_field_and_reason(tmp_path, old, new, field, reason
     ('- 1\n- 2\n', 'mapping'),
     ('name: t\n---\nname: u\n', 'one world per file'),
     ('name: t\nrobot: {x:\t0.3}\n', 'line 2'),                 # libyaml alone would accept it
-    ('name: t\narena: [0, 1,\t0, 1]  # a tab\tin a comment\n', 'a tab'),
+    ('name: t\narena: [0, 1,\t0, 1]  # a tab\tin a comment\n', 'line 2'),
+    ('name: "wall#1"\t# a comment\n', 'line 1'),               # a "#" that starts none
     ('name: ' + '[' * 5000 + ']' * 5000 + '\n', 'nesting'),
 ])
 def test_malformed_yaml_is_refused_with_file_and_line(tmp_path, text, words, parser):
@@ -178,6 +179,11 @@ def test_malformed_yaml_is_refused_with_file_and_line(tmp_path, text, words, par
     with pytest.raises(W.WorldError) as info:
         world_files.load_world(path)
     assert str(path) in str(info.value) and words in str(info.value)
+
+
+def test_a_tab_in_a_comment_is_read_alike_by_both_parsers(tmp_path, parser):
+    w = world_files.load_world(_write(tmp_path, GOOD + '# a\ttab, in a comment only\n'))
+    assert len(w.obstacles) == 4
 
 
 def test_missing_file_is_a_world_error(tmp_path):
