@@ -380,8 +380,8 @@ def _closest_in_frame(a, b, loc, shape):
     Returns flat ``(d, x0, x1)``: signed distance and closest point, ``shape`` raveled.
     """
     # flat contiguous copies: the loops below run much faster than on strided views
-    a = np.broadcast_to(a, shape).ravel()
-    b = np.broadcast_to(b, shape).ravel()
+    a = (a if a.shape == shape else np.broadcast_to(a, shape)).ravel()
+    b = (b if b.shape == shape else np.broadcast_to(b, shape)).ravel()
     u0, u1 = loc[..., 0].ravel(), loc[..., 1].ravel()
     if a.size <= _SCALAR_MAX:
         try:
@@ -472,6 +472,8 @@ def _root_newton_scalar(n0, z1s, rm):
         u_new = u - step
         u = u_new if u_new >= lo or u_new != u_new else lo      # _np_max, inlined
         u = u if u <= hi or u != u else hi                       # _np_min, inlined
+        if step == 0.0:
+            break        # a fixed point: the steps left would change no bit
     return u, abs(step) <= _FAST_TOL * u and u == u_new
 
 
