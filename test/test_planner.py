@@ -100,8 +100,8 @@ def test_the_fallback_grid_reuses_the_first_clearance_grid_and_equals_one_made_a
     start, goal, valid = np.zeros(2), np.array([2.0, 0.0]), np.ones(len(ring), bool)
     batch = (start, goal, ring[None], valid[None], R_R)
     box = planner._box(np.stack([start, goal]), OPT.pad)     # robot and goal grown by pad
-    strict, _ = planner._make_field(*batch, OPT.clearance, OPT, box)
-    fresh, _ = planner._make_field(*batch, OPT.min_clearance, OPT, box)
+    strict = planner._make_field(*batch, OPT.clearance, OPT, box)
+    fresh = planner._make_field(*batch, OPT.min_clearance, OPT, box)
     assert strict.path_from(start) is None and fresh.path_from(start) is not None
     calls = []
     made = planner.grid.clearance_field
@@ -123,7 +123,7 @@ def _every_try_in_order(start, goal, obstacles, valid, detour):
     tries = [(b, c) for c in clearances for b in boxes] if detour else \
         [(b, c) for b in boxes for c in clearances]
     for box, c in tries:
-        field, _ = planner._make_field(start, goal, obstacles, valid, R_R, c, OPT, box)
+        field = planner._make_field(start, goal, obstacles, valid, R_R, c, OPT, box)
         if field.path_from(start) is not None:
             break
     return field, len(boxes)
@@ -222,8 +222,8 @@ def test_a_detour_with_no_way_round_still_squeezes():
     assert field.squeeze and np.abs(field.path_from(start)[:, 0]).max() < 0.2
     # made on the first box's clearance grid from its 5 cm try: the same as made afresh
     box = planner._box(np.stack([start, goal]), OPT.pad)
-    fresh, _ = planner._make_field(start, goal, wall[None], valid[None], R_R,
-                                   OPT.min_clearance, OPT, box)
+    fresh = planner._make_field(start, goal, wall[None], valid[None], R_R,
+                                OPT.min_clearance, OPT, box)
     assert np.array_equal(field.dist, fresh.dist)
     assert np.array_equal(field.clearance, fresh.clearance)
 

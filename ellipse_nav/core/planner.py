@@ -334,7 +334,7 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
             if b not in raws:                     # one clearance grid per box, the widest
                 raws[b] = _box_raw(obstacles, valid, robot_radius, clearances[0], options,
                                    boxes[b])
-            field = _make_field(*args, clearance, options, boxes[b], raws[b])[0]
+            field = _make_field(*args, clearance, options, boxes[b], raws[b])
             made[b, clearance] = field, field.path_from(start) is not None
         return made[b, clearance][1]
 
@@ -356,13 +356,12 @@ def _box(points: np.ndarray, pad: float) -> tuple:
 
 
 def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options, box,
-                raw=None) -> tuple:
+                raw=None) -> GoalField:
     """:func:`goal_field` at one clearance on one box (``obstacles`` (1, N, 5), ``valid`` (1, N)).
 
-    ``box`` is ``(origin, extent)`` [m]. Returns the field and the
-    clearance grid it was made on, which a smaller ``clearance`` on the same
-    inputs and box may pass as ``raw`` instead of computing it again (the
-    grid clipped lower is the same grid).
+    ``box`` is ``(origin, extent)`` [m]. ``raw`` is :func:`_box_raw`'s
+    clearance grid of that box at this or a larger clearance (the grid
+    clipped lower is the same grid); None makes it here.
     """
     origin, extent = box
     h = _pitch(extent, options)
@@ -384,7 +383,7 @@ def _make_field(start, goal, obstacles, valid, robot_radius, clearance, options,
     dist = grid.grid_distances(free[None], g_cell[None], h)[0]
     return GoalField(dist, origin, h, goal.copy(), obstacles[0][valid[0]].copy(),
                      field - robot_radius, options.min_clearance, options.escape_radius,
-                     options.min_clearance == clearance < options.clearance), raw
+                     options.min_clearance == clearance < options.clearance)
 
 
 def _pitch(extent: np.ndarray, options: ReplanOptions) -> float:
