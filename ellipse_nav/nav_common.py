@@ -329,34 +329,49 @@ class NavInputs:
         return None
 
 
+WAKE_PERIOD = 0.1
+"""[s]: the longest the executor waits, so a signal is acted on within this."""
+
+
 def run_node(factory, args=None) -> None:
     """Jazzy main loop shared by every node of the package.
 
     ``rclpy.init``, build the node, spin until Ctrl-C / SIGTERM, destroy it,
-    ``try_shutdown``. A node whose parameters or files are invalid raises
-    ``ValueError`` in its constructor: that is printed as one ``[FATAL]``
-    line (no traceback) and the process exits 1, which ``bringup`` reports.
-    A publish or a take that races with the signal handler's context
-    shutdown raises ``RCLError``, or a bare ``RuntimeError`` from rclpy's
-    bindings (seen once in CI: "Unable to convert call argument '0' to
-    Python object" in ``take_message`` after SIGINT); once the context is
-    shut down that is a normal end, not a crash.
+    ``try_shutdown``. rclpy's own signal handlers are not installed: they
+    shut the context down inside the signal, so the node's last messages
+    (the controller's zero ``cmd_vel``) could no longer be published. Here
+    SIGINT and SIGTERM raise KeyboardInterrupt in the main thread instead,
+    the executor waits at most :data:`WAKE_PERIOD` so that it sees it, and
+    ``destroy_node`` runs while the context is still up; a second signal
+    during that ends the process at once. A node whose parameters or files
+    are invalid raises ``ValueError`` (or rclpy's ``ParameterException``
+    for a value out of its declared range or of the wrong type) in its
+    constructor: that is printed as one ``[FATAL]`` line (no traceback) and
+    the process exits 1, which ``bringup`` reports. A publish or a take that
+    races with a context shutdown raises ``RCLError``, or a bare
+    ``RuntimeError`` from rclpy's bindings (seen once in CI: "Unable to
+    convert call argument '0' to Python object" in ``take_message`` after
+    SIGINT); once the context is shut down that is a normal end, not a crash.
     """
+    import signal
     import sys
 
     import rclpy
+    from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
-    rclpy.init(args=args)
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     failed = False
     try:
         try:
             node = factory()
-        except ValueError as exc:
+        except (ValueError, ParameterException) as exc:
             print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
             failed = True
             return
-        rclpy.spin(node)
+        _spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:                 # RCLError is one
@@ -366,5 +381,26 @@ def run_node(factory, args=None) -> None:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         if failed:
             sys.exit(1)
+
+
+def _interrupt(signum: int, _frame) -> None:
+    """SIGINT / SIGTERM: a KeyboardInterrupt now; the next such signal ends the process."""
+    import signal
+    signal.signal(signum, signal.SIG_DFL)
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def _spin(node: Node) -> None:
+    """Execute the node's callbacks until its context shuts down (or a signal)."""
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while node.context.ok():
+            executor.spin_once(timeout_sec=WAKE_PERIOD)
+    finally:
+        executor.remove_node(node)

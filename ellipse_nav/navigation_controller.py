@@ -46,6 +46,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, PoseStamped, Twist
+from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -56,6 +57,9 @@ from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_SPECS, GOAL_SPECS, IR_
                                     NavInputs, NavSettings, RangeInputs, ReachedLatch,
                                     build_settings, run_node)
 from ellipse_nav.params import LiveSettings, ParamSpec
+
+SHUTDOWN_ACK_TIMEOUT = 0.5
+"""[s]: at shutdown, the longest wait for the subscribers to acknowledge the last zero."""
 
 TARGET_RESOLUTION = 0.005
 """[m]: ``nav/target`` is published again when the steered-to point moves this far."""
@@ -395,9 +399,11 @@ class NavigationControllerNode(Node):
             self._orbit_shown = False
 
     def destroy_node(self):
-        """Send a last zero command, then destroy the node."""
+        """Send a last zero command (acknowledged, or 0.5 s at most), then destroy the node."""
         try:
             self._pub_cmd.publish(conversions.array_to_twist((0.0, 0.0)))
+            # a reliable sample can still be lost if its writer goes before the reader acks it
+            self._pub_cmd.wait_for_all_acked(Duration(seconds=SHUTDOWN_ACK_TIMEOUT))
         except Exception:  # noqa: BLE001 - the context may already be shut down
             pass
         self._grids.shutdown(wait=False, cancel_futures=True)

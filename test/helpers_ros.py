@@ -162,3 +162,48 @@ class Probe:
         """Shut the context down and join the spin thread."""
         self.context.try_shutdown()
         self._thread.join(2.0)
+
+
+class CommandFeed:
+    """Feeds a controller ``pose`` (fixed) and ``obstacles`` at 50 Hz; records ``cmd_vel``.
+
+    Parameters
+    ----------
+    probe : Probe
+        The node that publishes and listens (its spin thread runs the callbacks).
+    pose : tuple of float
+        ``(x, y, theta)`` sent every period [m, m, rad].
+    """
+
+    def __init__(self, probe: Probe, pose: tuple[float, float, float]) -> None:
+        import numpy as np
+        from geometry_msgs.msg import Twist
+        from visualization_msgs.msg import MarkerArray
+
+        from ellipse_nav import conversions, qos
+        self.probe, self.pose = probe, pose
+        self.lock = threading.Lock()
+        self.cmds: list[tuple[float, float, float]] = []
+        self.obstacles = np.zeros((0, 5))
+        node = probe.node
+        self.pose_pub = node.create_publisher(conversions.PoseStamped, 'pose', qos.SENSOR)
+        self.obs_pub = node.create_publisher(MarkerArray, 'obstacles', qos.LATCHED)
+        self.cmd_sub = node.create_subscription(Twist, 'cmd_vel', self._on_cmd, qos.COMMAND)
+        node.create_timer(0.02, self._tick)
+
+    def _on_cmd(self, msg) -> None:
+        with self.lock:
+            self.cmds.append((time.monotonic(), msg.linear.x, msg.angular.z))
+
+    def _tick(self) -> None:
+        from ellipse_nav import conversions
+        stamp = self.probe.node.get_clock().now().to_msg()
+        self.pose_pub.publish(conversions.array_to_pose_stamped(self.pose, 'world', stamp))
+        self.obs_pub.publish(conversions.ellipses_to_marker_array(
+            self.obstacles, list(range(len(self.obstacles))), 'map', 'world', stamp))
+
+    def commands_after(self, t: float):
+        """``(v, w)`` rows of the commands received after ``t`` (monotonic) [m/s, rad/s]."""
+        import numpy as np
+        with self.lock:
+            return np.array([(v, w) for (tt, v, w) in self.cmds if tt > t]).reshape(-1, 2)

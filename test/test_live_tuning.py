@@ -6,19 +6,15 @@ next step on; an invalid one is refused with a reason and changes nothing
 """
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import Twist
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter, parameter_value_to_python
-from visualization_msgs.msg import MarkerArray
 
-from ellipse_nav import conversions, qos
 from ellipse_nav.core.control import NavGains
-from helpers_ros import NodeProcess, Probe, ros_env, wait_until
+from helpers_ros import CommandFeed, NodeProcess, Probe, ros_env, wait_until
 
 DOMAIN = 41
 ENV = ros_env(DOMAIN)
@@ -26,35 +22,14 @@ START = (0.3, 0.3, 0.785)          # heading straight at the default goal (2.7, 
 OBSTACLE = (1.0, 1.0, 0.2, 0.1, 0.3)  # on the robot-goal line: avoidance
 
 
-class Harness:
-    """Feeds pose and obstacles to the controller, records cmd_vel with arrival times."""
+class Harness(CommandFeed):
+    """Feeds pose and obstacles to the controller, records cmd_vel, calls its parameters."""
 
     def __init__(self, probe: Probe) -> None:
-        self.probe = probe
+        super().__init__(probe, START)
         node = probe.node
-        self.lock = threading.Lock()
-        self.cmds: list[tuple[float, float, float]] = []
-        self.pose_pub = node.create_publisher(conversions.PoseStamped, 'pose', qos.SENSOR)
-        self.obs_pub = node.create_publisher(MarkerArray, 'obstacles', qos.LATCHED)
-        node.create_subscription(Twist, 'cmd_vel', self._on_cmd, qos.COMMAND)
-        self.obstacles = np.zeros((0, 5))
-        node.create_timer(0.02, self._tick)
         self.set_client = node.create_client(SetParameters, '/navigation_controller/set_parameters')
         self.get_client = node.create_client(GetParameters, '/navigation_controller/get_parameters')
-
-    def _on_cmd(self, msg: Twist) -> None:
-        with self.lock:
-            self.cmds.append((time.monotonic(), msg.linear.x, msg.angular.z))
-
-    def _tick(self) -> None:
-        stamp = self.probe.node.get_clock().now().to_msg()
-        self.pose_pub.publish(conversions.array_to_pose_stamped(START, 'world', stamp))
-        self.obs_pub.publish(conversions.ellipses_to_marker_array(
-            self.obstacles, list(range(len(self.obstacles))), 'map', 'world', stamp))
-
-    def commands_after(self, t: float) -> np.ndarray:
-        with self.lock:
-            return np.array([(v, w) for (tt, v, w) in self.cmds if tt > t]).reshape(-1, 2)
 
     def settle(self, n: int = 5) -> tuple[float, float]:
         """Wait for ``n`` fresh commands and return the last one."""

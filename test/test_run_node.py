@@ -15,7 +15,7 @@ class _Node:
 @pytest.fixture
 def fake_rclpy(monkeypatch):
     state = {'ok': True, 'shut': 0}
-    monkeypatch.setattr(rclpy, 'init', lambda args=None: None)
+    monkeypatch.setattr(rclpy, 'init', lambda args=None, **_: None)
     monkeypatch.setattr(rclpy, 'ok', lambda: state['ok'])
     monkeypatch.setattr(rclpy, 'try_shutdown',
                         lambda: state.__setitem__('shut', state['shut'] + 1))
@@ -34,14 +34,14 @@ def _spin_raising(state, exc, shut_down_first):
                                               "object"), KeyboardInterrupt()])
 def test_an_error_of_a_take_racing_with_shutdown_is_a_normal_end(fake_rclpy, monkeypatch, exc):
     node = _Node()
-    monkeypatch.setattr(rclpy, 'spin', _spin_raising(fake_rclpy, exc, shut_down_first=True))
+    monkeypatch.setattr(nav_common, '_spin', _spin_raising(fake_rclpy, exc, shut_down_first=True))
     nav_common.run_node(lambda: node)                      # returns: exit code 0
     assert node.destroyed and fake_rclpy['shut'] == 1
 
 
 def test_a_runtime_error_while_the_context_is_up_is_a_crash(fake_rclpy, monkeypatch):
     node = _Node()
-    monkeypatch.setattr(rclpy, 'spin', _spin_raising(fake_rclpy, RuntimeError('bug'),
+    monkeypatch.setattr(nav_common, '_spin', _spin_raising(fake_rclpy, RuntimeError('bug'),
                                                      shut_down_first=False))
     with pytest.raises(RuntimeError, match='bug'):
         nav_common.run_node(lambda: node)
