@@ -58,6 +58,7 @@ class ActionSelectorNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('action_selector', **kwargs)
         self._live = LiveSettings(self, SPECS, self._build, self._on_settings)
+        self._last_goal_params = self._live.current[0].goal
         self._inputs = NavInputs()
         self._reached = ReachedLatch()
         self._mode = ''
@@ -78,12 +79,9 @@ class ActionSelectorNode(Node):
 
     @staticmethod
     def _build(values: dict):
-        # gains the selector does not use must not make its own values invalid, and R3's
-        # distance is lowered to fit a small margin or robot (as NavGains.fitted does)
+        # gains the selector does not use must not make its own values invalid; those it
+        # uses are checked as the controller checks them, so the two refuse the same values
         full = dict(values)
-        growth = float(values['margin']) + float(values['robot_radius'])
-        if growth > 0.0:
-            full['handover_distance'] = min(float(values['handover_distance']), growth)
         fitted = NavGains.fitted(**{name: float(values[name])
                                     for name in ('margin', 'robot_radius', 'target_radius')})
         for name in GAIN_NAMES:
@@ -92,8 +90,7 @@ class ActionSelectorNode(Node):
         return (build_settings(full), float(values['heartbeat_period']))
 
     def _on_settings(self, new) -> None:
-        old_goal = getattr(self, '_last_goal_params', None)
-        if old_goal is not None and old_goal != new[0].goal:
+        if self._last_goal_params != new[0].goal:
             self._inputs.goal_msg = None  # a new goal parameter is the latest command
             self._steered_to = None       # the controller's target was for the old goal
         self._last_goal_params = new[0].goal

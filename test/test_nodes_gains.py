@@ -1,4 +1,5 @@
 """The method's deviations (R1-R11) are live ROS parameters of the controller."""
+import contextlib
 import os
 
 import pytest
@@ -11,15 +12,24 @@ from ellipse_nav.navigation_controller import NavigationControllerNode
 DOMAIN = 48
 
 
-@pytest.fixture(scope='module')
-def node():
+@contextlib.contextmanager
+def _private(node_class):
+    """A node of ``node_class`` in a context of its own on this module's domain."""
     os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=DOMAIN)
-    n = NavigationControllerNode(context=ctx)
-    yield n
-    n.destroy_node()
-    rclpy.try_shutdown(context=ctx)
+    n = node_class(context=ctx)
+    try:
+        yield n
+    finally:
+        n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture(scope='module')
+def node():
+    with _private(NavigationControllerNode) as n:
+        yield n
 
 
 def _gains(node) -> NavGains:
@@ -117,15 +127,6 @@ def test_r10_counts_the_time_between_steps_but_never_more_than_a_period(node):
     assert node._step_interval(100.0) == pytest.approx(period)
     assert node._step_interval(100.0 + 0.25 * period) == pytest.approx(0.25 * period)
     assert node._step_interval(130.0) == pytest.approx(period)
-
-
-def test_the_selector_keeps_r3_within_a_smaller_margin_and_robot():
-    """It fills R3's distance from the defaults: a small margin or robot must not be refused."""
-    from ellipse_nav.action_selector import SPECS, ActionSelectorNode
-    values = {spec.name: spec.default for spec in SPECS}
-    values.update(margin=0.02, robot_radius=0.04)
-    settings, _ = ActionSelectorNode._build(values)
-    assert settings.gains.handover_distance == pytest.approx(0.06)
 
 
 def _replan(node):
@@ -256,3 +257,41 @@ def test_a_grid_for_a_forgotten_plan_is_dropped(node):
     sub = node._sub_target(opts, settings, target, obstacles, valid, 0.1)
     assert np.allclose(sub, target) and node._replanner.plans[0] == 0
     node._forget_plan()
+
+
+@pytest.fixture(scope='module')
+def selector():
+    from ellipse_nav.action_selector import ActionSelectorNode
+    with _private(ActionSelectorNode) as n:
+        yield n
+
+
+@pytest.mark.parametrize('params', [[('handover_distance', 0.3)], [('margin', 0.0)],
+                                    [('robot_radius', 0.02)]])
+def test_the_selector_refuses_the_r3_distances_the_controller_refuses(node, selector, params):
+    # both run Algorithm 1 with R3: a value one takes and the other refuses splits their modes
+    for n in (node, selector):
+        before = _gains(n)
+        result = n.set_parameters_atomically([Parameter(k, value=v) for k, v in params])
+        assert not result.successful and 'handover_distance' in result.reason, n.get_name()
+        assert _gains(n) == before
+
+
+def test_the_selector_takes_a_new_goal_parameter_over_an_earlier_goal_message():
+    # a node of its own: its first successful parameter change is this goal's
+    from geometry_msgs.msg import PoseStamped
+
+    from ellipse_nav.action_selector import ActionSelectorNode
+    with _private(ActionSelectorNode) as selector:
+        _goal_parameter_wins(selector, PoseStamped())
+
+
+def _goal_parameter_wins(selector, msg) -> None:
+    msg.header.frame_id = 'world'
+    msg.pose.position.x, msg.pose.position.y, msg.pose.orientation.w = 1.0, 1.0, 1.0
+    selector._on_goal(msg)
+    settings = selector._live.current[0]
+    assert selector._inputs.goal(settings) == (1.0, 1.0)
+    assert selector.set_parameters([Parameter('goal_x', value=2.0)])[0].successful
+    settings = selector._live.current[0]
+    assert selector._inputs.goal(settings) == (2.0, settings.goal[1])
