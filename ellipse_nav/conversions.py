@@ -47,13 +47,33 @@ def _yaw_xyzw(yaw: float) -> tuple[float, float, float, float]:
 
 
 def quaternion_to_yaw(q: Quaternion) -> float:
-    """Return the yaw [rad] in [-pi, pi] of a quaternion (roll, pitch ignored)."""
+    """Return the yaw [rad] in [-pi, pi] of a quaternion of any length (roll, pitch ignored).
+
+    Raises
+    ------
+    ValueError
+        If a component is not finite, or all are zero (no rotation at all).
+    """
     return _yaw(q.x, q.y, q.z, q.w)
 
 
 def _yaw(x: float, y: float, z: float, w: float) -> float:
-    """:func:`quaternion_to_yaw` of the components ``(x, y, z, w)``."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    """:func:`quaternion_to_yaw` of the components ``(x, y, z, w)``.
+
+    ``atan2(2 (w z + x y), w^2 + x^2 - y^2 - z^2)``: both arguments scale
+    with the squared length, so the angle does not depend on it (the usual
+    ``1 - 2 (y^2 + z^2)`` holds for unit length only: ``(0, 0, 1, 1)`` gave
+    116.6 deg, not 90). The components are divided by the largest magnitude
+    first, so that no square overflows or underflows.
+    """
+    finite = math.isfinite
+    if not (finite(x) and finite(y) and finite(z) and finite(w)):
+        raise ValueError(f'quaternion has a non-finite component: {(x, y, z, w)}')
+    size = max(abs(x), abs(y), abs(z), abs(w))
+    if size == 0.0:
+        raise ValueError('quaternion is all zero: no rotation')
+    x, y, z, w = x / size, y / size, z / size, w / size
+    return math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
 
 
 def stamp_to_seconds(stamp: Time) -> float:
@@ -81,7 +101,7 @@ def pose_to_array(pose: Pose) -> np.ndarray:
     Raises
     ------
     ValueError
-        If any component is not finite.
+        If any component is not finite, or the quaternion is all zero.
     """
     values = (pose.position.x, pose.position.y, quaternion_to_yaw(pose.orientation))
     _check_finite(values, 'pose')
@@ -320,7 +340,8 @@ def marker_to_ellipse(marker: Marker) -> np.ndarray:
     Raises
     ------
     ValueError
-        If the marker is not a CYLINDER, or has non-finite or non-positive sizes.
+        If the marker is not a CYLINDER, has non-finite or non-positive sizes, or its
+        quaternion is not finite or all zero.
     """
     p, q = marker.pose.position, marker.pose.orientation
     return np.array(_cylinder_to_ellipse(marker.ns, marker.id, marker.type, (p.x, p.y),
