@@ -278,14 +278,38 @@ def make_range(distance: float, frame_id: str, stamp: Time, *, min_range: float,
 def range_to_distance(msg: Range) -> float:
     """Return the range [m] of a ``sensor_msgs/Range`` (``inf`` = nothing seen).
 
-    ``-inf`` (too close) is returned as ``min_range``: an obstacle is there.
-    NaN is returned as ``inf``: no information.
+    REP-117: a reading outside ``[min_range, max_range]`` is not a
+    measurement at that distance.
+
+    - Above ``max_range`` (``+inf`` included): ``inf``, nothing seen.
+    - Below ``min_range`` (``-inf``, "too close", and negative values
+      included): ``min_range``. Something is there, nearer than the sensor
+      can tell, so the conservative hit for obstacle avoidance is at the
+      nearest distance it could be (a hit at the reading itself put a
+      negative range's phantom obstacle inside the robot; no hit at all would
+      hide an obstacle touching the sensor).
+    - NaN: ``inf``, no information.
+
+    Limits a sender left unset are not trusted: a ``min_range`` that is not
+    a positive number counts as 0 (a hit is never behind the sensor); a
+    ``max_range`` that is not above it (0, as in a default Range, or NaN)
+    cuts nothing, so the reading is still a hit.
+
+    Returns
+    -------
+    float
+        Distance [m], within the limits that are set, or ``inf``.
     """
     d = float(msg.range)
     if math.isnan(d):
         return math.inf
-    if d == -math.inf:
-        return float(msg.min_range)
+    lo = float(msg.min_range)
+    lo = lo if math.isfinite(lo) and lo > 0.0 else 0.0
+    hi = float(msg.max_range)
+    if d < lo:
+        return lo
+    if hi > lo and d > hi:
+        return math.inf
     return d
 
 

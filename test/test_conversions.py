@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 from geometry_msgs.msg import Pose, Quaternion
+from sensor_msgs.msg import Range
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ellipse_nav import conversions
@@ -64,3 +65,26 @@ def test_a_quaternion_that_is_no_rotation_is_refused_by_pose_and_marker_alike():
             MarkerArray(markers=[_cylinder(xyzw), _cylinder((0.0, 0.0, 0.0, 2.0))]))
         assert keys == [('camera', 3)] and ellipses[0] == pytest.approx([0, 0, 0.2, 0.1, 0])
 
+
+# ------------------------------------------------------------------ Range -> distance
+
+def _distance(measured: float, min_range: float = 0.02, max_range: float = 0.1) -> float:
+    return conversions.range_to_distance(Range(range=measured, min_range=min_range,
+                                               max_range=max_range))
+
+
+def test_ranges_outside_the_sensor_limits_follow_rep_117():
+    cases = [  # (measured, expected) with min_range 0.02 m, max_range 0.1 m
+        (0.05, 0.05), (0.02, 0.02), (0.1, 0.1),                       # inside, ends included
+        (0.1001, math.inf), (0.5, math.inf), (math.inf, math.inf),   # beyond: nothing seen
+        (math.nan, math.inf),                                        # no information
+        (0.019, 0.02), (0.0, 0.02), (-0.05, 0.02), (-math.inf, 0.02),  # too close: at min
+    ]
+    assert [_distance(m) for m, _ in cases] == [e for _, e in cases]
+
+
+def test_ranges_with_unset_limits_are_hits_never_inside_the_sensor():
+    # a sender that left the limits at 0 (or NaN): a reading is still an obstacle, but a
+    # negative one is no farther inside than the sensor itself
+    for lo, hi in [(0.0, 0.0), (math.nan, math.nan), (-1.0, math.nan)]:
+        assert [_distance(m, lo, hi) for m in (0.05, -0.05, math.inf)] == [0.05, 0.0, math.inf]
