@@ -9,7 +9,8 @@
   ``max_yaw_rate``) since the last accepted one is rejected as a jump; if
   detections keep disagreeing for ``relock_time``, the adapter re-locks on
   them (the old lock was the wrong one). Repeated (same stamp) or too old
-  (``max_detection_age``) detections are ignored.
+  (``max_detection_age``) detections are ignored, and so are detections not
+  finite once calibrated (throttled warning).
 - With wheel odometry (``odom``), the pose is published on every odometry
   message: the last accepted detection moved by the odometry since its
   stamp (so camera latency is compensated) and extrapolated to now with the
@@ -22,7 +23,8 @@
 - ``camera/obstacles`` (PoseArray; detection ``i`` = row ``i`` of the table
   ``obstacle_sizes`` = ``[A0, B0, A1, B1, ...]``, ``A <= 0`` or missing rows
   use ``default_obstacle_size``) -> ``obstacles/camera`` (MarkerArray of
-  CYLINDER ellipses, ns ``camera``, id = detection index).
+  CYLINDER ellipses, ns ``camera``, id = detection index). Rows not finite
+  once calibrated are dropped (throttled warning).
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ import math
 import time
 
 import numpy as np
-from geometry_msgs.msg import PoseArray, PoseStamped
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from visualization_msgs.msg import MarkerArray
@@ -115,12 +117,17 @@ class Calibration:
             raise ValueError(f'calibration must be "rigid" or "homography", got "{self.model}"')
 
     def points(self, p: np.ndarray) -> np.ndarray:
-        """Map points, shape (..., 2), to world [m]."""
+        """Map points, shape (..., 2), to world [m].
+
+        Not finite where the mapping is not (a point on the homography's
+        horizon, a coordinate that overflows once scaled): the caller checks.
+        """
         p = np.asarray(p, dtype=float)
-        if self.model == 'rigid':
-            return from_frame(self.scale * p, self.origin, self.yaw)
-        q = np.concatenate([p, np.ones(p.shape[:-1] + (1,))], -1) @ self.h.T
-        return q[..., :2] / q[..., 2:3]
+        with np.errstate(over='ignore', divide='ignore', invalid='ignore'):
+            if self.model == 'rigid':
+                return from_frame(self.scale * p, self.origin, self.yaw)
+            q = np.concatenate([p, np.ones(p.shape[:-1] + (1,))], -1) @ self.h.T
+            return q[..., :2] / q[..., 2:3]
 
     def poses(self, pose: np.ndarray) -> np.ndarray:
         """Map poses ``(x, y, yaw)``, shape (..., 3), to world [m, m, rad]."""
@@ -130,9 +137,11 @@ class Calibration:
             yaw = pose[..., 2] + self.yaw
         else:  # heading through the local Jacobian (finite difference, 1 unit)
             step = np.stack([np.cos(pose[..., 2]), np.sin(pose[..., 2])], -1)
-            ahead = self.points(pose[..., :2] + step) - xy
+            with np.errstate(invalid='ignore'):
+                ahead = self.points(pose[..., :2] + step) - xy
             yaw = np.arctan2(ahead[..., 1], ahead[..., 0])
-        return np.concatenate([xy, wrap_angle(yaw)[..., None]], -1)
+        with np.errstate(invalid='ignore'):
+            return np.concatenate([xy, wrap_angle(yaw)[..., None]], -1)
 
 
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -296,12 +305,10 @@ class CameraPoseAdapterNode(Node):
                 self.get_logger().warn(f'detection {clock_now - stamp:.2f} s old ignored',
                                        throttle_duration_sec=2.0)
                 return
-        try:
-            pose = calibration.poses(conversions.pose_stamped_to_array(msg))
-        except ValueError:
-            self.get_logger().warn('non-finite detection ignored', throttle_duration_sec=2.0)
-            return
-        if not np.all(np.isfinite(pose)):
+        pose = calibrated(msg.pose, calibration)
+        if pose is None:
+            self.get_logger().warn('robot detection not finite (on the wire or once '
+                                   'calibrated) ignored', throttle_duration_sec=2.0)
             return
         if not self._plausible(pose, stamp, values, now):
             return
@@ -374,21 +381,71 @@ class CameraPoseAdapterNode(Node):
         if now - self._obstacles_time < values['obstacles_period']:
             return
         self._obstacles_time = now
-        ids, rows = [], []
-        table = np.asarray(values['obstacle_sizes'], dtype=float).reshape(-1, 2)
-        default = np.asarray(values['default_obstacle_size'], dtype=float)
-        for i, pose in enumerate(msg.poses):
-            try:
-                p = calibration.poses(conversions.pose_to_array(pose))
-            except ValueError:
-                continue
-            size = table[i] if i < len(table) and table[i, 0] > 0 and table[i, 1] > 0 \
-                else default
-            rows.append([p[0], p[1], size[0], size[1], p[2]])
-            ids.append(i)
+        ids, rows = obstacle_rows(msg, values, calibration)
+        if len(ids) < len(msg.poses):
+            self.get_logger().warn(f'{len(msg.poses) - len(ids)} of {len(msg.poses)} obstacle '
+                                   f'detections not finite (on the wire or once calibrated) '
+                                   f'dropped', throttle_duration_sec=2.0)
         self._pub_obstacles.publish(conversions.ellipses_to_marker_array(
-            np.array(rows, dtype=float).reshape(-1, 5), ids, 'camera', values['frame_id'],
-            self.get_clock().now().to_msg(), height=values['obstacle_height']))
+            rows, ids, 'camera', values['frame_id'], self.get_clock().now().to_msg(),
+            height=values['obstacle_height']))
+
+
+def calibrated(pose: Pose, calibration: Calibration) -> np.ndarray | None:
+    """World pose of a detection, or None where it is not finite.
+
+    Parameters
+    ----------
+    pose : geometry_msgs.msg.Pose
+        A detection in the camera's frame (or pixels).
+    calibration : Calibration
+
+    Returns
+    -------
+    numpy.ndarray or None
+        ``(x, y, yaw)`` [m, m, rad], shape (3,); None if not finite on the
+        wire or once calibrated (a point on a homography's horizon, a
+        coordinate that overflows once scaled), which no message may carry.
+    """
+    try:
+        world = calibration.poses(conversions.pose_to_array(pose))
+    except ValueError:
+        return None
+    return world if np.all(np.isfinite(world)) else None
+
+
+def obstacle_rows(msg: PoseArray, values: dict, calibration: Calibration
+                  ) -> tuple[list[int], np.ndarray]:
+    """The obstacle ellipses of a ``camera/obstacles`` detection.
+
+    Parameters
+    ----------
+    msg : geometry_msgs.msg.PoseArray
+        Obstacle ``i`` is ``msg.poses[i]``, in the camera's frame.
+    values : dict
+        The node's parameter values (``obstacle_sizes``, ``default_obstacle_size``).
+    calibration : Calibration
+
+    Returns
+    -------
+    ids : list of int
+        Detection index of each ellipse; the detections not finite once
+        calibrated (see :func:`calibrated`) are left out.
+    rows : numpy.ndarray, shape (len(ids), 5)
+        ``(h, k, A, B, omega)`` [m, m, m, m, rad] in world.
+    """
+    ids, rows = [], []
+    table = np.asarray(values['obstacle_sizes'], dtype=float).reshape(-1, 2)
+    default = np.asarray(values['default_obstacle_size'], dtype=float)
+    for i, pose in enumerate(msg.poses):
+        p = calibrated(pose, calibration)
+        if p is None:
+            continue
+        size = table[i] if i < len(table) and table[i, 0] > 0 and table[i, 1] > 0 \
+            else default
+        rows.append([p[0], p[1], size[0], size[1], p[2]])
+        ids.append(i)
+    return ids, np.array(rows, dtype=float).reshape(-1, 5)
 
 
 def main(args=None):

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import rclpy
 from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
@@ -131,6 +132,17 @@ class Rig:
         self.odom.publish(conversions.make_odometry(pose, vw,
                                                     self.stamp() if stamp is None else stamp))
 
+    def detect_at(self, pose, lead=0.0):
+        """Publish a detection stamped ``lead`` [s] after now."""
+        stamp = self.node.get_clock().now() + Duration(nanoseconds=int(lead * 1e9))
+        self.cam.publish(conversions.array_to_pose_stamped(pose, 'camera', stamp.to_msg()))
+
+    def obstacles_out(self, poses):
+        """Publish ``camera/obstacles`` detections, shape (M, 3), once the adapter listens."""
+        assert wait_until(lambda: self.cam_obs.get_subscription_count() > 0, 5.0)
+        self.cam_obs.publish(conversions.array_to_pose_array(np.asarray(poses, dtype=float),
+                                                             'camera', self.stamp()))
+
     def poses_after(self, t):
         with self.lock:
             return [p for tt, p in self.poses if tt > t]
@@ -142,11 +154,34 @@ class Rig:
         self.thread.join(2.0)
 
 
+class LogRecorder:
+    """Stands in for the adapter's logger: keeps every ``(level, message)`` it is given."""
+
+    def __init__(self) -> None:
+        self.records: list[tuple[str, str]] = []
+
+    def __getattr__(self, level):
+        return lambda message, **_: self.records.append((level, str(message)))
+
+    def warned(self, *words: str) -> bool:
+        """Has a warning with all of ``words`` been logged?"""
+        return any(level == 'warn' and all(w in m for w in words)
+                   for level, m in list(self.records))
+
+
 @pytest.fixture()
 def rig():
     r = Rig()
     yield r
     r.close()
+
+
+def _recorded(rig) -> LogRecorder:
+    log = LogRecorder()
+    rig.adapter.get_logger = lambda: log
+    return log
+
+
 
 
 def _drive(rig, start, velocity, duration, rate=30.0, jump_at=None, jump=None, odom=False):
@@ -318,15 +353,40 @@ def test_an_unstamped_detection_is_fused_with_the_newest_odometry(rig):
 def test_camera_obstacles_get_their_sizes_from_the_table():
     r = Rig(obstacle_sizes='[0.3,0.1,0.0,0.0]', default_obstacle_size='[0.05,0.04]')
     try:
-        msg = conversions.array_to_pose_array(
-            np.array([[1.0, 2.0, 0.5], [2.0, 1.0, -0.2], [0.5, 0.5, 0.0]]), 'camera', r.stamp())
-        assert wait_until(lambda: r.cam_obs.get_subscription_count() > 0, 5.0)
-        r.cam_obs.publish(msg)
+        r.obstacles_out([[1.0, 2.0, 0.5], [2.0, 1.0, -0.2], [0.5, 0.5, 0.0]])
         assert wait_until(lambda: len(r.obstacles) > 0, 5.0)
         ellipses, keys = conversions.marker_array_to_ellipses(r.obstacles[-1])
         assert keys == [('camera', 0), ('camera', 1), ('camera', 2)]
         assert ellipses[0] == pytest.approx([1.0, 2.0, 0.3, 0.1, 0.5])
         assert ellipses[1] == pytest.approx([2.0, 1.0, 0.05, 0.04, -0.2])   # A <= 0: default
         assert ellipses[2] == pytest.approx([0.5, 0.5, 0.05, 0.04, 0.0])    # not in the table
+    finally:
+        r.close()
+
+
+@pytest.mark.parametrize('params, bad, good', [
+    # finite on the wire, infinite once scaled to metres
+    ({'rigid_scale': 10.0}, 1e308, 10.0),
+    # on the homography's horizon (denominator 0): x -> x / (x + 1)
+    ({'calibration': 'homography', 'homography': '[1.0,0.0,0.0,0.0,1.0,0.0,1.0,0.0,1.0]'},
+     -1.0, 0.5),
+])
+def test_a_detection_not_finite_after_the_calibration_is_dropped(params, bad, good):
+    """An obstacle row that became inf or NaN in the calibration raised in the callback
+    and killed the adapter, pose and all; now it is dropped, the others go out."""
+    r = Rig(**params)
+    try:
+        log = _recorded(r)
+        r.obstacles_out([[1.0, 0.0, 0.3], [bad, 0.0, 0.0]])
+        assert wait_until(lambda: len(r.obstacles) > 0, 5.0)
+        ellipses, keys = conversions.marker_array_to_ellipses(r.obstacles[-1])
+        assert keys == [('camera', 0)]
+        assert ellipses[0][:2] == pytest.approx([good, 0.0])
+        assert log.warned('obstacle', 'not finite')
+        r.detect_at([bad, 0.0, 0.0])
+        assert wait_until(lambda: log.warned('robot', 'not finite'), 5.0)
+        r.detect_at([1.0, 0.0, 0.0])   # the adapter lives on
+        assert wait_until(lambda: len(r.poses_after(0)) == 1, 5.0)
+        assert r.poses_after(0)[0][:2] == pytest.approx([good, 0.0])
     finally:
         r.close()
