@@ -8,9 +8,10 @@
 - A detection that moved faster than ``max_speed`` (or turned faster than
   ``max_yaw_rate``) since the last accepted one is rejected as a jump; if
   detections keep disagreeing for ``relock_time``, the adapter re-locks on
-  them (the old lock was the wrong one). Repeated (same stamp) or too old
-  (``max_detection_age``) detections are ignored, and so are detections not
-  finite once calibrated (throttled warning).
+  them (the old lock was the wrong one). Detections not newer than the last
+  accepted one (a frozen tracker repeating its frame), older than
+  ``max_detection_age``, stamped more than ``MAX_STAMP_LEAD`` ahead of this
+  node's clock, or not finite once calibrated are ignored (throttled warning).
 - With wheel odometry (``odom``), the pose is published on every odometry
   message: the last accepted detection moved by the odometry since its
   stamp (so camera latency is compensated) and extrapolated to now with the
@@ -43,6 +44,18 @@ from ellipse_nav.core.geometry import from_frame, to_frame, wrap_angle
 from ellipse_nav.core.kinematics import integrate
 from ellipse_nav.nav_common import run_node
 from ellipse_nav.params import LiveSettings, ParamSpec
+
+MAX_STAMP_LEAD = 0.05
+"""Largest lead [s] of a detection's stamp over this node's clock that is accepted.
+
+A stamp is the capture instant, never later than now, so a lead is clock
+disagreement: none on one host, a few ms between NTP/chrony-synced hosts.
+An accepted detection holds back every later one stamped before it (they are
+"not newer"), so a lead is also how long the camera can be locked out: 50 ms
+is under ``camera_timeout`` (0.15 s) and the controller's ``pose_timeout``
+(0.3 s), so nothing downstream notices it. ``max_detection_age`` (0.5 s)
+would allow a lockout longer than ``pose_timeout``.
+"""
 
 SPECS = (
     ParamSpec('calibration', 'rigid', 'camera -> world model: "rigid" or "homography"'),
@@ -297,14 +310,8 @@ class CameraPoseAdapterNode(Node):
         values, calibration = self._live.current
         now = time.monotonic()
         stamp = conversions.stamp_to_seconds(msg.header.stamp)
-        clock_now = self.get_clock().now().nanoseconds * 1e-9
-        if stamp > 0.0:
-            if stamp <= self._fix_stamp:
-                return  # the same frame again (a frozen tracker)
-            if clock_now - stamp > values['max_detection_age']:
-                self.get_logger().warn(f'detection {clock_now - stamp:.2f} s old ignored',
-                                       throttle_duration_sec=2.0)
-                return
+        if not self._timely(stamp, values):
+            return
         pose = calibrated(msg.pose, calibration)
         if pose is None:
             self.get_logger().warn('robot detection not finite (on the wire or once '
@@ -326,6 +333,30 @@ class CameraPoseAdapterNode(Node):
         if self._fix_odom is None or self._odom_silent(values):
             self._publish(pose, values)   # no odometry flowing: the detection itself
         # odometry flowing: its next message publishes the fused pose
+
+    def _timely(self, stamp: float, values: dict) -> bool:
+        """May a detection stamped ``stamp`` [s] (0: unstamped, i.e. of now) be used?
+
+        Refused, with a throttled warning: stamped more than
+        ``MAX_STAMP_LEAD`` ahead of this node's clock (accepted, it would hold
+        back every later detection until its stamp), not newer than the last
+        accepted fix (the same frame again: a frozen tracker), or older than
+        ``max_detection_age``.
+        """
+        if stamp <= 0.0:
+            return True
+        lead = stamp - self.get_clock().now().nanoseconds * 1e-9
+        reason = None
+        if lead > MAX_STAMP_LEAD:
+            reason = f'stamped {lead:.3f} s ahead of this clock (clocks out of sync?)'
+        elif stamp <= self._fix_stamp:
+            reason = (f'not newer than the last accepted one (by {self._fix_stamp - stamp:.3f} '
+                      f's; the same frame again: a frozen tracker?)')
+        elif -lead > values['max_detection_age']:
+            reason = f'{-lead:.2f} s old'
+        if reason is not None:
+            self.get_logger().warn(f'detection {reason} ignored', throttle_duration_sec=2.0)
+        return reason is None
 
     def _plausible(self, pose: np.ndarray, stamp: float, values: dict, now: float) -> bool:
         """Is ``pose`` (detected at ``stamp``) reachable from the last fix?

@@ -212,7 +212,8 @@ def test_detections_become_poses_and_a_jump_is_rejected_then_relocked(rig):
     assert abs(after[-1][1][1] - 1.0) < 1e-6        # re-locked on the new track
 
 
-def test_repeated_stamp_is_ignored(rig):
+def test_repeated_stamp_is_ignored_and_reported(rig):
+    log = _recorded(rig)
     msg = conversions.array_to_pose_stamped([1.0, 1.0, 0.0], 'camera', rig.stamp())
     rig.cam.publish(msg)
     assert wait_until(lambda: len(rig.poses_after(0)) == 1, 5.0)
@@ -222,6 +223,24 @@ def test_repeated_stamp_is_ignored(rig):
         time.sleep(0.03)
     time.sleep(0.1)
     assert rig.poses_after(t) == []
+    assert log.warned('not newer')   # the user is told
+
+
+def test_a_detection_stamped_in_the_future_is_refused_and_locks_nothing_out(rig):
+    """One stamp an hour ahead (a camera clock gone wrong) was accepted, and every later
+    detection, not newer than it, was dropped: the pose went stale for an hour."""
+    log = _recorded(rig)
+    rig.detect_at([0.50, 0.5, 0.0])
+    assert wait_until(lambda: len(rig.poses_after(0)) == 1, 5.0)
+    rig.detect_at([0.51, 0.5, 0.0], lead=3600.0)
+    rig.detect_at([0.515, 0.5, 0.0], lead=0.01)   # clock sync jitter: taken
+    for i in range(10):
+        time.sleep(1.0 / 30.0)   # the camera's frame rate
+        rig.detect_at([0.52 + 0.001 * i, 0.5, 0.0])
+    assert wait_until(lambda: rig.poses_after(0)[-1][0] == pytest.approx(0.529), 5.0)
+    xs = [p[0] for p in rig.poses_after(0)]
+    assert 0.51 not in xs and 0.515 in xs, xs
+    assert log.warned('ahead')
 
 
 def test_odometry_bridges_a_dropout_then_the_pose_goes_stale(rig):
