@@ -24,7 +24,9 @@
 - ``camera/obstacles`` (PoseArray; detection ``i`` = row ``i`` of the table
   ``obstacle_sizes`` = ``[A0, B0, A1, B1, ...]``, ``A <= 0`` or missing rows
   use ``default_obstacle_size``) -> ``obstacles/camera`` (MarkerArray of
-  CYLINDER ellipses, ns ``camera``, id = detection index). Rows not finite
+  CYLINDER ellipses, ns ``camera``, id = detection index), at most every
+  ``obstacles_period``: a message arriving sooner is held and published
+  when the period is over, so the latest detection wins. Rows not finite
   once calibrated are dropped (throttled warning).
 """
 from __future__ import annotations
@@ -36,6 +38,7 @@ import time
 import numpy as np
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from visualization_msgs.msg import MarkerArray
 
@@ -183,7 +186,8 @@ class CameraPoseAdapterNode(Node):
         self._reject_since: float | None = None
         self._odom = collections.deque(maxlen=200)  # (stamp [s], monotonic, pose)
         self._odom_vw: tuple[float, np.ndarray] | None = None
-        self._obstacles_time = -math.inf
+        self._obstacles_time = -math.inf                 # monotonic time of the last publication
+        self._obstacles_held: PoseArray | None = None    # newest, not yet published
         self._bridging_logged = False
         self._stale_logged = False
         self._pub_pose = self.create_publisher(PoseStamped, 'pose', qos.SENSOR)
@@ -192,6 +196,10 @@ class CameraPoseAdapterNode(Node):
         self.create_subscription(PoseArray, 'camera/obstacles', self._on_obstacles, qos.SENSOR)
         self.create_subscription(Odometry, 'odom', self._on_odom, qos.SENSOR)
         self.create_timer(1.0 / float(self.get_parameter('rate').value), self._on_timer)
+        # armed (one shot) while a held obstacle message waits for its period to end
+        self._obstacles_timer = self.create_timer(
+            1.0, self._publish_obstacles, clock=Clock(clock_type=ClockType.STEADY_TIME),
+            autostart=False)
 
     @staticmethod
     def _build(values: dict) -> tuple[dict, Calibration]:
@@ -407,11 +415,31 @@ class CameraPoseAdapterNode(Node):
 
     # ---------------------------------------------------------------- obstacles
     def _on_obstacles(self, msg: PoseArray) -> None:
-        values, calibration = self._live.current
-        now = time.monotonic()
-        if now - self._obstacles_time < values['obstacles_period']:
+        """Hold the newest detection; publish it now or once ``obstacles_period`` is over.
+
+        At most one publication per ``obstacles_period`` [s], and a message
+        arriving inside the period is not lost: it waits for the period's end
+        (replaced by any newer one meanwhile), so the latest detection wins.
+        """
+        self._obstacles_held = msg
+        if not self._obstacles_timer.is_canceled():
+            return   # a publication is due: it takes this newest message
+        values, _ = self._live.current
+        wait = self._obstacles_time + values['obstacles_period'] - time.monotonic()
+        if wait <= 0.0:
+            self._publish_obstacles()
             return
-        self._obstacles_time = now
+        self._obstacles_timer.timer_period_ns = max(int(wait * 1e9), 1)
+        self._obstacles_timer.reset()
+
+    def _publish_obstacles(self) -> None:
+        """Publish the held obstacle detection (if any) on ``obstacles/camera``."""
+        self._obstacles_timer.cancel()
+        msg, self._obstacles_held = self._obstacles_held, None
+        if msg is None:
+            return
+        self._obstacles_time = time.monotonic()
+        values, calibration = self._live.current
         ids, rows = obstacle_rows(msg, values, calibration)
         if len(ids) < len(msg.poses):
             self.get_logger().warn(f'{len(msg.poses) - len(ids)} of {len(msg.poses)} obstacle '

@@ -91,6 +91,7 @@ class Rig:
         self.poses: list[tuple[float, np.ndarray]] = []
         self.stamps: list[float] = []             # each pose's header stamp [s]
         self.obstacles: list[MarkerArray] = []
+        self.obstacle_times: list[float] = []     # each one's arrival [s, monotonic]
         self.cam = self.node.create_publisher(PoseStamped, 'camera/robot_pose', qos.SENSOR)
         self.cam_obs = self.node.create_publisher(PoseArray, 'camera/obstacles', qos.SENSOR)
         self.odom = self.node.create_publisher(Odometry, 'odom', qos.SENSOR)
@@ -121,6 +122,7 @@ class Rig:
     def _on_obs(self, msg):
         with self.lock:
             self.obstacles.append(msg)
+            self.obstacle_times.append(time.monotonic())
 
     def stamp(self):
         return self.node.get_clock().now().to_msg()
@@ -180,8 +182,6 @@ def _recorded(rig) -> LogRecorder:
     log = LogRecorder()
     rig.adapter.get_logger = lambda: log
     return log
-
-
 
 
 def _drive(rig, start, velocity, duration, rate=30.0, jump_at=None, jump=None, odom=False):
@@ -407,5 +407,22 @@ def test_a_detection_not_finite_after_the_calibration_is_dropped(params, bad, go
         r.detect_at([1.0, 0.0, 0.0])   # the adapter lives on
         assert wait_until(lambda: len(r.poses_after(0)) == 1, 5.0)
         assert r.poses_after(0)[0][:2] == pytest.approx([good, 0.0])
+    finally:
+        r.close()
+
+
+def test_obstacles_inside_the_period_are_held_and_the_latest_goes_out():
+    """Detections inside obstacles_period were dropped, so after a burst the older set
+    stayed latched (the estimator keeps it for 10 s); now the newest goes out when the
+    period is over."""
+    r = Rig(obstacles_period=0.5)
+    try:
+        for x in (1.0, 2.0, 3.0):   # a burst, well inside the period
+            r.obstacles_out([[x, 0.0, 0.0]])
+        assert wait_until(lambda: len(r.obstacles) >= 2, 5.0)
+        assert not wait_until(lambda: len(r.obstacles) > 2, 1.0)   # nothing more to send
+        centres = [conversions.marker_array_to_ellipses(m)[0][0, 0] for m in r.obstacles]
+        assert centres == pytest.approx([1.0, 3.0])
+        assert np.diff(r.obstacle_times)[0] > 0.5 - 0.05   # still at most once a period
     finally:
         r.close()
