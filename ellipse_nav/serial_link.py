@@ -9,7 +9,9 @@ request. The ROS side talks to it only through :meth:`SerialLink.set_twist`
 
 Faults: no twist within ``cmd_timeout`` -> ``D,l0,l0``; the port missing or
 vanishing (or ``reconnect_after_timeouts`` requests in a row unanswered) ->
-close, retry with exponential backoff, log each state change once; on
+close, retry with exponential backoff, log each state change once (a hung-up
+pty's ``termios.error`` counts as a lost port; any other error of the worker is
+logged and handled the same way, so the thread never dies); on
 :meth:`SerialLink.stop` the wheels are stopped before the port closes.
 """
 from __future__ import annotations
@@ -27,6 +29,16 @@ import numpy as np
 import serial
 
 from ellipse_nav.core import khepera as k3
+
+try:
+    import termios
+    _TERMIOS_ERRORS: tuple[type[Exception], ...] = (termios.error,)
+except ImportError:         # not POSIX: pyserial does not use termios there
+    _TERMIOS_ERRORS = ()
+
+LINK_ERRORS: tuple[type[Exception], ...] = (serial.SerialException, OSError, *_TERMIOS_ERRORS)
+"""What a lost or hung-up port raises: ``termios.error`` (tcflush, tcsetattr on a
+pty whose other side just closed) is not an ``OSError``."""
 
 
 @dataclass(frozen=True)
@@ -124,6 +136,7 @@ class SerialLink:
         self._framer = k3.LineFramer()
         self._units: k3.Units | None = None
         self._timeouts_in_row = 0
+        self._announced_missing = False
         self._sent = (0, 0)
         self._t_reply = 0.0
         self._next_cycle = 0.0
@@ -185,30 +198,39 @@ class SerialLink:
     def _run(self) -> None:
         reduce_timer_slack()
         backoff = self.config.backoff_min
-        announced_missing = False
         while not self._stop.is_set():
-            if self._serial is None:
-                error = self._connect()
-                if error is not None:
-                    if not announced_missing:
-                        self._log('warn', f'cannot open {self.config.port} ({error}); '
-                                          f'retrying with backoff up to '
-                                          f'{self.config.backoff_max:.1f} s')
-                        announced_missing = True
-                    self._set_state('disconnected')
-                    self._stop.wait(backoff)
-                    backoff = min(self.config.backoff_max, backoff * 2.0)
-                    continue
-                backoff, announced_missing = self.config.backoff_min, False
             try:
+                if self._serial is None and not self._open_link():
+                    backoff = self._back_off(backoff)
+                    continue
                 self._cycle()
-            except (serial.SerialException, OSError) as exc:
+                backoff = self.config.backoff_min     # a whole cycle went through
+            except LINK_ERRORS as exc:
                 self._drop_link(f'serial I/O failed: {exc}')
             except _LinkLost as exc:
                 self._drop_link(str(exc))
-            except Exception as exc:  # noqa: BLE001 - a driver thread must not die silently
+            except Exception as exc:  # noqa: BLE001 - a driver thread must not die
                 self._drop_link(f'unexpected {type(exc).__name__}: {exc}')
+                backoff = self._back_off(backoff)
         self._shutdown()
+
+    def _open_link(self) -> bool:
+        """Connect; on failure warn once per outage and return False."""
+        error = self._connect()
+        if error is None:
+            self._announced_missing = False
+            return True
+        if not self._announced_missing:
+            self._log('warn', f'cannot open {self.config.port} ({error}); retrying with '
+                              f'backoff up to {self.config.backoff_max:.1f} s')
+            self._announced_missing = True
+        self._set_state('disconnected')
+        return False
+
+    def _back_off(self, backoff: float) -> float:
+        """Wait ``backoff`` [s] (or until stopped); return the next, doubled up to the max [s]."""
+        self._stop.wait(backoff)
+        return min(self.config.backoff_max, backoff * 2.0)
 
     def _connect(self) -> str | None:
         cfg = self.config
@@ -216,7 +238,7 @@ class SerialLink:
             ser = serial.Serial(cfg.port, cfg.baud, bytesize=8, parity='N', stopbits=1,
                                 timeout=min(0.01, cfg.request_timeout), write_timeout=0.5,
                                 xonxoff=False, rtscts=False, dsrdtr=False, exclusive=True)
-        except (serial.SerialException, OSError, ValueError) as exc:
+        except (*LINK_ERRORS, ValueError) as exc:
             return str(exc)
         self._serial = ser
         self._framer.clear()
@@ -227,7 +249,7 @@ class SerialLink:
             if self._exchange(k3.encode_set_speed(0, 0), 'd', retries=3) is not None:
                 self._count('stops_sent')                               # wheels first
             reply = self._exchange(k3.encode_command('B'), 'b', retries=3)
-        except (serial.SerialException, OSError, _LinkLost) as exc:
+        except (*LINK_ERRORS, _LinkLost) as exc:
             self._close()
             return f'no answer after opening: {exc}'
         if reply is None:
@@ -260,7 +282,7 @@ class SerialLink:
         if self._serial is not None:
             try:
                 self._serial.close()
-            except (serial.SerialException, OSError):
+            except LINK_ERRORS:
                 pass
         self._serial = None
 
@@ -273,7 +295,7 @@ class SerialLink:
                 self._log('info' if reply is not None else 'error',
                           'wheels stopped, closing the port' if reply is not None else
                           'the robot did not confirm the stop before the port closed')
-            except (serial.SerialException, OSError, _LinkLost) as exc:
+            except (*LINK_ERRORS, _LinkLost) as exc:
                 self._log('error', f'could not stop the wheels at shutdown: {exc}')
         else:
             self._log('warn', f'{self.config.port} not open at shutdown: no stop could be sent')

@@ -1,0 +1,96 @@
+"""SerialLink's worker thread against a pty answered by the firmware model (no ROS).
+
+The robot side is :class:`ellipse_nav.core.khepera.FirmwareModel` on the pty
+master; muting it makes the link time out and reconnect, and a patched
+``reset_input_buffer`` makes that reconnection fail as a hung-up port does.
+"""
+from __future__ import annotations
+
+import os
+import select
+import termios
+import threading
+import time
+import tty
+
+import pytest
+import serial
+
+from ellipse_nav.core import khepera as k3
+from ellipse_nav.serial_link import DriveConfig, LinkConfig, SerialLink
+from helpers_ros import wait_until
+
+STOP = k3.encode_set_speed(0, 0).strip()
+
+
+class Robot:
+    """Answers every request line on the pty master; ``mute`` drops them instead."""
+
+    def __init__(self) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.port = os.ttyname(self.slave)
+        self.model = k3.FirmwareModel(k3.FirmwareConfig(), time.monotonic())
+        self.lines: list[bytes] = []
+        self.mute = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        framer = k3.LineFramer()
+        while not self._stop.is_set():
+            if not select.select([self.master], [], [], 0.02)[0]:
+                continue
+            for line in framer.feed(os.read(self.master, 4096)):
+                self.lines.append(line.strip())
+                if not self.mute.is_set():
+                    os.write(self.master, self.model.handle(line, time.monotonic()))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(1.0)
+        os.close(self.master)
+        os.close(self.slave)
+
+
+@pytest.fixture()
+def robot():
+    r = Robot()
+    yield r
+    r.close()
+
+
+@pytest.mark.parametrize('error', [termios.error(5, 'Input/output error'),
+                                   RuntimeError('a bug in the driver')])
+def test_a_failing_flush_on_reconnect_does_not_kill_the_worker(robot, monkeypatch, error):
+    flush = serial.Serial.reset_input_buffer
+    calls = []
+
+    def reset_input_buffer(ser):
+        calls.append(time.monotonic())
+        if len(calls) == 2:              # the first reconnection: the port just hung up
+            raise error
+        flush(ser)
+
+    monkeypatch.setattr(serial.Serial, 'reset_input_buffer', reset_input_buffer)
+    messages: list[tuple[str, str]] = []
+    link = SerialLink(LinkConfig(port=robot.port, request_timeout=0.02, backoff_min=0.05,
+                                 backoff_max=0.2, reconnect_after_timeouts=3),
+                      DriveConfig(), lambda level, text: messages.append((level, text)))
+    link.start()
+    try:
+        assert wait_until(lambda: link.stats().connects == 1, 5.0), messages
+        robot.mute.set()                 # no answers: the link is lost and reopened
+        assert wait_until(lambda: len(calls) >= 2, 5.0), messages
+        n_before = len(robot.lines)
+        robot.mute.clear()
+        assert wait_until(lambda: link.stats().connects == 2, 5.0), messages
+        assert link._thread.is_alive()
+        assert STOP in robot.lines[n_before:]     # wheels stopped first after reconnecting
+        assert any(level in ('warn', 'error') and str(error) in text
+                   for level, text in messages), messages       # said, not swallowed
+    finally:
+        link.stop()
+    assert link.stats().state == 'closed'
+    assert robot.lines[-1] == STOP               # and at shutdown
