@@ -112,11 +112,11 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     specs: list[ChildSpec] = []
     if args.sim:
         device = fake_device_path(args.ns)
-        stale = _link_target(device)   # a link left by a killed run must not count as ready
+        stale = _link_identity(device)   # a link left by a killed run must not count as ready
         specs.append(ChildSpec('fake_khepera', 'fake_khepera',
                                {FAKE_WORLD_PARAM: str(args.world), FAKE_DEVICE_PARAM: device},
                                ready=lambda: os.path.exists(device)
-                               and _link_target(device) != stale,
+                               and _link_identity(device) != stale,
                                ready_timeout=15.0))
         port = device
     else:
@@ -138,12 +138,19 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     return specs
 
 
-def _link_target(path: str) -> str | None:
-    """Where the symlink ``path`` points (None if it is not a symlink)."""
+def _link_identity(path: str) -> tuple[int, int, int] | None:
+    """The identity of the link ``path`` itself: (device, inode, ctime [ns]); None if absent.
+
+    fake_khepera makes a new link and renames it over ``path``, so its link
+    has a new inode even when it points where a stale one did (the next
+    ``openpty`` usually gets the same ``/dev/pts/N``): the target cannot tell
+    them apart.
+    """
     try:
-        return os.readlink(path)
+        st = os.lstat(path)
     except OSError:
         return None
+    return st.st_dev, st.st_ino, st.st_ctime_ns
 
 
 def room_walls(world: Any) -> dict[str, Any]:

@@ -1,0 +1,165 @@
+"""bringup's own life: signals during start-up, a death during start-up, bringup killed
+or hung up, and a stale pty link left by a killed run.
+
+Real ``bringup --sim`` processes (no probe node: everything is read off bringup's
+output and /proc). Each test has its own namespace, so its pty link is its own.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import select
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from ellipse_nav import bringup
+from helpers_ros import ros_env, wait_until
+
+DOMAIN = 96
+BRINGUP = Path(sys.executable).parent / 'bringup'
+N_NODES = 6
+
+
+def _ns(name: str) -> str:
+    return f'lc_{name}_{os.getpid()}'
+
+
+def _alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie does not count)."""
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0] != 'Z'
+    except (FileNotFoundError, IndexError):
+        return False
+
+
+class Bringup:
+    """One ``bringup --sim`` process; its output in a file, or on a pty (``terminal=True``)."""
+
+    def __init__(self, tmp: Path, ns: str, *extra: str, terminal: bool = False) -> None:
+        self.ns = ns
+        self._text = b''
+        self._log: Path | None = None
+        self._stop_reading = threading.Event()
+        cmd = [str(BRINGUP), '--sim', '--ns', ns, *extra]
+        if terminal:
+            self._master, slave = os.openpty()
+            out = slave
+        else:
+            self._master = None
+            self._log = tmp / f'{ns}.log'
+            out = open(self._log, 'wb')
+        self.proc = subprocess.Popen(cmd, env=ros_env(DOMAIN), stdout=out,
+                                     stderr=subprocess.STDOUT, start_new_session=True)
+        if terminal:
+            os.close(slave)
+            self._reader = threading.Thread(target=self._read_terminal, daemon=True)
+            self._reader.start()
+        else:
+            out.close()
+        self._pids: dict[str, int] = {}
+
+    def _read_terminal(self) -> None:
+        while not self._stop_reading.is_set():
+            if select.select([self._master], [], [], 0.05)[0]:
+                try:
+                    self._text += os.read(self._master, 65536)
+                except OSError:
+                    return
+
+    def hang_up_terminal(self) -> None:
+        """Close the terminal's master side: bringup's writes then fail with EIO."""
+        self._stop_reading.set()
+        self._reader.join(2.0)
+        os.close(self._master)
+        self._master = None
+
+    def log(self) -> str:
+        data = self._text if self._log is None else self._log.read_bytes()
+        return data.decode(errors='replace')
+
+    def wait_log(self, pattern: str, timeout: float) -> None:
+        assert wait_until(lambda: re.search(pattern, self.log()), timeout, 0.05), \
+            self.log()[-3000:]
+
+    def child_pids(self) -> dict[str, int]:
+        """Every child bringup said it started (kept after the output is gone)."""
+        self._pids.update({name: int(pid) for name, pid in re.findall(
+            r'\[bringup\] started (\w+) \(pid (\d+)\)', self.log())})
+        return dict(self._pids)
+
+    def finish(self, timeout: float) -> int | None:
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def close(self) -> None:
+        """Kill whatever is left: bringup's group and every child's own group."""
+        for pgid in [self.proc.pid, *self.child_pids().values()]:
+            if pgid == self.proc.pid or _alive(pgid):
+                try:
+                    os.killpg(pgid, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
+        self.proc.wait(10.0)
+        if self._master is not None:
+            self.hang_up_terminal()
+        Path(bringup.fake_device_path(self.ns)).unlink(missing_ok=True)
+
+
+def _summary(text: str) -> dict | None:
+    lines = [line for line in text.splitlines() if line.startswith('{')]
+    return json.loads(lines[-1]) if lines else None
+
+
+def _all_gone(pids: dict[str, int], timeout: float) -> dict[str, int]:
+    """Wait up to ``timeout`` s for every pid to end; return those still running."""
+    wait_until(lambda: not any(_alive(p) for p in pids.values()), timeout, 0.05)
+    return {name: pid for name, pid in pids.items() if _alive(pid)}
+
+
+def test_a_stale_link_to_the_same_pty_does_not_count_as_the_fake_ready(tmp_path):
+    args = bringup.build_parser().parse_args(['--sim', '--ns', _ns('stale_unit')])
+    device = Path(bringup.fake_device_path(args.ns))
+    master, slave = os.openpty()
+    try:
+        pts = os.ttyname(slave)
+        device.unlink(missing_ok=True)
+        device.symlink_to(pts)           # left by a killed run, to a pty that exists
+        fake = bringup.child_specs(args, None)[0]
+        assert fake.name == 'fake_khepera' and not fake.ready()
+        tmp = device.with_name(device.name + '.tmp')   # what fake_khepera does: the same
+        tmp.symlink_to(pts)                            # /dev/pts/N, a new link renamed over
+        tmp.replace(device)
+        assert fake.ready()
+    finally:
+        device.unlink(missing_ok=True)
+        os.close(master)
+        os.close(slave)
+
+
+def test_bringup_starts_over_a_stale_link_to_the_next_pty(tmp_path):
+    ns = _ns('stale')
+    device = Path(bringup.fake_device_path(ns))
+    master, slave = os.openpty()
+    pts = os.ttyname(slave)              # freed now: the fake's openpty() gets it again
+    os.close(master)
+    os.close(slave)
+    device.unlink(missing_ok=True)
+    device.symlink_to(pts)
+    b = Bringup(tmp_path, ns)
+    try:
+        b.wait_log(rf'all {N_NODES} nodes started|not ready after', 60.0)
+        assert 'not ready after' not in b.log(), b.log()[-3000:]
+        assert b.proc.poll() is None
+    finally:
+        if b.proc.poll() is None:
+            os.killpg(b.proc.pid, signal.SIGTERM)
+            b.finish(10.0)
+        b.close()
