@@ -54,6 +54,11 @@ FAKE_DEVICE_PARAM = 'device_path'
 FAKE_WORLD_PARAM = 'world_file'
 BRIDGE_PORT_PARAM = 'port'
 
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ('SIGINT', 'SIGTERM', 'SIGHUP', 'SIGQUIT')
+                     if hasattr(signal, name))
+"""Signals that stop everything cleanly: SIGHUP (the terminal or ssh session went away) and
+SIGQUIT (Ctrl-\\) must not kill bringup and leave the nodes driving."""
+
 
 def fake_device_path(ns: str) -> str:
     """Return the pseudo-terminal path of the fake robot for namespace ``ns``."""
@@ -177,7 +182,7 @@ def camera_sizes(world: Any) -> dict[str, Any]:
 
 
 class _Stop:
-    """Set by SIGINT/SIGTERM: the supervision loop then stops everything."""
+    """Set by any of :data:`STOP_SIGNALS`: the supervision loop then stops everything."""
 
     def __init__(self) -> None:
         self.signum: int | None = None
@@ -208,7 +213,7 @@ def run(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
 
     stop = _Stop()
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, stop) for s in STOP_SIGNALS}
     sup = Supervisor(args.ns, STOP_ORDER)
     monitor = None
     code = EXIT_OK

@@ -5,7 +5,9 @@ graph as a child process (its own process group, so a signal reaches the
 node and anything it forks), prefixes each child's output with its name,
 watches them, and stops them in a fixed order (controller first, then the
 bridge, which zeroes the wheels, the simulated robot last), with SIGTERM and
-then SIGKILL after a grace period.
+then SIGKILL after a grace period. Every child also gets SIGTERM from the
+kernel if bringup dies without stopping them (SIGKILL, a crash): see
+:mod:`ellipse_nav.parent_death`.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from typing import Any, Callable, Sequence, TextIO
 
 import yaml
 
+from ellipse_nav import parent_death
 from ellipse_nav.resources import config_path
 
 
@@ -121,8 +124,28 @@ def find_executable(name: str) -> str:
     raise FileNotFoundError(f'executable {name!r} not found next to {sys.executable} nor on PATH')
 
 
+def write_line(out: TextIO, lock: threading.Lock, text: str) -> None:
+    """Write one line to ``out`` under ``lock``; a closed or hung-up terminal drops it.
+
+    After SIGHUP the terminal may be gone (``EIO``): bringup must still stop
+    its children, and keep draining their output so that none blocks on a
+    full pipe.
+    """
+    with lock:
+        try:
+            out.write(text + '\n')
+            out.flush()
+        except (OSError, ValueError):
+            pass
+
+
 class Child:
-    """A running child: its process, and threads copying its output with a prefix."""
+    """A running child: its process, and threads copying its output with a prefix.
+
+    The process runs through :mod:`ellipse_nav.parent_death`, so it gets
+    SIGTERM when the thread that created it exits: create children from a
+    thread that lives as long as bringup (its main thread).
+    """
 
     def __init__(self, spec: ChildSpec, command: list[str], out: TextIO,
                  lock: threading.Lock, prefix: str) -> None:
@@ -132,7 +155,7 @@ class Child:
         self._lock = lock
         self._prefix = prefix
         self.process = subprocess.Popen(
-            command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+            parent_death.wrap(command), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, process_group=0, env=os.environ.copy())
         self._threads = [threading.Thread(target=self._copy, args=(s,), daemon=True)
                          for s in (self.process.stdout, self.process.stderr)]
@@ -147,9 +170,7 @@ class Child:
     def _copy(self, stream) -> None:
         for raw in iter(stream.readline, b''):
             line = raw.decode('utf-8', errors='replace').rstrip('\n')
-            with self._lock:
-                self._out.write(f'{self._prefix} {line}\n')
-                self._out.flush()
+            write_line(self._out, self._lock, f'{self._prefix} {line}')
         stream.close()
 
     def poll(self) -> int | None:
@@ -220,9 +241,7 @@ class Supervisor:
 
     def log(self, text: str) -> None:
         """Print a line prefixed ``[bringup]``."""
-        with self.lock:
-            self.out.write(f'[bringup] {text}\n')
-            self.out.flush()
+        write_line(self.out, self.lock, f'[bringup] {text}')
 
     def command(self, spec: ChildSpec) -> list[str]:
         """Return the command line of a child."""

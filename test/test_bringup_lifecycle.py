@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from ellipse_nav import bringup
+from ellipse_nav import bringup, parent_death
 from helpers_ros import ros_env, wait_until
 
 DOMAIN = 96
@@ -163,3 +163,53 @@ def test_bringup_starts_over_a_stale_link_to_the_next_pty(tmp_path):
             os.killpg(b.proc.pid, signal.SIGTERM)
             b.finish(10.0)
         b.close()
+
+
+@pytest.fixture()
+def started(tmp_path, request):
+    """A bringup whose six nodes have all been started."""
+    b = Bringup(tmp_path, _ns(request.node.originalname[5:20]), **getattr(request, 'param', {}))
+    try:
+        b.wait_log(rf'all {N_NODES} nodes started', 60.0)
+        assert len(b.child_pids()) == N_NODES
+        yield b
+    finally:
+        b.close()
+
+
+def test_sigkill_of_bringup_stops_every_node(started):
+    pids = started.child_pids()
+    os.kill(started.proc.pid, signal.SIGKILL)
+    assert started.finish(5.0) == -signal.SIGKILL
+    # each node gets SIGTERM from the kernel and takes its normal shutdown path
+    assert _all_gone(pids, 10.0) == {}
+
+
+@pytest.mark.parametrize('started', [{'terminal': True}], indirect=True)
+def test_sighup_from_a_vanished_terminal_is_a_clean_stop(started):
+    pids = started.child_pids()
+    started.hang_up_terminal()           # the ssh session dropped: output now fails (EIO)
+    os.kill(started.proc.pid, signal.SIGHUP)
+    assert started.finish(10.0) == bringup.EXIT_OK
+    assert _all_gone(pids, 2.0) == {}
+
+
+GET_PDEATHSIG = ('import ctypes; sig = ctypes.c_int(); '
+                 'ctypes.CDLL(None).prctl(2, ctypes.byref(sig), 0, 0, 0); print(sig.value)')
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='PR_SET_PDEATHSIG is Linux')
+def test_the_parent_death_signal_survives_the_exec_of_the_node():
+    out = subprocess.run(parent_death.wrap([sys.executable, '-c', GET_PDEATHSIG]),
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout) == signal.SIGTERM
+
+
+def test_a_parent_gone_before_the_prctl_means_no_node_at_all(tmp_path):
+    marker = tmp_path / 'started'
+    # parent pid 1: not ours, as after bringup died and the child was reparented
+    out = subprocess.run(parent_death.wrap(['/usr/bin/touch', str(marker)], parent=1),
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode == parent_death.EXIT_PARENT_GONE, out.stderr
+    assert not marker.exists()
