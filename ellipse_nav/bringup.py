@@ -18,13 +18,16 @@ Two robots on one graph::
 Every child is ``<executable> --ros-args --params-file <config> [-r __ns:=NS]``
 in its own process group; its output is prefixed ``[name]``. When a child
 dies, the others are stopped in order (controller, bridge: wheels to zero,
-..., simulated robot last) and bringup exits non-zero naming it. SIGINT or
-SIGTERM stops everything within 5 s.
+..., simulated robot last) and bringup exits non-zero naming it. SIGINT,
+SIGTERM, SIGHUP or SIGQUIT stops everything within 5 s, also during start-up.
+If bringup itself dies (SIGKILL), the kernel sends every child SIGTERM
+(Linux, see :mod:`ellipse_nav.parent_death`).
 
 Exit codes: 0 success (target reached with ``--until-goal``, or a clean
-stop), 1 a node died, 2 bad arguments or start-up failure, 3 collision
-(outcome ``collision``, or ``left_arena``: the disc at a side of the arena), 4 timeout, 5 stopped by SIGINT/SIGTERM before the end of an ``--until-goal``
-mission.
+stop), 1 a node died (also during start-up), 2 bad arguments or start-up
+failure (a node not ready in time, an executable missing), 3 collision
+(outcome ``collision``, or ``left_arena``: the disc at a side of the arena), 4 timeout, 5 stopped by a signal before the end of an ``--until-goal``
+mission. With ``--until-goal`` every end but 2 prints the JSON line.
 """
 from __future__ import annotations
 
@@ -38,7 +41,8 @@ from typing import Any
 
 import numpy as np
 
-from ellipse_nav.bringup_support import ChildSpec, Supervisor, describe_exit, normalise_ns
+from ellipse_nav.bringup_support import (ChildDied, ChildSpec, StartupInterrupted, Supervisor,
+                                         describe_exit, normalise_ns)
 from ellipse_nav.resources import config_path
 
 EXIT_OK, EXIT_NODE_DIED, EXIT_USAGE, EXIT_COLLISION, EXIT_TIMEOUT, EXIT_INTERRUPTED = \
@@ -223,14 +227,10 @@ def run(argv: list[str] | None = None) -> int:
             monitor = MissionMonitor(args.ns, world, sim=args.sim,
                                      goal=tuple(args.goal) if args.goal else None)
             monitor.start()
-        try:
-            for spec in specs:
-                sup.start(spec, should_abort=lambda: bool(stop))
-        except (RuntimeError, FileNotFoundError) as exc:
-            sup.log(f'start-up failed: {exc}')
-            return EXIT_NODE_DIED if sup.culprit else EXIT_USAGE
-        sup.log(f'all {len(specs)} nodes started in namespace {sup.ns}')
-        code = supervise(sup, stop, monitor, args)
+        code = start_all(sup, specs, stop, monitor, args)
+        if code is None:
+            sup.log(f'all {len(specs)} nodes started in namespace {sup.ns}')
+            code = supervise(sup, stop, monitor, args)
     finally:
         sup.stop()
         if monitor is not None:
@@ -242,23 +242,50 @@ def run(argv: list[str] | None = None) -> int:
     return code
 
 
+def start_all(sup: Supervisor, specs: list[ChildSpec], stop: _Stop, monitor: Any,
+              args: argparse.Namespace) -> int | None:
+    """Start the children in order; None when all run, else the exit code (as :func:`supervise`)."""
+    try:
+        for spec in specs:
+            sup.start(spec, should_abort=lambda: bool(stop))
+    except StartupInterrupted:
+        return interrupted(sup, stop, monitor, args, ' during start-up')
+    except ChildDied as exc:
+        return node_died(sup, exc.name, exc.code, monitor, args, ' during start-up')
+    except (RuntimeError, FileNotFoundError) as exc:
+        sup.log(f'start-up failed: {exc}')
+        return EXIT_USAGE
+    return None
+
+
+def node_died(sup: Supervisor, name: str, rc: int, monitor: Any, args: argparse.Namespace,
+              when: str = '') -> int:
+    """Say that ``name`` died (return code ``rc``), with the JSON line under --until-goal."""
+    sup.log(f'{name} died{when} ({describe_exit(rc)}): stopping the others')
+    if monitor is not None and args.until_goal:
+        monitor.print_summary('node_died', culprit=name)
+    return EXIT_NODE_DIED
+
+
+def interrupted(sup: Supervisor, stop: _Stop, monitor: Any, args: argparse.Namespace,
+                when: str = '') -> int:
+    """Say which signal stopped bringup, with the JSON line under --until-goal."""
+    sup.log(f'{signal.Signals(stop.signum).name} received{when}: stopping')
+    if monitor is not None and args.until_goal:
+        monitor.print_summary('interrupted')
+        return EXIT_INTERRUPTED   # the mission did not end
+    return EXIT_OK
+
+
 def supervise(sup: Supervisor, stop: _Stop, monitor: Any, args: argparse.Namespace) -> int:
     """Watch the children until a stop request, a death, or the mission's end."""
     start = time.monotonic()
     while True:
         dead = sup.first_dead()
         if dead is not None:
-            name, rc = dead
-            sup.log(f'{name} died ({describe_exit(rc)}): stopping the others')
-            if monitor is not None and args.until_goal:
-                monitor.print_summary('node_died', culprit=name)
-            return EXIT_NODE_DIED
+            return node_died(sup, *dead, monitor, args)
         if stop:
-            sup.log(f'{signal.Signals(stop.signum).name} received: stopping')
-            if monitor is not None and args.until_goal:
-                monitor.print_summary('interrupted')
-                return EXIT_INTERRUPTED   # the mission did not end
-            return EXIT_OK
+            return interrupted(sup, stop, monitor, args)
         if monitor is not None and args.until_goal:
             outcome = monitor.outcome
             if outcome == 'reached':

@@ -198,6 +198,26 @@ class Child:
             thread.join(timeout)
 
 
+class StartupInterrupted(RuntimeError):
+    """A stop was requested (a signal) while bringup was starting the children."""
+
+
+class ChildDied(RuntimeError):
+    """A child exited while bringup waited for one to be ready.
+
+    Attributes
+    ----------
+    name : str
+        The child that died.
+    code : int
+        Its Popen return code (negative: the signal).
+    """
+
+    def __init__(self, name: str, code: int) -> None:
+        super().__init__(f'{name} died during start-up ({describe_exit(code)})')
+        self.name, self.code = name, code
+
+
 def describe_exit(code: int) -> str:
     """Return 'exit code 3' or 'signal SIGKILL' for a Popen return code."""
     if code < 0:
@@ -256,9 +276,15 @@ class Supervisor:
 
         Raises
         ------
+        StartupInterrupted
+            If ``should_abort()`` is true before the start or during the wait.
+        ChildDied
+            If a child exits while bringup waits.
         RuntimeError
-            If a child exits while bringup waits, or ``ready`` times out.
+            If ``ready`` times out.
         """
+        if should_abort():
+            raise StartupInterrupted(f'interrupted before starting {spec.name}')
         prefix = f'[{spec.name}]' if self.ns == '/' else f'[{self.ns.strip("/")}/{spec.name}]'
         child = Child(spec, self.command(spec), self.out, self.lock, prefix)
         self.children.append(child)
@@ -269,9 +295,9 @@ class Supervisor:
         while not spec.ready():
             dead = self.first_dead()
             if dead is not None:
-                raise RuntimeError(f'{dead[0]} died during start-up ({describe_exit(dead[1])})')
+                raise ChildDied(*dead)
             if should_abort():
-                raise RuntimeError('interrupted during start-up')
+                raise StartupInterrupted(f'interrupted while waiting for {spec.name}')
             if time.monotonic() > deadline:
                 raise RuntimeError(f'{spec.name} not ready after {spec.ready_timeout:.1f} s')
             child.wait(0.05)

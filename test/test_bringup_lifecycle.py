@@ -213,3 +213,34 @@ def test_a_parent_gone_before_the_prctl_means_no_node_at_all(tmp_path):
                          capture_output=True, text=True, timeout=30)
     assert out.returncode == parent_death.EXIT_PARENT_GONE, out.stderr
     assert not marker.exists()
+
+
+@pytest.mark.parametrize('extra, code, outcome', [
+    ((), bringup.EXIT_OK, None),
+    (('--until-goal', '--timeout', '60'), bringup.EXIT_INTERRUPTED, 'interrupted')])
+def test_sigint_during_start_up_gives_the_interrupted_exit(tmp_path, extra, code, outcome):
+    # the fake's pty elsewhere: bringup waits for it, still in start-up, when SIGINT comes
+    b = Bringup(tmp_path, _ns('sigint'), '--param',
+                f'fake_khepera:device_path={tmp_path / "elsewhere"}', *extra)
+    try:
+        b.wait_log(r'started fake_khepera', 30.0)
+        os.kill(b.proc.pid, signal.SIGINT)
+        assert b.finish(10.0) == code, b.log()[-3000:]
+        summary = _summary(b.log())
+        assert (summary and summary['outcome']) == outcome, b.log()[-3000:]
+        assert _all_gone(b.child_pids(), 2.0) == {}
+    finally:
+        b.close()
+
+
+def test_a_node_dying_during_start_up_prints_the_json_line(tmp_path):
+    b = Bringup(tmp_path, _ns('death'), '--param', 'fake_khepera:baud=5',
+                '--until-goal', '--timeout', '60')
+    try:
+        assert b.finish(30.0) == bringup.EXIT_NODE_DIED, b.log()[-3000:]
+        summary = _summary(b.log())
+        assert summary is not None, b.log()[-3000:]
+        assert summary['outcome'] == 'node_died' and summary['culprit'] == 'fake_khepera'
+        assert 'fake_khepera died during start-up' in b.log()
+    finally:
+        b.close()
