@@ -298,8 +298,11 @@ class MissionMonitor:
         self.final_outcome = outcome
         with self.node.lock:          # steps.csv then holds exactly the steps summarised
             self.node.steps_closed = True
-        sys.stdout.write(json.dumps(self.summary(outcome, culprit)) + '\n')
-        sys.stdout.flush()
+        try:
+            sys.stdout.write(json.dumps(self.summary(outcome, culprit)) + '\n')
+            sys.stdout.flush()
+        except (OSError, ValueError):   # a hung-up terminal (SIGHUP): nobody to tell
+            pass
 
     def shutdown(self) -> None:
         """Stop spinning and release the context."""

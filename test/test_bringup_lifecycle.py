@@ -194,6 +194,20 @@ def test_sighup_from_a_vanished_terminal_is_a_clean_stop(started):
     assert _all_gone(pids, 2.0) == {}
 
 
+def test_sighup_during_a_mission_ends_it_as_interrupted_without_a_terminal(tmp_path):
+    # --until-goal prints its JSON line at the end: on a hung-up terminal that write fails
+    b = Bringup(tmp_path, _ns('hup_goal'), '--until-goal', '--timeout', '120', terminal=True)
+    try:
+        b.wait_log(rf'all {N_NODES} nodes started', 60.0)
+        pids = b.child_pids()
+        b.hang_up_terminal()
+        os.kill(b.proc.pid, signal.SIGHUP)
+        assert b.finish(10.0) == bringup.EXIT_INTERRUPTED
+        assert _all_gone(pids, 2.0) == {}
+    finally:
+        b.close()
+
+
 GET_PDEATHSIG = ('import ctypes; sig = ctypes.c_int(); '
                  'ctypes.CDLL(None).prctl(2, ctypes.byref(sig), 0, 0, 0); print(sig.value)')
 
