@@ -399,3 +399,21 @@ def test_the_report_lists_the_parameters_of_the_methods_run_only(tmp_path):
     params = text.split('## Method parameters', 1)[1]
     assert '- **apf**:' in params and '- **robot limits (all)**:' in params
     assert not any(f'- **{m}**:' in params for m in ('elliptic', 'circular', 'dwa'))
+
+
+@pytest.mark.parametrize('flag', [['--noise', '-0.01', '0.05'], ['--noise', 'nan', '0.05'],
+                                  ['--t-max', '0'], ['--oracle-grid', '0'],
+                                  ['--oracle-grid', 'nan']])
+def test_a_bad_option_is_refused_before_the_former_survey_is_touched(survey, tmp_path, flag,
+                                                                     capsys):
+    import shutil
+    former = tmp_path / 'former'
+    shutil.copytree(survey, former)
+    before = {p.relative_to(former): p.read_bytes() for p in former.rglob('*') if p.is_file()}
+    rc = cli.main(['survey', '--runs', '2', '--obstacles', '4', '--out', str(former),
+                   '--no-progress', *flag])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.startswith('benchmark: error: ') and err.count('\n') == 1, err
+    after = {p.relative_to(former): p.read_bytes() for p in former.rglob('*') if p.is_file()}
+    assert after == before

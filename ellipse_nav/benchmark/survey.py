@@ -44,7 +44,8 @@ from ellipse_nav.benchmark.baselines import ApfMethod, ApfParams, DwaMethod, Dwa
 from ellipse_nav.benchmark.worlds import chunks, digest
 from ellipse_nav.core import control
 from ellipse_nav.core.planner import ReplanOptions
-from ellipse_nav.core.simulation import STUCK_ROAM, STUCK_TIME, CircularMethod, EllipticMethod, simulate
+from ellipse_nav.core.simulation import (STUCK_ROAM, STUCK_TIME, CircularMethod, EllipticMethod,
+                                         check_settings, simulate)
 
 METHODS = ('elliptic', 'circular', 'apf', 'dwa')
 FIELDS = ('outcome', 'sim_outcome', 'time', 'path_length', 'shortest', 'path_ratio',
@@ -100,6 +101,31 @@ class SurveyOptions:
     margin: float = 0.06
     jobs: int = 1
     replan: bool = True
+
+    def check(self) -> None:
+        """Refuse options the survey would fail on later, before it touches its directory.
+
+        Raises
+        ------
+        ValueError
+            Naming the first bad option and its value (a ``SimulationError``
+            for the simulator's settings).
+        """
+        bad = [m for m in self.methods if m not in METHODS]
+        if not self.methods or bad:
+            raise ValueError(f'unknown method(s) {bad or list(self.methods)}; choose from '
+                             f'{", ".join(METHODS)}')
+        check_settings(dt=self.dt, t_max=self.t_max, perception=self.perception,
+                       noise=self.noise, stuck_time=self.stuck_time,
+                       stuck_roam=self.stuck_roam, path_every=PATH_EVERY)
+        if not (math.isfinite(self.oracle_h) and self.oracle_h > 0):
+            raise ValueError(f'the oracle grid pitch must be finite and > 0, got {self.oracle_h}')
+        if not (math.isfinite(self.margin) and self.margin >= 0):
+            raise ValueError(f'the oracle margin must be finite and >= 0, got {self.margin}')
+        for name in ('chunk', 'jobs'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f'{name} must be an integer >= 1, got {value!r}')
 
 
 class Progress:
@@ -497,6 +523,7 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
         the oracle time, the peak RSS of this process and of the largest
         worker, the number of jobs.
     """
+    options.check()                  # a bad option must not cost the former results in out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     jsonl = out_dir / 'results.jsonl'
     jsonl.write_text('')

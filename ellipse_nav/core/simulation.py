@@ -34,7 +34,7 @@ __all__ = [
     'OUTCOMES', 'REACHED', 'COLLISION', 'LEFT_ARENA', 'STUCK', 'TIMEOUT', 'RUNNING',
     'MODE_ATTRACTION', 'MODE_AVOIDANCE', 'MODE_REACHED',
     'MethodOutput', 'Method', 'EllipticMethod', 'CircularMethod', 'Trace', 'SimResult',
-    'SimulationError', 'simulate', 'obstacles_at', 'nearest_distance', 'STUCK_TIME',
+    'SimulationError', 'simulate', 'check_settings', 'obstacles_at', 'nearest_distance', 'STUCK_TIME',
     'STUCK_ROAM',
 ]
 
@@ -512,6 +512,47 @@ class _IRPerception:
         return self.obstacles, self.valid
 
 
+def check_settings(*, dt: float, t_max: float, perception: str, noise: tuple[float, float],
+                   stuck_time: float, stuck_roam: float, stuck_progress: float = 0.02,
+                   path_every: int = 0) -> None:
+    """Refuse the settings :func:`simulate` cannot run with, before anything runs.
+
+    Parameters
+    ----------
+    dt, t_max : float
+        Control period and time limit [s], finite and > 0.
+    perception : str
+        ``'ellipse'`` or ``'ir'``.
+    noise : (float, float)
+        Ellipse-perception sigmas [m], [rad]: finite, >= 0.
+    stuck_time, stuck_progress, stuck_roam : float
+        The stuck rule [s], [m], [m]: ``stuck_time > 0``, ``stuck_progress >= 0``,
+        ``stuck_roam > 0`` (``inf`` allowed).
+    path_every : int
+        >= 0.
+
+    Raises
+    ------
+    SimulationError
+        Naming the first bad setting and its value.
+    """
+    if not (np.isfinite(dt) and dt > 0):
+        raise SimulationError(f'dt must be > 0, got {dt}')
+    if not (np.isfinite(t_max) and t_max > 0):
+        raise SimulationError(f't_max must be > 0, got {t_max}')
+    if perception not in ('ellipse', 'ir'):
+        raise SimulationError(f"perception must be 'ellipse' or 'ir', got {perception!r}")
+    sigma_pos, sigma_om = (float(x) for x in noise)
+    if sigma_pos < 0 or sigma_om < 0 or not np.isfinite(sigma_pos + sigma_om):
+        raise SimulationError(f'noise must be two finite values >= 0, got {noise}')
+    if not (isinstance(path_every, (int, np.integer)) and not isinstance(path_every, bool)
+            and path_every >= 0):
+        raise SimulationError(f'path_every must be an integer >= 0, got {path_every!r}')
+    if not (stuck_time > 0 and stuck_progress >= 0 and stuck_roam > 0):
+        raise SimulationError(f'stuck_time and stuck_roam must be > 0 and stuck_progress >= 0, '
+                              f'got {stuck_time}, {stuck_roam}, {stuck_progress}')
+
+
 def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: float = 0.02,
              t_max: float = 200.0, perception: str = 'ellipse',
              noise: tuple[float, float] = (0.01, 0.05), seed: int | None = 0,
@@ -596,21 +637,10 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         On a bad ``dt``, ``t_max``, ``perception``, ``noise``, stuck setting or
         ``path_every``.
     """
-    if not (np.isfinite(dt) and dt > 0):
-        raise SimulationError(f'dt must be > 0, got {dt}')
-    if not (np.isfinite(t_max) and t_max > 0):
-        raise SimulationError(f't_max must be > 0, got {t_max}')
-    if perception not in ('ellipse', 'ir'):
-        raise SimulationError(f"perception must be 'ellipse' or 'ir', got {perception!r}")
+    check_settings(dt=dt, t_max=t_max, perception=perception, noise=noise,
+                   stuck_time=stuck_time, stuck_progress=stuck_progress, stuck_roam=stuck_roam,
+                   path_every=path_every)
     sigma_pos, sigma_om = (float(x) for x in noise)
-    if sigma_pos < 0 or sigma_om < 0 or not np.isfinite(sigma_pos + sigma_om):
-        raise SimulationError(f'noise must be two finite values >= 0, got {noise}')
-    if not (isinstance(path_every, (int, np.integer)) and not isinstance(path_every, bool)
-            and path_every >= 0):
-        raise SimulationError(f'path_every must be an integer >= 0, got {path_every!r}')
-    if not (stuck_time > 0 and stuck_progress >= 0 and stuck_roam > 0):
-        raise SimulationError(f'stuck_time and stuck_roam must be > 0 and stuck_progress >= 0, '
-                              f'got {stuck_time}, {stuck_roam}, {stuck_progress}')
     sw = worlds if isinstance(worlds, StackedWorlds) else stack_worlds(list(worlds))
     n_w = sw.n_worlds
     rng = np.random.default_rng(seed)
