@@ -10,6 +10,7 @@ anchors); every refusal names the file, the field or line, and the reason.
 from __future__ import annotations
 
 import re
+from collections.abc import Hashable
 from pathlib import Path
 
 import yaml
@@ -40,6 +41,10 @@ def _mapping_without_duplicates(loader: yaml.constructor.SafeConstructor,
     seen = set()
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=True)
+        if not isinstance(key, Hashable):      # a complex key such as ``? [a, b]``
+            raise yaml.constructor.ConstructorError(
+                None, None, f'a key must be a plain value, got {type(key).__name__} {key!r}',
+                key_node.start_mark)
         if key in seen:
             raise yaml.constructor.ConstructorError(
                 None, None, f'duplicate key {key!r}', key_node.start_mark)
@@ -115,6 +120,8 @@ def load_world(path: str | Path) -> World:
         raise WorldError(src, where, f'not valid YAML: {problem}') from exc
     except RecursionError as exc:
         raise WorldError(src, '', 'not a world: nesting too deep') from exc
+    except ValueError as exc:          # e.g. an integer of more digits than Python converts
+        raise WorldError(src, "", f"cannot read a value: {str(exc).split(';')[0]}") from exc
     if data is None:
         raise WorldError(src, '', 'the file is empty')
     return world_from_dict(data, src)

@@ -144,6 +144,7 @@ BAD = [
     ('target: {x: 2.7, y: 2.7', 'target: {x: 2.99, y: 2.7', 'target', 'no closer than 0.055'),
     ('A: 0.3, B: 0.1', 'A: big, B: 0.1', 'obstacles[0].A', 'must be a number'),
     ('radius: 0.065', 'radius: true', 'robot.radius', 'must be a number'),
+    ('theta: 0.785', 'theta: ' + '9' * 401, 'robot.theta', 'beyond a float'),
 ]
 
 
@@ -173,6 +174,9 @@ def test_bad_world_names_file_field_and_reason(tmp_path, old, new, field, reason
     ('name: t\narena: [0, 1,\t0, 1]  # a tab\tin a comment\n', 'line 2'),
     ('name: "wall#1"\t# a comment\n', 'line 1'),               # a "#" that starts none
     ('name: ' + '[' * 5000 + ']' * 5000 + '\n', 'nesting'),
+    ('name: t\n? [a, b]\n: 1\n', 'line 2'),                   # a complex key
+    ('name: t\nrobot: {? {x: 1}: 2}\n', 'a key must be a plain value'),
+    ('name: t\narena: [' + '9' * 5000 + ', 1, 0, 1]\n', 'cannot read a value'),
 ])
 def test_malformed_yaml_is_refused_with_file_and_line(tmp_path, text, words, parser):
     path = _write(tmp_path, text, 'broken.yaml')

@@ -191,7 +191,11 @@ def stack_worlds(worlds: Sequence[World], n_obstacles: int | None = None) -> Sta
 def _number(src: str, name: str, value: Any, *, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise WorldError(src, name, f'must be a number, got {value!r}')
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:
+        raise WorldError(src, name, f'must be finite, got an integer of {value.bit_length()} bits '
+                                    '(beyond a float)') from None
     if not math.isfinite(x):
         raise WorldError(src, name, f'must be finite, got {x}')
     if positive and x <= 0.0:
