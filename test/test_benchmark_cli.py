@@ -417,3 +417,18 @@ def test_a_bad_option_is_refused_before_the_former_survey_is_touched(survey, tmp
     assert err.startswith('benchmark: error: ') and err.count('\n') == 1, err
     after = {p.relative_to(former): p.read_bytes() for p in former.rglob('*') if p.is_file()}
     assert after == before
+
+
+def test_a_world_too_large_for_the_oracle_runs_undecided_beside_the_others(tmp_path, capsys):
+    wide = tmp_path / 'wide.yaml'
+    wide.write_text(WALL_WORLD.replace('[0, 3, 0, 3]', '[0, 100000, 0, 100000]'))
+    small = tmp_path / 'small.yaml'
+    small.write_text(WALL_WORLD)
+    rc = cli.main(['run', str(wide), str(small), '--methods', 'apf', '--t-max', '1',
+                   '--out', str(tmp_path / 'o'), '--no-progress'])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "too large for the oracle's grid (not decided) 1" in out
+    worlds = json.loads((tmp_path / 'o' / 'results.json').read_text())['worlds']
+    assert [w['oracle']['status'] for w in worlds] == ['too_large', 'no_path']
+    assert worlds[0]['methods']['apf']['outcome'] == 'timeout'

@@ -299,3 +299,41 @@ def test_cached_verdicts_of_another_oracle_version_are_recomputed(tmp_path, vers
     verdict, = OracleCache(path, 0.02, 0.06).get([world])
     assert verdict['status'] == ('no_path' if reused else 'path')
     assert json.loads(path.read_text().splitlines()[-1])['version'] == oracle.VERSION
+
+
+def test_a_world_too_large_for_the_grid_is_not_decided_and_takes_no_memory():
+    import resource
+    huge = make_world([[2.5, 2.5, 0.2, 0.1, 0.0]])
+    huge = World(**{**huge.__dict__, 'arena': np.array([0.0, 1.0e5, 0.0, 1.0e5])})
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    res, small = oracle.solve([huge, make_world([])])      # two arenas: decided one by one
+    assert res.status == res.margin_status == 'too_large' and res.solvable is None
+    assert math.isnan(res.shortest) and res.straight == pytest.approx(math.hypot(4, 4) - 0.05)
+    assert small.status == 'path'
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000   # kB
+
+
+def test_a_batch_over_the_cell_budget_is_decided_in_parts_with_the_same_verdicts(monkeypatch):
+    worlds = list(survey_worlds(3, seed=3, config=SurveyConfig(n_obstacles=40)))
+    worlds += [wall_with_gap(2 * R_R + gap) for gap in (0.018, -0.008, 0.003)]  # refined
+    whole = oracle.solve(worlds)
+    assert [r.status for r in whole[3:]] == ['path', 'no_path', 'marginal']
+    assert {r.grid for r in whole[3:]} == {0.005}
+    seen = []
+    real = oracle.clearance_field
+
+    def spy(obstacles, *args):
+        seen.append(len(obstacles))
+        return real(obstacles, *args)
+    monkeypatch.setattr(oracle, 'clearance_field', spy)
+    monkeypatch.setattr(oracle, 'BATCH_CELLS', 2 * 250 * 250)
+    assert [repr(r) for r in oracle.solve(worlds)] == [repr(r) for r in whole]   # nan == nan
+    assert max(seen) == 2 and seen.count(1) == 3
+
+
+def test_a_refinement_over_the_cell_limit_leaves_the_world_marginal(monkeypatch):
+    world = wall_with_gap(2 * R_R + 0.003)
+    assert oracle.solve([world])[0].grid == 0.005
+    monkeypatch.setattr(oracle, 'MAX_CELLS', 250 * 250)           # h = 0.02 fits, h / 4 not
+    res, = oracle.solve([world])
+    assert res.status == 'marginal' and res.grid == 0.02

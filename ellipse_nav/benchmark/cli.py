@@ -145,8 +145,10 @@ def print_speed(timing: dict, dt: float, out=None) -> None:
 def _print_summary(summary: dict, out=None) -> None:
     out = sys.stdout if out is None else out
     c = summary['counts']
+    large = (f', too large for the oracle\'s grid (not decided) {c["too_large"]}'
+             if c.get('too_large') else '')
     print(f'worlds {c["worlds"]}: solvable {c["path"]}, no_path {c["no_path"]}, marginal '
-          f'{c["marginal"]}, tight (no path with R_R + Margin) {c["tight"]}', file=out)
+          f'{c["marginal"]}{large}, tight (no path with R_R + Margin) {c["tight"]}', file=out)
     for m, s in summary['methods'].items():
         pct = (lambda x: 'n/a' if x is None else f'{100 * x:.1f}%')
         ratio = 'n/a' if s['path_ratio_mean'] is None else f'{s["path_ratio_mean"]:.3f}'

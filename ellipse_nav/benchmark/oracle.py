@@ -29,7 +29,10 @@ pitch ``h``; two grids bracket the continuous answer:
   matters for a target near a side or an obstacle (its own cell blocked).
 - when the two disagree the world is re-decided on a grid 4x finer; if it
   is still undecided it is ``marginal`` (a passage within about
-  ``h / 4`` of ``2 R_R``).
+  ``h / 4`` of ``2 R_R``), as it is when the finer grid would exceed
+  :data:`MAX_CELLS` cells.
+- a world whose arena needs more than :data:`MAX_CELLS` cells at pitch
+  ``h`` is not decided: ``too_large`` (its runs keep their own outcomes).
 
 Shortest paths come from row sweeps over a batch of worlds: each row relaxes
 from the previous one or two rows (vertical, diagonal and knight moves) and
@@ -45,13 +48,25 @@ from typing import Sequence
 
 import numpy as np
 
-from ellipse_nav.core.grid import SQRT2, SQRT5, cell_of, clearance_field, grid_distances
+from ellipse_nav.core.grid import (SQRT2, SQRT5, cell_of, clearance_field, grid_distances,
+                                   grid_shape)
 
 
 VERSION = 3
 """Changes when a verdict can change: cached verdicts of another version are recomputed
 (2: the arena's sides count as walls; 3: a target whose own cell is blocked is reached
 from a cell within its radius)."""
+
+MAX_CELLS = 4_000_000
+"""Largest grid of one world (2000 x 2000 cells: a 40 m square arena at the default 0.02 m).
+A world whose arena needs more at the pitch asked for is not decided (``too_large``), and
+one whose refinement would need more stays ``marginal``: the grid arrays (8 bytes a
+cell, several of them) must not take the run down."""
+
+BATCH_CELLS = 4_000_000
+"""Cells of one pass over a batch of worlds (a survey batch of 50 worlds of 5 m x 5 m
+at 0.02 m is 3.1 million); larger batches are decided in parts of this size, with the
+same verdicts (each world's grid is its own)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,8 +77,9 @@ class OracleResult:
     ----------
     status : str
         ``'path'`` (a collision-free path was found), ``'no_path'`` (proven
-        unreachable), ``'marginal'`` (undecided at the finest grid) or
-        ``'moving'`` (moving obstacles: not decided).
+        unreachable), ``'marginal'`` (undecided at the finest grid),
+        ``'moving'`` (moving obstacles: not decided) or ``'too_large'``
+        (the arena needs more than :data:`MAX_CELLS` grid cells: not decided).
     shortest : float
         Length [m] of the shortest path found to the target disc (nan unless
         ``status == 'path'``).
@@ -71,7 +87,8 @@ class OracleResult:
         Straight-line distance start -> target disc [m] (a lower bound).
     margin_status : str
         The same verdict for a robot of radius ``R_R + margin`` (the clearance
-        the navigator keeps): ``'path'`` / ``'no_path'`` / ``'marginal'``.
+        the navigator keeps): ``'path'`` / ``'no_path'`` / ``'marginal'``
+        (``'moving'`` / ``'too_large'`` as ``status``).
     grid : float
         Grid pitch that decided ``status`` [m].
     """
@@ -160,6 +177,25 @@ def _decide(field, start, target, r_t, arena, h, radius, need_length):
     return status, length
 
 
+def _cells(arena: np.ndarray, h: float) -> float:
+    """Cells of the grid of pitch ``h`` [m] over ``arena`` ``(xmin, xmax, ymin, ymax)`` [m].
+
+    ``inf`` for a grid too large to count in integers (a side of 1e308 m).
+    """
+    if not (arena[1] - arena[0]) / h * ((arena[3] - arena[2]) / h) < 1e15:
+        return math.inf
+    nx, ny = grid_shape(arena, h)
+    return nx * ny
+
+
+def _refined(b, sel: np.ndarray, arena: np.ndarray, hf: float, radius: float) -> tuple:
+    """``(status, length)`` of the stacked worlds ``b`` at ``sel`` on the finer pitch ``hf`` [m]."""
+    sub = _with_sides(clearance_field(b.obstacles[sel], b.valid[sel], arena, hf,
+                                      radius + 2 * hf), arena, hf)
+    return _decide(sub, b.robot[sel, :2], b.target[sel], b.target_radius[sel], arena, hf,
+                   radius, True)
+
+
 def solve(worlds: Sequence, h: float = 0.02, margin: float = 0.06, refine: int = 4) -> list:
     """Decide solvability and shortest path length for a batch of worlds.
 
@@ -179,13 +215,14 @@ def solve(worlds: Sequence, h: float = 0.02, margin: float = 0.06, refine: int =
     Returns
     -------
     list of OracleResult
+        A world whose grid would exceed :data:`MAX_CELLS` cells is ``'too_large'``.
     """
     from ellipse_nav.core.world import stack_worlds
     worlds = list(worlds)
     if not worlds:
         return []
-    if h <= 0 or margin < 0:
-        raise ValueError(f'need h > 0 and margin >= 0, got h {h}, margin {margin}')
+    if not (h > 0 and margin >= 0 and math.isfinite(h + margin)):
+        raise ValueError(f'need finite h > 0 and margin >= 0, got h {h}, margin {margin}')
     b = stack_worlds(worlds)
     arena = b.arena[0]
     radius = b.robot_radius
@@ -194,6 +231,15 @@ def solve(worlds: Sequence, h: float = 0.02, margin: float = 0.06, refine: int =
     radius = float(radius[0])
     start, target, r_t = b.robot[:, :2], b.target, b.target_radius
     straight = np.maximum(np.linalg.norm(target - start, axis=-1) - r_t, 0.0)
+    moving = np.any(b.velocities != 0.0, axis=(1, 2))
+    cells = _cells(arena, h)
+    if cells > MAX_CELLS:
+        return [OracleResult(s, math.nan, float(d), s, h)
+                for s, d in zip(np.where(moving, 'moving', 'too_large'), straight)]
+    part = max(1, int(BATCH_CELLS // cells))
+    if len(worlds) > part:
+        return [r for k in range(0, len(worlds), part) for r in solve(worlds[k:k + part], h,
+                                                                      margin, refine)]
     cmax = radius + margin + 2 * h
     field = _with_sides(clearance_field(b.obstacles, b.valid, arena, h, cmax), arena, h)
     status, length = _decide(field, start, target, r_t, arena, h, radius, True)
@@ -202,14 +248,13 @@ def solve(worlds: Sequence, h: float = 0.02, margin: float = 0.06, refine: int =
     length = length - r_t
     grid = np.full(len(worlds), h)
     fine = np.flatnonzero(status == 'marginal') if refine and refine > 1 else []
-    if len(fine):
+    if len(fine) and _cells(arena, h / refine) <= MAX_CELLS:
         hf = h / refine
-        sub = _with_sides(clearance_field(b.obstacles[fine], b.valid[fine], arena, hf,
-                                          radius + 2 * hf), arena, hf)
-        st, ln = _decide(sub, start[fine], target[fine], r_t[fine], arena, hf, radius, True)
-        status[fine], length[fine] = st, ln - r_t[fine]
-        grid[fine] = hf
-    moving = np.any(b.velocities != 0.0, axis=(1, 2))
+        per_pass = max(1, int(BATCH_CELLS // _cells(arena, hf)))
+        for sel in np.array_split(fine, -(-len(fine) // per_pass)):
+            st, ln = _refined(b, sel, arena, hf, radius)
+            status[sel], length[sel] = st, ln - r_t[sel]
+            grid[sel] = hf
     out = []
     for i in range(len(worlds)):
         if moving[i]:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ellipse_nav.benchmark.oracle import MAX_CELLS
 from ellipse_nav.benchmark.survey import METHODS
 from ellipse_nav.core.control import NavGains
 from ellipse_nav.core.simulation import STUCK_TIME
@@ -342,6 +343,8 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
     opt = meta['options']
     perception_flag = '' if opt['perception'] == 'ellipse' else f' --perception {opt["perception"]}'
     doc_name = 'docs/benchmark.md' if doc is None else Path(doc).as_posix()
+    large = (f', {c["too_large"]} not decided (their arena needs over {MAX_CELLS} grid cells)'
+             if c.get('too_large') else '')
     lines = [
         '# Benchmark: the paper\'s 1000-world survey, reproduced',
         '',
@@ -358,8 +361,9 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
         f'dt {opt["dt"]} s, time limit {opt["t_max"]} s',
         '- Oracle (true robot-inflated obstacles and arena sides, '
         f'grid {opt["oracle_h"]} m bracketing): '
-        f'**{c["path"]} solvable, {c["no_path"]} proven no_path, {c["marginal"]} marginal**; '
-        f'{c["tight"]} solvable worlds have no path keeping R_R + Margin of clearance ("tight").',
+        f'**{c["path"]} solvable, {c["no_path"]} proven no_path, {c["marginal"]} marginal**'
+        f'{large}; {c["tight"]} solvable worlds have no path keeping R_R + Margin of '
+        'clearance ("tight").',
         '',
         '## Success',
         '',
