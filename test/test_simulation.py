@@ -394,3 +394,27 @@ def test_ir_sensors_do_not_see_the_sides_without_walls():
     none = np.zeros((1, 0, 5))
     perception(0.0, pose, none, none[..., 0].astype(bool), np.ones(1, dtype=bool))
     assert np.all(np.isinf(perception.ranges)) and perception.ranges.shape == (1, _ir.N_SENSORS)
+
+
+def test_each_world_is_passed_on_once_as_it_ends_with_the_results_returned():
+    # worlds ending at 0.26 s, at 5.76 and 5.06 s, and at the time limit (never moving)
+    worlds = [_w(start=(2.6, 0.0)), _w(start=(1.5, 0.0)), _w([[1.5, 0.05, 0.3, 0.1, 1.2]]),
+              _w(start=(0.3, 0.5), target=(0.3, -0.5))]
+    calls = []
+
+    class Still(Constant):                              # the last world never moves
+        def step(self, pose, *args, **kwargs):
+            out = super().step(pose, *args, **kwargs)
+            out.v[pose[:, 1] > 0.4] = 0.0
+            return out
+    res = S.simulate(worlds, Still(0.2), noise=(0, 0), t_max=12.0, stuck_time=100.0,
+                     path_every=3, progress_every=2.0,
+                     on_end=lambda idx, r: calls.append((idx.copy(), r)))
+    assert res.outcome == ['reached', 'reached', 'collision', 'timeout']
+    # each once, at the first call (every 2 s) after it ended
+    assert [idx.tolist() for idx, _ in calls] == [[0], [1, 2], [3]]
+    for idx, part in calls:
+        assert part.trace is None and part.names == [res.names[i] for i in idx]
+        for j, i in enumerate(idx):
+            assert part.metrics(j) == res.metrics(i)
+            np.testing.assert_array_equal(part.paths[j], res.paths[i])

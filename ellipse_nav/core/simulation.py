@@ -562,7 +562,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
              tracker_options: dict | None = None,
              progress: Callable[[float, int, int], None] | None = None,
              progress_every: float = 5.0, compact_below: float = 0.5,
-             walls: bool = True, path_every: int = 0) -> SimResult:
+             walls: bool = True, path_every: int = 0,
+             on_end: Callable[[np.ndarray, SimResult], None] | None = None) -> SimResult:
     """Run ``method`` in every world until each has an outcome.
 
     Parameters
@@ -621,6 +622,13 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         Called about every ``progress_every`` simulated seconds and at the end.
     progress_every : float
         [s] of simulated time.
+    on_end : callable(idx, SimResult), optional
+        Called about every ``progress_every`` simulated seconds with the
+        worlds that have ended since the last call, and at the end with the
+        rest: ``idx`` (int array) are their places in ``worlds``, the
+        SimResult holds their final metrics and paths alone (no trace), the
+        same values as the returned one. Every world is passed exactly once,
+        so a caller can keep each result as soon as its world ends.
     compact_below : float
         When the method has a ``keep(mask)`` method (the benchmark's four
         methods do) and the fraction of still-running worlds in the
@@ -709,6 +717,26 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
         new_running[idx[ended]] = False
         return new_running
 
+    def ended_result(idx: np.ndarray, trace: Trace | None = None) -> SimResult:
+        """The SimResult of the ended worlds ``idx`` (their metrics are final)."""
+        return SimResult(names=[sw.names[i] for i in idx],
+                         method=getattr(method, 'name', type(method).__name__),
+                         outcome_code=outcome[idx], time=t_end[idx],
+                         path_length=path_length[idx], min_clearance=min_clear[idx],
+                         curvature_integral=curv[idx], angular_acceleration_integral=ang_acc[idx],
+                         compute_time=np.where(steps[idx] > 0,
+                                               compute[idx] / np.maximum(steps[idx], 1), 0.0),
+                         steps=steps[idx], final_pose=pose[idx], trace=trace,
+                         perception=perception,
+                         paths=paths.take(idx, pose[idx]) if paths is not None else None)
+
+    passed = np.zeros(n_w, dtype=bool)             # worlds already handed to on_end
+
+    def pass_ended(idx: np.ndarray) -> None:
+        if on_end is not None and idx.size:
+            passed[idx] = True
+            on_end(idx, ended_result(idx))
+
     running = check(0.0, np.ones(n_w, dtype=bool))
     next_progress = progress_every
     t = 0.0
@@ -768,8 +796,10 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
             _advance_obstacles(obstacles, velocities, arena, dt)
         t = (k + 1) * dt
         running = check(t, running)
-        if progress is not None and t >= next_progress:
-            progress(t, int(running.sum()), n_w)
+        if t >= next_progress:
+            if progress is not None:
+                progress(t, int(running.sum()), n_w)
+            pass_ended(np.flatnonzero(~running & ~passed))
             next_progress += progress_every
     if running.any():  # only when t_max is not a multiple of dt
         outcome[running] = TIMEOUT
@@ -779,16 +809,8 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
                 rec.last_perceived)
     if progress is not None:
         progress(t, 0, n_w)
-    compute = np.where(steps > 0, compute / np.maximum(steps, 1), 0.0)
-    if paths is not None:
-        paths.add(np.arange(n_w), np.ones(n_w, bool), pose, np.full(n_w, -1))
-    return SimResult(names=list(sw.names), method=getattr(method, 'name', type(method).__name__),
-                     outcome_code=outcome, time=t_end, path_length=path_length,
-                     min_clearance=min_clear, curvature_integral=curv,
-                     angular_acceleration_integral=ang_acc, compute_time=compute, steps=steps,
-                     final_pose=pose, trace=rec.finish() if rec is not None else None,
-                     perception=perception,
-                     paths=paths.finish(n_w) if paths is not None else None)
+    pass_ended(np.flatnonzero(~passed))
+    return ended_result(np.arange(n_w), rec.finish() if rec is not None else None)
 
 
 def _expand(out: MethodOutput, live: np.ndarray, n_w: int) -> MethodOutput:
@@ -839,13 +861,33 @@ class _PathLog:
         self.world.append(np.asarray(idx)[keep])
         self.rows.append(block)
 
-    def finish(self, n_w: int) -> list:
-        """Per world ``0 .. n_w - 1``, its rows in step order: float32 arrays (T_i, 3)."""
-        world, rows = np.concatenate(self.world), np.concatenate(self.rows)
-        order = np.argsort(world, kind='stable')
-        bounds = np.searchsorted(world[order], np.arange(n_w + 1))
-        rows = rows[order]
-        return [rows[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+    def take(self, idx: np.ndarray, final_pose: np.ndarray) -> list:
+        """The paths of the ended worlds ``idx``: their rows, then the final pose with mode -1.
+
+        Parameters
+        ----------
+        idx : numpy.ndarray of int, shape (n,)
+            Worlds that log no more rows, in increasing order.
+        final_pose : numpy.ndarray, shape (n, 3)
+            Their final ``(x, y, theta)`` [m, m, rad].
+
+        Returns
+        -------
+        list of numpy.ndarray
+            Per world of ``idx``, float32 rows ``(x, y, mode)``, shape (T_i, 3).
+        """
+        if len(self.world) > 1:                   # one block from now on: each take scans it once
+            self.world, self.rows = [np.concatenate(self.world)], [np.concatenate(self.rows)]
+        world = self.world[0] if self.world else np.zeros(0, int)
+        rows = self.rows[0] if self.rows else np.zeros((0, 3), np.float32)
+        mine = np.flatnonzero(np.isin(world, idx))
+        mine = mine[np.argsort(world[mine], kind='stable')]
+        bounds = np.searchsorted(world[mine], np.append(idx, np.iinfo(np.int64).max))
+        last = np.empty((len(idx), 1, 3), np.float32)
+        last[:, 0, :2] = final_pose[:, :2]
+        last[:, 0, 2] = -1
+        return [np.concatenate([rows[mine[a:b]], end]) for a, b, end in
+                zip(bounds[:-1], bounds[1:], last)]
 
 
 class _Recorder:
