@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from ellipse_nav.benchmark import cli
-from ellipse_nav.benchmark.survey import FIELDS
+from ellipse_nav.benchmark.survey import FIELDS, iter_jsonl
 from ellipse_nav.world_files import load_world
 
 METHODS = ['elliptic', 'apf']
@@ -248,8 +248,8 @@ def test_jobs_split_the_chunks_over_workers_with_the_same_results(survey, tmp_pa
     assert rc == 0
     assert not stale.exists()
     assert 'with 2 jobs' in capsys.readouterr().out
-    one = [json.loads(line) for line in (survey / 'results.jsonl').read_text().splitlines()]
-    two = [json.loads(line) for line in (tmp_path / 'results.jsonl').read_text().splitlines()]
+    one = list(iter_jsonl(survey / 'results.jsonl', METHODS))
+    two = list(iter_jsonl(tmp_path / 'results.jsonl', METHODS))
     assert [w['world'] for w in two] == [w['world'] for w in one]       # world order kept
     for a, b in zip(one, two):
         assert a['oracle'] == b['oracle']
@@ -274,8 +274,7 @@ def test_jobs_give_the_same_results_on_worlds_of_different_sizes(tmp_path, capsy
         rc = cli.main(['run', *files, '--methods', 'elliptic', '--t-max', '20', '--jobs', jobs,
                        '--out', str(tmp_path / jobs), '--no-progress'])
         assert rc == 0
-        runs[jobs] = [json.loads(line) for line in
-                      (tmp_path / jobs / 'results.jsonl').read_text().splitlines()]
+        runs[jobs] = list(iter_jsonl(tmp_path / jobs / 'results.jsonl', ['elliptic']))
     assert [w['world'] for w in runs['1']] == [w['world'] for w in runs['2']]
     for a, b in zip(runs['1'], runs['2']):
         assert {k: a['methods']['elliptic'][k] for k in RECORD_FIELDS} == \
@@ -432,3 +431,55 @@ def test_a_world_too_large_for_the_oracle_runs_undecided_beside_the_others(tmp_p
     worlds = json.loads((tmp_path / 'o' / 'results.json').read_text())['worlds']
     assert [w['oracle']['status'] for w in worlds] == ['too_large', 'no_path']
     assert worlds[0]['methods']['apf']['outcome'] == 'timeout'
+
+
+def test_an_interrupted_run_keeps_every_run_that_had_ended_and_says_so(tmp_path, monkeypatch,
+                                                                       capsys):
+    import ellipse_nav.benchmark.survey as S
+    real = S.simulate
+    passed = []
+
+    def interrupted_in_the_second_method(*args, on_end, **kwargs):
+        def pass_on(idx, res):
+            on_end(idx, res)
+            if res.method == 'apf':          # Ctrl-C once its first runs are passed on
+                passed.extend(res.names)
+                raise KeyboardInterrupt
+        return real(*args, on_end=pass_on, **kwargs)
+    monkeypatch.setattr(S, 'simulate', interrupted_in_the_second_method)
+    (tmp_path / 'wall.yaml').write_text(WALL_WORLD)          # apf: stuck at 9 s
+    (tmp_path / 'open.yaml').write_text(WALL_WORLD.split('obstacles:')[0])   # reached at 12 s
+    out = tmp_path / 'o'
+    rc = cli.main(['run', str(tmp_path / 'wall.yaml'), str(tmp_path / 'open.yaml'), '--methods',
+                   'elliptic,apf', '--no-replan', '--stuck-time', '4', '--t-max', '30',
+                   '--out', str(out), '--no-progress'])
+    assert rc == 130 and passed == ['wall']
+    kept = list(iter_jsonl(out / 'results.jsonl', ['elliptic', 'apf']))
+    assert [(w['world'], list(w['methods'])) for w in kept] == [('wall', ['elliptic', 'apf']),
+                                                                ('open', ['elliptic'])]
+    err = capsys.readouterr().err
+    assert 'keeps the 3 runs that had ended, in 2 worlds (1 with all 2 methods)' in err
+    assert 'results.json was not written' in err and not (out / 'results.json').exists()
+    assert cli.main(['report', str(out), '--gallery', '0']) == 0      # from results.jsonl
+    text = (out / 'report.md').read_text()
+    assert 'holds 3 runs in 2 worlds (1 with every method)' in text
+    assert 'Not measured: the run did not finish.' in text
+
+
+def test_the_runs_of_a_world_are_merged_in_world_order(tmp_path):
+    lines = [{'meta': {'options': {}}},
+             {'index': 1, 'world': 'b', 'methods': {'apf': {'outcome': 'stuck'}}},
+             {'index': 0, 'world': 'a', 'methods': {'dwa': {'outcome': 'reached'}}},
+             {'index': 0, 'world': 'a', 'methods': {'apf': {'outcome': 'reached'}}}]
+    path = tmp_path / 'results.jsonl'
+    path.write_text(''.join(json.dumps(x) + '\n' for x in lines) + '{"index": 1, "wor')
+    merged = list(iter_jsonl(path, ['apf', 'dwa']))                 # the torn last line dropped
+    assert [(w['world'], list(w['methods'])) for w in merged] == [('a', ['apf', 'dwa']),
+                                                                  ('b', ['apf'])]
+    path.write_text(path.read_text() + '\n' + json.dumps(lines[1]) + '\n')
+    with pytest.raises(ValueError, match='line 5 is not JSON'):
+        list(iter_jsonl(path, ['apf', 'dwa']))
+    old = tmp_path / 'old.jsonl'                          # one line a world, every method in it
+    old.write_text(json.dumps({'world': 'a', 'methods': {'apf': {}, 'dwa': {}}}) + '\n')
+    assert list(iter_jsonl(old, ['apf', 'dwa'])) == [{'world': 'a', 'methods': {'apf': {},
+                                                                                  'dwa': {}}}]

@@ -13,6 +13,7 @@ summary go to stdout and to files in DIR.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import platform
@@ -88,7 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument('--out', type=Path, default=None, help='output directory (results, plots)')
     r.add_argument('--plot', action='store_true', help='plot each run (needs --out or writes ./)')
     _add_run_options(r, 'elliptic')
-    g = sub.add_parser('report', help='regenerate the report from DIR/results.json')
+    g = sub.add_parser('report', help='regenerate the report from DIR/results.json (or from '
+                                     'the results.jsonl of an unfinished run)')
     g.add_argument('dir', type=Path)
     g.add_argument('--doc', type=Path, default=None)
     g.add_argument('--gallery', type=int, default=8)
@@ -165,17 +167,29 @@ def cmd_survey(args) -> int:
     out = args.out
     world_dir = out / 'worlds'
     worlds = write_worlds(survey_worlds(args.runs, args.seed, cfg), world_dir)
+    extra = {'survey': {**cfg.__dict__, 'runs': args.runs, 'seed': args.seed}}
     timing = _survey.run(worlds, options, out, n_total=args.runs, progress=not args.no_progress,
-                         world_files=lambda w: f'worlds/{w.name}.yaml')
-    meta = _meta(args, options, timing, {'survey': {**cfg.__dict__, 'runs': args.runs,
-                                                      'seed': args.seed}})
-    path = _survey.assemble(out, meta)
-    summary = json.loads(path.read_text())['summary']
-    _print_summary(summary)
-    print_speed(timing, options.dt)
-    md = report.write_report(out, doc=args.doc, gallery=args.gallery)
+                         world_files=lambda w: f'worlds/{w.name}.yaml',
+                         meta=_meta(args, options, None, extra))
+    with _after_the_runs(out):
+        path = _survey.assemble(out, _meta(args, options, timing, extra))
+        summary = json.loads(path.read_text())['summary']
+        _print_summary(summary)
+        print_speed(timing, options.dt)
+        md = report.write_report(out, doc=args.doc, gallery=args.gallery)
     print(f'results: {path}\nreport: {md}' + (f'\ndoc: {args.doc}' if args.doc else ''))
     return 0
+
+
+@contextlib.contextmanager
+def _after_the_runs(out: Path):
+    """Turn a Ctrl-C once every run has ended into one that says what ``out`` holds."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise _survey.Interrupted(
+            f'every run had ended: {out / "results.jsonl"} holds them all; `benchmark report '
+            f'{out}` writes the report from it') from None
 
 
 def cmd_run(args) -> int:
@@ -189,17 +203,19 @@ def cmd_run(args) -> int:
     worlds = list(read_worlds(paths))     # validate every file before running anything
     options = _options(args)
     out = args.out or Path('benchmark_run')
+    extra = {'files': [str(p) for p in paths]}
     timing = _survey.run(iter(worlds), options, out, n_total=len(worlds),
-                         progress=not args.no_progress, world_files=None)
-    for rec in _survey.iter_jsonl(out / 'results.jsonl'):
-        print(json.dumps({'world': rec['world'], 'oracle': rec['oracle']['status'],
-                          **{m: {k: r[k] for k in ('outcome', 'time', 'path_length', 'path_ratio',
-                                                     'min_clearance')}
-                             for m, r in rec['methods'].items()}}))
-    meta = _meta(args, options, timing, {'files': [str(p) for p in paths]})
-    path = _survey.assemble(out, meta)
-    _print_summary(json.loads(path.read_text())['summary'])
-    print_speed(timing, options.dt)
+                         progress=not args.no_progress, world_files=None,
+                         meta=_meta(args, options, None, extra))
+    with _after_the_runs(out):
+        for rec in _survey.iter_jsonl(out / 'results.jsonl', options.methods):
+            print(json.dumps({'world': rec['world'], 'oracle': rec['oracle']['status'],
+                              **{m: {k: r[k] for k in ('outcome', 'time', 'path_length',
+                                                         'path_ratio', 'min_clearance')}
+                                 for m, r in rec['methods'].items()}}))
+        path = _survey.assemble(out, _meta(args, options, timing, extra))
+        _print_summary(json.loads(path.read_text())['summary'])
+        print_speed(timing, options.dt)
     if args.plot:
         from ellipse_nav.benchmark import report
         for p in report.plot_runs(worlds, options, out / 'plots'):
@@ -240,8 +256,9 @@ def main(argv=None) -> int:
     except (WorldError, ValueError, OSError) as exc:
         print(f'benchmark: error: {exc}', file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print('\nbenchmark: interrupted; partial results stay in results.jsonl', file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        kept = f'; {exc}' if isinstance(exc, _survey.Interrupted) else ''
+        print(f'\nbenchmark: interrupted{kept}', file=sys.stderr)
         return 130
 
 

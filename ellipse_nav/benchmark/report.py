@@ -318,6 +318,70 @@ def _perception_text(opt: dict, ir_model: int = 1) -> str:
             f'(WLS ellipses){walls}')
 
 
+def load_results(out_dir: Path) -> dict:
+    """``out_dir/results.json``, or, where it is missing, the same built from ``results.jsonl``.
+
+    A run interrupted before it wrote ``results.json`` leaves the runs that
+    had ended in ``results.jsonl``, its options on the first line; the
+    returned ``meta`` then has ``timing`` None and ``partial`` (how many
+    worlds and runs there are).
+
+    Raises
+    ------
+    ValueError
+        If neither file is there, or ``results.jsonl`` has no meta line
+        (written before it had one): the message says what is missing.
+    """
+    from ellipse_nav.benchmark.survey import iter_jsonl, read_meta, summarise
+    path, jsonl = out_dir / 'results.json', out_dir / 'results.jsonl'
+    if path.exists():
+        return json.loads(path.read_text())
+    if not jsonl.exists():
+        raise ValueError(f'{out_dir} holds neither results.json nor results.jsonl: no results '
+                         'to report on')
+    meta = read_meta(jsonl)
+    if meta is None:
+        raise ValueError(f'{path} is missing and {jsonl} does not name its options (no meta '
+                         'line: written before 2026-12-22); run the survey again')
+    methods = meta['options']['methods']
+    worlds = list(iter_jsonl(jsonl, methods))
+    whole = sum(set(methods) <= set(w['methods']) for w in worlds)
+    meta = {**meta, 'partial': {'worlds': len(worlds), 'whole_worlds': whole,
+                                'runs': sum(len(w['methods']) for w in worlds)}}
+    return {'meta': meta, 'summary': summarise(worlds, methods), 'worlds': worlds}
+
+
+def _partial_text(meta: dict) -> list[str]:
+    """Report lines saying that the results are those of an unfinished run (none if finished)."""
+    part = meta.get('partial')
+    if part is None:
+        return []
+    return [f'**Not a finished run**: results.json is missing, so this page is built from '
+            f'results.jsonl, which holds {part["runs"]} runs in {part["worlds"]} worlds '
+            f'({part["whole_worlds"]} with every method); the run stopped before it wrote its '
+            'timing.', '']
+
+
+def _speed_lines(meta: dict) -> list[str]:
+    """The report's speed section (a note alone where the run left no timing)."""
+    timing = meta['timing']
+    if timing is None:
+        return ['## Speed', '', 'Not measured: the run did not finish.', '']
+    lines = ['## Speed', '', '| method | wall [s] | robot-steps | simulated-s per wall-s | '
+             'us per robot-step |', '|---|---|---|---|---|']
+    for m, t in timing['methods'].items():
+        wall = t['wall']
+        lines.append(f'| {m} | {wall:.1f} | {t["robot_steps"]} | '
+                     f'{t["sim_seconds"] / wall if wall else float("nan"):.0f} | '
+                     f'{wall / t["robot_steps"] * 1e6 if t["robot_steps"] else float("nan"):.1f} |')
+    jobs = timing.get('jobs', 1)
+    workers = (f', largest of {jobs} worker processes {timing["worker_peak_rss_mb"]:.0f} MB'
+               if jobs > 1 and timing.get('worker_peak_rss_mb') is not None else '')
+    return lines + ['', f'Oracle: {timing["oracle_wall"]:.1f} s (0 when cached). Total '
+                    f'{timing["wall"]:.1f} s with {jobs} job{"s" if jobs > 1 else ""}, peak RSS '
+                    f'{timing["peak_rss_mb"]:.0f} MB{workers}.', '']
+
+
 def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8) -> Path:
     """Write ``DIR/report.md`` and its plots; with ``doc`` also a copy there.
 
@@ -325,7 +389,7 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
     the copy links them there.
     """
     out_dir = Path(out_dir)
-    data = json.loads((out_dir / 'results.json').read_text())
+    data = load_results(out_dir)
     meta, summary, worlds = data['meta'], data['summary'], data['worlds']
     methods = list(summary['methods'])
     plots = out_dir / 'plots'
@@ -355,6 +419,7 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
         f'here, from the command above); `benchmark report DIR --doc {doc_name}` rebuilds it '
         'from existing results.',
         '',
+        *_partial_text(meta),
         f'- Worlds: {c["worlds"]} ({json.dumps(meta.get("survey", {}))})',
         f'- Perception: `{opt["perception"]}`, '
         f'{_perception_text(opt, meta.get("ir_model", 1))}, seed {opt["seed"]}; '
@@ -404,20 +469,7 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
         for lo, hi, n, mean, share in paired_elongation(worlds):
             lines.append(f'| [{lo:.2f}, {min(hi, 1.0):.2f}) | {n} | {_f(mean)} | {_pct(share)} |')
         lines.append('')
-    lines += ['## Speed', '', '| method | wall [s] | robot-steps | simulated-s per wall-s | '
-              'us per robot-step |', '|---|---|---|---|---|']
-    for m, t in meta['timing']['methods'].items():
-        wall = t['wall']
-        lines.append(f'| {m} | {wall:.1f} | {t["robot_steps"]} | '
-                     f'{t["sim_seconds"] / wall if wall else float("nan"):.0f} | '
-                     f'{wall / t["robot_steps"] * 1e6 if t["robot_steps"] else float("nan"):.1f} |')
-    timing = meta['timing']
-    jobs = timing.get('jobs', 1)
-    workers = (f', largest of {jobs} worker processes {timing["worker_peak_rss_mb"]:.0f} MB'
-               if jobs > 1 and timing.get('worker_peak_rss_mb') is not None else '')
-    lines += ['', f'Oracle: {timing["oracle_wall"]:.1f} s (0 when cached). Total '
-              f'{timing["wall"]:.1f} s with {jobs} job{"s" if jobs > 1 else ""}, peak RSS '
-              f'{timing["peak_rss_mb"]:.0f} MB{workers}.', '']
+    lines += _speed_lines(meta)
     if galleries:
         lines += ['## Failed runs', '']
         for m, (p, listed) in galleries.items():

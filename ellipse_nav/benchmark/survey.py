@@ -3,7 +3,11 @@
 Per chunk of worlds: the oracle decides solvability (cached by world hash in
 ``DIR/oracle_cache.jsonl``), then every method runs on the whole chunk in
 one batched :func:`ellipse_nav.core.simulation.simulate` call, and one JSON
-line per (world, method) is appended to ``DIR/results.jsonl``. The path of
+line per (world, method) is appended to ``DIR/results.jsonl`` as soon as
+the simulation passes the world's end on (about every 5 s of simulated
+time), after a first line with the run's options (``{"meta": ...}``):
+Ctrl-C keeps every run that had ended, and ``benchmark report`` can report
+on them (:func:`iter_jsonl` merges a world's lines). The path of
 every run that did not reach its target is saved as
 ``DIR/paths/METHOD/NNNNN-WORLD.npy`` (:data:`PATH_EVERY`), named in its
 record's ``path_file``, for the failure gallery and for anyone looking into
@@ -15,8 +19,8 @@ step as many, so each extra chunk adds such a tail: 1000 worlds took 176 s
 of simulation in chunks of 250 and 98 s in one (2 jobs, 2026-12-20).
 
 With ``jobs > 1`` each chunk is split into ``jobs`` contiguous batches run
-in worker processes (the oracle too); the results are written in world
-order. In ellipse perception a world's result does not depend on its batch,
+in worker processes (the oracle too); the runs are written as they end and
+read back in world order. In ellipse perception a world's result does not depend on its batch,
 so any ``chunk`` and ``jobs`` give the same results; the IR mode's noise is
 drawn per batch, so there they change the draws.
 """
@@ -333,27 +337,36 @@ def _exit_with_parent(parent: int) -> None:
 
 
 def _simulate_batch(batch: list, name: str, options: SurveyOptions, task: tuple | int = 0,
-                    report: Callable | None = None) -> tuple:
+                    report: Callable | None = None, sink: Callable | None = None) -> tuple:
     """Run method ``name`` on ``batch``.
 
     Returns (metrics per world, robot steps, batch steps, peak kB, paths): the
     last maps the batch index of each world not reached to its path, shape
     (T, 3) float32 ``(x, y, mode)``.
 
-    Progress (worlds ended) goes to ``report(task, n)`` or, in a worker, to its queue
-    (``task`` is then ``(call, batch)``, so the parent can drop late messages).
+    Progress (worlds ended) goes to ``report(task, n)``, and the runs that
+    have ended, as soon as ``simulate`` passes them on (about every 5 s of
+    simulated time), to ``sink(task, [(batch index, metrics, path or
+    None), ...])``; in a worker both go to its queue (``task`` is then
+    ``(call, batch)``, so the parent can drop late messages).
     """
-    send = report if report is not None else (
-        (lambda k, n: _WORKER_QUEUE.put((k, n))) if _WORKER_QUEUE is not None else None)
+    if _WORKER_QUEUE is not None and report is None:
+        report = lambda k, n: _WORKER_QUEUE.put((k, 'progress', n))    # noqa: E731
+        sink = lambda k, items: _WORKER_QUEUE.put((k, 'ended', items))  # noqa: E731
 
     def cb(t, n_running, n_worlds):
-        if send is not None:
-            send(task, n_worlds - n_running)
+        if report is not None:
+            report(task, n_worlds - n_running)
+
+    def ended(idx, res):
+        if sink is not None:
+            sink(task, [(int(i), m, res.paths[j] if m['outcome'] != 'reached' else None)
+                        for j, (i, m) in enumerate(zip(idx, map(res.metrics, range(len(idx)))))])
     res = simulate(batch, make_method(name, replan=options.replan), dt=options.dt,
                    t_max=options.t_max, stuck_time=options.stuck_time,
                    stuck_roam=options.stuck_roam,
                    perception=options.perception, noise=tuple(options.noise), seed=options.seed,
-                   progress=cb, path_every=PATH_EVERY)
+                   progress=cb, path_every=PATH_EVERY, on_end=ended)
     metrics = [res.metrics(i) for i in range(len(batch))]
     paths = {i: res.paths[i] for i, m in enumerate(metrics) if m['outcome'] != 'reached'}
     return (metrics, int(res.steps.sum()), int(res.steps.max()) if len(batch) else 0,
@@ -411,20 +424,33 @@ class _Runner:
             cache.add(worlds, [v for verdicts, _ in results for v in verdicts])
         return cache.get(chunk)
 
-    def simulate(self, chunk: list, name: str, base: float) -> tuple:
-        """``(metrics per world, robot steps, batch steps, paths)`` of ``name`` on ``chunk``.
+    def simulate(self, chunk: list, name: str, base: float, write: Callable) -> tuple:
+        """Run ``name`` on ``chunk``; return ``(robot steps, batch steps)``.
 
-        ``paths`` maps the chunk index of each world not reached to its path.
+        ``write(i, metrics, path)`` gets each world's run (chunk index ``i``,
+        ``path`` None where it reached) as soon as it is known: when the
+        simulation passes its ended worlds on, and at the latest when its
+        batch returns (``write`` must ignore a second call for the same ``i``).
         """
         def show(done):
             if self.bar:
                 self.bar.show(base + done, f'{name}: {int(done)} of {len(chunk)} worlds ended')
         if self.pool is None:
-            metrics, steps, batch_steps, kb, paths = _simulate_batch(
-                chunk, name, self.options, report=lambda _task, n: show(n))
-            self.peak_kb = max(self.peak_kb, kb)
-            return metrics, steps, batch_steps, paths
+            out = [_simulate_batch(chunk, name, self.options, report=lambda _task, n: show(n),
+                                   sink=lambda _task, items: [write(*it) for it in items])]
+            starts = [0]
+        else:
+            out, starts = self._pooled(chunk, name, show, write)
+        for start, (metrics, _steps, _batch, _kb, paths) in zip(starts, out):
+            for i, m in enumerate(metrics):
+                write(int(start) + i, m, paths.get(i))
+        self.peak_kb = max([self.peak_kb] + [r[3] for r in out])
+        return sum(r[1] for r in out), max(r[2] for r in out)
+
+    def _pooled(self, chunk: list, name: str, show: Callable, write: Callable) -> tuple:
+        """``chunk`` over the pool: the batches' returns in order and their chunk offsets."""
         batches = _split(chunk, self.options.jobs)
+        starts = np.cumsum([0] + [len(b) for b in batches])
         self.calls += 1                 # a late message of an earlier call must not count here
         futures = {self.pool.submit(_simulate_batch, b, name, self.options, (self.calls, k)): k
                    for k, b in enumerate(batches)}
@@ -434,18 +460,41 @@ class _Runner:
             _, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             while True:
                 try:
-                    (call, task), n = self.queue.get_nowait()
+                    (call, task), kind, payload = self.queue.get_nowait()
                 except _queue.Empty:
                     break
-                if call == self.calls:
-                    ended[task] = max(ended[task], n)
+                if call != self.calls:
+                    continue
+                if kind == 'progress':
+                    ended[task] = max(ended[task], payload)
+                else:
+                    for i, m, path in payload:
+                        write(int(starts[task]) + i, m, path)
             show(sum(ended))
-        out = [f.result() for f in sorted(futures, key=futures.get)]
-        self.peak_kb = max([self.peak_kb] + [r[3] for r in out])
-        starts = np.cumsum([0] + [len(b) for b in batches])
-        paths = {int(start) + i: p for start, r in zip(starts, out) for i, p in r[4].items()}
-        return ([m for r in out for m in r[0]], sum(r[1] for r in out),
-                max(r[2] for r in out), paths)
+        return [f.result() for f in sorted(futures, key=futures.get)], starts[:-1]
+
+
+class _Writer:
+    """Appends one method's runs of one chunk to ``results.jsonl``, each once, as they end."""
+
+    def __init__(self, stream: TextIO, out_dir: Path, options: SurveyOptions, name: str,
+                 chunk: list, verdicts: list, first: int, world_files: Callable | None):
+        self.stream, self.out_dir, self.options, self.name = stream, out_dir, options, name
+        self.chunk, self.verdicts, self.first, self.world_files = chunk, verdicts, first, world_files
+        self.done: set = set()
+
+    def __call__(self, i: int, metrics: dict, path: np.ndarray | None) -> None:
+        """Write the run of chunk world ``i`` (its failed ``path`` to ``paths/``), unless done."""
+        if i in self.done:
+            return
+        self.done.add(i)
+        world, verdict = self.chunk[i], self.verdicts[i]
+        rec = _record(world, self.name, self.options, metrics, verdict)
+        if path is not None:
+            rec['path_file'] = _save_path(self.out_dir, self.name, self.first + i, world, path)
+        self.stream.write(_world_line(world, verdict, [rec], self.world_files, self.first + i)
+                          + '\n')
+        self.stream.flush()
 
 
 def _save_path(out_dir: Path, name: str, index: int, world, path: np.ndarray) -> str:
@@ -487,11 +536,13 @@ def _record(world, name: str, options: SurveyOptions, m: dict, verdict: dict) ->
     return rec
 
 
-def _world_line(world, verdict: dict, recs: list, world_files: Callable | None) -> str:
-    """The JSONL line of one world with every method's record."""
+def _world_line(world, verdict: dict, recs: list, world_files: Callable | None,
+                index: int) -> str:
+    """The JSONL line of world ``index`` of the run with the records ``recs`` (methods)."""
     aspect = (_num(np.mean(world.obstacles[:, 3] / world.obstacles[:, 2]))
               if world.n_obstacles else None)
-    return json.dumps({'world': world.name, 'file': world_files(world) if world_files else None,
+    return json.dumps({'index': index, 'world': world.name,
+                       'file': world_files(world) if world_files else None,
                        'n_obstacles': int(world.n_obstacles), 'mean_aspect': aspect,
                        'oracle': {k: verdict[k] for k in ('status', 'margin_status', 'shortest',
                                                           'straight', 'grid')},
@@ -499,10 +550,18 @@ def _world_line(world, verdict: dict, recs: list, world_files: Callable | None) 
                                                  if k in r} for r in recs}})
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`run`; ``str()`` says what its directory kept."""
+
+
 def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int,
         progress: bool = True, world_files: Callable | None = None,
-        stream: TextIO = sys.stderr) -> dict:
+        stream: TextIO = sys.stderr, meta: dict | None = None) -> dict:
     """Run every method on every world, streaming to ``out_dir/results.jsonl``.
+
+    Each run is appended as one line (:func:`iter_jsonl` merges a world's
+    lines) about as soon as its world ends, so an interrupted run keeps
+    every run that had ended.
 
     Parameters
     ----------
@@ -510,11 +569,15 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
         Consumed lazily, ``options.chunk`` at a time.
     options : SurveyOptions
         ``options.jobs > 1`` runs each chunk over that many worker processes.
+        Checked (:meth:`SurveyOptions.check`) before ``out_dir`` is touched.
     out_dir : pathlib.Path
     n_total : int
         Number of worlds (for the progress bar).
     world_files : callable(World) -> str, optional
         File name recorded for each world (for replay).
+    meta : dict, optional
+        Written first, as the line ``{"meta": ...}`` (:func:`read_meta`), so
+        that the results of an interrupted run can still be reported on.
 
     Returns
     -------
@@ -522,11 +585,16 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
         Timing: per method wall time, robot steps, simulated seconds,
         the oracle time, the peak RSS of this process and of the largest
         worker, the number of jobs.
+
+    Raises
+    ------
+    Interrupted
+        On Ctrl-C once the former results are gone, saying what ``out_dir`` kept.
     """
     options.check()                  # a bad option must not cost the former results in out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     jsonl = out_dir / 'results.jsonl'
-    jsonl.write_text('')
+    jsonl.write_text('' if meta is None else json.dumps({'meta': meta}) + '\n')
     # a former run's results and paths would be mistaken for these
     (out_dir / 'results.json').unlink(missing_ok=True)
     if (out_dir / 'paths').exists():
@@ -537,37 +605,14 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
     totals = {m: MethodTotals() for m in options.methods}
     bar = Progress(n_total * len(options.methods), stream) if progress else None
     runner = _Runner(options, bar)
-    done = 0
-    first = 0                                    # survey index of the chunk's first world
     tic_all = time.perf_counter()
     try:
-        for chunk in chunks(worlds, options.chunk):
-            if bar:
-                bar.show(done, f'oracle on {len(chunk)} worlds', force=True)
-            verdicts = runner.oracle(cache, chunk)
-            records = [[] for _ in chunk]
-            for name in options.methods:
-                tic = time.perf_counter()
-                metrics, steps, batch_steps, paths = runner.simulate(chunk, name, done)
-                tot = totals[name]
-                tot.wall += time.perf_counter() - tic
-                tot.robot_steps += steps
-                tot.sim_seconds += steps * options.dt
-                tot.batch_steps += batch_steps
-                for i, world in enumerate(chunk):
-                    records[i].append(_record(world, name, options, metrics[i], verdicts[i]))
-                    if i in paths:
-                        records[i][-1]['path_file'] = _save_path(out_dir, name, first + i, world,
-                                                                 paths[i])
-                done += len(chunk)
-                if bar:
-                    bar.show(done, f'{name} done', force=True)
-            with jsonl.open('a') as f:
-                for world, v, recs in zip(chunk, verdicts, records):
-                    f.write(_world_line(world, v, recs, world_files) + '\n')
-            first += len(chunk)
-    except BaseException:
+        with jsonl.open('a') as f:
+            _run_chunks(worlds, options, out_dir, f, cache, runner, totals, world_files)
+    except BaseException as exc:
         runner.close(cancel=True)
+        if isinstance(exc, KeyboardInterrupt) and not isinstance(exc, Interrupted):
+            raise Interrupted(kept(out_dir, options.methods)) from None
         raise
     runner.close()
     if bar:
@@ -579,12 +624,109 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
             'methods': {m: dataclasses.asdict(t) for m, t in totals.items()}}
 
 
-def iter_jsonl(path: Path) -> Iterator[dict]:
-    """Stream the per-world records of a ``results.jsonl``."""
+def _run_chunks(worlds: Iterable, options: SurveyOptions, out_dir: Path, f: TextIO,
+                cache: OracleCache, runner: _Runner, totals: dict,
+                world_files: Callable | None) -> None:
+    """The chunk loop of :func:`run`: oracle, then each method, its runs written to ``f``."""
+    done = 0
+    first = 0                                    # survey index of the chunk's first world
+    for chunk in chunks(worlds, options.chunk):
+        if runner.bar:
+            runner.bar.show(done, f'oracle on {len(chunk)} worlds', force=True)
+        verdicts = runner.oracle(cache, chunk)
+        for name in options.methods:
+            tic = time.perf_counter()
+            write = _Writer(f, out_dir, options, name, chunk, verdicts, first, world_files)
+            steps, batch_steps = runner.simulate(chunk, name, done, write)
+            tot = totals[name]
+            tot.wall += time.perf_counter() - tic
+            tot.robot_steps += steps
+            tot.sim_seconds += steps * options.dt
+            tot.batch_steps += batch_steps
+            done += len(chunk)
+            if runner.bar:
+                runner.bar.show(done, f'{name} done', force=True)
+        first += len(chunk)
+
+
+def read_meta(path: Path) -> dict | None:
+    """The ``{"meta": ...}`` first line of a ``results.jsonl`` (None: none there)."""
     with path.open() as f:
-        for line in f:
-            if line.strip():
-                yield json.loads(line)
+        line = f.readline()
+    try:
+        rec = json.loads(line)
+    except json.JSONDecodeError:
+        return None
+    return rec.get('meta') if isinstance(rec, dict) else None
+
+
+def _lines(path: Path) -> Iterator[dict]:
+    """The JSON lines of ``path``, the meta line left out; a torn last line is dropped.
+
+    Raises
+    ------
+    ValueError
+        A line before the last is not JSON.
+    """
+    torn = None
+    with path.open() as f:
+        for number, line in enumerate(f, start=1):
+            if torn is not None:
+                raise ValueError(f'{path}: line {torn} is not JSON')
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                torn = number          # only the last line may be torn (a killed run)
+                continue
+            if 'meta' not in rec:
+                yield rec
+
+
+def iter_jsonl(path: Path, methods: Iterable[str] | None = None) -> Iterator[dict]:
+    """Stream the per-world records of a ``results.jsonl``, in world order.
+
+    A world's runs are lines of their own (with ``index``, its place in the
+    run), merged here; a world is yielded as soon as it has a run of every
+    one of ``methods`` and every world before it is out, so memory holds
+    about one chunk. Worlds without every method (an interrupted run), and
+    all worlds when ``methods`` is None, come at the end, still in order.
+    Lines without ``index`` (files written before runs were streamed) are
+    whole worlds and are yielded as they come.
+    """
+    want = None if methods is None else list(methods)
+    pending: dict = {}
+    nxt = 0
+    for rec in _lines(path):
+        if 'index' not in rec:
+            yield rec
+            continue
+        have = pending.setdefault(rec['index'], {**rec, 'methods': {}})
+        have['methods'].update(rec['methods'])
+        while want is not None and nxt in pending and set(want) <= set(pending[nxt]['methods']):
+            world = pending.pop(nxt)
+            yield {**world, 'methods': {m: world['methods'][m] for m in want}}
+            nxt += 1
+    for i in sorted(pending):
+        world = pending.pop(i)
+        order = want or list(world['methods'])
+        yield {**world, 'methods': {m: world['methods'][m] for m in order
+                                    if m in world['methods']}}
+
+
+def kept(out_dir: Path, methods: Iterable[str]) -> str:
+    """What ``out_dir/results.jsonl`` holds, in words (for the interrupt message)."""
+    methods = list(methods)
+    runs = worlds = whole = 0
+    for rec in iter_jsonl(out_dir / 'results.jsonl', methods):
+        worlds += 1
+        runs += len(rec['methods'])
+        whole += set(methods) <= set(rec['methods'])
+    return (f'{out_dir / "results.jsonl"} keeps the {runs} runs that had ended, in {worlds} '
+            f'worlds ({whole} with all {len(methods)} methods), and {out_dir / "paths"} the '
+            f'paths of those that failed; results.json was not written: `benchmark report '
+            f'{out_dir}` reports on what is there')
 
 
 def summarise(records: Iterable[dict], methods: Iterable[str]) -> dict:
@@ -645,14 +787,17 @@ def summarise(records: Iterable[dict], methods: Iterable[str]) -> dict:
 def assemble(out_dir: Path, meta: dict) -> Path:
     """Write ``results.json`` (meta, summary, per-world records) from the JSONL, streaming."""
     jsonl = out_dir / 'results.jsonl'
-    summary = summarise(iter_jsonl(jsonl), meta['options']['methods'])
+    methods = meta['options']['methods']
+    summary = summarise(iter_jsonl(jsonl, methods), methods)
     path = out_dir / 'results.json'
-    with path.open('w') as f:
+    part = out_dir / 'results.json.part'          # no torn results.json after a Ctrl-C here
+    with part.open('w') as f:
         f.write('{\n"meta": ' + json.dumps(meta, indent=1) + ',\n"summary": '
                 + json.dumps(summary, indent=1) + ',\n"worlds": [\n')
         first = True
-        for rec in iter_jsonl(jsonl):
+        for rec in iter_jsonl(jsonl, methods):
             f.write(('' if first else ',\n') + json.dumps(rec))
             first = False
         f.write('\n]\n}\n')
+    os.replace(part, path)
     return path
