@@ -483,3 +483,10 @@ def test_the_runs_of_a_world_are_merged_in_world_order(tmp_path):
     old.write_text(json.dumps({'world': 'a', 'methods': {'apf': {}, 'dwa': {}}}) + '\n')
     assert list(iter_jsonl(old, ['apf', 'dwa'])) == [{'world': 'a', 'methods': {'apf': {},
                                                                                   'dwa': {}}}]
+
+
+def test_the_report_promises_no_bound_on_how_far_the_shortest_path_is_above_the_optimum(survey):
+    # the pessimistic grid can close a passage: world 19 of seed 0 is 11 % too long at h = 0.02
+    text = (survey / 'report.md').read_text()
+    assert 'at most 2.7 % above the optimum' not in text
+    assert 'by how much is not bounded' in text and '0.022 m more than R_R' in text

@@ -18,9 +18,11 @@ pitch ``h``; two grids bracket the continuous answer:
   ``>= R_R + h * sqrt(5) / 2``. The grid path uses 16-connected moves (at
   most ``h * sqrt(5)`` long), every point of such a move is within
   ``h * sqrt(5) / 2`` of a free centre, so a path on this grid IS a
-  collision-free path; its length is an upper bound of the shortest path
-  (16-connectivity: at most 2.7 % above the continuous optimum on the same
-  free space).
+  collision-free path; its length is an upper bound of the shortest path,
+  but not a tight one: 16-connectivity adds up to 2.7 % on the grid's own
+  free space, and that free space keeps ``h * sqrt(5) / 2`` more than
+  ``R_R`` of clearance, so where it closes a passage the path goes round
+  (world 19 of seed 0: 6.425 m at ``h`` = 0.02 m, 5.774 m at 0.005 m).
 - the robot has arrived when its centre is within ``R_T`` of the target
   (the simulator's ``reached``): a path on the pessimistic grid to any cell
   whose centre is within ``R_T`` is a ``path`` (so is one to the target's
@@ -81,8 +83,8 @@ class OracleResult:
         ``'moving'`` (moving obstacles: not decided) or ``'too_large'``
         (the arena needs more than :data:`MAX_CELLS` grid cells: not decided).
     shortest : float
-        Length [m] of the shortest path found to the target disc (nan unless
-        ``status == 'path'``).
+        Length [m] of the shortest path found to the target disc, an upper
+        bound of the optimum (module doc; nan unless ``status == 'path'``).
     straight : float
         Straight-line distance start -> target disc [m] (a lower bound).
     margin_status : str

@@ -318,6 +318,22 @@ def _perception_text(opt: dict, ir_model: int = 1) -> str:
             f'(WLS ellipses){walls}')
 
 
+def _oracle_text(h: float) -> str:
+    """How the oracle decides and what its "shortest" is, for grid pitch ``h`` [m]."""
+    return ('- Oracle: clearance field on the true obstacles (not grown semi-axes) and the '
+            'arena\'s sides on a grid; an optimistic grid (free if clearance >= R_R - h/sqrt 2) '
+            'that finds no path PROVES no_path, a pessimistic one (>= R_R + h sqrt5/2, '
+            '16-connected moves) that finds a path PROVES a collision-free path, whose length '
+            'is the "shortest" of the path ratio. That is the length of a real path, an upper '
+            'bound of the optimum, so the ratio is flattering, never inflated (a run can even '
+            'score below 1), but by how much is not bounded: the grid path keeps '
+            f'{h * math.sqrt(5) / 2:.3f} m more than R_R of clearance and its moves add up to '
+            '2.7 % in the open, and where that extra clearance closes a passage it goes round '
+            '(world 19 of seed 0: 6.425 m at h = 0.02 m, 5.774 m at h = 0.005 m: at least 11 % '
+            'too long). Lengths are not refined; undecided worlds are re-run at h/4 (unless that '
+            f'grid would exceed {MAX_CELLS} cells), then called marginal.')
+
+
 def load_results(out_dir: Path) -> dict:
     """``out_dir/results.json``, or, where it is missing, the same built from ``results.jsonl``.
 
@@ -483,14 +499,7 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
               f'disc crosses a side of the arena, a wall of the room), `stuck` (no progress in {opt.get("stuck_time", STUCK_TIME)} s: '
               f'{_stuck_text(opt)}), `timeout`; a failure in '
               'a world the oracle proves unsolvable is `no_path` (a collision stays a collision).',
-              '- Oracle: clearance field on the true obstacles (not grown semi-axes) and the arena\'s '
-              'sides on a grid; an '
-              'optimistic grid (free if clearance >= R_R - h/sqrt 2) that finds no path PROVES '
-              'no_path, a pessimistic one (>= R_R + h sqrt5/2, 16-connected moves) that finds a '
-              'path PROVES a collision-free path, whose length is the "shortest" of the path '
-              'ratio (an upper bound, at most 2.7 % above the optimum on its free space; the '
-              'ratio is therefore slightly flattering, never inflated). Undecided worlds are '
-              're-run at h/4, then called marginal. "Tight": solvable for R_R but not for '
+              _oracle_text(opt['oracle_h']) + ' "Tight": solvable for R_R but not for '
               'R_R + Margin, i.e. only through passages narrower than the navigator\'s clearance.',
               '- All methods run on the same worlds, the same perception noise (ellipse mode: one '
               'stream per world from the seed; IR mode: one per batch) and the same robot limits. The failure gallery draws each failed run '
