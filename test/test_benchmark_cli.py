@@ -490,3 +490,11 @@ def test_the_report_promises_no_bound_on_how_far_the_shortest_path_is_above_the_
     text = (survey / 'report.md').read_text()
     assert 'at most 2.7 % above the optimum' not in text
     assert 'by how much is not bounded' in text and '0.022 m more than R_R' in text
+
+
+def test_the_report_names_the_tight_margin_and_the_navigator_s_own(survey):
+    from ellipse_nav.core.control import NavGains
+    text = (survey / 'report.md').read_text()
+    assert 'no path keeping R_R + 0.06 m of clearance ("tight")' in text
+    assert NavGains().margin == 0.05 and "the navigator's Margin here is 0.05 m" in text
+    assert "narrower than the navigator's clearance" not in text

@@ -144,13 +144,14 @@ def print_speed(timing: dict, dt: float, out=None) -> None:
           f'peak RSS {timing["peak_rss_mb"]:.0f} MB{workers}', file=out)
 
 
-def _print_summary(summary: dict, out=None) -> None:
+def _print_summary(summary: dict, margin: float, out=None) -> None:
+    """Print the counts and each method's outcomes (``margin``: the oracle's "tight" one [m])."""
     out = sys.stdout if out is None else out
     c = summary['counts']
     large = (f', too large for the oracle\'s grid (not decided) {c["too_large"]}'
              if c.get('too_large') else '')
     print(f'worlds {c["worlds"]}: solvable {c["path"]}, no_path {c["no_path"]}, marginal '
-          f'{c["marginal"]}{large}, tight (no path with R_R + Margin) {c["tight"]}', file=out)
+          f'{c["marginal"]}{large}, tight (no path keeping R_R + {margin:g} m) {c["tight"]}', file=out)
     for m, s in summary['methods'].items():
         pct = (lambda x: 'n/a' if x is None else f'{100 * x:.1f}%')
         ratio = 'n/a' if s['path_ratio_mean'] is None else f'{s["path_ratio_mean"]:.3f}'
@@ -174,7 +175,7 @@ def cmd_survey(args) -> int:
     with _after_the_runs(out):
         path = _survey.assemble(out, _meta(args, options, timing, extra))
         summary = json.loads(path.read_text())['summary']
-        _print_summary(summary)
+        _print_summary(summary, options.margin)
         print_speed(timing, options.dt)
         md = report.write_report(out, doc=args.doc, gallery=args.gallery)
     print(f'results: {path}\nreport: {md}' + (f'\ndoc: {args.doc}' if args.doc else ''))
@@ -214,7 +215,7 @@ def cmd_run(args) -> int:
                                                          'path_ratio', 'min_clearance')}
                                  for m, r in rec['methods'].items()}}))
         path = _survey.assemble(out, _meta(args, options, timing, extra))
-        _print_summary(json.loads(path.read_text())['summary'])
+        _print_summary(json.loads(path.read_text())['summary'], options.margin)
         print_speed(timing, options.dt)
     if args.plot:
         from ellipse_nav.benchmark import report

@@ -88,8 +88,8 @@ class OracleResult:
     straight : float
         Straight-line distance start -> target disc [m] (a lower bound).
     margin_status : str
-        The same verdict for a robot of radius ``R_R + margin`` (the clearance
-        the navigator keeps): ``'path'`` / ``'no_path'`` / ``'marginal'``
+        The same verdict for a robot of radius ``R_R + margin`` (the survey's
+        0.06 m is 1 cm more than the navigator's default Margin): ``'path'`` / ``'no_path'`` / ``'marginal'``
         (``'moving'`` / ``'too_large'`` as ``status``).
     grid : float
         Grid pitch that decided ``status`` [m].

@@ -222,7 +222,7 @@ def failure_classes(worlds: list, method: str) -> dict:
         ``{outcome: {verdict: count}}`` over the runs not ``reached``; the
         verdict is ``'no_path'`` (the oracle found no path or could not
         decide: ``marginal``), ``'tight'`` (solvable only closer than
-        R_R + Margin, or marginal with it) or ``'path'``.
+        R_R + the oracle's margin, or marginal with it) or ``'path'``.
     """
     out: dict = {}
     for w in worlds:
@@ -241,12 +241,34 @@ FAILURE_VERDICTS = ('path', 'tight', 'no_path')
 """Columns of the failure table: what the oracle says of the failed worlds."""
 
 
-def _failure_table(worlds: list, methods: list) -> list[str]:
-    """Markdown lines: every failure of every method, by outcome and oracle verdict."""
+def _oracle_margin(meta: dict) -> float:
+    """The oracle's extra clearance of the "tight" verdict [m] (0.06 in results without it)."""
+    return float(meta['options'].get('margin', 0.06))
+
+
+def _tight_text(meta: dict) -> str:
+    """What "tight" means for the results of ``meta``, against the navigator's own Margin."""
+    margin = _oracle_margin(meta)
+    nav = meta.get('parameters', {}).get('elliptic', {}).get('margin')
+    text = (f'"Tight": solvable for R_R but not for R_R + {margin:g} m, i.e. only through '
+            f'passages narrower than 2 (R_R + {margin:g} m)')
+    if nav is None or nav == margin:
+        return text + ', the navigator\'s clearance.'
+    return (text + f'; the navigator\'s Margin here is {nav:g} m, so it keeps R_R + {nav:g} m and '
+            f'a tight world may still leave it that ({margin:g} m was its Margin when the survey '
+            'was fixed; the survey worlds keep it round the start and the target, and it stays '
+            'so that the worlds and verdicts of a seed stay the same).')
+
+
+def _failure_table(worlds: list, methods: list, margin: float) -> list[str]:
+    """Markdown lines: every failure of every method, by outcome and oracle verdict.
+
+    ``margin``: the oracle's extra clearance of the "tight" verdict [m].
+    """
     lines = ['### Every failure, by outcome and world', '',
              'Runs not reached, by what the oracle says of the world: `path` (a path keeps '
-             'R_R + Margin of clearance), `tight` (paths only closer than that, or marginal), '
-             '`no_path` (unsolvable or undecided).', '',
+             f'R_R + {margin:g} m of clearance), `tight` (paths only closer than that, or '
+             'marginal), `no_path` (unsolvable or undecided).', '',
              '| method | outcome | ' + ' | '.join(FAILURE_VERDICTS) + ' | all |',
              '|---|---|' + '---|' * (len(FAILURE_VERDICTS) + 1)]
     for m in methods:
@@ -443,8 +465,8 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
         '- Oracle (true robot-inflated obstacles and arena sides, '
         f'grid {opt["oracle_h"]} m bracketing): '
         f'**{c["path"]} solvable, {c["no_path"]} proven no_path, {c["marginal"]} marginal**'
-        f'{large}; {c["tight"]} solvable worlds have no path keeping R_R + Margin of '
-        'clearance ("tight").',
+        f'{large}; {c["tight"]} solvable worlds have no path keeping '
+        f'R_R + {_oracle_margin(meta):g} m of clearance ("tight").',
         '',
         '## Success',
         '',
@@ -465,7 +487,7 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
         oc = summary['methods'][m]['outcomes_all']
         lines.append(f'| {m} | ' + ' | '.join(str(oc.get(o, 0)) for o in OUTCOME_ORDER) + ' |')
     lines += ['', '![outcomes](plots/outcomes.png)', '']
-    lines += _failure_table(worlds, methods)
+    lines += _failure_table(worlds, methods, _oracle_margin(meta))
     lines += ['## Path length, clearance, smoothness', '',
               '| method | mean time to target [s] | median curvature integral [1/m] | '
               'median (dw/dt)^2 integral | compute per step [us, amortised per world] |',
@@ -489,7 +511,8 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
     if galleries:
         lines += ['## Failed runs', '']
         for m, (p, listed) in galleries.items():
-            lines += [f'### {m}', '', '| world | outcome | oracle | oracle with Margin |',
+            lines += [f'### {m}', '', '| world | outcome | oracle | oracle with '
+                      f'R_R + {_oracle_margin(meta):g} m |',
                       '|---|---|---|---|']
             lines += [f'| `{f}` | {o} | {st} | {ms} |' for _w, f, o, st, ms in listed]
             lines += ['', f'![failures {m}](plots/{p.name})', '']
@@ -499,8 +522,7 @@ def write_report(out_dir: Path | str, doc: Path | None = None, gallery: int = 8)
               f'disc crosses a side of the arena, a wall of the room), `stuck` (no progress in {opt.get("stuck_time", STUCK_TIME)} s: '
               f'{_stuck_text(opt)}), `timeout`; a failure in '
               'a world the oracle proves unsolvable is `no_path` (a collision stays a collision).',
-              _oracle_text(opt['oracle_h']) + ' "Tight": solvable for R_R but not for '
-              'R_R + Margin, i.e. only through passages narrower than the navigator\'s clearance.',
+              _oracle_text(opt['oracle_h']) + ' ' + _tight_text(meta),
               '- All methods run on the same worlds, the same perception noise (ellipse mode: one '
               'stream per world from the seed; IR mode: one per batch) and the same robot limits. The failure gallery draws each failed run '
               'from the path the survey saved (`paths/`); where those are missing (older '

@@ -90,7 +90,13 @@ def method_parameters(gains: control.NavGains | None = None, replan: bool = True
 
 @dataclasses.dataclass
 class SurveyOptions:
-    """How to run (every field is a CLI flag)."""
+    """How to run (every field but ``dt`` and ``margin`` is a CLI flag).
+
+    ``margin`` is the oracle's extra clearance of its ``margin_status``
+    verdict, the "tight" label [m]: 0.06, the navigator's Margin when the
+    survey was fixed, 1 cm more than ``NavGains().margin`` (0.05) now; kept so
+    that verdicts (and cached ones) stay comparable.
+    """
 
     methods: tuple = ('elliptic',)
     perception: str = 'ellipse'

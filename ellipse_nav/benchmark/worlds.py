@@ -35,7 +35,10 @@ class SurveyConfig:
         R_T, R_R [m].
     margin : float
         An obstacle closer than ``robot_radius + margin`` (true distance) to
-        the start or the target is redrawn [m] (NavGains' default Margin).
+        the start or the target is redrawn [m]. The spec asks for R_R +
+        Margin and names no number: 0.06 was NavGains' default Margin when
+        the survey was fixed (0.05 since); it stays, so that a seed still
+        gives the same worlds.
     a_range : tuple
         ``A ~ U[a_range]`` [m].
     b_min : float
