@@ -127,3 +127,23 @@ def test_dwa_within_its_safety_distance_moves_only_to_gain_clearance():
     # the rule before: an arc past the disc that gains almost nothing was allowed
     v_old, _, gained_old = _first_period(DwaParams(escape_gain=-1e-4))
     assert v_old > 0.0 and gained_old < params.escape_gain
+
+
+def test_dwa_checks_the_nearest_obstacles_not_the_arena_walls_first():
+    # the walls' centres are 2.5 m away but their A is about 4 m: by centre distance
+    # minus A they came first wherever the robot was, and took half of the places
+    from ellipse_nav.core.navigator import arena_walls
+    from ellipse_nav.core.selection import lower_bound
+    rng = np.random.default_rng(3)
+    k = DwaParams().k_obstacles
+    inner = np.column_stack([rng.uniform(1.0, 4.0, (12, 2)), rng.uniform(0.1, 0.3, 12),
+                             np.full(12, 0.05), rng.uniform(-np.pi, np.pi, 12)])
+    inner[:, 2:4] = np.sort(inner[:, 2:4], axis=1)[:, ::-1]
+    obstacles = np.concatenate([arena_walls(np.array([0.0, 5.0, 0.0, 5.0])), inner])[None]
+    valid = np.ones(obstacles.shape[:2], dtype=bool)
+    pose = np.array([[2.5, 2.5, 0.0]])
+    sel, sel_valid = DwaMethod()._nearest(pose, obstacles, valid)
+    assert sel_valid.all() and sel.shape == (1, k, 5)
+    # at the centre of the room every wall is 2.5 m off: the k nearest are all inner ones
+    truth = np.argsort(lower_bound(inner, pose[:, :2]))[:k]
+    assert sorted(map(tuple, sel[0])) == sorted(map(tuple, inner[truth]))

@@ -22,7 +22,7 @@ import dataclasses
 import numpy as np
 
 from ellipse_nav.core.grid import point_ellipse_distance
-from ellipse_nav.core import control, kinematics
+from ellipse_nav.core import control, kinematics, selection
 from ellipse_nav.core.geometry import wrap_angle
 from ellipse_nav.core.simulation import MODE_ATTRACTION, MODE_AVOIDANCE, MethodOutput
 
@@ -146,7 +146,7 @@ class DwaParams:
     w_max : float
         Largest yaw rate considered [rad/s].
     k_obstacles : int
-        Obstacles checked per world (nearest by centre distance minus A).
+        Obstacles checked per world (nearest by :func:`selection.lower_bound`).
     w_goal, w_clear, w_speed, w_heading : float
         Critic weights: distance from the arc end to the target [1/m],
         clearance (capped at ``clear_cap``) [1/m], speed [s/m], heading error
@@ -217,9 +217,15 @@ class DwaMethod:
         self.v, self.w, self.since = self.v[m], self.w[m], self.since[m]
 
     def _nearest(self, pose, obstacles, valid):
+        """The ``k_obstacles`` obstacles nearest the robot, by a lower bound of the distance.
+
+        The bound (:func:`selection.lower_bound`) is tight for flat ellipses:
+        the centre distance minus ``A`` ranked the arena's four walls
+        (``A`` about 4 m) first wherever the robot was, so they took half of
+        the eight places.
+        """
         k = min(self.params.k_obstacles, obstacles.shape[1])
-        gap = np.linalg.norm(obstacles[..., :2] - pose[:, None, :2], axis=-1) - obstacles[..., 2]
-        gap = np.where(valid, gap, np.inf)
+        gap = np.where(valid, selection.lower_bound(obstacles, pose[:, None, :2]), np.inf)
         idx = np.argsort(gap, axis=1)[:, :k]
         sel = np.take_along_axis(obstacles, idx[..., None], axis=1)
         return sel, np.take_along_axis(valid, idx, axis=1)
