@@ -498,3 +498,39 @@ def test_the_report_names_the_tight_margin_and_the_navigator_s_own(survey):
     assert 'no path keeping R_R + 0.06 m of clearance ("tight")' in text
     assert NavGains().margin == 0.05 and "the navigator's Margin here is 0.05 m" in text
     assert "narrower than the navigator's clearance" not in text
+
+
+FAT_WORLD = """name: fat
+arena: [0, 5, 0, 5]
+robot: {x: 0.5, y: 0.5, theta: 0.785, radius: 0.2}
+target: {x: 4.5, y: 4.5, radius: 0.05}
+obstacles:
+  - {x: 2.5, y: 2.5, A: 0.4, B: 0.1, omega: -0.785}
+  - {x: 1.5, y: 1.6, A: 0.3, B: 0.1, omega: 0.0}
+"""
+
+
+def test_run_drives_a_world_s_own_robot_size(tmp_path, capsys):
+    # with the survey's R_R (0.065) for a 0.2 m robot, the navigator left it no room: collision
+    fat = tmp_path / 'fat.yaml'
+    fat.write_text(FAT_WORLD)
+    rc = cli.main(['run', str(fat), '--methods', 'elliptic', '--out', str(tmp_path / 'o'),
+                   '--no-progress'])
+    assert rc == 0
+    data = json.loads((tmp_path / 'o' / 'results.json').read_text())
+    run = data['worlds'][0]['methods']['elliptic']
+    assert run['outcome'] == 'reached' and run['min_clearance'] > 0.01, run
+    assert data['meta']['options']['robot'] == [0.2, 0.05]
+    assert data['meta']['parameters']['elliptic']['robot_radius'] == 0.2
+
+
+def test_run_refuses_worlds_of_different_robot_sizes_in_one_batch(tmp_path, capsys):
+    files = []
+    for radius in (0.2, 0.1):
+        files.append(tmp_path / f'r{radius}.yaml')
+        files[-1].write_text(FAT_WORLD.replace('radius: 0.2', f'radius: {radius}')
+                             .replace('name: fat', f'name: r{radius}'))
+    rc = cli.main(['run', *map(str, files), '--out', str(tmp_path / 'o'), '--no-progress'])
+    assert rc == 2
+    assert 'different robot or target radii' in capsys.readouterr().err
+    assert not (tmp_path / 'o').exists()

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import math
 import platform
@@ -121,7 +122,8 @@ def _meta(args, options, timing, extra) -> dict:
                         # strict JSON has no inf: null is "no roam rule" (report reads it back)
                         'stuck_roam': options.stuck_roam if math.isfinite(options.stuck_roam)
                         else None},
-            'parameters': _survey.method_parameters(replan=options.replan), 'timing': timing,
+            'parameters': _survey.method_parameters(_survey.robot_gains(options.robot),
+                                                    replan=options.replan), 'timing': timing,
             'ir_model': IR_MODEL, **extra}
 
 
@@ -203,7 +205,7 @@ def cmd_run(args) -> int:
         print('benchmark run: give world files or --worlds DIR', file=sys.stderr)
         return 2
     worlds = list(read_worlds(paths))     # validate every file before running anything
-    options = _options(args)
+    options = dataclasses.replace(_options(args), robot=_survey.world_robot(worlds))
     out = args.out or Path('benchmark_run')
     extra = {'files': [str(p) for p in paths]}
     timing = _survey.run(iter(worlds), options, out, n_total=len(worlds),

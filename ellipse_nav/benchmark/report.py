@@ -117,7 +117,8 @@ def plot_runs(worlds, options, out_dir: Path, labels=None) -> list:
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for name in options.methods:
-        res = simulate(list(worlds), make_method(name, replan=options.replan), dt=options.dt,
+        res = simulate(list(worlds), make_method(name, replan=options.replan,
+                                                 robot=options.robot), dt=options.dt,
                        t_max=options.t_max, stuck_time=options.stuck_time,
                        stuck_roam=options.stuck_roam,
                        perception=options.perception, noise=tuple(options.noise),
@@ -204,7 +205,8 @@ def _replay(worlds: list, opt: dict, method: str) -> list:
     from ellipse_nav.benchmark.survey import make_method
     from ellipse_nav.core.simulation import simulate
     # results written before R12 existed have no 'replan' option: they ran without it
-    res = simulate(worlds, make_method(method, replan=opt.get('replan', False)), dt=opt['dt'],
+    res = simulate(worlds, make_method(method, replan=opt.get('replan', False),
+                                       robot=opt.get('robot')), dt=opt['dt'],
                    t_max=opt['t_max'], stuck_time=opt.get('stuck_time', STUCK_TIME),
                    stuck_roam=_stuck_roam(opt),
                    perception=opt['perception'], noise=tuple(opt['noise']), seed=opt['seed'],

@@ -39,7 +39,7 @@ import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, TextIO
+from typing import Callable, Iterable, Iterator, Sequence, TextIO
 
 import numpy as np
 
@@ -59,13 +59,16 @@ PATH_EVERY = 5
 """Control steps between the saved rows of a failed run's path (0.1 s at dt = 0.02 s)."""
 
 
-def make_method(name: str, gains: control.NavGains | None = None, replan: bool = True):
+def make_method(name: str, gains: control.NavGains | None = None, replan: bool = True,
+                robot: Sequence[float] | None = None):
     """Build a method by name (``elliptic``, ``circular``, ``apf``, ``dwa``).
 
     ``replan``: R12 (:mod:`ellipse_nav.core.planner`) with its default options
     for the two limit-cycle methods; False gives them the reactive rules alone.
+    ``robot``: ``(robot_radius, target_radius)`` [m] of the worlds, for
+    default gains fitted to them (:func:`robot_gains`); ignored with ``gains``.
     """
-    gains = control.NavGains() if gains is None else gains
+    gains = robot_gains(robot) if gains is None else gains
     options = ReplanOptions() if replan else None
     if name == 'elliptic':
         return EllipticMethod(gains, options)
@@ -88,9 +91,48 @@ def method_parameters(gains: control.NavGains | None = None, replan: bool = True
             {k: g[k] for k in ('v_nominal', 'max_wheel_speed', 'wheel_base', 'robot_radius')}}
 
 
+def robot_gains(robot: Sequence[float] | None) -> control.NavGains:
+    """Default gains, fitted to ``robot = (robot_radius, target_radius)`` [m] if given.
+
+    As ``simulate --world`` does (:meth:`NavGains.fitted`): R_R and R_T are
+    the world's, and ``l1``, ``xi`` and R3's distance are lowered to fit them.
+    """
+    if robot is None:
+        return control.NavGains()
+    r_r, r_t = (float(x) for x in robot)
+    return control.NavGains.fitted(robot_radius=r_r, target_radius=r_t,
+                                   margin=control.NavGains().margin)
+
+
+def world_robot(worlds: Sequence) -> tuple[float, float] | None:
+    """The ``(robot_radius, target_radius)`` the methods need for ``worlds`` [m].
+
+    None where every world has the defaults' (the survey's robot). Worlds
+    with different robots cannot share one batch's gains.
+
+    Raises
+    ------
+    ValueError
+        If the worlds do not all have the same robot and target radius.
+    """
+    robots = {(float(w.robot_radius), float(w.target_radius)) for w in worlds}
+    if len(robots) > 1:
+        names = ', '.join(f'{w.name} ({w.robot_radius}, {w.target_radius})' for w in worlds[:6])
+        raise ValueError(f'the worlds have different robot or target radii ({names}, ...): '
+                         f'run each robot size on its own')
+    d = control.NavGains()
+    if not robots or robots == {(d.robot_radius, d.target_radius)}:
+        return None
+    return robots.pop()
+
+
 @dataclasses.dataclass
 class SurveyOptions:
-    """How to run (every field but ``dt`` and ``margin`` is a CLI flag).
+    """How to run (every field but ``dt``, ``margin`` and ``robot`` is a CLI flag).
+
+    ``robot`` is ``(robot_radius, target_radius)`` [m] when the worlds' robot is
+    not the survey's (``benchmark run`` sets it from the files, see
+    :func:`world_robot`): the methods' gains are then fitted to it.
 
     ``margin`` is the oracle's extra clearance of its ``margin_status``
     verdict, the "tight" label [m]: 0.06, the navigator's Margin when the
@@ -111,6 +153,7 @@ class SurveyOptions:
     margin: float = 0.06
     jobs: int = 1
     replan: bool = True
+    robot: tuple | None = None
 
     def check(self) -> None:
         """Refuse options the survey would fail on later, before it touches its directory.
@@ -368,7 +411,8 @@ def _simulate_batch(batch: list, name: str, options: SurveyOptions, task: tuple 
         if sink is not None:
             sink(task, [(int(i), m, res.paths[j] if m['outcome'] != 'reached' else None)
                         for j, (i, m) in enumerate(zip(idx, map(res.metrics, range(len(idx)))))])
-    res = simulate(batch, make_method(name, replan=options.replan), dt=options.dt,
+    res = simulate(batch, make_method(name, replan=options.replan, robot=options.robot),
+                   dt=options.dt,
                    t_max=options.t_max, stuck_time=options.stuck_time,
                    stuck_roam=options.stuck_roam,
                    perception=options.perception, noise=tuple(options.noise), seed=options.seed,
