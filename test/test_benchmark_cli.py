@@ -534,3 +534,32 @@ def test_run_refuses_worlds_of_different_robot_sizes_in_one_batch(tmp_path, caps
     assert rc == 2
     assert 'different robot or target radii' in capsys.readouterr().err
     assert not (tmp_path / 'o').exists()
+
+
+def test_ctrl_c_while_the_workers_send_their_runs_ends_the_survey(tmp_path):
+    """The parent stops reading the workers' queue at SIGINT: their exit must not wait on it."""
+    import os
+    import signal
+    import time
+    args = [sys.executable, '-m', 'ellipse_nav.benchmark.cli', 'survey', '--runs', '200',
+            '--obstacles', '8', '--methods', 'apf', '--jobs', '2', '--out', str(tmp_path),
+            '--no-progress']
+    # first the oracle's verdicts, cached in the directory: the second run only simulates
+    subprocess.run(args + ['--t-max', '0.1'], check=True, capture_output=True, timeout=300)
+    proc = subprocess.Popen(args + ['--t-max', '8'], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while len(_workers(proc.pid)) < 2 and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.stderr.read()
+            time.sleep(0.1)
+        time.sleep(1.0)      # into the batches, whose 200 runs all end together at t_max
+        proc.send_signal(signal.SIGINT)          # the parent only, as `kill -INT` does
+        try:
+            rc = proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            pytest.fail('the survey hung after SIGINT')
+        assert rc == 130, proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)

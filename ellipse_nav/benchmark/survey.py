@@ -366,9 +366,17 @@ PARENT_CHECK = 0.5
 
 
 def _init_worker(progress_queue, parent: int) -> None:
-    """Keep the progress queue; exit as soon as the survey process ``parent`` is gone."""
+    """Keep the progress queue; exit as soon as the survey process ``parent`` is gone.
+
+    The queue's unsent messages are dropped when the worker exits instead of
+    being waited for: a parent that stopped reading (Ctrl-C, a failed write)
+    would otherwise leave the worker's exit blocked on a full pipe and the
+    pool's shutdown hung. Nothing is lost: a batch's return value holds
+    every run it sent.
+    """
     global _WORKER_QUEUE
     _WORKER_QUEUE = progress_queue
+    progress_queue.cancel_join_thread()
     threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True,
                      name='exit-with-parent').start()
 
