@@ -299,7 +299,7 @@ class NavInputs:
             logger.error(f'goal in frame "{msg.header.frame_id}" ignored: expected "{frame_id}"')
             return False
         try:
-            xy = conversions.pose_stamped_to_array(msg)[:2]
+            xy = conversions.pose_stamped_to_xy(msg)
         except ValueError as exc:
             logger.error(f'goal ignored: {exc}')
             return False
@@ -388,9 +388,10 @@ def run_node(factory, args=None) -> None:
 
 
 def _interrupt(signum: int, _frame) -> None:
-    """SIGINT / SIGTERM: a KeyboardInterrupt now; the next such signal ends the process."""
+    """SIGINT / SIGTERM: a KeyboardInterrupt now; the next of either ends the process."""
     import signal
-    signal.signal(signum, signal.SIG_DFL)
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_DFL)
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
