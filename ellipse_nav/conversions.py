@@ -113,6 +113,22 @@ def pose_stamped_to_array(msg: PoseStamped) -> np.ndarray:
     return pose_to_array(msg.pose)
 
 
+def pose_stamped_to_xy(msg: PoseStamped) -> np.ndarray:
+    """Return ``(x, y)`` [m] of a ``geometry_msgs/PoseStamped``, shape (2,), its orientation unread.
+
+    For a goal, whose heading nothing uses: an all-zero quaternion (ROS 1's
+    default, e.g. through ros1_bridge) must not refuse it.
+
+    Raises
+    ------
+    ValueError
+        If ``x`` or ``y`` is not finite.
+    """
+    values = (msg.pose.position.x, msg.pose.position.y)
+    _check_finite(values, 'position')
+    return np.array(values, dtype=float)
+
+
 def array_to_pose(xytheta: Sequence[float], z: float = 0.0) -> Pose:
     """Return a ``geometry_msgs/Pose`` from ``(x, y, theta)`` [m, m, rad]."""
     pose = Pose()

@@ -295,3 +295,17 @@ def _goal_parameter_wins(selector, msg) -> None:
     assert selector.set_parameters([Parameter('goal_x', value=2.0)])[0].successful
     settings = selector._live.current[0]
     assert selector._inputs.goal(settings) == (2.0, settings.goal[1])
+
+
+def test_a_goal_is_its_position_whatever_its_orientation():
+    # ROS 1's default quaternion is all zero (ros1_bridge): nothing reads a goal's heading
+    from geometry_msgs.msg import PoseStamped
+
+    from ellipse_nav.nav_common import NavInputs
+    inputs, log, msg = NavInputs(), _Log(), PoseStamped()
+    msg.pose.position.x, msg.pose.position.y = 1.5, -0.5
+    msg.pose.orientation.w = 0.0                       # x = y = z = w = 0
+    assert inputs.set_goal(msg, 'world', log) and inputs.goal_msg == (1.5, -0.5)
+    msg.pose.position.y = float('nan')
+    assert not inputs.set_goal(msg, 'world', log) and inputs.goal_msg == (1.5, -0.5)
+    assert log.lines[-1][0] == 'error' and 'non-finite' in log.lines[-1][1], log.lines
