@@ -473,6 +473,19 @@ def calibrated(pose: Pose, calibration: Calibration) -> np.ndarray | None:
     return world if np.all(np.isfinite(world)) else None
 
 
+def _orientation_set(pose: Pose) -> Pose:
+    """``pose``, with an all-zero quaternion (no orientation given) as the identity.
+
+    A tracker that does not estimate an obstacle's heading may leave it unset
+    (ROS 1's default): the obstacle must still be seen, with yaw 0 in the
+    camera frame, rather than dropped.
+    """
+    q = pose.orientation
+    if q.x == 0.0 and q.y == 0.0 and q.z == 0.0 and q.w == 0.0:
+        pose = Pose(position=pose.position)          # orientation: identity
+    return pose
+
+
 def obstacle_rows(msg: PoseArray, values: dict, calibration: Calibration
                   ) -> tuple[list[int], np.ndarray]:
     """The obstacle ellipses of a ``camera/obstacles`` detection.
@@ -489,7 +502,8 @@ def obstacle_rows(msg: PoseArray, values: dict, calibration: Calibration
     -------
     ids : list of int
         Detection index of each ellipse; the detections not finite once
-        calibrated (see :func:`calibrated`) are left out.
+        calibrated (see :func:`calibrated`) are left out. An all-zero
+        quaternion is taken as no rotation (yaw 0 in the camera frame).
     rows : numpy.ndarray, shape (len(ids), 5)
         ``(h, k, A, B, omega)`` [m, m, m, m, rad] in world.
     """
@@ -497,7 +511,7 @@ def obstacle_rows(msg: PoseArray, values: dict, calibration: Calibration
     table = np.asarray(values['obstacle_sizes'], dtype=float).reshape(-1, 2)
     default = np.asarray(values['default_obstacle_size'], dtype=float)
     for i, pose in enumerate(msg.poses):
-        p = calibrated(pose, calibration)
+        p = calibrated(_orientation_set(pose), calibration)
         if p is None:
             continue
         size = table[i] if i < len(table) and table[i, 0] > 0 and table[i, 1] > 0 \

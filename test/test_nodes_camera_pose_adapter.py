@@ -426,3 +426,19 @@ def test_obstacles_inside_the_period_are_held_and_the_latest_goes_out():
         assert np.diff(r.obstacle_times)[0] > 0.5 - 0.05   # still at most once a period
     finally:
         r.close()
+
+
+def test_an_obstacle_without_orientation_is_kept_at_yaw_zero():
+    # a tracker that does not estimate headings may leave ROS 1's all-zero quaternion
+    from geometry_msgs.msg import Pose, PoseArray
+
+    from ellipse_nav.camera_pose_adapter import obstacle_rows
+    unset, turned = Pose(), Pose()
+    unset.position.x, unset.orientation.w = 1.0, 0.0                  # x = y = z = w = 0
+    turned.position.x, turned.orientation.z, turned.orientation.w = 2.0, 1.0, 1.0   # 90 deg
+    values = {**DEFAULTS, 'rigid_yaw': 0.25}
+    ids, rows = obstacle_rows(PoseArray(poses=[unset, turned]), values, Calibration(values))
+    assert ids == [0, 1]
+    assert rows[0, 4] == pytest.approx(0.25)          # the camera frame's yaw, nothing more
+    assert rows[1, 4] == pytest.approx(0.25 + 0.5 * np.pi)
+
