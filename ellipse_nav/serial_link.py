@@ -215,8 +215,12 @@ class SerialLink:
         self._shutdown()
 
     def _open_link(self) -> bool:
-        """Connect; on failure warn once per outage and return False."""
-        error = self._connect()
+        """Connect; on failure (an unexpected error too) warn once per outage and return False."""
+        try:
+            error = self._connect()
+        except Exception as exc:  # noqa: BLE001 - e.g. a firmware reply no table knows
+            self._close()
+            error = f'unexpected {type(exc).__name__}: {exc}'
         if error is None:
             self._announced_missing = False
             return True

@@ -94,3 +94,31 @@ def test_a_failing_flush_on_reconnect_does_not_kill_the_worker(robot, monkeypatc
         link.stop()
     assert link.stats().state == 'closed'
     assert robot.lines[-1] == STOP               # and at shutdown
+
+
+def test_an_error_at_every_reconnection_is_reported_once(robot, monkeypatch):
+    # a bug (or a firmware no table knows) met on each try must not log at every backoff
+    flush = serial.Serial.reset_input_buffer
+    calls = []
+
+    def reset_input_buffer(ser):
+        calls.append(time.monotonic())
+        if len(calls) >= 2:
+            raise RuntimeError('a bug met at every connect')
+        flush(ser)
+
+    monkeypatch.setattr(serial.Serial, 'reset_input_buffer', reset_input_buffer)
+    messages: list[tuple[str, str]] = []
+    link = SerialLink(LinkConfig(port=robot.port, request_timeout=0.02, backoff_min=0.02,
+                                 backoff_max=0.05, reconnect_after_timeouts=3),
+                      DriveConfig(), lambda level, text: messages.append((level, text)))
+    link.start()
+    try:
+        assert wait_until(lambda: link.stats().connects == 1, 5.0), messages
+        robot.mute.set()                 # the link is lost; every reconnection then fails
+        assert wait_until(lambda: len(calls) >= 8, 5.0), messages
+        assert link._thread.is_alive()
+        said = [m for m in messages if 'a bug met at every connect' in m[1]]
+        assert len(said) == 1, messages
+    finally:
+        link.stop()
