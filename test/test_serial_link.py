@@ -61,24 +61,39 @@ def robot():
     r.close()
 
 
-@pytest.mark.parametrize('error', [termios.error(5, 'Input/output error'),
-                                   RuntimeError('a bug in the driver')])
-def test_a_failing_flush_on_reconnect_does_not_kill_the_worker(robot, monkeypatch, error):
+def _failing_flush(monkeypatch, fails, error) -> list:
+    """Patch the port's input flush to raise ``error`` on the calls ``fails(n)`` picks.
+
+    Returns the list of call times (the n-th call is number ``len(calls)``).
+    """
     flush = serial.Serial.reset_input_buffer
-    calls = []
+    calls: list[float] = []
 
     def reset_input_buffer(ser):
         calls.append(time.monotonic())
-        if len(calls) == 2:              # the first reconnection: the port just hung up
+        if fails(len(calls)):
             raise error
         flush(ser)
 
     monkeypatch.setattr(serial.Serial, 'reset_input_buffer', reset_input_buffer)
-    messages: list[tuple[str, str]] = []
-    link = SerialLink(LinkConfig(port=robot.port, request_timeout=0.02, backoff_min=0.05,
-                                 backoff_max=0.2, reconnect_after_timeouts=3),
+    return calls
+
+
+def _started_link(robot, messages, backoff_min, backoff_max) -> SerialLink:
+    link = SerialLink(LinkConfig(port=robot.port, request_timeout=0.02, backoff_min=backoff_min,
+                                 backoff_max=backoff_max, reconnect_after_timeouts=3),
                       DriveConfig(), lambda level, text: messages.append((level, text)))
     link.start()
+    return link
+
+
+@pytest.mark.parametrize('error', [termios.error(5, 'Input/output error'),
+                                   RuntimeError('a bug in the driver')])
+def test_a_failing_flush_on_reconnect_does_not_kill_the_worker(robot, monkeypatch, error):
+    # the first reconnection (call 2) fails: the port just hung up
+    calls = _failing_flush(monkeypatch, lambda n: n == 2, error)
+    messages: list[tuple[str, str]] = []
+    link = _started_link(robot, messages, 0.05, 0.2)
     try:
         assert wait_until(lambda: link.stats().connects == 1, 5.0), messages
         robot.mute.set()                 # no answers: the link is lost and reopened
@@ -98,21 +113,9 @@ def test_a_failing_flush_on_reconnect_does_not_kill_the_worker(robot, monkeypatc
 
 def test_an_error_at_every_reconnection_is_reported_once(robot, monkeypatch):
     # a bug (or a firmware no table knows) met on each try must not log at every backoff
-    flush = serial.Serial.reset_input_buffer
-    calls = []
-
-    def reset_input_buffer(ser):
-        calls.append(time.monotonic())
-        if len(calls) >= 2:
-            raise RuntimeError('a bug met at every connect')
-        flush(ser)
-
-    monkeypatch.setattr(serial.Serial, 'reset_input_buffer', reset_input_buffer)
+    calls = _failing_flush(monkeypatch, lambda n: n >= 2, RuntimeError('a bug met at every connect'))
     messages: list[tuple[str, str]] = []
-    link = SerialLink(LinkConfig(port=robot.port, request_timeout=0.02, backoff_min=0.02,
-                                 backoff_max=0.05, reconnect_after_timeouts=3),
-                      DriveConfig(), lambda level, text: messages.append((level, text)))
-    link.start()
+    link = _started_link(robot, messages, 0.02, 0.05)
     try:
         assert wait_until(lambda: link.stats().connects == 1, 5.0), messages
         robot.mute.set()                 # the link is lost; every reconnection then fails
