@@ -136,7 +136,7 @@ class SerialLink:
         self._framer = k3.LineFramer()
         self._units: k3.Units | None = None
         self._timeouts_in_row = 0
-        self._announced_missing = False
+        self._announced: str | None = None     # the connect failure last warned of
         self._sent = (0, 0)
         self._t_reply = 0.0
         self._next_cycle = 0.0
@@ -215,19 +215,24 @@ class SerialLink:
         self._shutdown()
 
     def _open_link(self) -> bool:
-        """Connect; on failure (an unexpected error too) warn once per outage and return False."""
+        """Connect; on failure warn once per reason and outage, and return False.
+
+        An unexpected error (e.g. a firmware reply no table knows) is also
+        counted as an I/O error, so the diagnostics show it as ``last_error``.
+        """
         try:
             error = self._connect()
-        except Exception as exc:  # noqa: BLE001 - e.g. a firmware reply no table knows
+        except Exception as exc:  # noqa: BLE001 - a driver thread must not die
             self._close()
             error = f'unexpected {type(exc).__name__}: {exc}'
+            self._count('io_errors', error)
         if error is None:
-            self._announced_missing = False
+            self._announced = None
             return True
-        if not self._announced_missing:
+        if error != self._announced:
             self._log('warn', f'cannot open {self.config.port} ({error}); retrying with '
                               f'backoff up to {self.config.backoff_max:.1f} s')
-            self._announced_missing = True
+            self._announced = error
         self._set_state('disconnected')
         return False
 

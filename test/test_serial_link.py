@@ -123,5 +123,29 @@ def test_an_error_at_every_reconnection_is_reported_once(robot, monkeypatch):
         assert link._thread.is_alive()
         said = [m for m in messages if 'a bug met at every connect' in m[1]]
         assert len(said) == 1, messages
+        assert 'a bug met at every connect' in link.stats().last_error   # in the diagnostics
     finally:
         link.stop()
+
+
+def test_a_new_reason_for_failing_to_connect_is_warned_too(tmp_path):
+    # the port is missing first (warned), then opens but the connection fails otherwise
+    messages: list[tuple[str, str]] = []
+    link = SerialLink(LinkConfig(port=str(tmp_path / 'ttyK3'), request_timeout=0.02,
+                                 backoff_min=0.02, backoff_max=0.05),
+                      DriveConfig(), lambda level, text: messages.append((level, text)))
+    calls: list[int] = []
+
+    def connect():
+        calls.append(1)
+        return 'no such file' if len(calls) <= 3 else 'opened, but the robot did not answer B'
+
+    link._connect = connect
+    link.start()
+    try:
+        assert wait_until(lambda: len(calls) >= 10, 5.0), messages   # 7 tries of the new reason
+        assert [text.split('(')[1].split(')')[0] for _, text in messages] == \
+            ['no such file', 'opened, but the robot did not answer B'], messages
+    finally:
+        link.stop()
+
