@@ -458,7 +458,7 @@ def test_an_interrupted_run_keeps_every_run_that_had_ended_and_says_so(tmp_path,
     assert [(w['world'], list(w['methods'])) for w in kept] == [('wall', ['elliptic', 'apf']),
                                                                 ('open', ['elliptic'])]
     err = capsys.readouterr().err
-    assert 'keeps the 3 runs that had ended, in 2 worlds (1 with all 2 methods)' in err
+    assert 'keeps the 3 runs received before the interrupt, in 2 worlds (1 with all 2 methods)' in err
     assert 'results.json was not written' in err and not (out / 'results.json').exists()
     assert cli.main(['report', str(out), '--gallery', '0']) == 0      # from results.jsonl
     text = (out / 'report.md').read_text()
@@ -536,6 +536,7 @@ def test_run_refuses_worlds_of_different_robot_sizes_in_one_batch(tmp_path, caps
     assert not (tmp_path / 'o').exists()
 
 
+@pytest.mark.skipif(not Path('/proc/self/stat').exists(), reason='needs /proc (Linux)')
 def test_ctrl_c_while_the_workers_send_their_runs_ends_the_survey(tmp_path):
     """The parent stops reading the workers' queue at SIGINT: their exit must not wait on it."""
     import os
@@ -553,6 +554,7 @@ def test_ctrl_c_while_the_workers_send_their_runs_ends_the_survey(tmp_path):
         while len(_workers(proc.pid)) < 2 and time.monotonic() < deadline:
             assert proc.poll() is None, proc.stderr.read()
             time.sleep(0.1)
+        assert len(_workers(proc.pid)) >= 2, 'the workers never started'
         time.sleep(1.0)      # into the batches, whose 200 runs all end together at t_max
         proc.send_signal(signal.SIGINT)          # the parent only, as `kill -INT` does
         try:

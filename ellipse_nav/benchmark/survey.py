@@ -6,8 +6,10 @@ one batched :func:`ellipse_nav.core.simulation.simulate` call, and one JSON
 line per (world, method) is appended to ``DIR/results.jsonl`` as soon as
 the simulation passes the world's end on (about every 5 s of simulated
 time), after a first line with the run's options (``{"meta": ...}``):
-Ctrl-C keeps every run that had ended, and ``benchmark report`` can report
-on them (:func:`iter_jsonl` merges a world's lines). The path of
+after Ctrl-C the file keeps every run it had received (a run that ended
+less than one hand-over before, or that was still on its way from a worker,
+is lost), and ``benchmark report`` can report on them (:func:`iter_jsonl`
+merges a world's lines). The path of
 every run that did not reach its target is saved as
 ``DIR/paths/METHOD/NNNNN-WORLD.npy`` (:data:`PATH_EVERY`), named in its
 record's ``path_file``, for the failure gallery and for anyone looking into
@@ -371,8 +373,9 @@ def _init_worker(progress_queue, parent: int) -> None:
     The queue's unsent messages are dropped when the worker exits instead of
     being waited for: a parent that stopped reading (Ctrl-C, a failed write)
     would otherwise leave the worker's exit blocked on a full pipe and the
-    pool's shutdown hung. Nothing is lost: a batch's return value holds
-    every run it sent.
+    pool's shutdown hung. At a normal end nothing is lost (a batch's return
+    value holds every run it sent); after Ctrl-C those runs are lost, as
+    the interrupt message's count of what the file holds says.
     """
     global _WORKER_QUEUE
     _WORKER_QUEUE = progress_queue
@@ -618,8 +621,8 @@ def run(worlds: Iterable, options: SurveyOptions, out_dir: Path, *, n_total: int
     """Run every method on every world, streaming to ``out_dir/results.jsonl``.
 
     Each run is appended as one line (:func:`iter_jsonl` merges a world's
-    lines) about as soon as its world ends, so an interrupted run keeps
-    every run that had ended.
+    lines) soon after its world ends, so an interrupted run keeps the runs
+    received by then.
 
     Parameters
     ----------
@@ -781,8 +784,8 @@ def kept(out_dir: Path, methods: Iterable[str]) -> str:
         worlds += 1
         runs += len(rec['methods'])
         whole += set(methods) <= set(rec['methods'])
-    return (f'{out_dir / "results.jsonl"} keeps the {runs} runs that had ended, in {worlds} '
-            f'worlds ({whole} with all {len(methods)} methods), and {out_dir / "paths"} the '
+    return (f'{out_dir / "results.jsonl"} keeps the {runs} runs received before the '
+            f'interrupt, in {worlds} worlds ({whole} with all {len(methods)} methods), and {out_dir / "paths"} the '
             f'paths of those that failed; results.json was not written: `benchmark report '
             f'{out_dir}` reports on what is there')
 
