@@ -565,3 +565,27 @@ def test_ctrl_c_while_the_workers_send_their_runs_ends_the_survey(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_the_regenerate_command_keeps_the_run_s_own_settings(survey):
+    # the fixture's survey: --seed 2 --obstacles 8 --t-max 30, the rest at the defaults
+    text = (survey / 'report.md').read_text()
+    line = next(x for x in text.splitlines() if 'One command regenerates' in x)
+    command = line.split('this page: `')[1].split('`')[0]
+    assert command.startswith('benchmark survey --runs 1000 --obstacles 8 --seed 2 --t-max 30 '
+                              '--methods elliptic,apf'), command
+    assert '--sim-seed' not in command and '--no-replan' not in command
+
+
+def test_a_smaller_survey_leaves_no_world_of_a_larger_one_to_replay(tmp_path):
+    worlds = tmp_path / 'worlds'
+    worlds.mkdir()
+    (worlds / 'survey-s0-0999.yaml').write_text('left by a 1000-world survey\n')
+    (worlds / 'notes.yaml').write_text('not the survey\'s\n')
+    base = ['survey', '--obstacles', '4', '--methods', 'apf', '--t-max', '1', '--out',
+            str(tmp_path), '--no-progress']
+    assert cli.main(base + ['--runs', '2', '--noise', '-1', '0']) == 2     # refused: untouched
+    assert (worlds / 'survey-s0-0999.yaml').exists()
+    assert cli.main(base + ['--runs', '2']) == 0
+    assert sorted(p.name for p in worlds.iterdir()) == ['notes.yaml', 'survey-s0-0000.yaml',
+                                                         'survey-s0-0001.yaml']

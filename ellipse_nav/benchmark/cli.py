@@ -170,7 +170,8 @@ def cmd_survey(args) -> int:
     cfg = SurveyConfig(n_obstacles=args.obstacles)
     out = args.out
     world_dir = out / 'worlds'
-    worlds = write_worlds(survey_worlds(args.runs, args.seed, cfg), world_dir)
+    worlds = write_worlds(survey_worlds(args.runs, args.seed, cfg), world_dir,
+                          replace='survey-*.yaml')
     extra = {'survey': {**cfg.__dict__, 'runs': args.runs, 'seed': args.seed}}
     timing = _survey.run(worlds, options, out, n_total=args.runs, progress=not args.no_progress,
                          world_files=lambda w: f'worlds/{w.name}.yaml',

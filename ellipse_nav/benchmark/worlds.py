@@ -130,10 +130,20 @@ def world_paths(directory: Path | str) -> list:
     return paths
 
 
-def write_worlds(worlds: Iterable[World], directory: Path | str) -> Iterator[World]:
-    """Save each world as ``DIR/<name>.yaml`` and pass it on (a streaming filter)."""
+def write_worlds(worlds: Iterable[World], directory: Path | str,
+                 replace: str | None = None) -> Iterator[World]:
+    """Save each world as ``DIR/<name>.yaml`` and pass it on (a streaming filter).
+
+    ``replace``: a glob (e.g. ``'survey-*.yaml'``) of the files an earlier
+    run left in ``DIR``, removed when the first world is asked for (so not
+    by a run refused before it starts): a smaller survey in the directory
+    of a larger one must not leave the larger one's extra worlds to replay.
+    """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
+    if replace is not None:
+        for stale in directory.glob(replace):
+            stale.unlink()
     for world in worlds:
         save_world(world, directory / f'{world.name}.yaml')
         yield world
