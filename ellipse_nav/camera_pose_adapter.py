@@ -118,14 +118,14 @@ class Calibration:
 
     def __init__(self, values: dict) -> None:
         self.model = str(values['calibration'])
+        h = np.asarray(values['homography'], dtype=float)
+        if h.shape != (9,) or not np.all(np.isfinite(h)):   # checked with rigid too: stored
+            raise ValueError(f'homography must be 9 finite numbers, got {list(h.ravel())}')
         if self.model == 'rigid':
             self.origin = np.array([values['rigid_x'], values['rigid_y']], dtype=float)
             self.yaw = float(values['rigid_yaw'])
             self.scale = float(values['rigid_scale'])
         elif self.model == 'homography':
-            h = np.asarray(values['homography'], dtype=float)
-            if h.shape != (9,) or not np.all(np.isfinite(h)):
-                raise ValueError(f'homography must be 9 finite numbers, got {list(h)}')
             self.h = h.reshape(3, 3)
             if abs(np.linalg.det(self.h)) < 1e-12:
                 raise ValueError('homography is singular')

@@ -52,6 +52,8 @@ def test_homography_calibration_maps_pixels_and_headings():
 @pytest.mark.parametrize('values, match', [
     ({'calibration': 'fisheye'}, 'rigid'),
     ({'calibration': 'homography', 'homography': [1.0] * 8}, '9 finite'),
+    # stored while the rigid model is used: a later switch to it would find it invalid
+    ({'calibration': 'rigid', 'homography': [float('nan')] + [1.0] * 8}, '9 finite'),
     ({'calibration': 'homography', 'homography': [1.0, 2.0, 0.0, 2.0, 4.0, 0.0, 0.0, 0.0, 0.0]},
      'singular'),
 ])
