@@ -589,3 +589,35 @@ def test_a_smaller_survey_leaves_no_world_of_a_larger_one_to_replay(tmp_path):
     assert cli.main(base + ['--runs', '2']) == 0
     assert sorted(p.name for p in worlds.iterdir()) == ['notes.yaml', 'survey-s0-0000.yaml',
                                                          'survey-s0-0001.yaml']
+
+
+def test_shortest_compares_the_path_ratios_with_a_finer_oracle(survey, monkeypatch, capsys):
+    from ellipse_nav.benchmark import report
+    data = json.loads((survey / 'results.json').read_text())
+    reached = {m: [w['methods'][m] for w in data['worlds']
+                   if w['methods'][m]['outcome'] == 'reached'] for m in METHODS}
+    shortest = {w['file']: w['oracle']['shortest'] for w in data['worlds']}
+    # a finer oracle whose shortest paths are all 10 % shorter than the survey's
+    monkeypatch.setattr(report, '_finer_verdicts', lambda files, h: [
+        ('path', shortest[f'worlds/{f.name}'] / 1.1) for f in files])
+    stats = report.finer_shortest(survey, 0.01, jobs=1)
+    for m, runs in reached.items():
+        if not runs:
+            assert m not in stats
+            continue
+        ratios = [r['path_length'] / r['shortest'] for r in runs]
+        assert stats[m]['n'] == len(runs)
+        assert stats[m]['mean'] == pytest.approx(sum(ratios) / len(ratios))
+        assert stats[m]['mean_finer'] == pytest.approx(1.1 * stats[m]['mean'])
+        assert stats[m]['longer_mean'] == pytest.approx(0.1)
+        assert stats[m]['longer_5pct'] == len(runs)
+
+
+def test_shortest_runs_the_finer_oracle_and_prints_every_method(survey, capsys):
+    assert cli.main(['shortest', str(survey), '--grid', '0.01']) == 0
+    out = capsys.readouterr().out
+    data = json.loads((survey / 'results.json').read_text())
+    for m in METHODS:
+        if any(w['methods'][m]['outcome'] == 'reached' for w in data['worlds']):
+            assert f'{m}: ' in out and ' at 0.01 m ' in out, out
+    assert cli.main(['shortest', str(survey), '--grid', '0']) == 2

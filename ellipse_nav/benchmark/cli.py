@@ -96,6 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('dir', type=Path)
     g.add_argument('--doc', type=Path, default=None)
     g.add_argument('--gallery', type=int, default=8)
+    f = sub.add_parser('shortest', help="the path ratios of DIR's survey against the oracle's "
+                                       'shortest path at a finer grid pitch')
+    f.add_argument('dir', type=Path)
+    f.add_argument('--grid', type=float, default=0.005, help='the finer pitch [m] (default '
+                   '0.005; about 1.2 s a world of the survey there)')
+    f.add_argument('--jobs', type=_positive_int, default=1, help='worker processes')
     c = sub.add_parser('scale', help='time per batch step against batch size: the fixed '
                                      'and the per-world cost of a survey step')
     c.add_argument('--batch', type=_positive_int, nargs='+', default=[1, 10, 50, 200, 500],
@@ -236,6 +242,24 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_shortest(args) -> int:
+    """``benchmark shortest``: path ratios against the oracle at a finer pitch."""
+    from ellipse_nav.benchmark import report
+    if not (math.isfinite(args.grid) and 0.0 < args.grid):
+        raise ValueError(f'--grid must be a finite pitch > 0 [m], got {args.grid}')
+    tic = time.perf_counter()
+    stats = report.finer_shortest(args.dir, args.grid, args.jobs)
+    for name, st in stats.items():
+        print(f'{name}: {st["n"]} reached runs; path/shortest mean {st["mean"]:.4f} with the '
+              f"survey's shortest, {st['mean_finer']:.4f} at {args.grid:g} m (median "
+              f'{st["median"]:.4f} / {st["median_finer"]:.4f}); the survey\'s shortest longer '
+              f'by {100 * st["longer_mean"]:.2f} % on average, {100 * st["longer_max"]:.1f} % '
+              f'at most, over 5 % in {st["longer_5pct"]} worlds')
+    print(f'oracle at {args.grid:g} m: {time.perf_counter() - tic:.1f} s wall with {args.jobs} '
+          f'job(s)')
+    return 0
+
+
 def cmd_scale(args) -> int:
     """``benchmark scale``: ms per batch step for each batch size, and a straight-line fit."""
     if len(args.method) != 1:
@@ -257,7 +281,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {'survey': cmd_survey, 'run': cmd_run, 'report': cmd_report,
-                'scale': cmd_scale}[args.command](args)
+                'scale': cmd_scale, 'shortest': cmd_shortest}[args.command](args)
     except (WorldError, ValueError, OSError) as exc:
         print(f'benchmark: error: {exc}', file=sys.stderr)
         return 2

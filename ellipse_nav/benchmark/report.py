@@ -424,6 +424,64 @@ def load_results(out_dir: Path) -> dict:
     return {'meta': meta, 'summary': summarise(worlds, methods), 'worlds': worlds}
 
 
+def _finer_verdicts(files: list, h: float) -> list:
+    """Oracle verdicts ``(status, shortest)`` of world ``files`` at pitch ``h`` (a pool task)."""
+    from ellipse_nav.benchmark import oracle
+    from ellipse_nav.world_files import load_world
+    margin = SurveyOptions().margin
+    return [(r.status, r.shortest)
+            for r in oracle.solve([load_world(f) for f in files], h=h, margin=margin, refine=0)]
+
+
+def finer_shortest(out_dir: Path | str, h: float, jobs: int = 1) -> dict:
+    """Each method's path ratio against the oracle's shortest path at a finer pitch ``h`` [m].
+
+    The survey's shortest path is the oracle's on its grid (2 cm), an upper
+    bound of the optimum that a finer grid tightens; the mean path ratio
+    then rises. Only the runs that reached, in worlds whose file the
+    survey wrote (``benchmark run`` results name none) and that the finer
+    oracle finds a path in, count.
+
+    Returns
+    -------
+    dict
+        Per method: ``n``, ``mean`` and ``median`` of path / shortest with the
+        survey's shortest and with the finer one, and how much longer the
+        survey's shortest was (``longer_mean``, ``longer_max``, a fraction,
+        and ``longer_5pct``, a count of worlds).
+    """
+    from concurrent.futures import ProcessPoolExecutor
+    out_dir = Path(out_dir)
+    worlds = [w for w in load_results(out_dir)['worlds']
+              if w.get('file') and any(m['outcome'] == 'reached' for m in w['methods'].values())]
+    files = [out_dir / w['file'] for w in worlds]
+    batches = [files[i:i + 25] for i in range(0, len(files), 25)]
+    if jobs > 1:
+        with ProcessPoolExecutor(jobs) as pool:
+            done = list(pool.map(_finer_verdicts, batches, [h] * len(batches)))
+    else:
+        done = [_finer_verdicts(b, h) for b in batches]
+    verdicts = [v for b in done for v in b]
+    out = {}
+    methods = sorted({m for w in worlds for m in w['methods']}, key=METHODS.index)
+    for name in methods:
+        rows = [(m['path_length'], m['shortest'], fine)
+                for w, (status, fine) in zip(worlds, verdicts)
+                for m in [w['methods'].get(name)]
+                if m and m['outcome'] == 'reached' and status == 'path' and math.isfinite(fine)]
+        if not rows:
+            continue
+        path, coarse, fine = (np.array(c, dtype=float) for c in zip(*rows))
+        longer = coarse / fine - 1.0
+        out[name] = {'n': len(rows), 'mean': float(np.mean(path / coarse)),
+                     'median': float(np.median(path / coarse)),
+                     'mean_finer': float(np.mean(path / fine)),
+                     'median_finer': float(np.median(path / fine)),
+                     'longer_mean': float(np.mean(longer)), 'longer_max': float(np.max(longer)),
+                     'longer_5pct': int(np.sum(longer > 0.05))}
+    return out
+
+
 def _partial_text(meta: dict) -> list[str]:
     """Report lines saying that the results are those of an unfinished run (none if finished)."""
     part = meta.get('partial')
