@@ -1,4 +1,6 @@
 """R12: grid paths on perceived obstacles, and the replanner that moves the target along them."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -116,6 +118,8 @@ def test_the_fallback_grid_reuses_the_first_clearance_grid_and_equals_one_made_a
 def _every_try_in_order(start, goal, obstacles, valid, detour):
     """goal_field by brute force: every (box, clearance) grid made afresh, the first that passes."""
     obstacles, valid = obstacles[None], valid[None]
+    # a detour relaxes only the start's own cells (1.5 cells round it)
+    opt = dataclasses.replace(OPT, escape_radius=1.5 * OPT.pitch) if detour else OPT
     small = planner._box(np.stack([start, goal]), OPT.pad)
     large = planner._box(np.concatenate([[start, goal], obstacles[0][valid[0], :2]]), OPT.pad)
     boxes = [small] + ([large] if np.any(large[1] > small[1]) else [])
@@ -123,7 +127,7 @@ def _every_try_in_order(start, goal, obstacles, valid, detour):
     tries = [(b, c) for c in clearances for b in boxes] if detour else \
         [(b, c) for b in boxes for c in clearances]
     for box, c in tries:
-        field = planner._make_field(start, goal, obstacles, valid, R_R, c, OPT, box)
+        field = planner._make_field(start, goal, obstacles, valid, R_R, c, opt, box)
         if field.path_from(start) is not None:
             break
     return field, len(boxes)
@@ -602,3 +606,31 @@ def test_followers_step_together_as_each_would_alone_by_hand():
             hand[i][2:] = [k, best]
         assert not rp.following()[0] and not rp.following()[1]   # 1 and 3 points: in reach
     assert rp.index[2] > 10 and rp.index[3] > 5 and rp.index[4] >= 10 and rp.index[5] >= 20
+
+
+def _gap_by_the_start():
+    """Two discs 0.2 m ahead of a robot at the origin, 2 (R_R + 4 cm) apart.
+
+    The gap lies within ``escape_radius`` of the start, whose cells need only
+    ``min_clearance``, so the first try (5 cm) passes through it.
+    """
+    off = 0.1 + R_R + 0.04
+    return np.array([_disc(0.2, off, 0.1), _disc(0.2, -off, 0.1)])
+
+
+def test_a_path_through_a_gap_by_the_start_is_a_squeeze_and_a_detour_goes_round():
+    discs, start, goal = _gap_by_the_start(), np.zeros(2), np.array([2.0, 0.0])
+    valid = np.ones(len(discs), bool)
+    field = planner.goal_field(start, goal, discs, valid, R_R, OPT)
+    through = field.path_from(start)
+    assert not field.squeeze                                   # the 5 cm try made it
+    assert np.abs(through[:, 1]).max() < 0.05                  # straight through the gap
+    assert _clearance(through[1:-1], discs).min() < OPT.mid_clearance
+    rp = Replanner(1, ReplanOptions(after=1.0), R_R)
+    _drive(rp, [(0.0, 0.0)] * 3, discs)                        # a stall: the first plan
+    assert rp.plans[0] == 1 and rp.squeezed[0]                 # R9 may hold it in there
+    # the detour relaxes only the start's own cells: round the pair, with the clearance
+    round_ = planner.goal_field(start, goal, discs, valid, R_R, OPT, detour=True)
+    path = round_.path_from(start)
+    assert np.abs(path[:, 1]).max() > 0.1 + 0.1 + R_R + 0.04
+    assert _clearance(path[2:-1], discs).min() >= OPT.clearance - 1e-6

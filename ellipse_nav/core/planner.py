@@ -32,6 +32,7 @@ batch. ``make_grid`` lets a caller (the node) make the grid elsewhere.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -45,6 +46,9 @@ _MOVE_LENGTH = np.hypot(_MOVES[:, 0], _MOVES[:, 1])
 
 MAX_CELLS = 400
 """Cells along the longer side of a grid at most (a 16 m box at 4 cm); beyond, coarser cells."""
+
+DETOUR_ESCAPE = 1.5
+"""A detour's ``escape_radius`` is at most this many ``pitch``: the start's own cells."""
 
 REUSE_TOLERANCE = 0.05
 """[m]: an obstacle whose centre and semi-axes are this close to one a grid was made for
@@ -204,6 +208,24 @@ class GoalField:
         # the start's own cell is replaced by the start, an escape cell is kept
         return np.vstack([start, pts[:-1] if escaped else pts[1:-1], self.goal])
 
+    def narrowest(self, path: np.ndarray, start: np.ndarray) -> float:
+        """The least cell clearance of ``path`` (P, 2) beyond ``2 h`` of ``start`` (2,) [m].
+
+        The start's own neighbourhood aside (a stalled robot often stands
+        close to what it avoids), the narrowest place the path leads
+        through; cells within ``escape_radius`` of the start need only
+        ``min_clearance`` whatever the try, so a try's clearance does not
+        bound it there. inf for a path with nothing beyond.
+        """
+        pts = np.asarray(path, float)[1:-1]
+        far = np.hypot(pts[:, 0] - start[0], pts[:, 1] - start[1]) > 2.0 * self.pitch
+        if not far.any():
+            return math.inf
+        ny, nx = self.clearance.shape
+        ij = np.floor((pts[far] - self.origin) / self.pitch).astype(int)
+        return float(self.clearance[np.clip(ij[:, 1], 0, ny - 1),
+                                    np.clip(ij[:, 0], 0, nx - 1)].min())
+
     def _escape_cell(self, start: np.ndarray) -> np.ndarray | None:
         """The cell within ``escape_radius`` of ``start`` best for the goal, reached straight.
 
@@ -316,6 +338,9 @@ def goal_field(start: np.ndarray, goal: np.ndarray, obstacles: np.ndarray, valid
         ``min_clearance`` try made it.
     """
     start, goal = np.asarray(start, float), np.asarray(goal, float)
+    if detour:                          # the start's own cells only: no squeeze next to it
+        options = dataclasses.replace(options, escape_radius=min(
+            options.escape_radius, DETOUR_ESCAPE * options.pitch))
     obstacles, valid = np.asarray(obstacles, float)[None], np.asarray(valid, bool)[None]
     args = (start, goal, obstacles, valid, robot_radius)
     small = _box(np.stack([start, goal]), options.pad)
@@ -485,6 +510,24 @@ class Replanner:
         """Which robots follow a path, shape (W,) bool."""
         return self._rows_n > 0
 
+    def guides(self, pose: np.ndarray, sub_targets: np.ndarray) -> np.ndarray:
+        """R13's way along each plan: ``sub_targets - xy`` where a robot follows one.
+
+        Parameters
+        ----------
+        pose : array_like, shape (W, 3)
+        sub_targets : array_like, shape (W, 2)
+            This step's :meth:`sub_targets` [m].
+
+        Returns
+        -------
+        numpy.ndarray, shape (W, 2)
+            [m]; NaN rows for robots that follow no path (none, or its rest
+            was within reach: they steer to the target itself).
+        """
+        way = np.asarray(sub_targets, float) - np.asarray(pose, float)[:, :2]
+        return np.where(self.following()[:, None], way, np.nan)
+
     def sub_targets(self, pose: np.ndarray, target: np.ndarray, obstacles: np.ndarray,
                     valid: np.ndarray, dt: float, make_grid=None) -> np.ndarray:
         """The target to hand the navigator at this step, shape (W, 2) [m].
@@ -545,9 +588,11 @@ class Replanner:
         """
         made_at, xy = np.asarray(made_at, float), np.asarray(xy, float)
         self.fields[i], self.field_t[i], self.field_start[i] = field, made_t, made_at
-        self.squeezed[i] = field.squeeze
         path = field.path_from(xy)
-        self._start(i, path if path is not None else field.path_from(made_at), self.t)
+        start = xy if path is not None else made_at
+        path = path if path is not None else field.path_from(made_at)
+        self.squeezed[i] = self._squeeze(field, path, start)
+        self._start(i, path, self.t)
 
     def _plan(self, i, xy, target, obstacles, valid, t, make_grid=None) -> bool:
         """A new path for robot ``i`` (False: its grid comes later); the clock restarts."""
@@ -576,9 +621,19 @@ class Replanner:
                     return False
             self.fields[i], self.field_t[i], self.field_start[i] = field, t, xy
             path = field.path_from(xy)
-        self.squeezed[i] = field.squeeze
+        self.squeezed[i] = self._squeeze(field, path, xy)
         self._start(i, path, t)
         return True
+
+    def _squeeze(self, field: GoalField, path: np.ndarray | None, xy: np.ndarray) -> bool:
+        """Whether R9's barrier may hold a robot on ``path`` from ``xy`` (a squeeze).
+
+        A grid of the ``min_clearance`` try, or a path that passes closer
+        than ``mid_clearance`` beyond the start's cells: near the start any
+        try lets it through ``min_clearance`` cells (``escape_radius``).
+        """
+        return bool(field.squeeze or (path is not None and field.narrowest(path, xy)
+                                      < self.options.mid_clearance))
 
     def _start(self, i: int, path: np.ndarray | None, t: float) -> None:
         """Robot ``i`` follows ``path`` (None: no path) from time ``t``."""
