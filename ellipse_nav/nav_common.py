@@ -96,8 +96,11 @@ GAIN_SPECS = (
     ParamSpec('range_guard', _G.range_guard, 'R11 (with guard): the R9 barrier on the raw '
               'ir/* ranges too (an obstacle the estimator misplaces or has not fitted still '
               'stops the robot)'),
+    ParamSpec('path_direction', _G.path_direction, 'R13 (with replan): on an R12 plan, orbit '
+              'the avoided obstacle in the sense that follows the plan (false: the sense '
+              'chosen as without a plan)'),
 )
-"""Every field of :class:`NavGains`, as ROS parameters (README: R1-R11 deviations)."""
+"""Every field of :class:`NavGains`, as ROS parameters (README: R1-R11 and R13 deviations)."""
 
 IR_SPECS = (
     ParamSpec('ir_sensors', list(core_ir.SENSOR_NAMES), 'body IR sensors subscribed as '

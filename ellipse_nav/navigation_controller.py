@@ -238,9 +238,11 @@ class NavigationControllerNode(Node):
         dt = self._step_interval(now)
         nav_target = self._sub_target(replan, settings, target, obstacles, valid, dt)
         self._publish_target(nav_target, settings)
+        guide = None if self._replanner is None or replan is None else \
+            self._replanner.guides(self._inputs.pose[None], nav_target[None])
         out = navigator.navigation_step(self._inputs.pose[None], nav_target[None], obstacles,
                                         valid, settings.gains, self._memory, self._cache,
-                                        dt=dt, ranges=ranges)
+                                        dt=dt, ranges=ranges, guide=guide)
         v, w = float(out.v[0]), float(out.w[0])
         if not (np.isfinite(v) and np.isfinite(w)):
             self.get_logger().error(f'navigator gave a non-finite command ({v}, {w}): '

@@ -142,6 +142,13 @@ class NavGains:
         (``navigation_step(..., ranges=)``): an obstacle that perception
         places wrongly, or has not fitted yet, still stops the robot. Same
         ``guard_clearance`` and ``guard_rate``; needs R9.
+    path_direction : bool
+        Deviation R13 (README): a robot following an R12 plan
+        (``navigation_step(..., guide=)``) orbits the avoided obstacle in
+        the sense whose limit-cycle field at the robot leads closer to the
+        plan's way, overriding R1, R4 and Algorithm 2's choice, but not
+        R10's reversal while it holds. False: the plan moves the target
+        only, and the sense is chosen as without a plan.
     """
 
     mu: float = 3.0
@@ -173,6 +180,7 @@ class NavGains:
     escape_time: float = 1.0
     escape_scale: float = 0.25
     range_guard: bool = True
+    path_direction: bool = True
 
     def __post_init__(self) -> None:
         for f in fields(self):

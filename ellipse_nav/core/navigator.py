@@ -46,6 +46,11 @@ by the caller, e.g. the simulator, as obstacles):
   sensors too, when the caller has them (:class:`RangeScan`,
   :func:`range_guard_command`), so that an obstacle perception misplaces
   still stops the robot.
+- R13 ``path_direction``: a robot that follows an R12 plan (the caller
+  passes ``guide``) orbits the avoided obstacle in the sense whose field
+  at the robot leads closer to the plan's way (:func:`path_direction`),
+  except while R10 turns it round; R1's remembered sense and R4's wall
+  sense, set before the plan, led it round the wrong side.
 
 Measured on survey worlds 0-99 (seed 0, 97 solvable) when each rule was
 added (mu = 1), reached / collision / left_arena / stuck: paper 33/65/1/1,
@@ -508,9 +513,54 @@ def away_from_walls(robot_xy: np.ndarray, avoided: np.ndarray, obstacles: np.nda
     return np.where(close & tangential, -np.sign(cross), 0).astype(np.int8)
 
 
+def path_direction(local_xy: np.ndarray, a: np.ndarray, b: np.ndarray, mu: float,
+                   omega: np.ndarray, guide: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """R13: the orbit direction whose field at the robot leads closer to the plan's way.
+
+    Parameters
+    ----------
+    local_xy : numpy.ndarray, shape (W, 2)
+        Robot positions in the avoided obstacle's frame [m].
+    a, b : numpy.ndarray, shape (W,)
+        The orbit's semi-axes (Algorithm 2's phase applied) [m].
+    mu : float
+    omega : numpy.ndarray, shape (W,)
+        The obstacle's orientation [rad].
+    guide : numpy.ndarray, shape (W, 2)
+        World vector from the robot along its plan (to R12's sub-target)
+        [m]; NaN rows have no plan.
+    direction : numpy.ndarray of int8, shape (W,)
+        The direction chosen otherwise, kept where there is no plan or
+        both senses lead equally close to it.
+
+    Returns
+    -------
+    numpy.ndarray of int8, shape (W,)
+        +1 clockwise, -1 counter-clockwise: the sense whose limit-cycle
+        field at the robot (the heading the robot would be given) makes
+        the smaller angle with ``guide``.
+    """
+    out = np.array(direction, dtype=np.int8)
+    rows = np.flatnonzero(np.isfinite(guide).all(axis=1))
+    if rows.size == 0:
+        return out
+    toward = rotate_vectors(guide[rows], -omega[rows])
+    score = []
+    for sense in (limit_cycle.CLOCKWISE, limit_cycle.COUNTER_CLOCKWISE):
+        f = limit_cycle.field(local_xy[rows], a[rows], b[rows],
+                              np.full(rows.size, sense, np.int8), mu)
+        score.append(np.sum(f * toward, axis=-1) / np.maximum(norm2(f[:, 0], f[:, 1]), 1e-12))
+    cw, ccw = score
+    clear = np.abs(cw - ccw) > 1e-3 * norm2(toward[:, 0], toward[:, 1])
+    out[rows[clear]] = np.where(cw > ccw, limit_cycle.CLOCKWISE,
+                                limit_cycle.COUNTER_CLOCKWISE)[clear]
+    return out
+
+
 def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndarray,
                       gains: NavGains, memory: NavMemory, wall: np.ndarray | None = None,
-                      growth: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+                      growth: np.ndarray | None = None,
+                      guide: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """Algorithm 2 and the orientation law for each robot's avoided obstacle.
 
     Parameters
@@ -526,6 +576,8 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
         Robots whose avoided obstacle is a wall (R4 sets their direction).
     growth : numpy.ndarray, shape (W,), optional
         R5's :func:`clearance_growth` of ``obstacle`` if already known [m].
+    guide : numpy.ndarray, shape (W, 2), optional
+        R13's way along each robot's plan [m] (NaN rows: no plan).
 
     Returns
     -------
@@ -550,6 +602,10 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
         direction = np.where(free, along, direction).astype(np.int8)
     omega = obstacle[:, 4]
     local = to_frame(pose[:, :2], obstacle[:, :2], omega)
+    if gains.path_direction and guide is not None:
+        # R13 after R1, R4 and Algorithm 2, but not while R10 turns a held robot round
+        guided = path_direction(local, a, b, gains.mu, omega, guide, direction)
+        direction = np.where(memory.locked > 0.0, direction, guided).astype(np.int8)
     heading = stack_last(np.cos(pose[:, 2]), np.sin(pose[:, 2])) * gains.v_nominal
     local_vel = rotate_vectors(heading, -omega)
     theta_local, theta_d_dot = limit_cycle.heading_and_rate(
@@ -825,7 +881,8 @@ def _avoided(obstacles, valid, sel, pose, target_xy, gains, cache):
 def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
                     valid: np.ndarray, gains: NavGains, memory: NavMemory,
                     cache: ObstacleCache | None = None,
-                    dt: float | None = None, ranges: RangeScan | None = None) -> NavOutput:
+                    dt: float | None = None, ranges: RangeScan | None = None,
+                    guide: np.ndarray | None = None) -> NavOutput:
     """Compute one control step of the method for ``W`` robots.
 
     Parameters
@@ -851,6 +908,11 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     ranges : RangeScan, optional
         The latest raw range readings: R11 (``gains.range_guard``, with R9)
         applies R9's barrier to them too; R10 counts that as held as well.
+    guide : array_like, shape (W, 2), optional
+        Where each robot's plan leads from where it is (R12's sub-target
+        minus the position, :meth:`planner.Replanner.guides`) [m], NaN rows
+        for robots without a plan: R13 (``gains.path_direction``) orbits
+        the avoided obstacle in the sense that follows it.
 
     Returns
     -------
@@ -863,6 +925,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     """
     pose = np.asarray(pose, dtype=float).reshape(-1, 3)
     target_xy = np.broadcast_to(np.asarray(target_xy, dtype=float), (pose.shape[0], 2))
+    if guide is not None:
+        guide = np.broadcast_to(np.asarray(guide, dtype=float), (pose.shape[0], 2))
     obstacles, valid = _padded(obstacles, valid, pose.shape)
     if cache is not None and not cache.matches(obstacles, valid, gains):
         raise ValueError('the obstacle cache was made for other obstacles or gains: '
@@ -880,7 +944,7 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     chosen = _pick(obstacles, sel.active)                  # Algorithm 1's, before R2
     wall = (sel.active >= 0) & (chosen[:, 2] > gains.merge_max_axis)
     v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = avoidance_command(
-        pose, target_xy, avoided, gains, memory, wall, growth)
+        pose, target_xy, avoided, gains, memory, wall, growth, guide)
     if gains.wall_side:
         side = away_from_walls(pose[:, :2], avoided, obstacles, valid, gains)
         flip = avoiding & ~wall & (side != 0) & (side != direction)

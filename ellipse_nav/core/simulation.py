@@ -163,10 +163,12 @@ class EllipticMethod:
         if self.memory is None or self.memory.direction.shape[0] != pose.shape[0]:
             self.reset(pose.shape[0])
         perceived = self._perceive(obstacles)
+        guide = None
         if self.replanner is not None:
             target = self.replanner.sub_targets(pose, target, perceived, valid, dt)
-        out = navigator.navigation_step(pose, target, perceived, valid,
-                                        self.gains, self.memory, dt=dt, ranges=ranges)
+            guide = self.replanner.guides(pose, target)
+        out = navigator.navigation_step(pose, target, perceived, valid, self.gains,
+                                        self.memory, dt=dt, ranges=ranges, guide=guide)
         self.last = out
         return MethodOutput(v=out.v, w=out.w, mode=out.mode, active=out.active,
                             v1=out.v1, v2=out.v2, direction=out.direction)

@@ -1,0 +1,109 @@
+"""R13: a robot on an R12 plan orbits the avoided obstacle the way the plan leads."""
+import numpy as np
+import pytest
+
+from ellipse_nav.core import limit_cycle, navigator as nav, planner
+from ellipse_nav.core.control import NavGains
+from ellipse_nav.core.geometry import rotate_vectors, to_frame
+
+G = NavGains()
+CW, CCW = limit_cycle.CLOCKWISE, limit_cycle.COUNTER_CLOCKWISE
+
+
+def _rot(omega, v):
+    return rotate_vectors(np.asarray(v, float)[None], np.array([omega]))[0]
+
+
+def _beside(obstacle, gap=0.1):
+    """A robot ``gap`` beyond the obstacle's edge on its local -y side, in world coordinates."""
+    h, k, a, b, omega = obstacle
+    return np.array([h, k]) + _rot(omega, [0.0, -(b + gap)])
+
+
+def _guided(obstacle, robot, guide, direction=0):
+    obstacle = np.asarray(obstacle, float)[None]
+    local = to_frame(robot[None], obstacle[:, :2], obstacle[:, 4])
+    a, b = obstacle[:, 2] + 0.1, obstacle[:, 3] + 0.1
+    return nav.path_direction(local, a, b, G.mu, obstacle[:, 4], np.asarray(guide, float)[None],
+                              np.array([direction], np.int8))[0]
+
+
+# a = b, elongated, tilted, and orientations either side of +-pi
+@pytest.mark.parametrize('obstacle', [[0.0, 0.0, 0.2, 0.2, 0.0], [1.0, -2.0, 0.4, 0.05, 0.0],
+                                      [0.3, 0.4, 0.3, 0.1, 1.0],
+                                      [0.0, 0.0, 0.3, 0.1, np.pi - 1e-9],
+                                      [0.0, 0.0, 0.3, 0.1, -np.pi + 1e-9]])
+def test_the_sense_is_the_one_the_plan_moves_in(obstacle):
+    robot = _beside(obstacle)
+    along = _rot(obstacle[4], [1.0, 0.0])          # along the local x axis, below the centre
+    # moving +x on the -y side of a centre is turning counter-clockwise round it
+    assert _guided(obstacle, robot, 0.4 * along, direction=CW) == CCW
+    assert _guided(obstacle, robot, -0.4 * along, direction=CCW) == CW
+
+
+def test_without_a_plan_or_a_clear_sense_the_direction_is_kept():
+    circle = [0.0, 0.0, 0.2, 0.2, 0.0]
+    robot = _beside(circle)
+    assert _guided(circle, robot, [np.nan, np.nan], direction=CW) == CW
+    # straight away from a circle's centre both senses are as good: nothing changes
+    for kept in (CW, CCW):
+        assert _guided(circle, robot, [0.0, -0.4], direction=kept) == kept
+
+
+def _avoiding(obstacle, robot, heading, direction, locked=0.0):
+    memory = nav.NavMemory.empty(1)
+    memory.avoiding[:], memory.direction[:] = True, direction
+    memory.obstacle_xy[:], memory.active_xy[:] = obstacle[:2], obstacle[:2]
+    memory.obstacle[:], memory.locked[:] = obstacle, locked
+    return memory, np.array([[*robot, heading]])
+
+
+@pytest.mark.parametrize('gains, expected', [(G, CCW), (NavGains(path_direction=False), CW)])
+def test_the_step_turns_the_remembered_sense_onto_the_plan(gains, expected):
+    obstacle = np.array([1.0, 0.0, 0.3, 0.1, 0.0])
+    robot = _beside(obstacle, gap=0.06)            # inside the ellipse of influence
+    memory, pose = _avoiding(obstacle, robot, 0.0, CW)
+    sub_target = robot + [0.4, 0.0]                # the plan runs on, east, under the obstacle
+    out = nav.navigation_step(pose, sub_target[None], obstacle[None, None], np.ones((1, 1), bool),
+                              gains, memory, dt=0.02, guide=(sub_target - robot)[None])
+    assert out.mode[0] == nav.MODE_AVOIDANCE
+    assert out.direction[0] == expected
+    # the heading it is given leads east with the plan, west (back) without it
+    assert np.sign(np.cos(out.theta_d[0])) == (1 if expected == CCW else -1)
+
+
+def test_r10_turning_a_held_robot_round_comes_first():
+    obstacle = np.array([1.0, 0.0, 0.3, 0.1, 0.0])
+    robot = _beside(obstacle, gap=0.06)
+    memory, pose = _avoiding(obstacle, robot, 0.0, CW, locked=0.5)
+    sub_target = robot + [0.4, 0.0]
+    out = nav.navigation_step(pose, sub_target[None], obstacle[None, None], np.ones((1, 1), bool),
+                              G, memory, dt=0.02, guide=(sub_target - robot)[None])
+    assert out.direction[0] == CW
+
+
+def test_on_a_wall_the_plan_comes_before_the_run_to_its_middle():
+    wall = nav.arena_walls(np.array([0.0, 5.0, 0.0, 5.0]))[1]         # the top side
+    robot = np.array([4.0, 4.9])                   # near its east end, 3.5 cm below it
+    memory, pose = _avoiding(wall, robot, 0.0, 0)
+    valid = np.ones((1, 1), bool)
+    east = robot + [0.4, 0.0]
+    planned = nav.navigation_step(pose, east[None], wall[None, None], valid, G, memory,
+                                  dt=0.02, guide=(east - robot)[None])
+    memory, _ = _avoiding(wall, robot, 0.0, 0)
+    r4 = nav.navigation_step(pose, east[None], wall[None, None], valid, G, memory, dt=0.02)
+    assert planned.mode[0] == r4.mode[0] == nav.MODE_AVOIDANCE
+    # below the wall's centre, west (R4: to the middle) is clockwise, east counter-clockwise
+    assert r4.direction[0] == CW and planned.direction[0] == CCW
+    assert np.cos(planned.theta_d[0]) > np.cos(r4.theta_d[0])   # a heading nearer east
+
+
+def test_guides_are_the_way_to_the_sub_target_on_a_plan_only():
+    rp = planner.Replanner(3, planner.ReplanOptions(), G.robot_radius)
+    pose = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 0.0], [2.0, 2.0, 0.0]])
+    rp._start(1, np.array([[1.0, 1.0], [1.5, 1.0], [2.0, 1.0]]), 0.0)
+    subs = rp.sub_targets(pose, np.full((3, 2), 3.0), np.zeros((3, 0, 5)),
+                          np.zeros((3, 0), bool), 0.02)
+    guide = rp.guides(pose, subs)
+    assert np.isnan(guide[[0, 2]]).all()
+    np.testing.assert_allclose(guide[1], [0.4, 0.0])
