@@ -621,3 +621,31 @@ def test_shortest_runs_the_finer_oracle_and_prints_every_method(survey, capsys):
         if any(w['methods'][m]['outcome'] == 'reached' for w in data['worlds']):
             assert f'{m}: ' in out and ' at 0.01 m ' in out, out
     assert cli.main(['shortest', str(survey), '--grid', '0']) == 2
+
+
+def test_clearance_brackets_every_solvable_world_a_method_did_not_reach(survey, monkeypatch,
+                                                                        capsys):
+    from ellipse_nav.benchmark import report
+    data = json.loads((survey / 'results.json').read_text())
+    failed = {w['file']: [m for m, r in w['methods'].items() if r['outcome'] != 'reached']
+              for w in data['worlds'] if w['oracle']['status'] == 'path'}
+    failed = {f: m for f, m in failed.items() if m}
+    assert failed, 'the fixture survey has no solvable world a method missed'
+    asked = []
+    # a way keeping 1-2 cm in the first world asked about, 4 cm in the others
+    monkeypatch.setattr(report, '_widest', lambda f, h: asked.append(f.name) or (
+        (0.01, 0.02) if len(asked) == 1 else (0.04, math.inf)))
+    assert cli.main(['clearance', str(survey), '--guard', '0.03']) == 0
+    out = capsys.readouterr().out.splitlines()
+    rows = [json.loads(line) for line in out if line.startswith('{')]
+    assert sorted(r['file'] for r in rows) == sorted(failed)
+    assert sorted(f'worlds/{n}' for n in asked) == sorted(failed)
+    first = next(r for r in rows if r['file'] == f'worlds/{asked[0]}')
+    assert (first['kept'], first['lost']) == (0.01, 0.02)
+    for m in {m for ms in failed.values() for m in ms}:
+        n = sum(m in ms for ms in failed.values())
+        closed = int(m in first['not_reached'])
+        line = next(s for s in out if s.startswith(f'{m}: '))
+        assert f'{m}: {n} solvable worlds not reached; no way keeping 0.03 m beyond R_R in ' \
+               f'{closed}, a way keeping it in {n - closed},' in line, line
+    assert cli.main(['clearance', str(survey), '--grid', '-1']) == 2

@@ -337,3 +337,40 @@ def test_a_refinement_over_the_cell_limit_leaves_the_world_marginal(monkeypatch)
     monkeypatch.setattr(oracle, 'MAX_CELLS', 250 * 250)           # h = 0.02 fits, h / 4 not
     res, = oracle.solve([world])
     assert res.status == 'marginal' and res.grid == 0.02
+
+
+def _barrier_with_a_gap(gap):
+    """A wall across the arena at x = 2.5 (two flat ellipses past its sides), open by ``gap`` m."""
+    half = 2.0
+    return make_world([[2.5, 2.5 + gap / 2 + half, half, 0.05, np.pi / 2],
+                       [2.5, 2.5 - gap / 2 - half, half, 0.05, np.pi / 2]])
+
+
+@pytest.mark.parametrize('room', [0.0, 0.013, 0.02, 0.037])
+def test_the_widest_way_s_clearance_is_bracketed_round_half_the_gap_less_r_r(room):
+    # the tips of the two ellipses are the gap's narrowest place: a disc through its middle
+    # keeps gap / 2 - R_R from both
+    world = _barrier_with_a_gap(2 * (R_R + room))
+    h, step = 0.005, 0.0025
+    kept, lost = oracle.widest_clearance(world, h=h, step=step)
+    assert kept <= room < lost
+    # the grids' own slack (h sqrt5 / 2 above, h / sqrt2 below), one lattice step, and
+    # below also the best cell centre's offset from the gap's middle (h / 2 at most)
+    assert kept >= room - h * (math.sqrt(5) + 1) / 2 - step - 1e-9 or kept == -math.inf < room \
+        < h * (math.sqrt(5) + 1) / 2
+    assert lost <= room + h / math.sqrt(2) + step + 1e-9
+
+
+def test_an_open_world_keeps_the_top_and_a_closed_one_not_even_r_r():
+    assert oracle.widest_clearance(make_world([]), top=0.04) == (0.04, math.inf)
+    assert oracle.widest_clearance(_barrier_with_a_gap(0.0)) == (-math.inf, 0.0)
+
+
+def test_the_widest_way_refuses_moving_obstacles_and_bad_settings():
+    moving = _barrier_with_a_gap(0.2)
+    moving = World(**{**moving.__dict__, 'velocities': np.array([[0.1, 0.0], [0.0, 0.0]])})
+    with pytest.raises(ValueError, match='moving'):
+        oracle.widest_clearance(moving)
+    for bad in ({'h': 0.0}, {'top': -0.01}, {'step': math.nan}):
+        with pytest.raises(ValueError):
+            oracle.widest_clearance(make_world([]), **bad)

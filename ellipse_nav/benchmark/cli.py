@@ -25,6 +25,7 @@ from pathlib import Path
 from ellipse_nav.benchmark import survey as _survey
 from ellipse_nav.benchmark.worlds import (SurveyConfig, read_worlds, survey_worlds, world_paths,
                                           write_worlds)
+from ellipse_nav.core.control import NavGains
 from ellipse_nav.core.simulation import IR_MODEL
 from ellipse_nav.core.world import WorldError
 from ellipse_nav.simulate import add_stuck_arguments
@@ -102,6 +103,16 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument('--grid', type=float, default=0.005, help='the finer pitch [m] (default '
                    '0.005; about 1.2 s a world of the survey there)')
     f.add_argument('--jobs', type=_positive_int, default=1, help='worker processes')
+    w = sub.add_parser('clearance', help="how much room beyond R_R the widest way keeps in "
+                                         "each solvable world of DIR's survey a method did "
+                                         'not reach')
+    w.add_argument('dir', type=Path)
+    w.add_argument('--grid', type=float, default=0.005, help='the oracle pitch [m] (default '
+                   '0.005: the answer is bracketed within about 1 cm; 5-10 s a world)')
+    w.add_argument('--guard', type=float, default=NavGains().guard_clearance,
+                   help="the clearance to compare with [m] (default R9's guard_clearance, "
+                        '%(default)s)')
+    w.add_argument('--jobs', type=_positive_int, default=1, help='worker processes')
     c = sub.add_parser('scale', help='time per batch step against batch size: the fixed '
                                      'and the per-world cost of a survey step')
     c.add_argument('--batch', type=_positive_int, nargs='+', default=[1, 10, 50, 200, 500],
@@ -260,6 +271,31 @@ def cmd_shortest(args) -> int:
     return 0
 
 
+def cmd_clearance(args) -> int:
+    """``benchmark clearance``: the widest way's clearance in the solvable worlds not reached."""
+    from ellipse_nav.benchmark import report
+    for name, value in (('--grid', args.grid), ('--guard', args.guard)):
+        if not (math.isfinite(value) and 0.0 < value):
+            raise ValueError(f'{name} must be a finite length > 0 [m], got {value}')
+    tic = time.perf_counter()
+    rows = report.failure_clearances(args.dir, args.grid, args.jobs)
+    counts: dict = {}
+    for row in rows:
+        print(json.dumps(row), flush=True)
+        lost = math.inf if row['lost'] is None else row['lost']
+        kept = -math.inf if row['kept'] is None else row['kept']
+        verdict = 'closed' if lost <= args.guard else 'open' if kept >= args.guard else 'undecided'
+        for name in row['not_reached']:
+            counts.setdefault(name, {'closed': 0, 'undecided': 0, 'open': 0})[verdict] += 1
+    for name, c in counts.items():
+        print(f'{name}: {sum(c.values())} solvable worlds not reached; no way keeping '
+              f'{args.guard:g} m beyond R_R in {c["closed"]}, a way keeping it in {c["open"]}, '
+              f'undecided at {args.grid:g} m in {c["undecided"]}')
+    print(f'{len(rows)} worlds, oracle at {args.grid:g} m: {time.perf_counter() - tic:.1f} s wall '
+          f'with {args.jobs} job(s)')
+    return 0
+
+
 def cmd_scale(args) -> int:
     """``benchmark scale``: ms per batch step for each batch size, and a straight-line fit."""
     if len(args.method) != 1:
@@ -281,7 +317,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {'survey': cmd_survey, 'run': cmd_run, 'report': cmd_report,
-                'scale': cmd_scale, 'shortest': cmd_shortest}[args.command](args)
+                'scale': cmd_scale, 'shortest': cmd_shortest,
+                'clearance': cmd_clearance}[args.command](args)
     except (WorldError, ValueError, OSError) as exc:
         print(f'benchmark: error: {exc}', file=sys.stderr)
         return 2

@@ -265,3 +265,73 @@ def solve(worlds: Sequence, h: float = 0.02, margin: float = 0.06, refine: int =
             out.append(OracleResult(str(status[i]), float(length[i]), float(straight[i]),
                                     str(m_status[i]), float(grid[i])))
     return out
+
+
+def widest_clearance(world, h: float = 0.005, top: float = 0.06,
+                     step: float = 0.0025) -> tuple[float, float]:
+    """How much clearance beyond ``R_R`` the widest way from start to target keeps [m].
+
+    The same two grids as :func:`solve`, for robots of radius ``R_R + c``
+    with ``c`` on the lattice ``0, step, ..., top``: the verdict falls from
+    ``path`` to ``no_path`` as ``c`` grows, and the two lattice points where
+    it changes bracket the answer. This tells whether a robot that keeps
+    R9's ``guard_clearance`` from what it perceives could pass at all.
+
+    Parameters
+    ----------
+    world : ellipse_nav.core.world.World
+        Static obstacles only.
+    h : float
+        Grid pitch [m], > 0 (the grid must hold at most :data:`MAX_CELLS`).
+    top, step : float
+        The largest clearance asked about, and the lattice spacing [m], > 0.
+
+    Returns
+    -------
+    (kept, lost) : tuple of float
+        A path that keeps ``R_R + kept`` is proven, and none that keeps
+        ``R_R + lost`` exists (``kept < lost``); ``kept`` is ``-inf`` when
+        not even ``R_R`` is proven to pass, ``lost`` is ``inf`` when a path
+        keeps ``R_R + top``. Between them the grid cannot tell.
+
+    Raises
+    ------
+    ValueError
+        On moving obstacles, a grid too large, or bad ``h``, ``top``, ``step``.
+    """
+    from ellipse_nav.core.world import stack_worlds
+    if not (h > 0 and top > 0 and step > 0 and math.isfinite(h + top + step)):
+        raise ValueError(f'need finite h, top, step > 0, got {h}, {top}, {step}')
+    b = stack_worlds([world])
+    arena = b.arena[0]
+    if np.any(b.velocities != 0.0):
+        raise ValueError(f'{world.name}: moving obstacles have no fixed widest way')
+    if _cells(arena, h) > MAX_CELLS:
+        raise ValueError(f'{world.name}: a grid of pitch {h:g} m would exceed {MAX_CELLS} cells')
+    radius = float(b.robot_radius[0])
+    field = _with_sides(clearance_field(b.obstacles, b.valid, arena, h,
+                                        radius + top + 2 * h), arena, h)
+    lattice = np.arange(int(round(top / step)) + 1) * step
+
+    def status(k: int) -> str:
+        return str(_decide(field, b.robot[:, :2], b.target, b.target_radius, arena, h,
+                           radius + lattice[k], False)[0][0])
+
+    def first(k_ok: int, good) -> int:
+        """The first lattice index from ``k_ok`` on where ``good`` fails (monotone)."""
+        lo, hi = k_ok, len(lattice)                # good(lo) holds or lo is a start
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if good(mid) else (lo, mid)
+        return hi
+    if status(0) != 'path':
+        kept = -math.inf
+        k_path = -1
+    else:
+        k_path = first(0, lambda k: status(k) == 'path') - 1
+        kept = float(lattice[k_path])
+    start = max(k_path, 0)
+    if status(start) == 'no_path':
+        return kept, float(lattice[start])
+    k_lost = first(start, lambda k: status(k) != 'no_path')
+    return kept, float(lattice[k_lost]) if k_lost < len(lattice) else math.inf

@@ -482,6 +482,51 @@ def finer_shortest(out_dir: Path | str, h: float, jobs: int = 1) -> dict:
     return out
 
 
+def failure_clearances(out_dir: Path | str, h: float, jobs: int = 1) -> list[dict]:
+    """The widest way's clearance in each solvable world of a survey that a method did not reach.
+
+    Parameters
+    ----------
+    out_dir : path
+        A survey's directory (worlds whose file it wrote count).
+    h : float
+        Grid pitch of :func:`oracle.widest_clearance` [m].
+    jobs : int
+        Worker processes.
+
+    Returns
+    -------
+    list of dict
+        Per world: ``world``, ``file``, ``not_reached`` (method -> outcome),
+        and ``kept``, ``lost`` [m]: a path keeping ``R_R + kept`` exists and
+        none keeping ``R_R + lost`` does (``None`` for minus and plus infinity).
+    """
+    from concurrent.futures import ProcessPoolExecutor
+    out_dir = Path(out_dir)
+    worlds = [w for w in load_results(out_dir)['worlds']
+              if w.get('file') and w['oracle']['status'] == 'path'
+              and any(m['outcome'] != 'reached' for m in w['methods'].values())]
+    files = [out_dir / w['file'] for w in worlds]
+    if jobs > 1 and len(files) > 1:
+        with ProcessPoolExecutor(jobs) as pool:
+            widths = list(pool.map(_widest, files, [h] * len(files)))
+    else:
+        widths = [_widest(f, h) for f in files]
+    return [{'world': w['world'], 'file': w['file'],
+             'not_reached': {k: m['outcome'] for k, m in w['methods'].items()
+                             if m['outcome'] != 'reached'},
+             'kept': kept if math.isfinite(kept) else None,
+             'lost': lost if math.isfinite(lost) else None}
+            for w, (kept, lost) in zip(worlds, widths)]
+
+
+def _widest(path: Path, h: float) -> tuple[float, float]:
+    """:func:`oracle.widest_clearance` of the world file ``path`` (a worker's task)."""
+    from ellipse_nav.benchmark import oracle
+    from ellipse_nav.world_files import load_world
+    return oracle.widest_clearance(load_world(path), h)
+
+
 def _partial_text(meta: dict) -> list[str]:
     """Report lines saying that the results are those of an unfinished run (none if finished)."""
     part = meta.get('partial')
