@@ -634,3 +634,16 @@ def test_a_path_through_a_gap_by_the_start_is_a_squeeze_and_a_detour_goes_round(
     path = round_.path_from(start)
     assert np.abs(path[:, 1]).max() > 0.1 + 0.1 + R_R + 0.04
     assert _clearance(path[2:-1], discs).min() >= OPT.clearance - 1e-6
+
+
+def test_a_stall_off_a_squeezed_path_does_not_reuse_its_grid_for_the_detour():
+    discs = _gap_by_the_start()
+    rp = Replanner(1, ReplanOptions(after=1.0), R_R)
+    _drive(rp, [(0.0, 0.0)] * 3, discs)                  # the first plan, through the gap
+    assert rp.squeezed[0] and not rp.fields[0].squeeze
+    rp.drop(0)                                           # off its path: the grid may be reused
+    _drive(rp, [(0.0, 0.0)] * 3, discs)                  # stalled again
+    assert rp.plans[0] == 2 and rp.detour[0]
+    path = rp.planned[0]
+    assert np.abs(path[:, 1]).max() > 0.1 + 0.1 + R_R + 0.04   # round the pair, not through
+    assert _clearance(path[2:-1], discs).min() >= OPT.clearance - 1e-6

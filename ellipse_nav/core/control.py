@@ -147,8 +147,9 @@ class NavGains:
         (``navigation_step(..., guide=)``) orbits the avoided obstacle in
         the sense whose limit-cycle field at the robot leads closer to the
         plan's way, overriding R1, R4 and Algorithm 2's choice, but not
-        R10's reversal while it holds. False: the plan moves the target
-        only, and the sense is chosen as without a plan.
+        R10's reversal while it holds (R8, off by default, still overrides
+        it). False: the plan moves the target only, and the sense is chosen
+        as without a plan.
     """
 
     mu: float = 3.0

@@ -524,6 +524,7 @@ def path_direction(local_xy: np.ndarray, a: np.ndarray, b: np.ndarray, mu: float
     a, b : numpy.ndarray, shape (W,)
         The orbit's semi-axes (Algorithm 2's phase applied) [m].
     mu : float
+        The limit cycle's convergence gain [1/s], > 0.
     omega : numpy.ndarray, shape (W,)
         The obstacle's orientation [rad].
     guide : numpy.ndarray, shape (W, 2)

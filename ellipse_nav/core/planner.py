@@ -487,7 +487,7 @@ class Replanner:
         self.field_t = np.zeros(n_robots)           # when it was computed [s]
         self.field_start = np.zeros((n_robots, 2))  # from where [m]
         self.planned: list = [None] * n_robots      # the last plan's path as made (or None)
-        self.squeezed = np.zeros(n_robots, dtype=bool)  # the last plan's grid is a squeeze
+        self.squeezed = np.zeros(n_robots, dtype=bool)  # the last plan is a squeeze (_squeeze)
         # stalled since a squeeze was planned, and not `progress` m closer to the target since
         self.detour = np.zeros(n_robots, dtype=bool)
 
@@ -607,7 +607,7 @@ class Replanner:
         path = None
         if reuse:
             path = field.path_from(xy)                # off its path, the same room: that grid
-            if path is not None and detour and field.squeeze:
+            if path is not None and detour and self._squeeze(field, path, xy):
                 path, reuse = None, False             # not that squeeze again: a detour
         cut_off = reuse and path is None and \
             np.hypot(*(xy - self.field_start[i])) <= REUSE_TOLERANCE
@@ -628,9 +628,13 @@ class Replanner:
     def _squeeze(self, field: GoalField, path: np.ndarray | None, xy: np.ndarray) -> bool:
         """Whether R9's barrier may hold a robot on ``path`` from ``xy`` (a squeeze).
 
-        A grid of the ``min_clearance`` try, or a path that passes closer
-        than ``mid_clearance`` beyond the start's cells: near the start any
-        try lets it through ``min_clearance`` cells (``escape_radius``).
+        A grid of the ``min_clearance`` try, or a path that passes a cell
+        keeping less than ``mid_clearance`` more than two cells from ``xy``.
+        Any try lets the path through ``min_clearance`` cells within
+        ``escape_radius`` of the start, so this takes in a path through a gap
+        beside the robot, and one that runs along the obstacle the robot
+        stands beside for more than two cells: R9's barrier (3 cm from what
+        is perceived) may hold the robot on either.
         """
         return bool(field.squeeze or (path is not None and field.narrowest(path, xy)
                                       < self.options.mid_clearance))
