@@ -1,5 +1,6 @@
 """``benchmark survey`` / ``run`` / ``report`` end to end on a tiny survey."""
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -634,7 +635,7 @@ def test_clearance_brackets_every_solvable_world_a_method_did_not_reach(survey, 
     asked = []
     # a way keeping 1-2 cm in the first world asked about, 4 cm in the others
     monkeypatch.setattr(report, '_widest', lambda f, h: asked.append(f.name) or (
-        (0.01, 0.02) if len(asked) == 1 else (0.04, math.inf)))
+        (0.01, 0.02, None) if len(asked) == 1 else (0.04, math.inf, None)))
     assert cli.main(['clearance', str(survey), '--guard', '0.03']) == 0
     out = capsys.readouterr().out.splitlines()
     rows = [json.loads(line) for line in out if line.startswith('{')]
@@ -649,3 +650,23 @@ def test_clearance_brackets_every_solvable_world_a_method_did_not_reach(survey, 
         assert f'{m}: {n} solvable worlds not reached; no way keeping 0.03 m beyond R_R in ' \
                f'{closed}, a way keeping it in {n - closed},' in line, line
     assert cli.main(['clearance', str(survey), '--grid', '-1']) == 2
+
+
+def test_clearance_reports_a_world_the_oracle_cannot_decide_and_goes_on(survey, monkeypatch,
+                                                                        capsys):
+    from ellipse_nav.benchmark import oracle
+    calls = []
+
+    def widest(world, h):
+        calls.append(world.name)
+        if len(calls) == 1:
+            raise ValueError('a grid too large')
+        return 0.04, math.inf
+    monkeypatch.setattr(oracle, 'widest_clearance', widest)
+    assert cli.main(['clearance', str(survey)]) == 1
+    out = capsys.readouterr().out.splitlines()
+    rows = [json.loads(s) for s in out if s.startswith('{')]
+    assert len(rows) == len(calls) >= 2
+    assert rows[0]['error'] == 'a grid too large' and rows[0]['kept'] is None
+    assert all('error' not in r and r['kept'] == 0.04 for r in rows[1:])
+    assert f'{len(rows)} worlds (1 the oracle could not decide)' in out[-1]

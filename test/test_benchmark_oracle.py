@@ -374,3 +374,9 @@ def test_the_widest_way_refuses_moving_obstacles_and_bad_settings():
     for bad in ({'h': 0.0}, {'top': -0.01}, {'step': math.nan}):
         with pytest.raises(ValueError):
             oracle.widest_clearance(make_world([]), **bad)
+
+
+@pytest.mark.parametrize('top, step', [(0.06, 0.04), (0.06, 0.025), (0.05, 0.0125)])
+def test_the_lattice_ends_at_top_whatever_the_step(top, step):
+    # an empty room: every clearance up to top passes, none is proven closed
+    assert oracle.widest_clearance(make_world([]), top=top, step=step) == (top, math.inf)

@@ -278,10 +278,14 @@ def cmd_clearance(args) -> int:
         if not (math.isfinite(value) and 0.0 < value):
             raise ValueError(f'{name} must be a finite length > 0 [m], got {value}')
     tic = time.perf_counter()
-    rows = report.failure_clearances(args.dir, args.grid, args.jobs)
     counts: dict = {}
-    for row in rows:
+    n_worlds = n_errors = 0
+    for row in report.failure_clearances(args.dir, args.grid, args.jobs):
         print(json.dumps(row), flush=True)
+        n_worlds += 1
+        if 'error' in row:
+            n_errors += 1
+            continue
         lost = math.inf if row['lost'] is None else row['lost']
         kept = -math.inf if row['kept'] is None else row['kept']
         verdict = 'closed' if lost <= args.guard else 'open' if kept >= args.guard else 'undecided'
@@ -291,9 +295,9 @@ def cmd_clearance(args) -> int:
         print(f'{name}: {sum(c.values())} solvable worlds not reached; no way keeping '
               f'{args.guard:g} m beyond R_R in {c["closed"]}, a way keeping it in {c["open"]}, '
               f'undecided at {args.grid:g} m in {c["undecided"]}')
-    print(f'{len(rows)} worlds, oracle at {args.grid:g} m: {time.perf_counter() - tic:.1f} s wall '
-          f'with {args.jobs} job(s)')
-    return 0
+    print(f'{n_worlds} worlds ({n_errors} the oracle could not decide), oracle at {args.grid:g} '
+          f'm: {time.perf_counter() - tic:.1f} s wall with {args.jobs} job(s)')
+    return 1 if n_errors else 0
 
 
 def cmd_scale(args) -> int:

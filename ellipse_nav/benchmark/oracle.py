@@ -284,15 +284,19 @@ def widest_clearance(world, h: float = 0.005, top: float = 0.06,
     h : float
         Grid pitch [m], > 0 (the grid must hold at most :data:`MAX_CELLS`).
     top, step : float
-        The largest clearance asked about, and the lattice spacing [m], > 0.
+        The largest clearance asked about, and the lattice spacing [m], > 0
+        (the lattice ends at ``top`` even where ``step`` does not divide it).
 
     Returns
     -------
     (kept, lost) : tuple of float
         A path that keeps ``R_R + kept`` is proven, and none that keeps
         ``R_R + lost`` exists (``kept < lost``); ``kept`` is ``-inf`` when
-        not even ``R_R`` is proven to pass, ``lost`` is ``inf`` when a path
-        keeps ``R_R + top``. Between them the grid cannot tell.
+        not even ``R_R`` is proven to pass, ``lost`` is ``inf`` when no
+        lattice point up to ``top`` is proven closed. Between them the
+        grid cannot tell. The start's and the target's own clearance count
+        like a passage's: a start closer than ``R_R + c`` to an obstacle
+        closes every way at ``c``.
 
     Raises
     ------
@@ -309,9 +313,11 @@ def widest_clearance(world, h: float = 0.005, top: float = 0.06,
     if _cells(arena, h) > MAX_CELLS:
         raise ValueError(f'{world.name}: a grid of pitch {h:g} m would exceed {MAX_CELLS} cells')
     radius = float(b.robot_radius[0])
+    lattice = np.arange(int(math.floor(top / step + 1e-9)) + 1) * step
+    if lattice[-1] < top - 1e-12:
+        lattice = np.append(lattice, top)          # the lattice ends at top, not past it
     field = _with_sides(clearance_field(b.obstacles, b.valid, arena, h,
                                         radius + top + 2 * h), arena, h)
-    lattice = np.arange(int(round(top / step)) + 1) * step
 
     def status(k: int) -> str:
         return str(_decide(field, b.robot[:, :2], b.target, b.target_radius, arena, h,

@@ -1,10 +1,12 @@
 """Markdown report and matplotlib plots of a survey (``DIR/results.json``)."""
 from __future__ import annotations
 
+import contextlib
 import inspect
 import json
 import math
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -482,7 +484,7 @@ def finer_shortest(out_dir: Path | str, h: float, jobs: int = 1) -> dict:
     return out
 
 
-def failure_clearances(out_dir: Path | str, h: float, jobs: int = 1) -> list[dict]:
+def failure_clearances(out_dir: Path | str, h: float, jobs: int = 1) -> Iterator[dict]:
     """The widest way's clearance in each solvable world of a survey that a method did not reach.
 
     Parameters
@@ -494,12 +496,14 @@ def failure_clearances(out_dir: Path | str, h: float, jobs: int = 1) -> list[dic
     jobs : int
         Worker processes.
 
-    Returns
-    -------
-    list of dict
-        Per world: ``world``, ``file``, ``not_reached`` (method -> outcome),
-        and ``kept``, ``lost`` [m]: a path keeping ``R_R + kept`` exists and
-        none keeping ``R_R + lost`` does (``None`` for minus and plus infinity).
+    Yields
+    ------
+    dict
+        Per world, in the survey's order, as soon as it is done: ``world``,
+        ``file``, ``not_reached`` (method -> outcome), and ``kept``, ``lost``
+        [m]: a path keeping ``R_R + kept`` exists and none keeping ``R_R +
+        lost`` does (``None`` for minus and plus infinity, and both ``None``
+        with an ``error`` where the oracle could not decide the world).
     """
     from concurrent.futures import ProcessPoolExecutor
     out_dir = Path(out_dir)
@@ -507,24 +511,29 @@ def failure_clearances(out_dir: Path | str, h: float, jobs: int = 1) -> list[dic
               if w.get('file') and w['oracle']['status'] == 'path'
               and any(m['outcome'] != 'reached' for m in w['methods'].values())]
     files = [out_dir / w['file'] for w in worlds]
-    if jobs > 1 and len(files) > 1:
-        with ProcessPoolExecutor(jobs) as pool:
-            widths = list(pool.map(_widest, files, [h] * len(files)))
-    else:
-        widths = [_widest(f, h) for f in files]
-    return [{'world': w['world'], 'file': w['file'],
-             'not_reached': {k: m['outcome'] for k, m in w['methods'].items()
-                             if m['outcome'] != 'reached'},
-             'kept': kept if math.isfinite(kept) else None,
-             'lost': lost if math.isfinite(lost) else None}
-            for w, (kept, lost) in zip(worlds, widths)]
+    with contextlib.ExitStack() as stack:
+        if jobs > 1 and len(files) > 1:
+            pool = stack.enter_context(ProcessPoolExecutor(jobs))
+            widths = pool.map(_widest, files, [h] * len(files))
+        else:
+            widths = (_widest(f, h) for f in files)
+        for w, (kept, lost, error) in zip(worlds, widths):
+            row = {'world': w['world'], 'file': w['file'],
+                   'not_reached': {k: m['outcome'] for k, m in w['methods'].items()
+                                   if m['outcome'] != 'reached'},
+                   'kept': kept if math.isfinite(kept) else None,
+                   'lost': lost if math.isfinite(lost) else None}
+            yield row if error is None else {**row, 'error': error}
 
 
-def _widest(path: Path, h: float) -> tuple[float, float]:
-    """:func:`oracle.widest_clearance` of the world file ``path`` (a worker's task)."""
+def _widest(path: Path, h: float) -> tuple[float, float, str | None]:
+    """:func:`oracle.widest_clearance` of the world file ``path``, and the error if any."""
     from ellipse_nav.benchmark import oracle
     from ellipse_nav.world_files import load_world
-    return oracle.widest_clearance(load_world(path), h)
+    try:
+        return (*oracle.widest_clearance(load_world(path), h), None)
+    except (ValueError, OSError) as exc:                 # this world only, not the others
+        return math.nan, math.nan, str(exc)
 
 
 def _partial_text(meta: dict) -> list[str]:
