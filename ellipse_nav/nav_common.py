@@ -99,6 +99,10 @@ GAIN_SPECS = (
     ParamSpec('path_direction', _G.path_direction, 'R13 (with replan): on an R12 plan, orbit '
               'the avoided obstacle in the sense that follows the plan (false: the sense '
               'chosen as without a plan)'),
+    ParamSpec('path_direction_hysteresis', _G.path_direction_hysteresis, 'R13 replaces the '
+              'sense in use only when the other leads closer to the plan by more than this '
+              '(difference of the cosines of their angles to the plan\'s way; 2: never)', '',
+              0.0, 2.0),
 )
 """Every field of :class:`NavGains`, as ROS parameters (README: R1-R11 and R13 deviations)."""
 

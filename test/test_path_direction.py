@@ -25,7 +25,7 @@ def _guided(obstacle, robot, guide, direction=0):
     local = to_frame(robot[None], obstacle[:, :2], obstacle[:, 4])
     a, b = obstacle[:, 2] + 0.1, obstacle[:, 3] + 0.1
     return nav.path_direction(local, a, b, G.mu, obstacle[:, 4], np.asarray(guide, float)[None],
-                              np.array([direction], np.int8))[0]
+                              np.array([direction], np.int8), G.path_direction_hysteresis)[0]
 
 
 # a = b, elongated, tilted, and orientations either side of +-pi
@@ -84,7 +84,7 @@ def test_r10_turning_a_held_robot_round_comes_first():
 
 def test_on_a_wall_the_plan_comes_before_the_run_to_its_middle():
     wall = nav.arena_walls(np.array([0.0, 5.0, 0.0, 5.0]))[1]         # the top side
-    robot = np.array([4.0, 4.9])                   # near its east end, 3.5 cm below it
+    robot = np.array([3.0, 4.92])                  # east of its middle, 8 cm below it
     memory, pose = _avoiding(wall, robot, 0.0, 0)
     valid = np.ones((1, 1), bool)
     east = robot + [0.4, 0.0]
@@ -107,3 +107,41 @@ def test_guides_are_the_way_to_the_sub_target_on_a_plan_only():
     guide = rp.guides(pose, subs)
     assert np.isnan(guide[[0, 2]]).all()
     np.testing.assert_allclose(guide[1], [0.4, 0.0])
+
+
+def _wall_step(robot, gains, guided=True):
+    wall = nav.arena_walls(np.array([0.0, 5.0, 0.0, 5.0]))[1]         # the top side
+    memory, pose = _avoiding(wall, robot, 0.0, 0)
+    east = robot + [0.4, 0.0]
+    return nav.navigation_step(pose, east[None], wall[None, None], np.ones((1, 1), bool), gains,
+                               memory, dt=0.02, guide=(east - robot)[None] if guided else None)
+
+
+def test_a_sense_that_leads_nearly_as_close_to_the_plan_is_kept():
+    robot = np.array([4.0, 4.92])                  # near the wall's east end: both senses lead east
+    r4 = _wall_step(robot, G, guided=False)
+    kept = _wall_step(robot, G)
+    eager = _wall_step(robot, NavGains(path_direction_hysteresis=0.0))
+    assert r4.direction[0] == kept.direction[0] == CW and eager.direction[0] == CCW
+    assert np.cos(r4.theta_d[0]) > 0.9 and np.cos(eager.theta_d[0]) > 0.9   # east, either way
+
+
+@pytest.mark.parametrize('hysteresis', [0.0, 1.0, 1.99])
+@pytest.mark.parametrize('degrees', [0.0, 45.0, 75.0, 89.9])
+def test_the_other_sense_must_lead_by_more_than_the_hysteresis(hysteresis, degrees):
+    obstacle = np.array([[0.0, 0.0, 0.3, 0.1, 0.3]])
+    robot = _beside(obstacle[0])                   # on the orbit below: the two fields are opposite
+    angle = np.radians(degrees)                    # the plan's way, this far off the tangent
+    guide = 0.4 * _rot(0.3, [np.cos(angle), -np.sin(angle)])
+    local = to_frame(robot[None], obstacle[:, :2], obstacle[:, 4])
+    got = nav.path_direction(local, obstacle[:, 2] + 0.1, obstacle[:, 3] + 0.1, G.mu,
+                             obstacle[:, 4], guide[None], np.array([CW], np.int8), hysteresis)[0]
+    lead = 2.0 * np.cos(angle)                     # cos(angle) - cos(pi - angle)
+    assert got == (CCW if lead > max(hysteresis, 1e-3) else CW)
+
+
+def test_without_a_sense_in_use_the_better_one_is_taken():
+    obstacle = [0.0, 0.0, 0.3, 0.1, 0.0]
+    robot = _beside(obstacle)
+    guide = 0.4 * _rot(0.0, [np.cos(np.radians(80)), -np.sin(np.radians(80))])
+    assert _guided(obstacle, robot, guide, direction=0) == CCW

@@ -150,6 +150,13 @@ class NavGains:
         R10's reversal while it holds (R8, off by default, still overrides
         it). False: the plan moves the target only, and the sense is chosen
         as without a plan.
+    path_direction_hysteresis : float
+        R13 replaces the sense in use only when the other one's field leads
+        closer to the plan's way by more than this, as a difference of the
+        cosines of the two fields' angles to it, in [0, 2]: with IR fits the
+        plan's way and the fitted outline shift from scan to scan, and
+        without it R13 flipped the sense about 4 times as often as without
+        R13 (docs/experiments.md).
     """
 
     mu: float = 3.0
@@ -182,6 +189,7 @@ class NavGains:
     escape_scale: float = 0.25
     range_guard: bool = True
     path_direction: bool = True
+    path_direction_hysteresis: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -205,6 +213,9 @@ class NavGains:
             raise GainsError(f'escape_scale must be in (0, 1], got {self.escape_scale}')
         if self.slow_turn_floor > 1.0:
             raise GainsError(f'slow_turn_floor must be in (0, 1], got {self.slow_turn_floor}')
+        if not 0.0 <= self.path_direction_hysteresis <= 2.0:
+            raise GainsError(f'path_direction_hysteresis must be in [0, 2], got '
+                             f'{self.path_direction_hysteresis}')
         if self.xi < 0.0:
             raise GainsError(f'xi must be >= 0, got {self.xi}')
         if self.xi >= self.margin + self.robot_radius:

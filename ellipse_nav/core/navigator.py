@@ -514,7 +514,8 @@ def away_from_walls(robot_xy: np.ndarray, avoided: np.ndarray, obstacles: np.nda
 
 
 def path_direction(local_xy: np.ndarray, a: np.ndarray, b: np.ndarray, mu: float,
-                   omega: np.ndarray, guide: np.ndarray, direction: np.ndarray) -> np.ndarray:
+                   omega: np.ndarray, guide: np.ndarray, direction: np.ndarray,
+                   hysteresis: float = 0.0) -> np.ndarray:
     """R13: the orbit direction whose field at the robot leads closer to the plan's way.
 
     Parameters
@@ -531,15 +532,22 @@ def path_direction(local_xy: np.ndarray, a: np.ndarray, b: np.ndarray, mu: float
         World vector from the robot along its plan (to R12's sub-target)
         [m]; NaN rows have no plan.
     direction : numpy.ndarray of int8, shape (W,)
-        The direction chosen otherwise, kept where there is no plan or
-        both senses lead equally close to it.
+        The direction chosen otherwise (the sense in use), kept where there
+        is no plan or the two senses lead about equally close to it.
+    hysteresis : float
+        How much better the other sense must lead before it replaces
+        ``direction``: the difference of the cosines of the angles its
+        field and ``direction``'s field make with ``guide``, in [0, 2]
+        (0: the better sense, ties aside; 2: never). A direction of 0 (none
+        yet) takes the better sense.
 
     Returns
     -------
     numpy.ndarray of int8, shape (W,)
         +1 clockwise, -1 counter-clockwise: the sense whose limit-cycle
         field at the robot (the heading the robot would be given) makes
-        the smaller angle with ``guide``.
+        the smaller angle with ``guide``, where it beats ``direction`` by
+        more than ``hysteresis``.
     """
     out = np.array(direction, dtype=np.int8)
     rows = np.flatnonzero(np.isfinite(guide).all(axis=1))
@@ -552,7 +560,9 @@ def path_direction(local_xy: np.ndarray, a: np.ndarray, b: np.ndarray, mu: float
                               np.full(rows.size, sense, np.int8), mu)
         score.append(np.sum(f * toward, axis=-1) / np.maximum(norm2(f[:, 0], f[:, 1]), 1e-12))
     cw, ccw = score
-    clear = np.abs(cw - ccw) > 1e-3 * norm2(toward[:, 0], toward[:, 1])
+    # a tie (1e-3) or, against a sense in use, a lead of no more than the hysteresis keeps it
+    band = np.where(out[rows] == 0, 1e-3, max(float(hysteresis), 1e-3))
+    clear = np.abs(cw - ccw) > band * norm2(toward[:, 0], toward[:, 1])
     out[rows[clear]] = np.where(cw > ccw, limit_cycle.CLOCKWISE,
                                 limit_cycle.COUNTER_CLOCKWISE)[clear]
     return out
@@ -605,7 +615,8 @@ def avoidance_command(pose: np.ndarray, target_xy: np.ndarray, obstacle: np.ndar
     local = to_frame(pose[:, :2], obstacle[:, :2], omega)
     if gains.path_direction and guide is not None:
         # R13 after R1, R4 and Algorithm 2, but not while R10 turns a held robot round
-        guided = path_direction(local, a, b, gains.mu, omega, guide, direction)
+        guided = path_direction(local, a, b, gains.mu, omega, guide, direction,
+                                gains.path_direction_hysteresis)
         direction = np.where(memory.locked > 0.0, direction, guided).astype(np.int8)
     heading = stack_last(np.cos(pose[:, 2]), np.sin(pose[:, 2])) * gains.v_nominal
     local_vel = rotate_vectors(heading, -omega)
