@@ -99,7 +99,7 @@ GAIN_SPECS = (
     ParamSpec('path_direction', _G.path_direction, 'R13 (with replan): on an R12 plan, orbit '
               'the avoided obstacle in the sense that follows the plan (false: the sense '
               'chosen as without a plan)'),
-    ParamSpec('path_direction_hysteresis', _G.path_direction_hysteresis, 'R13 replaces the '
+    ParamSpec('path_direction_hysteresis', _G.path_direction_hysteresis, 'R13: replace the '
               'sense in use only when the other leads closer to the plan by more than this '
               '(difference of the cosines of their angles to the plan\'s way; 2: never)', '',
               0.0, 2.0),

@@ -84,7 +84,9 @@ def test_saturation_turns_non_finite_commands_into_a_stop():
     (dict(k_att=float('nan')), 'k_att'), (dict(robot_radius=0.0), 'robot_radius'),
     (dict(handover_distance=0.0), 'handover_distance'), (dict(slow_turn_floor=1.5), 'slow_turn_floor'),
     (dict(slow_turn_floor=0.0), 'slow_turn_floor'), (dict(handover=1), 'handover'),
-    (dict(merge_max_axis=-1.0), 'merge_max_axis'), (dict(margin=0.04), 'handover_distance')])
+    (dict(merge_max_axis=-1.0), 'merge_max_axis'), (dict(margin=0.04), 'handover_distance'),
+    (dict(path_direction_hysteresis=-0.1), 'path_direction_hysteresis'),
+    (dict(path_direction_hysteresis=2.1), 'path_direction_hysteresis')])
 def test_invalid_gains_are_refused_with_the_field_named(change, needle):
     with pytest.raises(GainsError, match=needle):
         NavGains(**change)

@@ -109,9 +109,9 @@ def test_guides_are_the_way_to_the_sub_target_on_a_plan_only():
     np.testing.assert_allclose(guide[1], [0.4, 0.0])
 
 
-def _wall_step(robot, gains, guided=True):
+def _wall_step(robot, gains, guided=True, in_use=CW):
     wall = nav.arena_walls(np.array([0.0, 5.0, 0.0, 5.0]))[1]         # the top side
-    memory, pose = _avoiding(wall, robot, 0.0, 0)
+    memory, pose = _avoiding(wall, robot, 0.0, in_use)
     east = robot + [0.4, 0.0]
     return nav.navigation_step(pose, east[None], wall[None, None], np.ones((1, 1), bool), gains,
                                memory, dt=0.02, guide=(east - robot)[None] if guided else None)
@@ -145,3 +145,21 @@ def test_without_a_sense_in_use_the_better_one_is_taken():
     robot = _beside(obstacle)
     guide = 0.4 * _rot(0.0, [np.cos(np.radians(80)), -np.sin(np.radians(80))])
     assert _guided(obstacle, robot, guide, direction=0) == CCW
+
+
+def test_rows_without_a_plan_keep_their_sense_beside_rows_that_switch():
+    # a = b, an ellipse tilted either side of +-pi, and one row without a plan
+    obstacles = np.array([[0.0, 0.0, 0.2, 0.2, 0.0], [0.0, 0.0, 0.3, 0.1, np.pi - 1e-9],
+                          [0.0, 0.0, 0.3, 0.1, -np.pi + 1e-9], [0.0, 0.0, 0.3, 0.1, 0.5]])
+    robots = np.array([_beside(o) for o in obstacles])
+    tangent = np.array([_rot(o[4], [0.4, 0.0]) for o in obstacles])   # CCW on the -y side
+    guide = tangent.copy()
+    guide[3] = np.nan
+    local = to_frame(robots, obstacles[:, :2], obstacles[:, 4])
+    got = nav.path_direction(local, obstacles[:, 2] + 0.1, obstacles[:, 3] + 0.1, G.mu,
+                             obstacles[:, 4], guide, np.array([CW, CW, 0, CW], np.int8),
+                             G.path_direction_hysteresis)
+    np.testing.assert_array_equal(got, [CCW, CCW, CCW, CW])
+    never = nav.path_direction(local, obstacles[:, 2] + 0.1, obstacles[:, 3] + 0.1, G.mu,
+                               obstacles[:, 4], guide, np.array([CW, CW, CW, CW], np.int8), 2.0)
+    np.testing.assert_array_equal(never, [CW, CW, CW, CW])

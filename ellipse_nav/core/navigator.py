@@ -532,14 +532,17 @@ def path_direction(local_xy: np.ndarray, a: np.ndarray, b: np.ndarray, mu: float
         World vector from the robot along its plan (to R12's sub-target)
         [m]; NaN rows have no plan.
     direction : numpy.ndarray of int8, shape (W,)
-        The direction chosen otherwise (the sense in use), kept where there
-        is no plan or the two senses lead about equally close to it.
+        The direction chosen otherwise, kept where there is no plan or the
+        two senses lead about equally close to it. In ``avoidance_command``
+        it is this step's choice of R1, Algorithm 2 and R4: the sense in
+        use on the same obstacle, but R4's on a wall and Algorithm 2's
+        fresh guess on a new obstacle (never 0 there).
     hysteresis : float
         How much better the other sense must lead before it replaces
         ``direction``: the difference of the cosines of the angles its
         field and ``direction``'s field make with ``guide``, in [0, 2]
-        (0: the better sense, ties aside; 2: never). A direction of 0 (none
-        yet) takes the better sense.
+        (0: the better sense, ties aside; 2 or more: never). A direction
+        of 0 takes the better sense.
 
     Returns
     -------
@@ -561,7 +564,8 @@ def path_direction(local_xy: np.ndarray, a: np.ndarray, b: np.ndarray, mu: float
         score.append(np.sum(f * toward, axis=-1) / np.maximum(norm2(f[:, 0], f[:, 1]), 1e-12))
     cw, ccw = score
     # a tie (1e-3) or, against a sense in use, a lead of no more than the hysteresis keeps it
-    band = np.where(out[rows] == 0, 1e-3, max(float(hysteresis), 1e-3))
+    in_use = np.inf if hysteresis >= 2.0 else max(float(hysteresis), 1e-3)   # 2: never, rounding
+    band = np.where(out[rows] == 0, 1e-3, in_use)
     clear = np.abs(cw - ccw) > band * norm2(toward[:, 0], toward[:, 1])
     out[rows[clear]] = np.where(cw > ccw, limit_cycle.CLOCKWISE,
                                 limit_cycle.COUNTER_CLOCKWISE)[clear]
