@@ -150,6 +150,8 @@ def _field_pass(field, e, wi, i0, j0, wx, counts, c, s, arena, h, nx, ny, cmax) 
     inside = (lx / eo[:, 2]) ** 2 + (ly / eo[:, 3]) ** 2 < 1.0
     flat = (wi[owner] * ny + iy) * nx + ix
     np.minimum.at(field, flat[inside], -1.0)
+    # the ellipse lies in its box |x| <= A, |y| <= B: beyond cmax of the box, beyond cmax of it
+    near &= (np.abs(lx) < eo[:, 2] + cmax) & (np.abs(ly) < eo[:, 3] + cmax)
     todo = near & ~inside
     # 4 iterations: within 0.3 mm for B / A down to 0.01 (the survey has
     # B / A >= 0.125), far below the grid pitch.
@@ -180,21 +182,40 @@ def _segment_offsets(free: np.ndarray, j: np.ndarray) -> tuple:
     return j + fwd, j - bwd
 
 
-def _row_relax(row: np.ndarray, blocked: np.ndarray, j_fwd: np.ndarray,
-               j_bwd: np.ndarray) -> np.ndarray:
-    """Exact shortest distances along one row (cost ``h`` per cell), per world.
+class _RowBuffers:
+    """Scratch rows ``(W, nx)`` reused by every row of a sweep: no allocation per row."""
 
-    ``row`` (W, nx) holds the candidates; ``blocked`` is ``inf`` at blocked
-    cells and 0 elsewhere. A running minimum of ``d - i h`` restarted at
-    every blocked cell gives ``min_k d_k + h (i - k)`` over the free segment;
-    the restart is an offset of ``_BIG`` per blocked cell, so a value borrowed
-    from another segment carries at least ``_BIG`` and is dropped at the end.
+    def __init__(self, w: int, nx: int) -> None:
+        self.cand, self.t1, self.t2 = np.empty((w, nx)), np.empty((w, nx)), np.empty((w, nx))
+        self.keep = np.empty((w, nx), dtype=bool)
+
+
+def _row_relax(row: np.ndarray, blocked: np.ndarray, j_fwd: np.ndarray,
+               j_bwd: np.ndarray, out: np.ndarray, buf: _RowBuffers) -> None:
+    """Exact shortest distances along one row (cost ``h`` per cell), per world, into ``out``.
+
+    ``row`` (W, nx) holds the candidates (it is overwritten); ``blocked`` is
+    ``inf`` at blocked cells and 0 elsewhere. A running minimum of
+    ``d - i h`` restarted at every blocked cell gives ``min_k d_k + h (i - k)``
+    over the free segment; the restart is an offset of ``_BIG`` per blocked
+    cell, so a value borrowed from another segment carries at least ``_BIG``
+    and is dropped at the end (``inf``).
     """
-    row = row + blocked
-    out = np.minimum(row, np.minimum.accumulate(row - j_fwd, axis=1) + j_fwd) + blocked
-    back = np.minimum.accumulate((out + j_bwd)[:, ::-1], axis=1)[:, ::-1] - j_bwd
-    out = np.minimum(out, back)
-    return np.where(out < _BIG / 2, out, np.inf)
+    t1, t2 = buf.t1, buf.t2
+    row += blocked
+    np.subtract(row, j_fwd, out=t1)
+    np.minimum.accumulate(t1, axis=1, out=t1)
+    t1 += j_fwd
+    np.minimum(row, t1, out=t1)
+    t1 += blocked                                   # forward pass done
+    np.add(t1, j_bwd, out=t2)
+    back = t2[:, ::-1]
+    np.minimum.accumulate(back, axis=1, out=back)
+    t2 -= j_bwd
+    np.minimum(t1, t2, out=t1)
+    np.less(t1, _BIG / 2, out=buf.keep)
+    out[...] = np.inf
+    np.copyto(out, t1, where=buf.keep)
 
 
 def _unsettled(dist: np.ndarray, free: np.ndarray, h: float, tol: float) -> np.ndarray:
@@ -223,20 +244,30 @@ def _sweep_pair(dist: np.ndarray, blocked: np.ndarray, j_fwd: np.ndarray, j_bwd:
     sweep's direction, then the exact shortest distances along itself. The
     down sweep starts at row ``first``: the rows before it must be all
     ``inf`` (in the first sweep, the rows before every source's row), which
-    it would leave as they are.
+    it would leave as they are. The row's arithmetic runs in preallocated
+    buffers (a row of a one-world grid is about 150 cells, where numpy's
+    allocations cost as much as the sums).
     """
-    ny = blocked.shape[1]
+    w, ny, nx = blocked.shape
     c1, c2, c5 = h, h * SQRT2, h * SQRT5
+    buf = _RowBuffers(w, nx)
+    cand, t1, t2 = buf.cand, buf.t1, buf.t2
     for order, sign in ((range(first, ny), 1), (range(ny - 1, -1, -1), -1)):
         for r in order:
             rr = r + _PAD
             q1, q2 = dist[:, rr - sign], dist[:, rr - 2 * sign]   # the two rows before
-            knight = np.minimum(np.minimum(q1[:, :-4], q1[:, 4:]),
-                                np.minimum(q2[:, 1:-3], q2[:, 3:-1]))
-            cand = np.minimum(np.minimum(dist[:, rr, _PAD:-_PAD], q1[:, 2:-2] + c1),
-                              np.minimum(np.minimum(q1[:, 1:-3], q1[:, 3:-1]) + c2,
-                                         knight + c5))
-            dist[:, rr, _PAD:-_PAD] = _row_relax(cand, blocked[:, r], j_fwd[:, r], j_bwd[:, r])
+            np.minimum(q1[:, :-4], q1[:, 4:], out=t1)            # knight moves
+            np.minimum(q2[:, 1:-3], q2[:, 3:-1], out=t2)
+            np.minimum(t1, t2, out=t1)
+            t1 += c5
+            np.minimum(q1[:, 1:-3], q1[:, 3:-1], out=t2)         # diagonal moves
+            t2 += c2
+            np.minimum(t2, t1, out=t1)
+            own = dist[:, rr, _PAD:-_PAD]
+            np.add(q1[:, 2:-2], c1, out=t2)                      # the straight move
+            np.minimum(own, t2, out=cand)
+            np.minimum(cand, t1, out=cand)
+            _row_relax(cand, blocked[:, r], j_fwd[:, r], j_bwd[:, r], own, buf)
 
 
 def grid_distances(free: np.ndarray, source: np.ndarray, h: float, max_rounds: int = 100,
