@@ -37,6 +37,52 @@ def test_gap_estimate_is_exact_for_circles():
     assert est[0, 0] == pytest.approx(0.5, abs=1e-6)
 
 
+@given(e1=ELLIPSES, e2=ELLIPSES)
+@settings(max_examples=80, deadline=None)
+def test_separation_bound_never_exceeds_the_true_gap(e1, e2):
+    """R2 skips the gap estimate of pairs this bound rules out: it must be a lower bound."""
+    bound = conflicts.separation_bound(e1, e2)
+    t = np.linspace(0, 2 * np.pi, 4000, endpoint=False)
+    gap = ellipse.distance_only(e1, ellipse.points_on(e2, t)).min()   # <= 0 on overlap
+    assert bound <= gap + 1e-9
+    # and, centres apart, it is no weaker than the bounding circles it replaces
+    # (centres closer than 1e-9 m may round to a shared one: -inf, still a bound)
+    if np.hypot(*(e2[:2] - e1[:2])) > 1e-9:
+        assert bound >= np.hypot(*(e2[:2] - e1[:2])) - e1[2] - e2[2] - 1e-12
+
+
+def test_gap_below_answers_as_the_gap_estimate_does():
+    """R2's shortcut (the second point only where the first does not decide) changes nothing."""
+    rng = np.random.default_rng(7)
+    n = 3000
+    a = rng.uniform(0.02, 0.6, (2, n))
+    base = np.stack([rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), a[0],
+                     a[0] * rng.uniform(0.05, 1.0, n), rng.uniform(-np.pi, np.pi, n)], -1)
+    others = np.stack([rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), a[1],
+                       a[1] * rng.uniform(0.05, 1.0, n), rng.uniform(-np.pi, np.pi, n)], -1)
+    others[:5] = base[:5]                                  # shared centres
+    others[5:10, 3] = others[5:10, 2]                      # circles (a = b)
+    for max_gap in (0.0, 0.05, 0.23, 1.0):
+        expected = conflicts.gap_estimate(base, others[:, None, :])[:, 0] < max_gap
+        got = conflicts.gap_below(base, others, max_gap)
+        assert 0 < expected.sum() < n or max_gap == 0.0
+        np.testing.assert_array_equal(got, expected)
+
+
+def test_separation_bound_is_exact_for_circles_and_side_by_side_ellipses():
+    circles = conflicts.separation_bound(np.array([0.0, 0.0, 0.2, 0.2, 0.0]),
+                                         np.array([1.0, 0.0, 0.3, 0.3, 1.0]))
+    assert circles == pytest.approx(0.5, abs=1e-12)
+    # two long ellipses side by side (major axes parallel, 0.5 m apart): gap 0.5 - 0.2
+    sides = conflicts.separation_bound(np.array([0.0, 0.0, 1.0, 0.1, 0.0]),
+                                       np.array([0.0, 0.5, 1.0, 0.1, np.pi]))
+    assert sides == pytest.approx(0.3, abs=1e-12)
+    # the same centres (no line of centres): nothing is ruled out
+    same = conflicts.separation_bound(np.array([0.0, 0.0, 1.0, 0.1, 0.0]),
+                                      np.array([0.0, 0.0, 0.5, 0.2, 1.0]))
+    assert same < 0.0
+
+
 @given(st.lists(ELLIPSES, min_size=1, max_size=4))
 @settings(max_examples=40, deadline=None)
 def test_enclosing_ellipse_contains_every_member(members):

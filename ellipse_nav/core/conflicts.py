@@ -70,6 +70,75 @@ def gap_estimate(base: np.ndarray, others: np.ndarray) -> np.ndarray:
     return np.where(norm > 0.0, gap, -np.inf)
 
 
+def gap_below(base: np.ndarray, others: np.ndarray, max_gap: float) -> np.ndarray:
+    """``gap_estimate(base, others[:, None])[:, 0] < max_gap``, pair by pair, with fewer roots.
+
+    The estimate is the smaller distance of two points of the other ellipse;
+    where its boundary point facing the base's centre is already nearer than
+    ``max_gap``, the second point (an Eberly root of its own) is not needed.
+    The same answer as the estimate for finite ellipses.
+
+    Parameters
+    ----------
+    base, others : array_like, shape (P, 5)
+        Pairs of ellipses.
+    max_gap : float
+        [m].
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (P,)
+    """
+    towards = base[:, :2] - others[:, :2]
+    norm = norm2(towards[:, 0], towards[:, 1])
+    unit = towards / np.where(norm > 0.0, norm, 1.0)[:, None]
+    facing = others[:, :2] + unit * _support_radius(others, unit)[:, None]
+    out = ellipse.distance_only(base, facing) < max_gap
+    out |= ~(norm > 0.0)                     # a shared centre: the estimate is -inf
+    rest = np.flatnonzero(~out)
+    if rest.size:
+        _, nearest = ellipse.distance(others[rest], base[rest, :2])
+        out[rest] = ellipse.distance_only(base[rest], nearest) < max_gap
+    return out
+
+
+_BOUND_SLACK = 1e-9
+"""[m] added to ``max_gap`` before :func:`separation_bound` rules a pair out (rounding)."""
+
+
+def separation_bound(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    """A lower bound of the distance between two ellipses [m]: their shadows' gap.
+
+    Projected on the line through the centres, each ellipse covers its
+    centre plus or minus its support ``sqrt((A u.a)^2 + (B u.b)^2)`` (``u``
+    the line's unit vector, ``a``, ``b`` the ellipse's axes); projection
+    never lengthens a distance, so every point of one is at least the gap
+    between the two intervals from the other. Negative where the shadows
+    overlap (nothing is then ruled out), ``-inf`` for a shared centre.
+    Exact for circles; for elongated ellipses side by side far tighter than
+    the bounding circles.
+
+    Parameters
+    ----------
+    e1, e2 : array_like, shape (..., 5)
+
+    Returns
+    -------
+    numpy.ndarray, shape (...)
+    """
+    dx, dy = e2[..., 0] - e1[..., 0], e2[..., 1] - e1[..., 1]
+    dist = norm2(dx, dy)
+    apart = dist > 0.0
+    ux, uy = dx / np.where(apart, dist, 1.0), dy / np.where(apart, dist, 1.0)
+    return np.where(apart, dist - _support(e1, ux, uy) - _support(e2, ux, uy), -np.inf)
+
+
+def _support(e: np.ndarray, ux: np.ndarray, uy: np.ndarray) -> np.ndarray:
+    """Support ``max (p - c).u`` of ellipses ``e`` (..., 5) along unit ``(ux, uy)`` [m]."""
+    c, s = np.cos(e[..., 4]), np.sin(e[..., 4])
+    return norm2(e[..., 2] * (ux * c + uy * s), e[..., 3] * (uy * c - ux * s))
+
+
 def _sum_in_order(x: np.ndarray) -> np.ndarray:
     """Sum over axis 1, term after term, so trailing zeros (masked padding) change nothing.
 
@@ -170,9 +239,12 @@ def _grow_pass(obstacles: np.ndarray, mergeable: np.ndarray, members: np.ndarray
     cols = np.argpartition(key, k - 1, axis=1)[:, :k]
     # the gap estimate only for the candidate pairs (r, c) that may be within max_gap
     r, c = np.nonzero(np.isfinite(np.take_along_axis(key, cols, axis=1)))
-    gap = gap_estimate(cur[r], obstacles[idx[r], cols[r, c]][:, None, :])[:, 0]
+    others = obstacles[idx[r], cols[r, c]]
+    # pairs whose shadows on the line of centres leave max_gap cannot merge
+    open_pair = separation_bound(cur[r], others) < max_gap + _BOUND_SLACK
+    r, c, others = r[open_pair], c[open_pair], others[open_pair]
     near = np.zeros((idx.size, key.shape[1]), dtype=bool)
-    near[r, cols[r, c]] = gap < max_gap
+    near[r, cols[r, c]] = gap_below(cur[r], others, max_gap)
     grow = near.any(axis=1)
     idx, near = idx[grow], near[grow]
     if idx.size == 0:
