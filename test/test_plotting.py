@@ -101,7 +101,7 @@ def test_simulate_cli_end_to_end(tmp_path):
     assert len(lines) == 1
     result = json.loads(lines[0])
     assert result['outcome'] == 'reached'
-    assert (result['stuck_time'], result['stuck_roam']) == (45.0, 1.0)
+    assert (result['stuck_time'], result['stuck_roam']) == (45.0, S.STUCK_ROAM)
     assert result['world'] == load_world(config_path('worlds', 'default.yaml')).name
     assert result['min_clearance'] > 0 and result['path_length'] > 3.39   # > straight line
     for name in ('trajectory.png', 'lyapunov.png'):

@@ -143,12 +143,12 @@ def test_new_ground_is_progress_but_going_round_covered_ground_is_not():
     assert res.outcome == ['stuck'] and 25.0 < res.time[0] < 31.5 + 10.0
     res = S.simulate([_open_world()], big, stuck_roam=np.inf, **run)
     assert res.outcome == ['stuck'] and res.time[0] < 25.0
-    # a 0.25 m circle never gets 1 m from its start: the same end as by the target alone
-    small = [S.simulate([_open_world()], Constant(0.05, 0.2), stuck_roam=roam, **run)
+    # a 0.2 m circle never gets STUCK_ROAM from its start: the same end as by the target alone
+    small = [S.simulate([_open_world()], Constant(0.04, 0.2), stuck_roam=roam, **run)
              for roam in (S.STUCK_ROAM, np.inf)]
     assert [r.outcome for r in small] == [['stuck'], ['stuck']]
     assert small[0].time[0] == small[1].time[0] < 25.0
-    assert S.STUCK_ROAM > 2 * 0.25
+    assert S.STUCK_ROAM > 2 * 0.2
 
 
 def test_the_ground_of_each_world_is_its_own_and_grows_past_its_first_size():

@@ -45,8 +45,13 @@ OUTCOMES = ('reached', 'collision', 'left_arena', 'stuck', 'timeout')
 STUCK_TIME = 30.0
 """[s] Default ``simulate(stuck_time=)``: this long without progress ends a run ``stuck``."""
 
-STUCK_ROAM = 1.0
-"""[m] Default ``simulate(stuck_roam=)``: new ground is this far from where a run has been."""
+STUCK_ROAM = 0.5
+"""[m] Default ``simulate(stuck_roam=)``: new ground is this far from where a run has been.
+
+1 m until 2026-12-21: a robot that followed R12's detour down one side of
+a group and back up 0.8-1 m beside its way out (world 801 of seed 1)
+covered no new ground for 30 s and ended stuck 14 s before it reached.
+"""
 
 IR_MODEL = 2
 """What the IR mode simulates: 1, the sensors see the obstacles only; 2 (since
