@@ -13,7 +13,9 @@ orbit would lead through a real obstacle or never let the robot arrive.
 
 Speed: each pass estimates the gap only to the ``N_CANDIDATES`` obstacles
 whose bounding circles come nearest (a bounding-circle gap is a lower bound
-of the true gap, so obstacles it rules out can never be merged); the
+of the true gap, so obstacles it rules out can never be merged), and of
+those only to the ones whose shadows on the line of centres come within the
+merge distance (:func:`separation_bound`, a tighter lower bound); the
 enclosing ellipse is built from the members' samples only.
 """
 from __future__ import annotations
