@@ -66,6 +66,27 @@ def test_clearance_field_is_the_true_distance_not_the_grown_ellipse():
         assert abs(field[j, i] - min(ref, 0.3)) < 1e-4 or field[j, i] == -1.0
 
 
+@pytest.mark.parametrize('h', [0.02, 0.04, 0.05])
+def test_clearance_field_box_screen_changes_no_cell(h, monkeypatch):
+    """Cells screened out by the ellipse's own box would have kept the clip value, bit for bit.
+
+    Axis-aligned ellipses centred on cells, with axes on the grid, put cells exactly
+    at ``A + cmax``, where the distance rounds to 1 ulp below ``cmax``.
+    """
+    rng = np.random.default_rng(11)
+    k = rng.integers(20, 80, (12, 2))
+    obstacles = np.stack([(k[:, 0] + 0.5) * h, (k[:, 1] + 0.5) * h, rng.integers(3, 10, 12) * h,
+                          rng.integers(1, 3, 12) * h,
+                          rng.choice([0.0, np.pi / 2, -np.pi / 2, np.pi, 0.3, 2.0], 12)], -1)
+    arena, cmax = np.array([0.0, 100 * h, 0.0, 100 * h]), 4 * h
+    valid = np.ones((1, 12), bool)
+    screened = grid.clearance_field(obstacles[None], valid, arena, h, cmax)
+    monkeypatch.setattr(grid, '_SCREEN_SLACK', np.inf)         # no box screen
+    every_cell = grid.clearance_field(obstacles[None], valid, arena, h, cmax)
+    assert (every_cell < cmax).any() and (every_cell == -1.0).any()
+    np.testing.assert_array_equal(screened, every_cell)
+
+
 def dijkstra(free, src, h):
     ny, nx = free.shape
     moves = [(dj, di, h * math.hypot(dj, di)) for dj in range(-2, 3) for di in range(-2, 3)

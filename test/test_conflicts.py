@@ -69,6 +69,30 @@ def test_gap_below_answers_as_the_gap_estimate_does():
         np.testing.assert_array_equal(got, expected)
 
 
+def test_merges_are_those_of_every_candidate_pair_estimated(monkeypatch):
+    """R2 with its shortcuts (shadow bound, first-point decision) merges exactly as without."""
+    rng = np.random.default_rng(3)
+    w, n = 60, 30
+    a = rng.uniform(0.05, 0.35, (w, n))
+    obstacles = np.stack([rng.uniform(0, 3, (w, n)), rng.uniform(0, 3, (w, n)), a,
+                          a * rng.uniform(0.2, 1.0, (w, n)),
+                          rng.uniform(-np.pi, np.pi, (w, n))], -1)
+    valid = rng.random((w, n)) < 0.9
+    active = np.where(rng.random(w) < 0.9, rng.integers(0, n, w), -1)
+    robot, target = rng.uniform(-0.5, 0.0, (w, 2)), rng.uniform(3.0, 3.5, (w, 2))
+    args = (obstacles, valid, active, robot, target, G.influence_growth,
+            2.0 * G.influence_growth)
+    fast = conflicts.merge_neighbours(*args)
+    monkeypatch.setattr(conflicts, 'separation_bound',
+                        lambda e1, e2: np.full(np.shape(e1)[:-1], -np.inf))
+    monkeypatch.setattr(conflicts, 'gap_below', lambda base, others, max_gap:
+                        conflicts.gap_estimate(base, others[:, None, :])[:, 0] < max_gap)
+    every = conflicts.merge_neighbours(*args)
+    assert 10 < every[1].sum() < w                       # some merged, some not
+    np.testing.assert_array_equal(fast[0], every[0])
+    np.testing.assert_array_equal(fast[1], every[1])
+
+
 def test_separation_bound_is_exact_for_circles_and_side_by_side_ellipses():
     circles = conflicts.separation_bound(np.array([0.0, 0.0, 0.2, 0.2, 0.0]),
                                          np.array([1.0, 0.0, 0.3, 0.3, 1.0]))

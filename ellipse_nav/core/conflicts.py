@@ -83,7 +83,7 @@ def gap_below(base: np.ndarray, others: np.ndarray, max_gap: float) -> np.ndarra
     Parameters
     ----------
     base, others : array_like, shape (P, 5)
-        Pairs of ellipses.
+        Pairs of ellipses ``(h, k, A, B, omega)`` [m, m, m, m, rad].
     max_gap : float
         [m].
 
@@ -123,10 +123,12 @@ def separation_bound(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     e1, e2 : array_like, shape (..., 5)
+        Ellipses ``(h, k, A, B, omega)`` [m, m, m, m, rad], broadcast together.
 
     Returns
     -------
     numpy.ndarray, shape (...)
+        [m].
     """
     dx, dy = e2[..., 0] - e1[..., 0], e2[..., 1] - e1[..., 1]
     dist = norm2(dx, dy)
@@ -222,7 +224,9 @@ def _grow_pass(obstacles: np.ndarray, mergeable: np.ndarray, members: np.ndarray
     """One pass of R2 for rows ``idx``: the group grown by its near neighbours.
 
     Bounding circles give a lower bound of every gap: only the nearest
-    ``N_CANDIDATES`` that may be within ``max_gap`` get the gap estimate.
+    ``N_CANDIDATES`` that may be within ``max_gap`` are candidates, and of
+    those only the ones whose :func:`separation_bound` is within it too get
+    the gap estimate (:func:`gap_below`).
 
     Returns
     -------

@@ -19,6 +19,8 @@ SQRT2 = math.sqrt(2.0)
 SQRT5 = math.sqrt(5.0)
 _BIG = 1.0e4
 _POINTS_PER_PASS = 400_000
+_SCREEN_SLACK = 1e-9
+"""[m] Margin of the clearance field's box screen over its clip distance (rounding)."""
 
 
 def point_ellipse_distance(e: np.ndarray, p: np.ndarray, iterations: int = 6) -> tuple:
@@ -150,8 +152,10 @@ def _field_pass(field, e, wi, i0, j0, wx, counts, c, s, arena, h, nx, ny, cmax) 
     inside = (lx / eo[:, 2]) ** 2 + (ly / eo[:, 3]) ** 2 < 1.0
     flat = (wi[owner] * ny + iy) * nx + ix
     np.minimum.at(field, flat[inside], -1.0)
-    # the ellipse lies in its box |x| <= A, |y| <= B: beyond cmax of the box, beyond cmax of it
-    near &= (np.abs(lx) < eo[:, 2] + cmax) & (np.abs(ly) < eo[:, 3] + cmax)
+    # the ellipse lies in its box |x| <= A, |y| <= B: beyond cmax of the box, beyond cmax
+    # of it (1 nm more: a cell exactly at A + cmax may round to a distance 1 ulp below cmax)
+    near &= (np.abs(lx) < eo[:, 2] + cmax + _SCREEN_SLACK) \
+        & (np.abs(ly) < eo[:, 3] + cmax + _SCREEN_SLACK)
     todo = near & ~inside
     # 4 iterations: within 0.3 mm for B / A down to 0.01 (the survey has
     # B / A >= 0.125), far below the grid pitch.
