@@ -146,6 +146,45 @@ def test_batch_equals_one_robot_at_a_time():
         assert one.active[0] == batch.active[i] and one.mode[0] == batch.mode[i]
 
 
+NAV_FIELDS = ('v', 'w', 'mode', 'active', 'direction', 'repulsive', 'v1', 'v2', 'theta_d',
+              'limit_cycle')
+
+
+@pytest.mark.parametrize('wall_side', [False, True])
+def test_a_mixed_batch_steps_each_robot_exactly_as_alone(wall_side):
+    """Robots in attraction next to robots in avoidance: the same bits as each alone, always."""
+    gains = NavGains(wall_side=wall_side)
+    rng = np.random.default_rng(11)
+    w, n, dt = 8, 6, 0.02
+    pose = np.column_stack([rng.uniform(0.0, 0.5, w), rng.uniform(-0.8, 0.8, w),
+                            rng.uniform(-np.pi, np.pi, w)])
+    obstacles = np.column_stack([rng.uniform(1.0, 2.5, w * n), rng.uniform(-1.0, 1.0, w * n),
+                                 rng.uniform(0.1, 0.3, w * n), rng.uniform(0.05, 0.1, w * n),
+                                 rng.uniform(-3, 3, w * n)]).reshape(w, n, 5)
+    # rooms whose bottom wall is near some obstacles (R8), each at a distance of its own
+    arena = np.column_stack([np.full(w, -0.5), np.full(w, 3.5), -1.15 - rng.uniform(0, 0.15, w),
+                             np.full(w, 1.3)])
+    obstacles = np.concatenate([obstacles, nav.arena_walls(arena)], axis=1)
+    valid = np.ones(obstacles.shape[:2], bool)
+    target = np.tile([3.0, 0.0], (w, 1))
+    memory, alone = nav.NavMemory.empty(w), [nav.NavMemory.empty(1) for _ in range(w)]
+    mixed = 0
+    for _ in range(80):
+        out = nav.navigation_step(pose, target, obstacles, valid, gains, memory, dt=dt)
+        mixed += 0 < (out.mode == nav.MODE_AVOIDANCE).sum() < w
+        for i in range(w):
+            one = nav.navigation_step(pose[i:i + 1], target[i:i + 1], obstacles[i:i + 1],
+                                      valid[i:i + 1], gains, alone[i], dt=dt)
+            for name in NAV_FIELDS:
+                np.testing.assert_array_equal(getattr(one, name)[0], getattr(out, name)[i],
+                                              err_msg=name)
+            for name in ('direction', 'avoiding', 'obstacle', 'held', 'locked'):
+                np.testing.assert_array_equal(getattr(alone[i], name)[0],
+                                              getattr(memory, name)[i], err_msg=name)
+        pose = kinematics.integrate(pose, out.v, out.w, dt)
+    assert mixed > 40                  # most steps had both kinds of robot in the batch
+
+
 def test_commands_respect_wheel_limits_everywhere():
     rng = np.random.default_rng(3)
     w = 500

@@ -73,7 +73,7 @@ run once per obstacle set and avoided obstacle, for the same result.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -873,6 +873,8 @@ def _padded(obstacles, valid, shape):
 
 def _avoided(obstacles, valid, sel, pose, target_xy, gains, cache):
     """The ellipse each robot avoids (R2 applied), and its R5 growth when cached."""
+    if not np.any(sel.active >= 0):           # no robot avoids: nothing to merge or grow
+        return np.tile(_PADDING, (pose.shape[0], 1)), None
     cached = gains.merge_conflicts or gains.true_clearance    # otherwise nothing to reuse
     if cache is not None and cached and obstacles.shape[1] > 0:
         stages, grew = cache.merge(sel.active, gains)
@@ -892,6 +894,58 @@ def _avoided(obstacles, valid, sel, pose, target_xy, gains, cache):
             rows = np.flatnonzero(sel.active >= 0)
             growth[rows] = clearance_growth(avoided[rows], gains.influence_growth)
     return np.where((sel.active >= 0)[:, None], avoided, _PADDING), growth
+
+
+def _avoidance(pose, target_xy, avoided, gains, memory, wall, growth, guide, obstacles, valid):
+    """:func:`avoidance_command` of avoiding robots, with R8's side (``gains.wall_side``)."""
+    out = avoidance_command(pose, target_xy, avoided, gains, memory, wall, growth, guide)
+    if not gains.wall_side:
+        return out
+    side = away_from_walls(pose[:, :2], avoided, obstacles, valid, gains)
+    flip = ~wall & (side != 0) & (side != out[4])
+    if not flip.any():
+        return out
+    memory_flip = NavMemory(np.where(flip, side, memory.direction).astype(np.int8),
+                            memory.avoiding | flip, np.where(flip[:, None],
+                            avoided[:, :2], memory.obstacle_xy), memory.obstacle)
+    again = avoidance_command(pose, target_xy, avoided, gains, memory_flip, wall, growth)
+    out = [np.where(flip[:, None] if x.ndim == 2 else flip, x, y) for x, y in zip(again, out)]
+    out[4] = out[4].astype(np.int8)
+    return tuple(out)
+
+
+_NOT_AVOIDING = (0.0, 0.0, 0.0, 0.0, limit_cycle.NO_DIRECTION, False, np.nan)
+"""What :func:`_avoiding_rows` gives robots that avoid nothing (every use masks them)."""
+
+
+def _avoiding_rows(avoiding, pose, target_xy, avoided, gains, memory, wall, growth, guide,
+                   obstacles, valid):
+    """:func:`_avoidance` of the robots where ``avoiding`` (W,) only, the rest filled.
+
+    The same values where ``avoiding`` as computing every row; without the
+    work for robots in attraction (one robot in the node, part of a batch).
+    """
+    rows = np.flatnonzero(avoiding)
+    if rows.size == avoiding.shape[0]:
+        return _avoidance(pose, target_xy, avoided, gains, memory, wall, growth, guide,
+                          obstacles, valid)
+    w = avoiding.shape[0]
+    full = [np.full(w, fill) for fill in _NOT_AVOIDING[:6]] + [np.full((w, 5), np.nan)]
+    full[4] = full[4].astype(np.int8)
+    if rows.size == 0:
+        return tuple(full)
+    sub = _avoidance(pose[rows], target_xy[rows], avoided[rows], gains, _memory_rows(memory, rows),
+                     wall[rows], None if growth is None else growth[rows],
+                     None if guide is None else guide[rows], obstacles[rows], valid[rows])
+    for x, y in zip(full, sub):
+        x[rows] = y
+    return tuple(full)
+
+
+def _memory_rows(memory: NavMemory, rows: np.ndarray) -> NavMemory:
+    """A copy of ``memory`` for robots ``rows`` only (read by :func:`avoidance_command`)."""
+    return NavMemory(**{f.name: getattr(memory, f.name)[rows]
+                        for f in fields(memory)})
 
 
 def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
@@ -959,22 +1013,9 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     avoided, growth = _avoided(obstacles, valid, sel, pose, target_xy, gains, cache)
     chosen = _pick(obstacles, sel.active)                  # Algorithm 1's, before R2
     wall = (sel.active >= 0) & (chosen[:, 2] > gains.merge_max_axis)
-    v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = avoidance_command(
-        pose, target_xy, avoided, gains, memory, wall, growth, guide)
-    if gains.wall_side:
-        side = away_from_walls(pose[:, :2], avoided, obstacles, valid, gains)
-        flip = avoiding & ~wall & (side != 0) & (side != direction)
-        if flip.any():
-            memory_flip = NavMemory(np.where(flip, side, memory.direction).astype(np.int8),
-                                    memory.avoiding | flip, np.where(flip[:, None],
-                                    avoided[:, :2], memory.obstacle_xy), memory.obstacle)
-            again = avoidance_command(pose, target_xy, avoided, gains, memory_flip, wall,
-                                      growth)
-            v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = (
-                np.where(flip[:, None] if x.ndim == 2 else flip, x, y)
-                for x, y in zip(again, (v_av, w_av, theta_e, theta_d, direction, repulsive,
-                                        orbit)))
-            direction = direction.astype(np.int8)
+    v_av, w_av, theta_e, theta_d, direction, repulsive, orbit = _avoiding_rows(
+        avoiding, pose, target_xy, avoided, gains, memory, wall, growth, guide, obstacles,
+        valid)
 
     reached = np.hypot(*(pose[:, :2] - target_xy).T) <= gains.target_radius
     v = np.where(avoiding, v_av, v_att)
