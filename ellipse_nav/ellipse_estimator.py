@@ -23,7 +23,8 @@ benchmark's simulator gives its navigator (``navigator.arena_walls``, ns
 ``walls``): the navigator treats a room's sides as obstacles only if it is
 told where they are. Ids are unique across sources: IR tracks keep the
 tracker's id, map obstacles get ``MAP_ID_BASE + i``, camera ones
-``CAMERA_ID_BASE + i``, walls ``WALL_ID_BASE + i`` (bottom, top, left, right).
+``CAMERA_ID_BASE + i`` (wrapped into Marker's int32, so any camera id
+passes), walls ``WALL_ID_BASE + i`` (bottom, top, left, right).
 """
 from __future__ import annotations
 
@@ -46,6 +47,15 @@ from ellipse_nav.params import LiveSettings, ParamSpec
 MAP_ID_BASE = 100000
 CAMERA_ID_BASE = 200000
 WALL_ID_BASE = 300000
+
+
+def camera_marker_id(camera_id: int) -> int:
+    """The ``obstacles`` id of camera obstacle ``camera_id``: ``CAMERA_ID_BASE +`` it, in int32.
+
+    Wrapped modulo 2^32, so an id near the top of Marker's int32 range
+    stays an int32 (and distinct ids stay distinct).
+    """
+    return (CAMERA_ID_BASE + int(camera_id) + 2 ** 31) % 2 ** 32 - 2 ** 31
 
 SPECS = (
     ParamSpec('rate', 20.0, 'estimation and publication rate of obstacles', 'Hz', 0.5, 200.0,
@@ -163,7 +173,7 @@ class EllipseEstimatorNode(Node):
     def known(self, now: float, values: dict) -> tuple[np.ndarray, list[int], str]:
         """Camera ellipses (if fresh and enabled) and their ids."""
         if values['use_camera'] and now - self._camera_time <= values['camera_timeout']:
-            return self._camera, [CAMERA_ID_BASE + i for i in self._camera_ids], 'camera'
+            return self._camera, [camera_marker_id(i) for i in self._camera_ids], 'camera'
         return np.zeros((0, 5)), [], 'camera'
 
     def _step(self) -> None:

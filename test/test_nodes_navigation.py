@@ -176,6 +176,32 @@ def test_estimator_publishes_the_arena_sides_as_walls_when_asked():
         rig.close()
 
 
+def test_estimator_passes_camera_ids_at_the_ends_of_int32():
+    # Marker.id is an int32: a camera's own id near its top must not overflow the offset
+    rig = Rig(EllipseEstimatorNode)
+    try:
+        rig.listen(MarkerArray, 'obstacles', qos.LATCHED)
+        cam_pub = rig.node.create_publisher(MarkerArray, 'obstacles/camera', qos.LATCHED)
+        ids = [2 ** 31 - 1, -2 ** 31, 7]
+        camera = np.array([[0.5, 2.5, 0.1, 0.1, 0.0], [1.5, 2.5, 0.2, 0.1, 0.5],
+                           [2.5, 2.5, 0.1, 0.05, 1.0]])
+        cam_pub.publish(conversions.ellipses_to_marker_array(camera, ids, 'camera', 'world',
+                                                             rig.stamp()))
+
+        def from_camera():
+            msg = rig.last('obstacles')
+            keys = conversions.marker_array_to_ellipses(msg)[1] if msg is not None else []
+            return [k[1] for k in keys if k[0] == 'camera']
+        assert wait_until(lambda: len(from_camera()) == 3, 10.0), from_camera()
+        # 2^31 - 1 + base wraps round by 2^32; the other two fit as they are
+        expected = [CAMERA_ID_BASE - 1 - 2 ** 31, CAMERA_ID_BASE - 2 ** 31, CAMERA_ID_BASE + 7]
+        assert sorted(from_camera()) == sorted(expected)
+        t = time.monotonic()
+        assert wait_until(lambda: len(rig.since('obstacles', t)) >= 2, 5.0)   # still running
+    finally:
+        rig.close()
+
+
 @pytest.mark.parametrize('walls', [True, False])
 def test_estimator_explains_ir_hits_on_a_known_wall_instead_of_tracking_them(walls):
     # the robot drives along the bottom side, its right sensors seeing the wall; with the
