@@ -29,6 +29,19 @@ def test_frames_round_trip_across_the_angle_wrap():
                                atol=1e-12)
 
 
+def test_wrap_angle_stays_in_its_half_open_range_at_the_edges():
+    # odd multiples of pi and their neighbours, where the modulo rounds
+    edges = np.array([k * np.pi for k in (-5, -3, -1, 1, 3, 5)])
+    x = np.concatenate([edges, np.nextafter(edges, -np.inf), np.nextafter(edges, np.inf),
+                        [0.0, -0.0, 1e-300, 2.0 * np.pi, -2.0 * np.pi]])
+    y = wrap_angle(x)
+    assert np.all(y >= -np.pi) and np.all(y < np.pi)
+    np.testing.assert_allclose(np.cos(y), np.cos(x), atol=1e-12)
+    np.testing.assert_allclose(np.sin(y), np.sin(x), atol=1e-12)
+    assert wrap_angle(np.pi) == -np.pi and wrap_angle(-np.pi) == -np.pi
+    assert isinstance(wrap_angle(0.5), float)
+
+
 @pytest.mark.parametrize('shape', [(), (1,), (3, 4)])
 def test_stack_last_equals_numpy_stack_values_and_dtype(shape):
     rng = np.random.default_rng(3)

@@ -36,9 +36,11 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
     Returns
     -------
     numpy.ndarray, shape (...)
-        The same angles in [-pi, pi) [rad].
+        The same angles in [-pi, pi) [rad]. Just below an odd multiple of
+        -pi the modulo rounds up to pi; that gives -pi instead.
     """
-    return np.mod(np.asarray(angle, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
+    out = np.mod(np.asarray(angle, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
+    return out - (out >= np.pi) * (2.0 * np.pi)
 
 
 def rotation_matrix(angle: np.ndarray | float) -> np.ndarray:
