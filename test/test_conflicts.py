@@ -23,7 +23,7 @@ ELLIPSES = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(0.05, 0.5),
 
 
 @given(e1=ELLIPSES, e2=ELLIPSES)
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 def test_gap_estimate_never_underestimates_a_clear_gap(e1, e2):
     true_gap = _brute_gap(e1, e2)
     est = conflicts.gap_estimate(e1[None], e2[None, None])[0, 0]
@@ -38,7 +38,7 @@ def test_gap_estimate_is_exact_for_circles():
 
 
 @given(e1=ELLIPSES, e2=ELLIPSES)
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=80, deadline=None, derandomize=True)
 def test_separation_bound_never_exceeds_the_true_gap(e1, e2):
     """R2 skips the gap estimate of pairs this bound rules out: it must be a lower bound."""
     bound = conflicts.separation_bound(e1, e2)
@@ -108,7 +108,7 @@ def test_separation_bound_is_exact_for_circles_and_side_by_side_ellipses():
 
 
 @given(st.lists(ELLIPSES, min_size=1, max_size=4))
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 def test_enclosing_ellipse_contains_every_member(members):
     members = np.array(members)
     hull = conflicts.enclosing_ellipse(members[None], np.ones((1, len(members)), bool))[0]
@@ -118,7 +118,7 @@ def test_enclosing_ellipse_contains_every_member(members):
 
 
 @given(st.lists(ELLIPSES, min_size=2, max_size=4))
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 def test_enclosing_ellipse_axes_are_those_of_the_member_samples(members):
     """The closed-form moments give the principal axes of the sampled boundary points."""
     members = np.array(members)
@@ -225,7 +225,7 @@ def test_enclosing_ellipse_ignores_masked_padding_exactly():
 
 
 @given(st.lists(ELLIPSES, min_size=1, max_size=4))
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 def test_enclosing_ellipse_is_scaled_to_its_outermost_sample(members):
     """Some member sample lies on the hull shrunk by the 4 % chord allowance, none outside it."""
     members = np.array(members)

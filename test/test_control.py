@@ -21,7 +21,7 @@ def test_attraction_moves_the_controlled_point_straight_at_the_target():
 
 
 @given(x=st.floats(-3, 3), y=st.floats(-3, 3), th=st.floats(-np.pi, np.pi))
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 def test_v1_strictly_decreases_under_the_attraction_law(x, y, th):
     pose = np.array([[x, y, th]])
     target = np.array([[0.0, 0.0]])
@@ -61,7 +61,7 @@ def test_v2_is_half_the_squared_error():
 
 
 @given(v=st.floats(-5, 5), w=st.floats(-50, 50))
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 def test_saturation_keeps_curvature_and_wheel_limits(v, w):
     vs, ws, scale = control.saturate(np.array(v), np.array(w), G)
     left, right = kinematics.wheel_speeds(vs, ws, G.wheel_base)

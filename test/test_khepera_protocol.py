@@ -101,7 +101,7 @@ _REPLIES = st.one_of(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.binary(max_size=300))
 def test_fuzz_random_bytes_raise_only_protocol_error(data):
     framer = k3.LineFramer()
@@ -113,7 +113,7 @@ def test_fuzz_random_bytes_raise_only_protocol_error(data):
         assert reply.letter in k3.REPLY_FIELDS or reply.letter == '$'
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(st.lists(_REPLIES, min_size=1, max_size=8), st.data())
 def test_fuzz_chunked_replies_come_back_whole(replies, data):
     stream = b''.join(replies)
@@ -125,7 +125,7 @@ def test_fuzz_chunked_replies_come_back_whole(replies, data):
     assert [k3.parse_reply(x) for x in lines] == [k3.parse_reply(r) for r in replies]
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(st.lists(st.tuples(_REPLIES, st.binary(max_size=20), st.booleans()), min_size=1,
                 max_size=6))
 def test_fuzz_interleaved_garbage_and_truncation_lose_only_the_damaged_lines(items):
@@ -151,7 +151,7 @@ def test_fuzz_interleaved_garbage_and_truncation_lose_only_the_damaged_lines(ite
     assert all(any(g == e for g in it) for e in expected)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.binary(max_size=200))
 def test_fuzz_the_firmware_answers_anything_without_raising(data):
     model = k3.FirmwareModel()

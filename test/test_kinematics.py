@@ -7,7 +7,7 @@ from ellipse_nav.core import kinematics
 
 
 @given(v=st.floats(-0.3, 0.3), w=st.floats(-6, 6), th=st.floats(-np.pi, np.pi))
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=20, deadline=None, derandomize=True)
 def test_arc_integration_matches_fine_euler(v, w, th):
     pose = np.array([0.2, -0.1, th])
     exact = kinematics.integrate(pose, v, w, 0.1)
@@ -38,7 +38,7 @@ def test_point_velocity_of_an_offset_point():
 
 
 @given(v=st.floats(-1, 1), w=st.floats(-10, 10))
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=50, deadline=None, derandomize=True)
 def test_wheel_speed_round_trip(v, w):
     left, right = kinematics.wheel_speeds(v, w, 0.0885)
     v2, w2 = kinematics.body_velocity(left, right, 0.0885)

@@ -52,7 +52,7 @@ def test_rotation_sense_is_kept_along_a_trajectory():
 
 @given(a=st.floats(0.05, 2.0), ratio=st.floats(0.02, 1.0), t=st.floats(-np.pi, np.pi),
        direction=st.sampled_from([lc.CLOCKWISE, lc.COUNTER_CLOCKWISE]))
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 def test_field_is_tangent_on_the_orbit(a, ratio, t, direction):
     b = a * ratio
     p = np.array([a * np.cos(t), b * np.sin(t)])
@@ -63,7 +63,7 @@ def test_field_is_tangent_on_the_orbit(a, ratio, t, direction):
 
 
 @given(x=st.floats(-3, 3), y=st.floats(-3, 3), a=st.floats(0.1, 1.0))
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 def test_lyapunov_derivative_sign_matches_eq9_on_a_circle(x, y, a):
     """For A = B, V = (x^2+y^2)/2 has V' = 2 mu V (1 - r^2/A^2): the paper's eq 9
     up to its missing factor 2; it grows inside the orbit and shrinks outside."""
@@ -88,7 +88,7 @@ def test_direction_of_rotation():
 
 @given(x=st.floats(-2, 2), y=st.floats(-2, 2), a=st.floats(0.1, 1), ratio=st.floats(0.05, 1),
        direction=st.sampled_from([lc.CLOCKWISE, lc.COUNTER_CLOCKWISE]))
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True)
 def test_jacobian_matches_finite_differences(x, y, a, ratio, direction):
     b = a * ratio
     p = np.array([x, y])
