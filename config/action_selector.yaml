@@ -6,7 +6,7 @@ action_selector:
     robot_radius: 0.065  # R_R, radius of the robot enclosing circle [m], range [0.001, 1.0]
     target_radius: 0.05  # R_T, radius of the target circle [m], range [0.001, 10.0]
     handover: true  # R3: an obstacle closer than handover_distance competes in Algorithm 1 even if unconstrained (false: the paper)
-    handover_distance: 0.115  # R3 distance, <= robot_radius + margin with handover on [m], range [0.0, 1.0]
+    handover_distance: 0.115  # R3 distance, <= robot_radius + margin with handover on [m], range [0.001, 1.0]
     use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
     goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]
     goal_y: 2.7  # target centre y in frame_id [m], range [-1000.0, 1000.0]

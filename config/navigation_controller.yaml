@@ -17,7 +17,7 @@ navigation_controller:
     merge_conflicts: true  # R2: avoid an obstacle together with the neighbours that leave less than 2 (R_R + Margin) (false: the paper)
     merge_max_axis: 1.0  # obstacles with a longer semi-major axis are walls: never merged (R2) and followed towards their middle (R4) [m], range [0.001, 100.0]
     handover: true  # R3: an obstacle closer than handover_distance competes in Algorithm 1 even if unconstrained (false: the paper)
-    handover_distance: 0.115  # R3 distance, <= robot_radius + margin with handover on [m], range [0.0, 1.0]
+    handover_distance: 0.115  # R3 distance, <= robot_radius + margin with handover on [m], range [0.001, 1.0]
     wall_direction: true  # R4: round a wall, run towards its middle (false: the paper)
     true_clearance: true  # R5: the orbit keeps a true distance R_R + Margin from the obstacle (false: the paper's grown semi-axes)
     conflict_direction: false  # R6: keep the rotation sense between two obstacles with an impassable gap (measured worse; off)

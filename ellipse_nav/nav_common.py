@@ -69,7 +69,7 @@ GAIN_SPECS = (
     ParamSpec('handover', _G.handover, 'R3: an obstacle closer than handover_distance competes '
               'in Algorithm 1 even if unconstrained (false: the paper)'),
     ParamSpec('handover_distance', _G.handover_distance,
-              'R3 distance, <= robot_radius + margin with handover on', 'm', 0.0, 1.0),
+              'R3 distance, <= robot_radius + margin with handover on', 'm', 0.001, 1.0),
     ParamSpec('wall_direction', _G.wall_direction, 'R4: round a wall, run towards its middle '
               '(false: the paper)'),
     ParamSpec('true_clearance', _G.true_clearance, 'R5: the orbit keeps a true distance '

@@ -6,7 +6,8 @@ import pytest
 import rclpy
 from rclpy.parameter import Parameter
 
-from ellipse_nav.core.control import NavGains
+from ellipse_nav.core.control import GainsError, NavGains
+from ellipse_nav.nav_common import GAIN_SPECS
 from ellipse_nav.navigation_controller import NavigationControllerNode
 
 DOMAIN = 48
@@ -42,6 +43,19 @@ def test_every_navgains_field_is_a_parameter_with_its_default(node):
         value = node.get_parameter(name).value
         if name != 'margin':                      # the graph's margin is larger, by design
             assert value == getattr(defaults, name), name
+
+
+@pytest.mark.parametrize('spec', [s for s in GAIN_SPECS if isinstance(s.low, float)],
+                         ids=lambda s: s.name)
+def test_each_gain_takes_the_ends_of_its_advertised_range(spec):
+    # a value the parameter's descriptor allows is never refused for that value alone
+    # (other gains may still refuse it together with theirs, as v_nominal <= max_wheel_speed)
+    for value in (spec.low, spec.high):
+        try:
+            NavGains(**{spec.name: value})
+        except GainsError as error:
+            # "name must be ..." is a rule of the value alone, "name=value ..." one of a pair
+            assert not str(error).startswith(f'{spec.name} must'), str(error)
 
 
 def test_a_rule_switched_off_live_reaches_the_gains(node):
