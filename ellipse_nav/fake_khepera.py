@@ -52,6 +52,7 @@ from ellipse_nav.serial_link import reduce_timer_slack
 
 DEFAULT_DEVICE = '/tmp/fake_khepera'
 SWITCH_INTERVAL = 0.0005  # s, sys.setswitchinterval for the serial thread's latency
+_CAMERA_LATENCY_MAX = 2.0  # s, the top of camera_latency's range (the history covers it)
 
 SPECS = (
     ParamSpec('world_file', '', 'world file (benchmark.md format); empty: an empty 3 m arena '
@@ -110,7 +111,8 @@ SPECS = (
               read_only=True),
     ParamSpec('camera_noise_xy', 0.002, 'camera position noise sigma', 'm', 0.0, 1.0),
     ParamSpec('camera_noise_yaw', 0.01, 'camera yaw noise sigma', 'rad', 0.0, 3.2),
-    ParamSpec('camera_latency', 0.04, 'camera latency (age of a detection)', 's', 0.0, 2.0),
+    ParamSpec('camera_latency', 0.04, 'camera latency (age of a detection)', 's', 0.0,
+              _CAMERA_LATENCY_MAX),
     ParamSpec('camera_dropout', 0.02, 'probability a camera frame is lost', '', 0.0, 1.0),
     ParamSpec('camera_frame', 'camera', 'frame_id of camera detections', read_only=True),
     ParamSpec('world_frame', 'world', 'frame_id of the ground truth', read_only=True),
@@ -289,7 +291,9 @@ class FakeKheperaNode(Node):
         self._device = self._device_path(p['device_path'])
         self._byte_time = 10.0 / p['baud']
         self._trace = open(p['trace_file'], 'a', buffering=1) if p['trace_file'] else None
-        self._history = collections.deque(maxlen=max(2, int(p['camera_rate_hz'] * 4) + 8))
+        # sim/pose samples for the camera's latency, which may be raised live to its top
+        self._history = collections.deque(
+            maxlen=int(p['sim_rate_hz'] * (_CAMERA_LATENCY_MAX + 0.2)) + 8)
         self._pub_truth = self.create_publisher(PoseStamped, 'sim/pose', qos.SENSOR)
         self._pub_truth_obs = self.create_publisher(MarkerArray, 'sim/obstacles',
                                                     qos.LATCHED)

@@ -107,19 +107,25 @@ def test_replies_are_paced_at_the_baud_rate(fake):
     assert floor >= 0.0          # never faster than the line allows
 
 
-def test_extra_latency_fault_is_live(fake):
+def _parameter_setter(fake, name):
+    """``(set(value), client)``: set the fake's parameter ``name`` over its service."""
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
-    probe, port = fake['probe'], fake['port']
+    probe = fake['probe']
     ns = os.path.basename(fake['device'])[len('fake_khepera_'):]
     client = probe.node.create_client(SetParameters, f'/{ns}/fake_khepera/set_parameters')
     assert client.wait_for_service(timeout_sec=10.0)
 
-    def set_latency(value):
+    def set_value(value):
         future = client.call_async(SetParameters.Request(
-            parameters=[Parameter('extra_latency', value=value).to_parameter_msg()]))
+            parameters=[Parameter(name, value=value).to_parameter_msg()]))
         assert probe.wait_for(future.done, 10.0) and future.result().results[0].successful
+    return set_value, client
 
+
+def test_extra_latency_fault_is_live(fake):
+    probe, port = fake['probe'], fake['port']
+    set_latency, client = _parameter_setter(fake, 'extra_latency')
     base = min(ask(port, b'R\n')[1] for _ in range(5))
     set_latency(0.03)
     slow = min(ask(port, b'R\n')[1] for _ in range(5))
@@ -186,6 +192,33 @@ def test_camera_rate_noise_latency_and_dropouts(fake):
     assert np.std(xs) == pytest.approx(CAMERA_SIGMA, rel=0.5)
     true_x = conversions.pose_stamped_to_array(got['truth'][-1][1])[0]
     assert np.mean(xs) == pytest.approx(true_x, abs=3 * CAMERA_SIGMA / math.sqrt(len(xs)) + 1e-3)
+
+
+def test_a_camera_latency_raised_live_to_its_top_is_kept(fake):
+    # the camera reports what the robot was 1.9 s ago: its stamps lag the truth's by that
+    probe, got = fake['probe'], fake['got']
+    set_latency, client = _parameter_setter(fake, 'camera_latency')
+
+    def stamp(msg):
+        return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+    # the fake has run for more than 1.9 s (the probe heard it all along)
+    assert probe.wait_for(lambda: got['truth'][-1][0] - got['truth'][0][0] > 2.5, 10.0)
+    try:
+        set_latency(1.9)
+        n0 = len(got['cam'])
+        # frames after the change: each one's lag behind the newest truth received before it
+        assert probe.wait_for(lambda: len(got['cam']) > n0 + 10, 10.0)
+        t_set = got['cam'][n0][0]
+        assert probe.wait_for(lambda: got['cam'][-1][0] > t_set + 0.5, 10.0)
+        lags = []
+        for t, msg in got['cam'][n0:]:
+            truth = [stamp(m) for tt, m in got['truth'] if tt <= t]
+            lags.append(truth[-1] - stamp(msg))
+        print(f'camera latency 1.9 s: lag of the last frames {np.round(lags[-5:], 3)} s')
+        assert np.median(lags[-10:]) == pytest.approx(1.9, abs=0.1)
+    finally:
+        set_latency(CAMERA_LATENCY)
+        probe.node.destroy_client(client)
 
 
 def test_obstacles_ground_truth_and_camera(fake):
