@@ -82,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--port', default='/dev/ttyUSB0', help='serial port of the real robot')
     p.add_argument('--ns', default='', help='namespace of this robot, e.g. k3_1')
     p.add_argument('--goal', nargs=2, type=float, metavar=('X', 'Y'), default=None,
-                   help='target centre [m] (default: the world target with --sim)')
+                   help='target centre [m] (default: the world target with --sim; with '
+                        '--robot the robot waits for a goal message on <ns>/goal)')
     p.add_argument('--until-goal', action='store_true',
                    help='exit when the target is reached (0), on collision, timeout or node death')
     p.add_argument('--timeout', type=float, default=300.0, help='[s] limit for --until-goal')
@@ -116,6 +117,8 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     elif world is not None:
         goal = {'goal_x': float(world.target[0]), 'goal_y': float(world.target[1]),
                 'target_radius': float(world.target_radius)}
+    else:                    # a real robot, no goal given: it waits for one on `goal`
+        goal = {'use_goal_parameters': False}
     if world is not None:
         robot = {'robot_radius': float(world.robot_radius)}
     specs: list[ChildSpec] = []
@@ -230,6 +233,9 @@ def run(argv: list[str] | None = None) -> int:
         code = start_all(sup, specs, stop, monitor, args)
         if code is None:
             sup.log(f'all {len(specs)} nodes started in namespace {sup.ns}')
+            if args.robot and args.goal is None:
+                sup.log(f'no --goal: the robot stands still until a goal arrives on '
+                        f'{sup.ns.rstrip("/")}/goal (geometry_msgs/PoseStamped)')
             code = supervise(sup, stop, monitor, args)
     finally:
         sup.stop()

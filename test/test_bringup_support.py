@@ -81,6 +81,17 @@ def test_sim_children_in_start_order_with_world_values():
     assert by['ellipse_estimator']['arena'] == [float(v) for v in world.arena]
 
 
+@pytest.mark.parametrize('goal, waits', [([], True), (['--goal', '1.5', '1.0'], False)])
+def test_a_real_robot_without_a_goal_waits_for_one(goal, waits):
+    # the config's goal is for the simulated default world: a real robot must not head there
+    args = bringup.build_parser().parse_args(['--robot', '--port', '/dev/ttyUSB7'] + goal)
+    by = {s.name: s.params for s in bringup.child_specs(args, None)}
+    for node in ('action_selector', 'navigation_controller'):
+        assert by[node].get('use_goal_parameters', True) is not waits
+        if not waits:
+            assert (by[node]['goal_x'], by[node]['goal_y']) == (1.5, 1.0)
+
+
 def test_describe_exit():
     assert describe_exit(3) == 'exit code 3'
     assert describe_exit(-9) == 'signal SIGKILL'

@@ -220,11 +220,11 @@ class NavGains:
             raise GainsError(f'xi must be >= 0, got {self.xi}')
         if self.xi >= self.margin + self.robot_radius:
             raise GainsError(f'xi={self.xi} must be < margin + robot_radius '
-                             f'({self.margin + self.robot_radius}): the attractive orbit '
+                             f'({self.margin + self.robot_radius:.6g}): the attractive orbit '
                              f'would cut into the obstacle')
         if self.handover and self.handover_distance > self.margin + self.robot_radius + 1e-12:
             raise GainsError(f'handover_distance={self.handover_distance} must be <= margin + '
-                             f'robot_radius ({self.margin + self.robot_radius}) with handover on: '
+                             f'robot_radius ({self.margin + self.robot_radius:.6g}) with handover on: '
                              f'the robot would never leave the orbit of a lone circle')
         if self.l1 > self.target_radius:
             raise GainsError(f'l1={self.l1} must be <= target_radius={self.target_radius} '
