@@ -96,14 +96,16 @@ class ActionSelectorNode(Node):
         self._last_goal_params = new[0].goal
 
     def _on_pose(self, msg: PoseStamped) -> None:
-        if not self._inputs.set_pose(msg, time.monotonic()):
-            self.get_logger().warn('non-finite pose ignored', throttle_duration_sec=2.0)
+        error = self._inputs.set_pose(msg, time.monotonic(), self._live.current[0].frame_id)
+        if error is not None:
+            self.get_logger().error(f'pose ignored: {error}', throttle_duration_sec=2.0)
 
     def _on_obstacles(self, raw: bytes) -> None:
-        error = self._inputs.set_raw_obstacles(raw, time.monotonic())
+        error = self._inputs.set_raw_obstacles(raw, time.monotonic(),
+                                               self._live.current[0].frame_id)
         if error is not None:
-            self.get_logger().error(f'an obstacles message that is no MarkerArray, ignored '
-                                    f'({error})', throttle_duration_sec=2.0)
+            self.get_logger().error(f'obstacles message ignored: {error}',
+                                    throttle_duration_sec=2.0)
 
     def _on_goal(self, msg: PoseStamped) -> None:
         if self._inputs.set_goal(msg, self._live.current[0].frame_id, self.get_logger()):

@@ -30,6 +30,16 @@ DEFAULT_HEIGHT = 0.1
 """Default cylinder height [m] of obstacle markers."""
 
 
+class FrameError(ValueError):
+    """A message in a frame other than the node's fixed frame."""
+
+
+def check_frame(got: str, expected: str | None, what: str) -> None:
+    """Raise :class:`FrameError` unless ``got`` is ``expected`` or empty (None: no check)."""
+    if expected is not None and got not in ('', expected):
+        raise FrameError(f'{what} in frame "{got}", expected "{expected}"')
+
+
 # --------------------------------------------------------------------------
 # Angles and time
 # --------------------------------------------------------------------------
@@ -108,8 +118,17 @@ def pose_to_array(pose: Pose) -> np.ndarray:
     return np.array(values, dtype=float)
 
 
-def pose_stamped_to_array(msg: PoseStamped) -> np.ndarray:
-    """Return ``(x, y, theta)`` of a ``geometry_msgs/PoseStamped``, shape (3,)."""
+def pose_stamped_to_array(msg: PoseStamped, frame_id: str | None = None) -> np.ndarray:
+    """Return ``(x, y, theta)`` of a ``geometry_msgs/PoseStamped``, shape (3,).
+
+    Raises
+    ------
+    FrameError
+        With ``frame_id``: if the pose is in another frame (empty is taken as it).
+    ValueError
+        If the pose is not finite.
+    """
+    check_frame(msg.header.frame_id, frame_id, 'pose')
     return pose_to_array(msg.pose)
 
 
@@ -433,27 +452,38 @@ def ellipses_to_marker_array(ellipses: np.ndarray, ids: Sequence[int], ns: str, 
     return msg
 
 
-def marker_array_to_ellipses(msg: MarkerArray) -> tuple[np.ndarray, list[tuple[str, int]]]:
+def marker_array_to_ellipses(msg: MarkerArray, frame_id: str | None = None
+                             ) -> tuple[np.ndarray, list[tuple[str, int]]]:
     """Return the ellipses of a MarkerArray, shape (M, 5), and their ``(ns, id)`` keys.
 
     DELETE/DELETEALL entries and invalid markers are skipped (invalid content
     is not an obstacle we can avoid; the publisher is responsible for it).
+
+    Raises
+    ------
+    FrameError
+        With ``frame_id``: if an ADD marker is in another frame (an empty
+        ``frame_id`` is taken as that frame). Its geometry cannot be placed.
     """
     return _cylinders_to_ellipses(
-        (m.ns, m.id, m.type, m.action, (m.pose.position.x, m.pose.position.y),
-         (m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
-          m.pose.orientation.w), (m.scale.x, m.scale.y)) for m in msg.markers)
+        ((m.ns, m.id, m.type, m.action, (m.pose.position.x, m.pose.position.y),
+          (m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
+           m.pose.orientation.w), (m.scale.x, m.scale.y), m.header.frame_id)
+         for m in msg.markers), frame_id)
 
 
-def _cylinders_to_ellipses(markers) -> tuple[np.ndarray, list[tuple[str, int]]]:
-    """Ellipses (M, 5) and keys of ``(ns, id, type, action, xy, xyzw, scale_xy)`` fields.
+def _cylinders_to_ellipses(markers, frame_id: str | None = None
+                           ) -> tuple[np.ndarray, list[tuple[str, int]]]:
+    """Ellipses (M, 5) and keys of ``(ns, id, type, action, xy, xyzw, scale_xy, frame)`` fields.
 
-    DELETE/DELETEALL entries and invalid markers are skipped.
+    DELETE/DELETEALL entries and invalid markers are skipped; an ADD marker
+    in a frame other than ``frame_id`` (if given) raises :class:`FrameError`.
     """
     rows, keys = [], []
-    for ns, marker_id, marker_type, action, xy, xyzw, scale_xy in markers:
+    for ns, marker_id, marker_type, action, xy, xyzw, scale_xy, frame in markers:
         if action != Marker.ADD:
             continue
+        check_frame(frame, frame_id, f'marker {ns}/{marker_id}')
         try:
             rows.append(_cylinder_to_ellipse(ns, marker_id, marker_type, xy, xyzw, scale_xy))
         except ValueError:
@@ -464,7 +494,7 @@ def _cylinders_to_ellipses(markers) -> tuple[np.ndarray, list[tuple[str, int]]]:
 
 _MARKER_FIELDS = ('ns', 'id', 'type', 'action', 'pose.position.x', 'pose.position.y',
                   'pose.orientation.x', 'pose.orientation.y', 'pose.orientation.z',
-                  'pose.orientation.w', 'scale.x', 'scale.y')
+                  'pose.orientation.w', 'scale.x', 'scale.y', 'header.frame_id')
 @functools.cache
 def _raw_markers():
     """The raw MarkerArray reader and the indices of ``_MARKER_FIELDS``, made on first use.
@@ -478,7 +508,8 @@ def _raw_markers():
     return reader, [reader.names.index(f) for f in _MARKER_FIELDS]
 
 
-def raw_marker_array_to_ellipses(raw: bytes) -> tuple[np.ndarray, list[tuple[str, int]]]:
+def raw_marker_array_to_ellipses(raw: bytes, frame_id: str | None = None
+                                 ) -> tuple[np.ndarray, list[tuple[str, int]]]:
     """:func:`marker_array_to_ellipses` of a serialized MarkerArray.
 
     Reads the markers' fields from the bytes (:mod:`ellipse_nav.cdr`, 4-5
@@ -491,6 +522,8 @@ def raw_marker_array_to_ellipses(raw: bytes) -> tuple[np.ndarray, list[tuple[str
     raw : bytes
         A MarkerArray as a ``raw=True`` subscription gives it (CDR,
         encapsulation header included).
+    frame_id : str, optional
+        The frame every ADD marker must be in (or empty); None: no check.
 
     Returns
     -------
@@ -501,6 +534,8 @@ def raw_marker_array_to_ellipses(raw: bytes) -> tuple[np.ndarray, list[tuple[str
 
     Raises
     ------
+    FrameError
+        If an ADD marker is in another frame than ``frame_id``.
     Exception
         Whatever ``rclpy.serialization.deserialize_message`` raises on bytes
         that are not a MarkerArray at all.
@@ -512,12 +547,12 @@ def raw_marker_array_to_ellipses(raw: bytes) -> tuple[np.ndarray, list[tuple[str
         reader, fields = found
         markers = reader.read(raw)
     except ValueError:
-        return marker_array_to_ellipses(deserialize_message(raw, MarkerArray))
+        return marker_array_to_ellipses(deserialize_message(raw, MarkerArray), frame_id)
     pick = operator.itemgetter(*fields)
     return _cylinders_to_ellipses(
-        (ns, marker_id, marker_type, action, (x, y), (qx, qy, qz, qw), (sx, sy))
-        for ns, marker_id, marker_type, action, x, y, qx, qy, qz, qw, sx, sy
-        in map(pick, markers))
+        ((ns, marker_id, marker_type, action, (x, y), (qx, qy, qz, qw), (sx, sy), frame)
+         for ns, marker_id, marker_type, action, x, y, qx, qy, qz, qw, sx, sy, frame
+         in map(pick, markers)), frame_id)
 
 
 @functools.cache

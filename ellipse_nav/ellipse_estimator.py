@@ -148,13 +148,21 @@ class EllipseEstimatorNode(Node):
 
     def _on_pose(self, msg: PoseStamped) -> None:
         try:
-            self._pose = conversions.pose_stamped_to_array(msg)
+            self._pose = conversions.pose_stamped_to_array(msg, self._live.current['frame_id'])
+        except conversions.FrameError as exc:     # IR hits would be placed in the wrong frame
+            self.get_logger().error(f'pose ignored: {exc}', throttle_duration_sec=2.0)
+            return
         except ValueError:
             return
         self._pose_time = time.monotonic()
 
     def _on_camera(self, msg: MarkerArray) -> None:
-        ellipses, keys = conversions.marker_array_to_ellipses(msg)
+        try:
+            ellipses, keys = conversions.marker_array_to_ellipses(
+                msg, self._live.current['frame_id'])
+        except conversions.FrameError as exc:
+            self.get_logger().error(f'obstacles/camera ignored: {exc}', throttle_duration_sec=2.0)
+            return
         self._camera, self._camera_ids = ellipses, [k[1] for k in keys]
         self._camera_time = time.monotonic()
 

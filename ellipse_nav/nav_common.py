@@ -252,16 +252,21 @@ class NavInputs:
         self.obstacles_time = -math.inf
         self.goal_msg: tuple[float, float] | None = None
 
-    def set_pose(self, msg: PoseStamped, now: float) -> bool:
-        """Store a pose; return False (and keep the old one) if it is not finite."""
-        try:
-            self.pose = conversions.pose_stamped_to_array(msg)
-        except ValueError:
-            return False
-        self.pose_time = now
-        return True
+    def set_pose(self, msg: PoseStamped, now: float, frame_id: str) -> str | None:
+        """Store a pose in ``frame_id`` (or with an empty frame); else say why not.
 
-    def set_raw_obstacles(self, raw: bytes, now: float) -> str | None:
+        Returns None if stored; else the reason (not finite, another frame),
+        the old pose and its time kept, so a wrong pose source ends in the
+        stale-pose stop rather than in navigation on the wrong geometry.
+        """
+        try:
+            self.pose = conversions.pose_stamped_to_array(msg, frame_id)
+        except ValueError as exc:
+            return str(exc) if isinstance(exc, conversions.FrameError) else 'non-finite pose'
+        self.pose_time = now
+        return None
+
+    def set_raw_obstacles(self, raw: bytes, now: float, frame_id: str) -> str | None:
         """Store the full obstacle set of a serialized MarkerArray (invalid markers skipped).
 
         Parameters
@@ -270,18 +275,24 @@ class NavInputs:
             What a ``raw=True`` subscription gives.
         now : float
             Arrival time [s, monotonic].
+        frame_id : str
+            The node's fixed frame: a set with a marker in another frame is
+            refused as a whole.
 
         Returns
         -------
         str or None
-            None if stored; else why not (the bytes are no MarkerArray at
-            all: rclpy's deserializer refused them too), the previous set
-            and its time kept.
+            None if stored; else why not (a marker in another frame, or
+            bytes that are no MarkerArray at all: rclpy's deserializer
+            refused them too), the previous set and its time kept.
         """
         try:
-            self.obstacles, self.obstacle_keys = conversions.raw_marker_array_to_ellipses(raw)
+            self.obstacles, self.obstacle_keys = conversions.raw_marker_array_to_ellipses(
+                raw, frame_id)
+        except conversions.FrameError as exc:
+            return str(exc)
         except Exception as exc:  # noqa: BLE001 - rclpy raises various types on bad bytes
-            return f'{type(exc).__name__}: {exc}'
+            return f'no MarkerArray ({type(exc).__name__}: {exc})'
         self.obstacles_time = now
         return None
 

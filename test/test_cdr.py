@@ -151,10 +151,40 @@ def test_bytes_the_reader_refuses_go_through_rclpy(monkeypatch):
 def test_unreadable_obstacles_keep_the_last_set_and_its_time():
     inputs = NavInputs()
     good = serialize_message(MarkerArray(markers=[_cylinder(1.0, 1.0, 0.3, 0.1, 0.2)]))
-    assert inputs.set_raw_obstacles(good, 5.0) is None
-    error = inputs.set_raw_obstacles(good[:20], 6.0)
+    assert inputs.set_raw_obstacles(good, 5.0, 'world') is None
+    error = inputs.set_raw_obstacles(good[:20], 6.0, 'world')
     assert isinstance(error, str) and error
     assert inputs.obstacles_time == 5.0 and inputs.obstacle_keys == [('map', 0)]
+
+
+def test_obstacles_in_another_frame_are_refused_as_a_set_by_both_readers(monkeypatch):
+    inputs = NavInputs()
+    odom = conversions.ellipse_to_marker((2.0, 1.0, 0.2, 0.1, 0.0), 3, 'ir', 'odom', Time())
+    unframed = conversions.ellipse_to_marker((1.0, 2.0, 0.2, 0.1, 0.0), 4, 'ir', '', Time())
+    mixed = serialize_message(MarkerArray(markers=[_cylinder(1.0, 1.0, 0.3, 0.1, 0.2), odom]))
+    plain = serialize_message(MarkerArray(markers=[_cylinder(1.0, 1.0, 0.3, 0.1, 0.2),
+                                                   unframed]))
+    assert inputs.set_raw_obstacles(plain, 5.0, 'world') is None      # empty frame: the node's
+    assert inputs.obstacle_keys == [('map', 0), ('ir', 4)]
+    error = inputs.set_raw_obstacles(mixed, 6.0, 'world')
+    assert 'ir/3' in error and '"odom"' in error and '"world"' in error
+    assert inputs.obstacles_time == 5.0 and inputs.obstacle_keys == [('map', 0), ('ir', 4)]
+    assert inputs.set_raw_obstacles(mixed, 7.0, 'odom') is not None   # the map marker now
+    monkeypatch.setattr(conversions, '_raw_markers', lambda: None)     # rclpy's reader
+    with pytest.raises(conversions.FrameError, match='ir/3'):
+        conversions.raw_marker_array_to_ellipses(mixed, 'world')
+    assert len(conversions.raw_marker_array_to_ellipses(mixed)[1]) == 2   # no frame: no check
+
+
+def test_a_pose_in_another_frame_is_refused_and_the_old_one_kept():
+    inputs = NavInputs()
+    pose = conversions.array_to_pose_stamped((1.0, 2.0, 0.5), 'world', Time())
+    assert inputs.set_pose(pose, 1.0, 'world') is None
+    odom = conversions.array_to_pose_stamped((3.0, 3.0, 0.0), 'odom', Time())
+    assert '"odom"' in inputs.set_pose(odom, 2.0, 'world')
+    unframed = conversions.array_to_pose_stamped((np.nan, 3.0, 0.0), '', Time())
+    assert inputs.set_pose(unframed, 3.0, 'world') == 'non-finite pose'
+    assert inputs.pose_time == 1.0 and inputs.pose == pytest.approx([1.0, 2.0, 0.5])
 
 
 def test_a_string_ends_at_its_first_nul_as_rclpy_reads_it():

@@ -249,8 +249,11 @@ def test_estimator_refuses_an_arena_that_is_not_a_box(arena):
 
 # ------------------------------------------------------------------ selector and controller
 
-def _feeder(rig, pose, obstacles, period=0.02):
-    """Publish ``pose[0]`` and ``obstacles[0]`` (mutable holders) until ``stop`` is set."""
+def _feeder(rig, pose, obstacles, period=0.02, frame=('world',)):
+    """Publish ``pose[0]`` and ``obstacles[0]`` (mutable holders) until ``stop`` is set.
+
+    ``frame[0]`` is the pose's frame_id (a list to change it on the way).
+    """
     pose_pub = rig.node.create_publisher(PoseStamped, 'pose', qos.SENSOR)
     obs_pub = rig.node.create_publisher(MarkerArray, 'obstacles', qos.LATCHED)
     stop = threading.Event()
@@ -260,7 +263,7 @@ def _feeder(rig, pose, obstacles, period=0.02):
         while not stop.is_set():
             stamp = rig.stamp()
             if not paused.is_set():
-                pose_pub.publish(conversions.array_to_pose_stamped(pose[0], 'world', stamp))
+                pose_pub.publish(conversions.array_to_pose_stamped(pose[0], frame[0], stamp))
             obs_pub.publish(conversions.ellipses_to_marker_array(
                 obstacles[0], list(range(len(obstacles[0]))), 'map', 'world', stamp))
             time.sleep(period)
@@ -440,6 +443,24 @@ def test_controller_stops_on_stale_pose_and_resumes():
         time.sleep(0.25)
         times = [t for t, _ in rig.got['cmd_vel'] if t > t0]
         assert len(times) >= 8 and max(np.diff(times)) < 0.1
+    finally:
+        _close(rig, stop, thread)
+
+
+def test_controller_refuses_a_pose_in_another_frame_and_stays_stopped():
+    from ellipse_nav.navigation_controller import NavigationControllerNode
+    rig = Rig(NavigationControllerNode, {'goal_x': 2.0, 'goal_y': 0.3})
+    pose, frame = [np.array([0.3, 0.3, 0.0])], ['odom']
+    rig.listen(Twist, 'cmd_vel', qos.COMMAND)
+    rig.listen(String, 'nav/mode', qos.LATCHED)
+    stop, _, thread = _feeder(rig, pose, [np.zeros((0, 5))], frame=frame)
+    try:
+        assert wait_until(lambda: len(rig.got['cmd_vel']) >= 20, 10.0)   # a second of steps
+        assert _mode(rig) == 'stopped'
+        assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for _, m in rig.got['cmd_vel'])
+        frame[0] = 'world'                                # the right source: it drives
+        assert wait_until(lambda: rig.last('cmd_vel').linear.x > 0.1, 5.0)
+        assert _mode(rig) == 'attraction'
     finally:
         _close(rig, stop, thread)
 
