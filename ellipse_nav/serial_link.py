@@ -273,10 +273,13 @@ class SerialLink:
             self._stats.firmware = f'{version}.{revision}'
             n = self._stats.connects
         self._push(Sample('connected', time.monotonic(), (version, revision), self._units))
+        top = self._drive.max_speed / self._units.speed_per_mm_s / 1000.0
         self._log('info', f'{"re" if n > 1 else ""}connected to {cfg.port}: firmware '
                           f'{version}.{revision}, wheels stopped, '
                           f'{self._units.mm_per_pulse} mm/pulse, '
-                          f'{self._units.speed_per_mm_s} units per mm/s')
+                          f'{self._units.speed_per_mm_s} units per mm/s: wheels capped at '
+                          f'{self._drive.max_speed} units = {top:.3f} m/s (faster commands '
+                          f'are scaled down, keeping the turning radius)')
         self._next_cycle = time.monotonic()
         return None
 

@@ -149,3 +149,16 @@ def test_a_new_reason_for_failing_to_connect_is_warned_too(tmp_path):
     finally:
         link.stop()
 
+
+
+def test_the_connect_log_gives_the_wheel_cap_in_the_robots_units(robot):
+    # 43000 speed units are 0.197 m/s with firmware 3 units (218.72 per mm/s)
+    messages: list[tuple[str, str]] = []
+    link = _started_link(robot, messages, 0.05, 0.2)
+    try:
+        assert wait_until(lambda: link.stats().connects == 1, 5.0), messages
+        assert link.stats().firmware == '3.0'              # the model's default firmware
+        text = next(t for level, t in messages if 'connected to' in t)
+        assert '43000 units = 0.197 m/s' in text, text     # 43000 / 218.72 mm/s (khepera3.md)
+    finally:
+        link.stop()
