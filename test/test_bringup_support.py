@@ -18,6 +18,7 @@ import yaml
 from ellipse_nav import bringup
 from ellipse_nav.bringup_support import (ChildSpec, Supervisor, describe_exit, normalise_ns,
                                          qualified_name, write_params_file)
+from helpers_ros import wait_until
 
 
 def test_params_file_is_keyed_by_the_fully_qualified_name(tmp_path):
@@ -140,6 +141,11 @@ def _events(log: Path) -> list[tuple[float, str, str]]:
     return [(float(t), name, what) for t, name, what in rows]
 
 
+def _all_up(out: io.StringIO, names, timeout: float = 10.0) -> bool:
+    """Wait until each script said "up", which it does after installing its trap."""
+    return wait_until(lambda: all(f'[{n}] {n} up' in out.getvalue() for n in names), timeout)
+
+
 def test_stop_goes_stage_by_stage_and_kills_the_stubborn(scripts):
     log = scripts / 'events.log'
     log.touch()
@@ -149,7 +155,7 @@ def test_stop_goes_stage_by_stage_and_kills_the_stubborn(scripts):
     for name in ('sup_a', 'sup_b', 'sup_c', 'sup_d'):
         sup.start(ChildSpec(name, name), should_abort=lambda: False)
     assert sup.first_dead() is None
-    time.sleep(0.2)   # let the shells install their traps
+    assert _all_up(out, ('sup_a', 'sup_b', 'sup_c', 'sup_d'))   # traps installed
     t0 = time.monotonic()
     sup.stop()
     elapsed = time.monotonic() - t0
@@ -168,11 +174,12 @@ def test_stop_goes_stage_by_stage_and_kills_the_stubborn(scripts):
 def test_first_dead_names_the_culprit(scripts):
     log = scripts / 'events.log'
     log.touch()
-    sup = _Sup('/', [('sup_a', 'sup_b')], grace=0.5, total_budget=2.0, out=io.StringIO(),
+    out = io.StringIO()
+    sup = _Sup('/', [('sup_a', 'sup_b')], grace=0.5, total_budget=2.0, out=out,
                log=log, ignore=set())
     for name in ('sup_a', 'sup_b'):
         sup.start(ChildSpec(name, name), should_abort=lambda: False)
-    time.sleep(0.2)
+    assert _all_up(out, ('sup_a', 'sup_b'))
     sup.children[1].signal(9)
     deadline = time.monotonic() + 5.0
     while sup.first_dead() is None and time.monotonic() < deadline:

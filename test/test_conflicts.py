@@ -159,21 +159,28 @@ def test_no_merge_that_would_swallow_the_target():
 
 
 def test_robot_goes_round_a_pair_instead_of_into_their_gap():
+    # the gap (0.16 m between the ellipses, for a 0.13 m robot) is a trap without R2
+    from ellipse_nav.core import kinematics
     pair = np.array([[[1.5, -0.16, 0.3, 0.08, 0.0], [1.5, 0.16, 0.3, 0.08, 0.0]]])
     for merge in (True, False):
         gains = NavGains(merge_conflicts=merge)
         pose, mem = np.array([[0.0, 0.0, 0.0]]), nav.NavMemory.empty(1)
-        clearance = np.inf
+        clearance, beside = np.inf, []      # |y| while beside the pair (1.2 < x < 1.8)
         for _ in range(2000):
             out = nav.navigation_step(pose, np.array([[3.0, 0.0]]), pair, np.ones((1, 2), bool),
                                       gains, mem)
             if out.mode[0] == nav.MODE_REACHED:
                 break
-            from ellipse_nav.core import kinematics
             pose = kinematics.integrate(pose, out.v, out.w, 0.02)
-            clearance = min(clearance, ellipse.distance_only(pair[0], pose[:, :2]).min() - G.robot_radius)
-        if merge:
+            if 1.2 < pose[0, 0] < 1.8:
+                beside.append(abs(pose[0, 1]))
+            clearance = min(clearance, ellipse.distance_only(pair[0], pose[:, :2]).min()
+                            - G.robot_radius)
+        if merge:                                   # round the outside of the pair
             assert out.mode[0] == nav.MODE_REACHED and clearance > 0.0
+            assert min(beside) > 0.16 + 0.08
+        else:                                       # the paper's method heads into the gap
+            assert out.mode[0] != nav.MODE_REACHED and min(beside) < 0.08
 
 
 def test_arena_walls_stay_outside_the_arena_and_touch_mid_side():

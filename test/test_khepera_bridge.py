@@ -16,6 +16,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry
+from rclpy.time import Time
 from sensor_msgs.msg import Range
 
 from ellipse_nav import conversions, qos
@@ -135,7 +136,7 @@ def clean(tmp_path_factory):
     fake = NodeProcess(['fake_khepera', '--ros-args', '-p', f'world_file:={world}',
                         '-p', f'device_path:={device}', '-p', f'trace_file:={trace}',
                         '-p', 'seed:=3', '-p', f'encoder_start:={ENCODER_START}'], env, tmp)
-    wait_until(lambda: (tmp / 'k3').exists(), 15.0)
+    assert wait_until(lambda: (tmp / 'k3').exists(), 15.0), fake.log()
     bridge = NodeProcess(['khepera_bridge', '--ros-args', '-p', f'port:={device}',
                           '-p', f'cmd_timeout:={CMD_TIMEOUT}'], env, tmp)
     rig = Rig(DOMAIN_CLEAN)
@@ -153,7 +154,9 @@ def clean(tmp_path_factory):
 
 def test_obstacle_5cm_ahead_reads_on_the_front_sensors_and_inf_behind(clean):
     rig, *_ = clean
-    time.sleep(0.2)  # let a few fresh IR cycles arrive (data, not discovery)
+    t0 = rig.probe.node.get_clock().now().nanoseconds    # readings taken from now on
+    assert rig.probe.wait_for(lambda: all(
+        Time.from_msg(m.header.stamp).nanoseconds > t0 for m in list(rig.ranges.values())), 5.0)
     front = [rig.ranges['front_left'].range, rig.ranges['front_right'].range]
     print(f'front_left {front[0]:.4f} m, front_right {front[1]:.4f} m, '
           f'back {rig.ranges["back"].range}')
@@ -234,13 +237,18 @@ def test_no_cmd_vel_within_timeout_stops_the_wheels(clean):
     rig.send(0.05, 0.0)
     time.sleep(0.5)
     t_last = rig.silence()
-    time.sleep(CMD_TIMEOUT + 0.4)
-    rows = [(t, _speeds(line)) for t, line in _trace(trace) if line.startswith('D')]
-    first_zero = next(t for t, s in rows if t > t_last and s == (0, 0))
+
+    def d_rows():
+        return [(t, _speeds(line)) for t, line in _trace(trace) if line.startswith('D')]
+    # wait for the stop itself, then for a few cycles after it (no fixed sleep)
+    assert wait_until(lambda: any(t > t_last and s == (0, 0) for t, s in d_rows()),
+                      CMD_TIMEOUT + 5.0), bridge.log()
+    first_zero = next(t for t, s in d_rows() if t > t_last and s == (0, 0))
     print(f'cmd_timeout {CMD_TIMEOUT} s: wheels commanded to 0 after '
           f'{first_zero - t_last:.3f} s of silence')
     assert first_zero - t_last <= CMD_TIMEOUT + SLACK
-    assert all(s == (0, 0) for t, s in rows if t > first_zero)
+    assert wait_until(lambda: sum(t > first_zero for t, _ in d_rows()) >= 5, 5.0)
+    assert all(s == (0, 0) for t, s in d_rows() if t > first_zero)
 
 
 def _set_parameter(rig, name, value):
