@@ -102,14 +102,26 @@ RULE_SETS = {
 """Rule sets ``--rules`` times (NavGains overrides; R9 stays on in all)."""
 
 
+NEAR_TARGET = START[:2] + 0.1 * np.array([math.cos(START[2]), math.sin(START[2])])
+"""A target 0.1 m ahead of the start: the way there is clear (attraction only)."""
+
+
+ATTRACTION_CASE = 'defaults in attraction (nothing in the way)'
+"""The ``--rules`` case of a robot heading for :data:`NEAR_TARGET`."""
+
+
 def navigator_step_times(n_obstacles: int, samples: int, overrides: dict,
-                         cached: bool) -> list[float]:
-    """Time of ``navigation_step`` alone on one robot moving past ``n_obstacles`` [s]."""
+                         cached: bool, attraction: bool = False) -> list[float]:
+    """Time of ``navigation_step`` alone on one robot moving past ``n_obstacles`` [s].
+
+    The robot avoids an obstacle on its way to (2.7, 2.7), or with
+    ``attraction`` heads for :data:`NEAR_TARGET` with nothing in the way.
+    """
     from ellipse_nav.core import control, navigator
     gains = control.NavGains(**overrides)
     obstacles = random_obstacles(n_obstacles)[None]
     valid = np.ones(obstacles.shape[:2], dtype=bool)
-    target = np.array([[2.7, 2.7]])
+    target = NEAR_TARGET[None] if attraction else np.array([[2.7, 2.7]])
     memory = navigator.NavMemory.empty(1)
     cache = navigator.ObstacleCache(obstacles, valid, gains) if cached else None
     times = []
@@ -124,13 +136,15 @@ def navigator_step_times(n_obstacles: int, samples: int, overrides: dict,
 
 def print_rules(obstacle_counts: list[int], samples: int) -> None:
     """Print ``navigation_step`` times per rule set, computed and cached."""
+    cases = [(name, overrides, False) for name, overrides in RULE_SETS.items()]
+    cases.append((ATTRACTION_CASE, {}, True))
     for n in obstacle_counts:
-        for name, overrides in RULE_SETS.items():
+        for name, overrides, attraction in cases:
             for cached in (False, True):
                 label = 'with the obstacle cache' if cached else 'every step computed'
+                times = navigator_step_times(n, samples, overrides, cached, attraction)
                 print(f'navigation_step {n:4d} obstacles, {name}, {label}: '
-                      f'{percentiles(navigator_step_times(n, samples, overrides, cached))}',
-                      flush=True)
+                      f'{percentiles(times)}', flush=True)
 
 
 def plan_times(n_obstacles: int, samples: int = 20) -> list[float]:

@@ -10,14 +10,29 @@ DOMAIN = 50          # this module's ROS domain (the floor test's client and ech
 def test_rules_prints_every_rule_set_computed_and_cached(capsys):
     assert benchmark_graph.main(['--rules', '--obstacles', '3', '12', '--samples', '5']) == 0
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith('navigation_step')]
-    assert len(lines) == 2 * 2 * len(benchmark_graph.RULE_SETS)
-    for name in benchmark_graph.RULE_SETS:
+    assert len(lines) == 2 * 2 * (len(benchmark_graph.RULE_SETS) + 1)
+    for name in list(benchmark_graph.RULE_SETS) + [benchmark_graph.ATTRACTION_CASE]:
         for n in (3, 12):
             for label in ('every step computed', 'with the obstacle cache'):
                 line = next(ln for ln in lines if f' {n} obstacles, {name}, {label}:' in ln)
                 p50, p99 = (float(x) for x in re.findall(r'p(?:50|99) ([0-9.]+) ms', line))
                 assert 0.0 < p50 <= p99
                 assert '(n=5)' in line
+
+
+def test_the_timed_robot_avoids_on_its_way_and_not_on_the_short_one():
+    import numpy as np
+    from ellipse_nav.core import control, navigator
+    for n in (10, 40, 160):
+        obstacles = benchmark_graph.random_obstacles(n)[None]
+        for target, mode in (([2.7, 2.7], navigator.MODE_AVOIDANCE),
+                             (benchmark_graph.NEAR_TARGET, navigator.MODE_ATTRACTION)):
+            for dx in (0.0, 0.049):                   # the ends of the timed poses
+                out = navigator.navigation_step(
+                    (benchmark_graph.START + [dx, 0.0, 0.0])[None], np.array([target]),
+                    obstacles, np.ones((1, n), bool), control.NavGains(),
+                    navigator.NavMemory.empty(1), dt=0.02)
+                assert out.mode[0] == mode, (n, target, dx)
 
 
 def test_the_navigator_timing_uses_every_sample_after_the_warm_up():

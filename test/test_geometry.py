@@ -39,7 +39,7 @@ def test_wrap_angle_stays_in_its_half_open_range_at_the_edges():
     np.testing.assert_allclose(np.cos(y), np.cos(x), atol=1e-12)
     np.testing.assert_allclose(np.sin(y), np.sin(x), atol=1e-12)
     assert wrap_angle(np.pi) == -np.pi and wrap_angle(-np.pi) == -np.pi
-    assert isinstance(wrap_angle(0.5), float)
+    assert isinstance(wrap_angle(0.5), float) and isinstance(wrap_angle(np.pi), float)
 
 
 @pytest.mark.parametrize('shape', [(), (1,), (3, 4)])

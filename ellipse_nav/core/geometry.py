@@ -40,7 +40,8 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
         -pi the modulo rounds up to pi; that gives -pi instead.
     """
     out = np.mod(np.asarray(angle, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
-    return out - (out >= np.pi) * (2.0 * np.pi)
+    edge = out >= np.pi
+    return np.where(edge, -np.pi, out)[()] if edge.any() else out
 
 
 def rotation_matrix(angle: np.ndarray | float) -> np.ndarray:
