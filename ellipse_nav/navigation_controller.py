@@ -239,7 +239,6 @@ class NavigationControllerNode(Node):
                                      self._ir.headings, mount_radius)
         dt = self._step_interval(now)
         nav_target = self._sub_target(replan, settings, target, obstacles, valid, dt)
-        self._publish_target(nav_target, settings)
         guide = None if self._replanner is None or replan is None else \
             self._replanner.guides(self._inputs.pose[None], nav_target[None])
         out = navigator.navigation_step(self._inputs.pose[None], nav_target[None], obstacles,
@@ -252,6 +251,7 @@ class NavigationControllerNode(Node):
             v = w = 0.0
         self._pub_cmd.publish(conversions.array_to_twist((v, w)))
         self.step_times.append(time.perf_counter() - start)
+        self._publish_target(nav_target, settings)      # after the command: not its latency
         self._pub_step.publish(conversions.make_float64(self.step_times[-1]))
         if len(self.step_times) > 10000:
             del self.step_times[:5000]
