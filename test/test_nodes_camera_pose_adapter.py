@@ -223,8 +223,10 @@ def test_repeated_stamp_is_ignored_and_reported(rig):
     for _ in range(5):
         rig.cam.publish(msg)   # a frozen tracker repeating its last frame
         time.sleep(0.03)
-    time.sleep(0.1)
-    assert rig.poses_after(t) == []
+    # then a fresh frame: once its pose is out, the repeats (sent before it) were handled
+    rig.cam.publish(conversions.array_to_pose_stamped([1.01, 1.0, 0.0], 'camera', rig.stamp()))
+    assert wait_until(lambda: len(rig.poses_after(t)) >= 1, 5.0)
+    assert rig.poses_after(t) == [pytest.approx([1.01, 1.0, 0.0])]
     assert log.warned('not newer')   # the user is told
 
 

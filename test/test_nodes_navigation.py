@@ -390,6 +390,7 @@ def test_controller_publishes_the_goal_then_r12s_sub_target_on_nav_target():
     obstacles = [np.array([[0.75, 0.3, 0.15, 0.15, 0.0]])]  # a disc on the way
     rig.listen(PointStamped, 'nav/target', qos.LATCHED)
     rig.listen(Marker, 'nav/plan', qos.LATCHED)
+    rig.listen(Twist, 'cmd_vel', qos.COMMAND)
     stop, _, thread = _feeder(rig, pose, obstacles)
     try:
         assert wait_until(lambda: rig.last('nav/target') is not None, 10.0)
@@ -405,8 +406,8 @@ def test_controller_publishes_the_goal_then_r12s_sub_target_on_nav_target():
         assert np.hypot(*(path - sub).T).min() < 0.05          # a point on the plan
         assert np.hypot(*(sub - pose[0][:2])) == pytest.approx(0.4, abs=0.05)  # lookahead
         # standing still, the point stays put: nav/target is not re-sent every step
-        n = len(rig.got['nav/target'])
-        time.sleep(0.3)
+        n, t = len(rig.got['nav/target']), time.monotonic()
+        assert wait_until(lambda: len(rig.since('cmd_vel', t)) >= 15, 5.0)   # 15 steps
         assert len(rig.got['nav/target']) <= n + 1
     finally:
         _close(rig, stop, thread)
