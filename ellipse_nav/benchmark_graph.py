@@ -483,8 +483,8 @@ def codec_times(n_obstacles: int, samples: int = 50) -> dict[str, list[float]]:
         'encode raw': lambda: conversions.ellipse_groups_to_raw_marker_array(
             [(ellipses, ids, 'map')], 'world', Time()),
         'decode rclpy': lambda: conversions.marker_array_to_ellipses(
-            deserialize_message(raw, MarkerArray)),
-        'decode raw': lambda: conversions.raw_marker_array_to_ellipses(raw),
+            deserialize_message(raw, MarkerArray), 'world'),
+        'decode raw': lambda: conversions.raw_marker_array_to_ellipses(raw, 'world'),
     }
     times: dict[str, list[float]] = {name: [] for name in steps}
     for _ in range(samples):

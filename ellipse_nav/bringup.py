@@ -146,7 +146,10 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
         if node not in names:
             raise ValueError(f'--param for unknown node {node!r} (nodes: {", ".join(sorted(names))})')
     for spec in specs:
-        spec.params.update(overrides.get(spec.name, {}))
+        mine = overrides.get(spec.name, {})
+        if 'goal_x' in mine or 'goal_y' in mine:     # a goal given as a parameter is used
+            spec.params.pop('use_goal_parameters', None)
+        spec.params.update(mine)
     return specs
 
 

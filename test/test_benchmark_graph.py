@@ -58,6 +58,7 @@ def test_the_floor_is_a_round_trip_through_a_separate_echo_process():
         assert result is not None, 'the echo node never matched the client'
         latencies, lost = result
         assert len(latencies) + lost == 30 and latencies   # the echo answered
+        assert all(0.0 < t < 1.0 for t in latencies)        # seconds, each within its wait
         # floor stops the echo process: its publisher is gone afterwards
         assert benchmark_graph._wait(lambda: client.cmd_publishers() == 0, 10.0)
     finally:

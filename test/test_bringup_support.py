@@ -82,7 +82,13 @@ def test_sim_children_in_start_order_with_world_values():
     assert by['ellipse_estimator']['arena'] == [float(v) for v in world.arena]
 
 
-@pytest.mark.parametrize('goal, waits', [([], True), (['--goal', '1.5', '1.0'], False)])
+ON_PARAMS = ['--param', 'action_selector:goal_x=1.5', '--param', 'action_selector:goal_y=1.0',
+             '--param', 'navigation_controller:goal_x=1.5',
+             '--param', 'navigation_controller:goal_y=1.0']
+
+
+@pytest.mark.parametrize('goal, waits', [([], True), (['--goal', '1.5', '1.0'], False),
+                                         (ON_PARAMS, False)])
 def test_a_real_robot_without_a_goal_waits_for_one(goal, waits):
     # the config's goal is for the simulated default world: a real robot must not head there
     args = bringup.build_parser().parse_args(['--robot', '--port', '/dev/ttyUSB7'] + goal)

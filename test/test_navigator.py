@@ -150,28 +150,32 @@ NAV_FIELDS = ('v', 'w', 'mode', 'active', 'direction', 'repulsive', 'v1', 'v2', 
               'limit_cycle')
 
 
-@pytest.mark.parametrize('wall_side', [False, True])
-def test_a_mixed_batch_steps_each_robot_exactly_as_alone(wall_side):
-    """Robots in attraction next to robots in avoidance: the same bits as each alone, always."""
-    gains = NavGains(wall_side=wall_side)
-    rng = np.random.default_rng(11)
-    w, n, dt = 8, 6, 0.02
-    pose = np.column_stack([rng.uniform(0.0, 0.5, w), rng.uniform(-0.8, 0.8, w),
-                            rng.uniform(-np.pi, np.pi, w)])
-    obstacles = np.column_stack([rng.uniform(1.0, 2.5, w * n), rng.uniform(-1.0, 1.0, w * n),
-                                 rng.uniform(0.1, 0.3, w * n), rng.uniform(0.05, 0.1, w * n),
-                                 rng.uniform(-3, 3, w * n)]).reshape(w, n, 5)
-    # rooms whose bottom wall is near some obstacles (R8), each at a distance of its own
-    arena = np.column_stack([np.full(w, -0.5), np.full(w, 3.5), -1.15 - rng.uniform(0, 0.15, w),
-                             np.full(w, 1.3)])
-    obstacles = np.concatenate([obstacles, nav.arena_walls(arena)], axis=1)
+def _steps_as_alone(gains, pose, target, obstacles, steps=80, dt=0.02):
+    """Step a batch and each robot alone; assert the same bits; return per-step flags.
+
+    Returns ``(mixed, reruns)``: steps whose batch had robots in avoidance and
+    in attraction both, and batch steps where R8 ran Algorithm 2 a second time.
+    """
+    w = pose.shape[0]
     valid = np.ones(obstacles.shape[:2], bool)
-    target = np.tile([3.0, 0.0], (w, 1))
     memory, alone = nav.NavMemory.empty(w), [nav.NavMemory.empty(1) for _ in range(w)]
-    mixed = 0
-    for _ in range(80):
-        out = nav.navigation_step(pose, target, obstacles, valid, gains, memory, dt=dt)
-        mixed += 0 < (out.mode == nav.MODE_AVOIDANCE).sum() < w
+    calls = []
+    original = nav.avoidance_command
+
+    def counted(*args, **kwargs):
+        calls.append(args[0].shape[0])
+        return original(*args, **kwargs)
+    mixed = reruns = 0
+    for _ in range(steps):
+        calls.clear()
+        nav.avoidance_command = counted
+        try:
+            out = nav.navigation_step(pose, target, obstacles, valid, gains, memory, dt=dt)
+        finally:
+            nav.avoidance_command = original
+        avoiding = int((out.mode == nav.MODE_AVOIDANCE).sum())
+        mixed += 0 < avoiding < w
+        reruns += len(calls) > 1
         for i in range(w):
             one = nav.navigation_step(pose[i:i + 1], target[i:i + 1], obstacles[i:i + 1],
                                       valid[i:i + 1], gains, alone[i], dt=dt)
@@ -182,7 +186,39 @@ def test_a_mixed_batch_steps_each_robot_exactly_as_alone(wall_side):
                 np.testing.assert_array_equal(getattr(alone[i], name)[0],
                                               getattr(memory, name)[i], err_msg=name)
         pose = kinematics.integrate(pose, out.v, out.w, dt)
+    return mixed, reruns
+
+
+@pytest.mark.parametrize('wall_side', [False, True])
+def test_a_mixed_batch_steps_each_robot_exactly_as_alone(wall_side):
+    """Robots in attraction next to robots in avoidance: the same bits as each alone, always."""
+    rng = np.random.default_rng(11)
+    w, n = 8, 6
+    pose = np.column_stack([rng.uniform(0.0, 0.5, w), rng.uniform(-0.8, 0.8, w),
+                            rng.uniform(-np.pi, np.pi, w)])
+    obstacles = np.column_stack([rng.uniform(1.0, 2.5, w * n), rng.uniform(-1.0, 1.0, w * n),
+                                 rng.uniform(0.1, 0.3, w * n), rng.uniform(0.05, 0.1, w * n),
+                                 rng.uniform(-3, 3, w * n)]).reshape(w, n, 5)
+    # rooms whose bottom wall is near some obstacles, each at a distance of its own
+    arena = np.column_stack([np.full(w, -0.5), np.full(w, 3.5), -1.15 - rng.uniform(0, 0.15, w),
+                             np.full(w, 1.3)])
+    obstacles = np.concatenate([obstacles, nav.arena_walls(arena)], axis=1)
+    target = np.tile([3.0, 0.0], (w, 1))
+    mixed, _ = _steps_as_alone(NavGains(wall_side=wall_side), pose, target, obstacles)
     assert mixed > 40                  # most steps had both kinds of robot in the batch
+
+
+def test_r8s_second_run_in_a_mixed_batch_is_each_robots_own():
+    # a disc 0.15 m above the bottom wall (a gap R8 avoids), every other robot in attraction
+    w = 8
+    arena = np.tile([-0.5, 3.5, -1.0, 1.3], (w, 1))
+    disc = np.tile([1.5, -0.73, 0.12, 0.12, 0.0], (w, 1, 1))
+    obstacles = np.concatenate([disc, nav.arena_walls(arena)], axis=1)
+    pose = np.column_stack([np.full(w, 0.5), -0.73 - np.linspace(0.01, 0.06, w), np.zeros(w)])
+    target = np.column_stack([np.full(w, 3.0), pose[:, 1]])
+    target[::2] = pose[::2, :2] + [0.1, 0.0]          # near targets, nothing in the way
+    mixed, reruns = _steps_as_alone(NavGains(wall_side=True), pose, target, obstacles, 60)
+    assert mixed == 60 and reruns >= 1
 
 
 def test_commands_respect_wheel_limits_everywhere():
