@@ -556,7 +556,16 @@ def test_ctrl_c_while_the_workers_send_their_runs_ends_the_survey(tmp_path):
             assert proc.poll() is None, proc.stderr.read()
             time.sleep(0.1)
         assert len(_workers(proc.pid)) >= 2, 'the workers never started'
-        time.sleep(1.0)      # into the batches, whose 200 runs all end together at t_max
+        # the batches' 200 runs all end together at t_max: the first one written (after the
+        # options line) means the workers are sending theirs now
+        results = tmp_path / 'results.jsonl'
+
+        def sending():
+            return results.exists() and len(results.read_text().splitlines()) >= 2
+        while not sending() and time.monotonic() < deadline + 60.0:
+            assert proc.poll() is None, proc.stderr.read()
+            time.sleep(0.01)
+        assert sending(), 'no run ever ended'
         proc.send_signal(signal.SIGINT)          # the parent only, as `kill -INT` does
         try:
             rc = proc.wait(timeout=60)

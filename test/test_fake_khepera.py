@@ -42,7 +42,9 @@ def fake(tmp_path_factory):
                         '-p', f'world_file:={world}', '-p', 'seed:=11',
                         '-p', f'camera_noise_xy:={CAMERA_SIGMA}',
                         '-p', f'camera_latency:={CAMERA_LATENCY}',
-                        '-p', 'camera_dropout:=0.2', '-p', 'camera_rate_hz:=30.0'],
+                        '-p', 'camera_dropout:=0.2', '-p', 'camera_rate_hz:=30.0',
+                        # the mover moves from the start, whichever tests ran before
+                        '-p', 'obstacles_wait_for_robot:=false'],
                        ros_env(DOMAIN), tmp)
     probe = Probe('fake_test_probe', DOMAIN)
     got = {'cam': [], 'cam_obs': [], 'truth': [], 'truth_obs': []}
@@ -176,16 +178,29 @@ def test_collision_blocks_the_disc_at_the_true_ellipse(fake):
     assert k3.encoder_delta(r1[0], r0[0]) * 0.03068 > 400.0   # ... but the wheels slip on
 
 
+def _stamp(msg) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def _camera_lags(got, frames) -> list[float]:
+    """Each camera frame's stamp behind the newest ground truth received before it [s]."""
+    lags = []
+    for t, msg in frames:
+        truth = [_stamp(m) for tt, m in got['truth'] if tt <= t]
+        lags.append(truth[-1] - _stamp(msg))
+    return lags
+
+
 def test_camera_rate_noise_latency_and_dropouts(fake):
-    got = fake['got']
-    n0, t0 = len(got['cam']), time.time()
-    time.sleep(2.0)
-    frames = got['cam'][n0:]
-    rate = len(frames) / (time.time() - t0)
-    print(f'camera: {rate:.1f} Hz received (30 Hz, 20% dropout)')
+    got, probe = fake['got'], fake['probe']
+    n0 = len(got['cam'])
+    assert probe.wait_for(lambda: len(got['cam']) >= n0 + 48, 10.0)     # about 2 s of frames
+    frames = got['cam'][n0:n0 + 48]
+    # the rate by the frames' own stamps (taken at 30 Hz, 20 % dropped), not by their arrival
+    rate = (len(frames) - 1) / (_stamp(frames[-1][1]) - _stamp(frames[0][1]))
+    print(f'camera: {rate:.1f} Hz by the stamps (30 Hz, 20% dropout)')
     assert 18.0 <= rate <= 28.0
-    ages = [t - (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec) for t, m in frames]
-    assert np.median(ages) == pytest.approx(CAMERA_LATENCY, abs=0.04)
+    assert np.median(_camera_lags(got, frames)) == pytest.approx(CAMERA_LATENCY, abs=0.04)
     assert frames[0][1].header.frame_id == 'camera'
     # the robot is at rest: the spread of the detections is the camera noise
     xs = np.array([conversions.pose_stamped_to_array(m)[0] for _, m in frames])
@@ -199,8 +214,6 @@ def test_a_camera_latency_raised_live_to_its_top_is_kept(fake):
     probe, got = fake['probe'], fake['got']
     set_latency, client = _parameter_setter(fake, 'camera_latency')
 
-    def stamp(msg):
-        return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
     # the fake has run for more than 1.9 s (the probe heard it all along)
     assert probe.wait_for(lambda: got['truth'][-1][0] - got['truth'][0][0] > 2.5, 10.0)
     try:
@@ -210,10 +223,7 @@ def test_a_camera_latency_raised_live_to_its_top_is_kept(fake):
         assert probe.wait_for(lambda: len(got['cam']) > n0 + 10, 10.0)
         t_set = got['cam'][n0][0]
         assert probe.wait_for(lambda: got['cam'][-1][0] > t_set + 0.5, 10.0)
-        lags = []
-        for t, msg in got['cam'][n0:]:
-            truth = [stamp(m) for tt, m in got['truth'] if tt <= t]
-            lags.append(truth[-1] - stamp(msg))
+        lags = _camera_lags(got, got['cam'][n0:])
         print(f'camera latency 1.9 s: lag of the last frames {np.round(lags[-5:], 3)} s')
         assert np.median(lags[-10:]) == pytest.approx(1.9, abs=0.1)
     finally:
