@@ -914,8 +914,11 @@ def _avoidance(pose, target_xy, avoided, gains, memory, wall, growth, guide, obs
     return tuple(out)
 
 
-_NOT_AVOIDING = (0.0, 0.0, 0.0, 0.0, limit_cycle.NO_DIRECTION, False, np.nan)
-"""What :func:`_avoiding_rows` gives robots that avoid nothing (every use masks them)."""
+def _not_avoiding(w: int) -> list:
+    """What :func:`_avoiding_rows` gives ``w`` robots that avoid nothing (every use masks it)."""
+    return [np.zeros(w), np.zeros(w), np.zeros(w), np.zeros(w),
+            np.full(w, limit_cycle.NO_DIRECTION, dtype=np.int8), np.zeros(w, dtype=bool),
+            np.full((w, 5), np.nan)]
 
 
 def _avoiding_rows(avoiding, pose, target_xy, avoided, gains, memory, wall, growth, guide,
@@ -930,8 +933,7 @@ def _avoiding_rows(avoiding, pose, target_xy, avoided, gains, memory, wall, grow
         return _avoidance(pose, target_xy, avoided, gains, memory, wall, growth, guide,
                           obstacles, valid)
     w = avoiding.shape[0]
-    full = [np.full(w, fill) for fill in _NOT_AVOIDING[:6]] + [np.full((w, 5), np.nan)]
-    full[4] = full[4].astype(np.int8)
+    full = _not_avoiding(w)
     if rows.size == 0:
         return tuple(full)
     sub = _avoidance(pose[rows], target_xy[rows], avoided[rows], gains, _memory_rows(memory, rows),
