@@ -140,12 +140,13 @@ def test_extra_latency_fault_is_live(fake):
 def test_speed_regulation_and_dead_band(fake):
     port = fake['port']
     assert ask(port, b'D,l21872,l-21872\n')[0] == b'd\r\n'
-    time.sleep(0.4)                                     # 8 time constants of 0.05 s
-    left, right = k3.parse_reply(ask(port, b'E\n')[0]).values
-    assert left == pytest.approx(21872, abs=20) and right == pytest.approx(-21872, abs=20)
+
+    def speeds():
+        return k3.parse_reply(ask(port, b'E\n')[0]).values
+    # the wheels settle within a few time constants of 0.05 s of the fake's own clock
+    assert wait_until(lambda: np.allclose(speeds(), (21872, -21872), atol=20), 5.0), speeds()
     ask(port, b'D,l1500,l1500\n')                       # inside the dead band: no motion
-    time.sleep(0.8)                                     # 16 time constants: the lag is gone
-    assert k3.parse_reply(ask(port, b'E\n')[0]).values == (0, 0)
+    assert wait_until(lambda: speeds() == (0, 0), 5.0), speeds()
     ask(port, b'D,l0,l0\n')
 
 
@@ -156,7 +157,7 @@ def test_collision_blocks_the_disc_at_the_true_ellipse(fake):
     ask(port, b'D,l-8000,l8000\n' if yaw < 0 else b'D,l8000,l-8000\n')
     assert wait_until(lambda: abs(truth()[2]) < 0.05, 10.0)
     ask(port, b'D,l0,l0\n')
-    time.sleep(0.2)
+    assert wait_until(lambda: k3.parse_reply(ask(port, b'E\n')[0]).values == (0, 0), 5.0)
     r0 = k3.parse_reply(ask(port, b'R\n')[0]).values
     ask(port, b'D,l43000,l43000\n')                     # 0.2 m/s into the wall, 0.35 m away
 
@@ -166,8 +167,9 @@ def test_collision_blocks_the_disc_at_the_true_ellipse(fake):
     # 0.285 m of free way: once the wheels have turned 0.5 m the disc has long been at the
     # wall (the fake's own clock, however loaded the machine; not a fixed sleep)
     assert wait_until(lambda: wheels_mm() > 500.0, 15.0)
-    p1 = truth()
-    time.sleep(0.3)                                     # the window the motion is measured over
+    p1, s1 = truth(), _stamp(got['truth'][-1][1])
+    # the window the motion is measured over: 0.3 s of the fake's own truth stamps
+    assert wait_until(lambda: _stamp(got['truth'][-1][1]) >= s1 + 0.3, 10.0)
     p2 = truth()
     r1 = k3.parse_reply(ask(port, b'R\n')[0]).values
     ask(port, b'D,l0,l0\n')
