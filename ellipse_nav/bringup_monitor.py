@@ -29,7 +29,6 @@ import rclpy
 from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64, String
 from visualization_msgs.msg import MarkerArray
@@ -67,11 +66,6 @@ def step_stats(seconds: Sequence[float], dropped: int = 0) -> dict[str, float | 
             'max': round(float(ms.max()), 3), 'n': int(ms.size), 'dropped': int(dropped)}
 
 
-def _best_effort(depth: int = 10) -> QoSProfile:
-    # Compatible with reliable and best-effort publishers alike.
-    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT)
-
-
 class MonitorNode(Node):
     """Collects the mission's truth and telemetry."""
 
@@ -106,12 +100,11 @@ class MonitorNode(Node):
         self.reached_at: float | None = None
         self.collided_at: float | None = None
         self.left_at: float | None = None
-        mode_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(String, 'nav/mode', self._on_mode, mode_qos)
+        self.create_subscription(String, 'nav/mode', self._on_mode, qos.EVENTS)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
-        self.create_subscription(Twist, 'cmd_vel', self._on_cmd, _best_effort())
-        self.create_subscription(Float64, 'nav/lyapunov/attraction', self._on_v1, _best_effort())
-        self.create_subscription(Float64, 'nav/lyapunov/avoidance', self._on_v2, _best_effort())
+        self.create_subscription(Twist, 'cmd_vel', self._on_cmd, qos.PROBE)
+        self.create_subscription(Float64, 'nav/lyapunov/attraction', self._on_v1, qos.PROBE)
+        self.create_subscription(Float64, 'nav/lyapunov/avoidance', self._on_v2, qos.PROBE)
         self.create_subscription(Float64, 'nav/step_time', self._on_step, qos.RECORD)  # none lost
         if sim:
             self.create_subscription(PoseStamped, 'sim/pose', self._on_truth, qos.SENSOR)
