@@ -248,6 +248,17 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
         inside an obstacle. The message names source, field and reason.
     """
     src = source
+    name = _top_level(src, data)
+    arena = _arena(src, data['arena'])
+    robot, robot_radius, target, target_radius = _start_and_target(src, data, arena)
+    obstacles, velocities = _obstacles(src, data.get('obstacles', []))
+    _check_clear(src, obstacles, robot, robot_radius, target)
+    return World(name=name, arena=arena, robot=robot, robot_radius=robot_radius, target=target,
+                 target_radius=target_radius, obstacles=obstacles, velocities=velocities)
+
+
+def _top_level(src: str, data: Any) -> str:
+    """Check the document's keys; return the world's name."""
     if not isinstance(data, dict):
         raise WorldError(src, '', f'a world must be a mapping, got {type(data).__name__}')
     for key in data:
@@ -257,18 +268,28 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
     for key in ('arena', 'robot', 'target'):
         if key not in data:
             raise WorldError(src, key, 'missing field')
-    name = data.get('name', Path(source).stem if source != '<dict>' else 'world')
+    name = data.get('name', Path(src).stem if src != '<dict>' else 'world')
     if not isinstance(name, (str, int, float)) or isinstance(name, bool):
         raise WorldError(src, 'name', f'must be a string, got {name!r}')
-    name = str(name)
+    return str(name)
 
-    arena_raw = data['arena']
+
+def _arena(src: str, arena_raw: Any) -> np.ndarray:
+    """``[xmin, xmax, ymin, ymax]`` [m], shape (4,), a non-empty box."""
     if not isinstance(arena_raw, (list, tuple)) or len(arena_raw) != 4:
         raise WorldError(src, 'arena', f'must be [xmin, xmax, ymin, ymax], got {arena_raw!r}')
     arena = np.array([_number(src, f'arena[{i}]', v) for i, v in enumerate(arena_raw)])
     if not (arena[0] < arena[1] and arena[2] < arena[3]):
         raise WorldError(src, 'arena', f'needs xmin < xmax and ymin < ymax, got {arena.tolist()}')
+    return arena
 
+
+def _start_and_target(src: str, data: dict, arena: np.ndarray) -> tuple:
+    """The robot pose (3,), its radius, the target centre (2,) and its radius.
+
+    Both inside the arena, the robot's disc clear of its sides, and the
+    target within reach of a disc that crosses no side.
+    """
     rob = _mapping(src, 'robot', data['robot'], _ROBOT_KEYS)
     robot = np.array([_number(src, f'robot.{k}', rob[k]) for k in ('x', 'y', 'theta')])
     robot_radius = _number(src, 'robot.radius', rob['radius'], positive=True)
@@ -292,8 +313,11 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
                                         f'{robot_radius}) that crosses no side gets no closer '
                                         f'than {gap:.3g} m to it, more than its radius '
                                         f'{target_radius}')
+    return robot, robot_radius, target, target_radius
 
-    obs_raw = data.get('obstacles', [])
+
+def _obstacles(src: str, obs_raw: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The obstacle ellipses (N, 5) and their velocities (N, 2) [m/s], checked."""
     if obs_raw is None:
         obs_raw = []
     if not isinstance(obs_raw, list):
@@ -312,22 +336,24 @@ def world_from_dict(data: Any, source: str = '<dict>') -> World:
                                                  '(swap them and add pi/2 to omega)')
         rows.append([h, k, a, b, om])
         vels.append([_number(src, f'{fname}.vx', ob['vx']), _number(src, f'{fname}.vy', ob['vy'])])
-    obstacles = np.array(rows, dtype=float).reshape(-1, 5)
-    velocities = np.array(vels, dtype=float).reshape(-1, 2)
+    return np.array(rows, dtype=float).reshape(-1, 5), np.array(vels, dtype=float).reshape(-1, 2)
 
-    if len(obstacles):
-        d_start, _ = _ellipse.distance(obstacles, robot[None, :2])
-        d_target, _ = _ellipse.distance(obstacles, target[None, :])
-        for i in range(len(obstacles)):
-            if d_start[i] < robot_radius:
-                raise WorldError(src, f'obstacles[{i}]', (
-                    f'the robot disc at the start (radius {robot_radius}) overlaps this obstacle '
-                    f'(distance from the start to its boundary {d_start[i]:.4f} m)'))
-            if d_target[i] <= 0.0:
-                raise WorldError(src, f'obstacles[{i}]',
-                                 'the target centre is inside this obstacle')
-    return World(name=name, arena=arena, robot=robot, robot_radius=robot_radius, target=target,
-                 target_radius=target_radius, obstacles=obstacles, velocities=velocities)
+
+def _check_clear(src: str, obstacles: np.ndarray, robot: np.ndarray, robot_radius: float,
+                 target: np.ndarray) -> None:
+    """Raise if the robot's disc overlaps an obstacle at the start or the target is inside one."""
+    if not len(obstacles):
+        return
+    d_start, _ = _ellipse.distance(obstacles, robot[None, :2])
+    d_target, _ = _ellipse.distance(obstacles, target[None, :])
+    for i in range(len(obstacles)):
+        if d_start[i] < robot_radius:
+            raise WorldError(src, f'obstacles[{i}]', (
+                f'the robot disc at the start (radius {robot_radius}) overlaps this obstacle '
+                f'(distance from the start to its boundary {d_start[i]:.4f} m)'))
+        if d_target[i] <= 0.0:
+            raise WorldError(src, f'obstacles[{i}]',
+                             'the target centre is inside this obstacle')
 
 
 def _fmt(x: float) -> str:
