@@ -655,169 +655,220 @@ def simulate(worlds: Sequence[World] | StackedWorlds, method: Method, *, dt: flo
     check_settings(dt=dt, t_max=t_max, perception=perception, noise=noise,
                    stuck_time=stuck_time, stuck_progress=stuck_progress, stuck_roam=stuck_roam,
                    path_every=path_every)
-    sigma_pos, sigma_om = (float(x) for x in noise)
     sw = worlds if isinstance(worlds, StackedWorlds) else stack_worlds(list(worlds))
-    n_w = sw.n_worlds
-    rng = np.random.default_rng(seed)
-    world_noise = _WorldNoise(sw.names, sw.valid.sum(axis=1), sw.obstacles.shape[1], seed)
-    obstacles = sw.obstacles.copy()
-    velocities = sw.velocities.copy()
-    valid = sw.valid
-    any_moving = bool(np.any(velocities != 0.0))
-    arena, target, r_robot, r_target = sw.arena, sw.target, sw.robot_radius, sw.target_radius
-    pose = sw.robot.copy()
-    pose[:, 2] = wrap_angle(pose[:, 2])
-    method.reset(n_w)
-    wall_rows = None
-    if walls:
-        from ellipse_nav.core.navigator import arena_walls
-        wall_rows = arena_walls(arena)
-    ir_perception = None
+    ir = None
     if perception == 'ir':
-        ir_perception = _IRPerception(n_w, period=ir_period, noise=ir_noise, max_tracks=max_tracks,
-                                      rng=rng, tracker_options=tracker_options or {},
-                                      arena=arena if walls else None, walls=wall_rows)
+        ir = dict(period=ir_period, noise=ir_noise, max_tracks=max_tracks,
+                  tracker_options=tracker_options or {})
+    run = _Run(sw, method, t_max=t_max, noise=noise, seed=seed, stuck_time=stuck_time,
+               stuck_progress=stuck_progress, stuck_roam=stuck_roam, walls=walls, ir=ir,
+               record=record, path_every=path_every, on_end=on_end)
+    running = run.check(0.0, np.ones(sw.n_worlds, dtype=bool))
+    next_progress = progress_every
+    t = 0.0
+    for k in range(int(np.ceil(t_max / dt - 1e-9))):
+        if not running.any():
+            break
+        running = run.step(k, dt, running, compact_below)
+        t = (k + 1) * dt
+        if t >= next_progress:
+            if progress is not None:
+                progress(t, int(running.sum()), sw.n_worlds)
+            run.pass_ended(np.flatnonzero(~running & ~run.passed))
+            next_progress += progress_every
+    if progress is not None:
+        progress(t, 0, sw.n_worlds)
+    return run.finish(t, running)
 
-    outcome = np.full(n_w, RUNNING)
-    t_end = np.full(n_w, np.nan)
-    path_length = np.zeros(n_w)
-    min_clear = np.full(n_w, np.inf)
-    curv = np.zeros(n_w)
-    ang_acc = np.zeros(n_w)
-    compute = np.zeros(n_w)
-    steps = np.zeros(n_w, dtype=int)
-    w_prev = np.full(n_w, np.nan)
-    best_dist = np.hypot(*(pose[:, :2] - target).T)
-    best_time = np.zeros(n_w)
-    ground = _Ground(pose[:, :2], stuck_roam)
-    n_steps = int(np.ceil(t_max / dt - 1e-9))
-    rec = _Recorder(n_w, any_moving, perception == 'ir') if record else None
-    paths = _PathLog() if path_every else None
 
-    def check(t, running):
-        """Outcome checks at time t for the running worlds; returns the new running mask."""
+class _Run:
+    """The state of one :func:`simulate` call: poses, outcomes and metrics of W worlds.
+
+    The keyword arguments are :func:`simulate`'s; ``ir`` holds the keyword
+    arguments of :class:`_IRPerception` but for its arena, walls and RNG
+    (None: ellipse perception, with per-world Gaussian noise).
+    """
+
+    def __init__(self, sw: StackedWorlds, method: Method, *, t_max: float,
+                 noise: tuple[float, float], seed: int | None, stuck_time: float,
+                 stuck_progress: float, stuck_roam: float, walls: bool, ir: dict | None,
+                 record: bool, path_every: int, on_end: Callable | None) -> None:
+        n_w = sw.n_worlds
+        self.sw, self.method, self.n_w, self.on_end = sw, method, n_w, on_end
+        self.t_max, self.stuck_time, self.stuck_progress = t_max, stuck_time, stuck_progress
+        self.sigma_pos, self.sigma_om = (float(x) for x in noise)
+        self.world_noise = _WorldNoise(sw.names, sw.valid.sum(axis=1), sw.obstacles.shape[1],
+                                       seed)
+        self.obstacles = sw.obstacles.copy()
+        self.velocities = sw.velocities.copy()
+        self.any_moving = bool(np.any(self.velocities != 0.0))
+        self.pose = sw.robot.copy()
+        self.pose[:, 2] = wrap_angle(self.pose[:, 2])
+        method.reset(n_w)
+        self.wall_rows = None
+        if walls:
+            from ellipse_nav.core.navigator import arena_walls
+            self.wall_rows = arena_walls(sw.arena)
+        self.ir = None
+        if ir is not None:
+            self.ir = _IRPerception(n_w, rng=np.random.default_rng(seed),
+                                    arena=sw.arena if walls else None, walls=self.wall_rows,
+                                    **ir)
+        self.outcome = np.full(n_w, RUNNING)
+        self.t_end = np.full(n_w, np.nan)
+        self.path_length = np.zeros(n_w)
+        self.min_clear = np.full(n_w, np.inf)
+        self.curv = np.zeros(n_w)
+        self.ang_acc = np.zeros(n_w)
+        self.compute = np.zeros(n_w)
+        self.steps = np.zeros(n_w, dtype=int)
+        self.w_prev = np.full(n_w, np.nan)
+        self.best_dist = np.hypot(*(self.pose[:, :2] - sw.target).T)
+        self.best_time = np.zeros(n_w)
+        self.ground = _Ground(self.pose[:, :2], stuck_roam)
+        self.rec = _Recorder(n_w, self.any_moving, ir is not None) if record else None
+        self.path_every = path_every
+        self.paths = _PathLog() if path_every else None
+        self.passed = np.zeros(n_w, dtype=bool)   # worlds already handed to on_end
+        self.live = np.arange(n_w)   # the worlds the method is stepped for (compacted)
+        self.can_keep = callable(getattr(method, 'keep', None))
+
+    def check(self, t: float, running: np.ndarray) -> np.ndarray:
+        """Outcome checks at time ``t`` [s] for the running worlds; the new running mask (W,)."""
         idx = np.flatnonzero(running)
         if idx.size == 0:
             return running
-        p = pose[idx, :2]
-        d = nearest_distance(obstacles[idx], valid[idx], p)
-        clear = d - r_robot[idx]
-        min_clear[idx] = np.minimum(min_clear[idx], clear)
-        dist = np.hypot(p[:, 0] - target[idx, 0], p[:, 1] - target[idx, 1])
-        improved = dist < best_dist[idx] - stuck_progress
-        best_dist[idx] = np.where(improved, dist, best_dist[idx])
-        moved = improved | ground.visit(idx, p)
-        best_time[idx] = np.where(moved, t, best_time[idx])
-        r = r_robot[idx]                  # the disc leaves when it crosses a side
+        sw = self.sw
+        p = self.pose[idx, :2]
+        d = nearest_distance(self.obstacles[idx], sw.valid[idx], p)
+        clear = d - sw.robot_radius[idx]
+        self.min_clear[idx] = np.minimum(self.min_clear[idx], clear)
+        dist = np.hypot(p[:, 0] - sw.target[idx, 0], p[:, 1] - sw.target[idx, 1])
+        improved = dist < self.best_dist[idx] - self.stuck_progress
+        self.best_dist[idx] = np.where(improved, dist, self.best_dist[idx])
+        moved = improved | self.ground.visit(idx, p)
+        self.best_time[idx] = np.where(moved, t, self.best_time[idx])
+        r, arena = sw.robot_radius[idx], sw.arena   # the disc leaves when it crosses a side
         out_arena = ((p[:, 0] - r < arena[idx, 0]) | (p[:, 0] + r > arena[idx, 1])
                      | (p[:, 1] - r < arena[idx, 2]) | (p[:, 1] + r > arena[idx, 3]))
         code = np.full(idx.size, RUNNING)
-        code = np.where((code == RUNNING) & (t >= t_max - 1e-9), TIMEOUT, code)
-        code = np.where(t - best_time[idx] >= stuck_time, STUCK, code)
-        code = np.where(dist <= r_target[idx], REACHED, code)
+        code = np.where((code == RUNNING) & (t >= self.t_max - 1e-9), TIMEOUT, code)
+        code = np.where(t - self.best_time[idx] >= self.stuck_time, STUCK, code)
+        code = np.where(dist <= sw.target_radius[idx], REACHED, code)
         code = np.where(out_arena, LEFT_ARENA, code)
         code = np.where(clear < 0.0, COLLISION, code)
         ended = code != RUNNING
-        outcome[idx[ended]] = code[ended]
-        t_end[idx[ended]] = t
+        self.outcome[idx[ended]] = code[ended]
+        self.t_end[idx[ended]] = t
         new_running = running.copy()
         new_running[idx[ended]] = False
         return new_running
 
-    def ended_result(idx: np.ndarray, trace: Trace | None = None) -> SimResult:
-        """The SimResult of the ended worlds ``idx`` (their metrics are final)."""
-        return SimResult(names=[sw.names[i] for i in idx],
-                         method=getattr(method, 'name', type(method).__name__),
-                         outcome_code=outcome[idx], time=t_end[idx],
-                         path_length=path_length[idx], min_clearance=min_clear[idx],
-                         curvature_integral=curv[idx], angular_acceleration_integral=ang_acc[idx],
-                         compute_time=np.where(steps[idx] > 0,
-                                               compute[idx] / np.maximum(steps[idx], 1), 0.0),
-                         steps=steps[idx], final_pose=pose[idx], trace=trace,
-                         perception=perception,
-                         paths=paths.take(idx, pose[idx]) if paths is not None else None)
+    def perceive(self, k: int, t: float, running: np.ndarray) -> tuple:
+        """What the live worlds perceive at step ``k`` (time ``t`` [s]).
 
-    passed = np.zeros(n_w, dtype=bool)             # worlds already handed to on_end
-
-    def pass_ended(idx: np.ndarray) -> None:
-        if on_end is not None and idx.size:
-            passed[idx] = True
-            on_end(idx, ended_result(idx))
-
-    running = check(0.0, np.ones(n_w, dtype=bool))
-    next_progress = progress_every
-    t = 0.0
-    pass_ranges = ir_perception is not None and getattr(method, 'uses_ranges', False)
-    if pass_ranges:
-        from ellipse_nav.core.navigator import RangeScan
-    live = np.arange(n_w)          # the worlds the method is stepped for (compacted when it can)
-    can_keep = callable(getattr(method, 'keep', None))
-    for k in range(n_steps):
-        if not running.any():
-            break
-        t = k * dt
-        if can_keep and running[live].sum() <= compact_below * live.size:
-            keep = running[live]
-            method.keep(keep)
-            live = live[keep]
-        if ir_perception is None:
-            pvalid = valid[live]
-            perceived = _noisy(obstacles[live], pvalid, sigma_pos, sigma_om,
-                               world_noise.draw(k, live))
+        Returns
+        -------
+        (perceived, pvalid, extra) : tuple
+            Ellipses (L, M, 5), their mask (L, M) and the extra keyword
+            arguments of ``method.step`` (the IR ranges, for a method that
+            uses them).
+        """
+        live = self.live
+        if self.ir is None:
+            pvalid = self.sw.valid[live]
+            perceived = _noisy(self.obstacles[live], pvalid, self.sigma_pos, self.sigma_om,
+                               self.world_noise.draw(k, live))
         else:
-            perceived, pvalid = ir_perception(t, pose, obstacles, valid, running)
+            perceived, pvalid = self.ir(t, self.pose, self.obstacles, self.sw.valid, running)
             perceived, pvalid = perceived[live], pvalid[live]
-        if wall_rows is not None:
-            perceived = np.concatenate([perceived, wall_rows[live]], axis=1)
-            pvalid = np.concatenate([pvalid, np.ones(wall_rows[live].shape[:2], bool)], axis=1)
+        if self.wall_rows is not None:
+            walls = self.wall_rows[live]
+            perceived = np.concatenate([perceived, walls], axis=1)
+            pvalid = np.concatenate([pvalid, np.ones(walls.shape[:2], bool)], axis=1)
         extra = {}
-        if pass_ranges:
-            extra['ranges'] = RangeScan(ir_perception.ranges[live], _ir.SENSOR_HEADINGS,
+        if self.ir is not None and getattr(self.method, 'uses_ranges', False):
+            from ellipse_nav.core.navigator import RangeScan
+            extra['ranges'] = RangeScan(self.ir.ranges[live], _ir.SENSOR_HEADINGS,
                                         _ir.MOUNT_RADIUS)
+        return perceived, pvalid, extra
+
+    def step(self, k: int, dt: float, running: np.ndarray, compact_below: float) -> np.ndarray:
+        """Control step ``k``: perceive, command, move; the new running mask (W,)."""
+        t = k * dt
+        if self.can_keep and running[self.live].sum() <= compact_below * self.live.size:
+            keep = running[self.live]
+            self.method.keep(keep)
+            self.live = self.live[keep]
+        live = self.live
+        perceived, pvalid, extra = self.perceive(k, t, running)
         tic = _time.perf_counter()
-        out = method.step(pose[live], target[live], perceived, pvalid, dt, **extra)
+        out = self.method.step(self.pose[live], self.sw.target[live], perceived, pvalid, dt,
+                               **extra)
         elapsed = _time.perf_counter() - tic
-        v = np.zeros(n_w)
-        w = np.zeros(n_w)
+        v, w = np.zeros(self.n_w), np.zeros(self.n_w)
         v[live] = np.nan_to_num(np.asarray(out.v, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
         w[live] = np.nan_to_num(np.asarray(out.w, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
         v = np.where(running, v, 0.0)
         w = np.where(running, w, 0.0)
-        compute[running] += elapsed / live.size
-        if rec is not None:
-            full_perceived = np.full((n_w,) + perceived.shape[1:], np.nan)
+        self.compute[running] += elapsed / live.size
+        if self.rec is not None:
+            full_perceived = np.full((self.n_w,) + perceived.shape[1:], np.nan)
             full_perceived[live] = np.where(pvalid[..., None], perceived, np.nan)
-            rec.add(t, pose, v, w, _expand(out, live, n_w), running, obstacles, full_perceived)
-        if paths is not None and k % path_every == 0:
-            paths.add(live, running[live], pose[live], out.mode)
-        new_pose = _kin.integrate(pose, v, w, dt)
-        ds = np.hypot(new_pose[:, 0] - pose[:, 0], new_pose[:, 1] - pose[:, 1])
-        path_length += np.where(running, ds, 0.0)
-        curv += np.where(running, w * w / np.maximum(np.abs(v), _V_FLOOR) * dt, 0.0)
-        dw = np.where(np.isnan(w_prev), 0.0, w - w_prev)
-        ang_acc += np.where(running, dw * dw / dt, 0.0)
-        w_prev = np.where(running, w, w_prev)
-        steps += running
-        pose = np.where(running[:, None], new_pose, pose)
-        if any_moving:
-            _advance_obstacles(obstacles, velocities, arena, dt)
-        t = (k + 1) * dt
-        running = check(t, running)
-        if t >= next_progress:
-            if progress is not None:
-                progress(t, int(running.sum()), n_w)
-            pass_ended(np.flatnonzero(~running & ~passed))
-            next_progress += progress_every
-    if running.any():  # only when t_max is not a multiple of dt
-        outcome[running] = TIMEOUT
-        t_end[running] = t
-    if rec is not None:
-        rec.add(t, pose, np.full(n_w, np.nan), np.full(n_w, np.nan), None, running, obstacles,
-                rec.last_perceived)
-    if progress is not None:
-        progress(t, 0, n_w)
-    pass_ended(np.flatnonzero(~passed))
-    return ended_result(np.arange(n_w), rec.finish() if rec is not None else None)
+            self.rec.add(t, self.pose, v, w, _expand(out, live, self.n_w), running,
+                         self.obstacles, full_perceived)
+        if self.paths is not None and k % self.path_every == 0:
+            self.paths.add(live, running[live], self.pose[live], out.mode)
+        self._move(v, w, dt, running)
+        return self.check((k + 1) * dt, running)
+
+    def _move(self, v: np.ndarray, w: np.ndarray, dt: float, running: np.ndarray) -> None:
+        """Move the running robots by ``(v, w)`` (W,) for ``dt`` [s]; sum up their metrics."""
+        new_pose = _kin.integrate(self.pose, v, w, dt)
+        ds = np.hypot(new_pose[:, 0] - self.pose[:, 0], new_pose[:, 1] - self.pose[:, 1])
+        self.path_length += np.where(running, ds, 0.0)
+        self.curv += np.where(running, w * w / np.maximum(np.abs(v), _V_FLOOR) * dt, 0.0)
+        dw = np.where(np.isnan(self.w_prev), 0.0, w - self.w_prev)
+        self.ang_acc += np.where(running, dw * dw / dt, 0.0)
+        self.w_prev = np.where(running, w, self.w_prev)
+        self.steps += running
+        self.pose = np.where(running[:, None], new_pose, self.pose)
+        if self.any_moving:
+            _advance_obstacles(self.obstacles, self.velocities, self.sw.arena, dt)
+
+    def ended_result(self, idx: np.ndarray, trace: Trace | None = None) -> SimResult:
+        """The SimResult of the ended worlds ``idx`` (their metrics are final)."""
+        steps = self.steps[idx]
+        return SimResult(names=[self.sw.names[i] for i in idx],
+                         method=getattr(self.method, 'name', type(self.method).__name__),
+                         outcome_code=self.outcome[idx], time=self.t_end[idx],
+                         path_length=self.path_length[idx], min_clearance=self.min_clear[idx],
+                         curvature_integral=self.curv[idx],
+                         angular_acceleration_integral=self.ang_acc[idx],
+                         compute_time=np.where(steps > 0,
+                                               self.compute[idx] / np.maximum(steps, 1), 0.0),
+                         steps=steps, final_pose=self.pose[idx], trace=trace,
+                         perception='ellipse' if self.ir is None else 'ir',
+                         paths=self.paths.take(idx, self.pose[idx])
+                         if self.paths is not None else None)
+
+    def pass_ended(self, idx: np.ndarray) -> None:
+        """Hand the ended worlds ``idx`` to ``on_end`` (each world once)."""
+        if self.on_end is not None and idx.size:
+            self.passed[idx] = True
+            self.on_end(idx, self.ended_result(idx))
+
+    def finish(self, t: float, running: np.ndarray) -> SimResult:
+        """End the worlds still running at ``t`` [s] as timeouts; the whole SimResult."""
+        if running.any():  # only when t_max is not a multiple of dt
+            self.outcome[running] = TIMEOUT
+            self.t_end[running] = t
+        if self.rec is not None:
+            self.rec.add(t, self.pose, np.full(self.n_w, np.nan), np.full(self.n_w, np.nan),
+                         None, running, self.obstacles, self.rec.last_perceived)
+        self.pass_ended(np.flatnonzero(~self.passed))
+        return self.ended_result(np.arange(self.n_w),
+                                 self.rec.finish() if self.rec is not None else None)
 
 
 def _expand(out: MethodOutput, live: np.ndarray, n_w: int) -> MethodOutput:
