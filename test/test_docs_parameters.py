@@ -13,21 +13,21 @@ from pathlib import Path
 
 import pytest
 
+from ellipse_nav.params import ParamSpec
+
 USAGE = Path(__file__).resolve().parents[1] / 'docs' / 'usage.md'
 NODES = ('navigation_controller', 'action_selector', 'camera_pose_adapter',
          'ellipse_estimator', 'khepera_bridge', 'fake_khepera')
 
 
-def _default(value) -> str:
-    """A default as the tables show it: lists of more than 4 items cut to 3 and '...'."""
+def _default(value: object) -> str:
+    """A default as the tables show it: lists in full, in brackets."""
     if isinstance(value, (list, tuple)):
-        items = [str(x) for x in value]
-        shown = items[:3] + ['...'] if len(items) > 4 else items
-        return '[' + ', '.join(shown) + ']'
+        return '[' + ', '.join(str(x) for x in value) + ']'
     return str(value)
 
 
-def _row(spec) -> str:
+def _row(spec: ParamSpec) -> str:
     rng = f'[{spec.low}, {spec.high}]' if spec.low is not None else ''
     meaning = spec.description + (' (read-only)' if spec.read_only else '')
     return f'| `{spec.name}` | `{_default(spec.default)}` | {spec.unit} | {rng} | {meaning} |'
@@ -40,9 +40,9 @@ def _documented(node: str) -> list[str]:
     return [line for line in section.group(1).splitlines() if line.startswith('| `')]
 
 
-def test_default_formatting_cuts_long_lists_only():
+def test_default_formatting_shows_every_item():
     assert _default([0.0, 3.0, 0.0, 3.0]) == '[0.0, 3.0, 0.0, 3.0]'
-    assert _default([1, 2, 3, 4, 5]) == '[1, 2, 3, ...]'
+    assert _default(('a', 'b', 'c', 'd', 'e')) == '[a, b, c, d, e]'
     assert _default('') == ''
 
 

@@ -20,7 +20,7 @@ import dataclasses
 import time as _time
 import zlib
 from dataclasses import dataclass
-from typing import Callable, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -691,8 +691,9 @@ class _Run:
 
     def __init__(self, sw: StackedWorlds, method: Method, *, t_max: float,
                  noise: tuple[float, float], seed: int | None, stuck_time: float,
-                 stuck_progress: float, stuck_roam: float, walls: bool, ir: dict | None,
-                 record: bool, path_every: int, on_end: Callable | None) -> None:
+                 stuck_progress: float, stuck_roam: float, walls: bool, ir: dict[str, Any] | None,
+                 record: bool, path_every: int,
+                 on_end: Callable[[np.ndarray, SimResult], None] | None) -> None:
         n_w = sw.n_worlds
         self.sw, self.method, self.n_w, self.on_end = sw, method, n_w, on_end
         self.t_max, self.stuck_time, self.stuck_progress = t_max, stuck_time, stuck_progress
@@ -764,7 +765,8 @@ class _Run:
         new_running[idx[ended]] = False
         return new_running
 
-    def perceive(self, k: int, t: float, running: np.ndarray) -> tuple:
+    def perceive(self, k: int, t: float, running: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
         """What the live worlds perceive at step ``k`` (time ``t`` [s]).
 
         Returns

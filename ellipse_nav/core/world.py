@@ -284,7 +284,8 @@ def _arena(src: str, arena_raw: Any) -> np.ndarray:
     return arena
 
 
-def _start_and_target(src: str, data: dict, arena: np.ndarray) -> tuple:
+def _start_and_target(src: str, data: dict, arena: np.ndarray
+                      ) -> tuple[np.ndarray, float, np.ndarray, float]:
     """The robot pose (3,), its radius, the target centre (2,) and its radius.
 
     Both inside the arena, the robot's disc clear of its sides, and the
