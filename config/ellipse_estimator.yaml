@@ -19,7 +19,7 @@ ellipse_estimator:
     use_camera: true  # merge camera-seen obstacles
     obstacle_height: 0.1  # marker height [m], range [0.0, 10.0]
     track_gap: 0.06  # IR points closer than this belong to one obstacle [m], range [0.001, 1.0], read-only
-    track_timeout: 10.0  # an IR obstacle not seen for this long is forgotten [s], range [0.1, 3600.0], read-only
+    track_timeout: 30.0  # an IR obstacle not seen for this long is forgotten [s], range [0.1, 3600.0], read-only
     track_min_points: 5  # IR points needed before an obstacle is fitted (>= 5), range [5, 1000], read-only
     track_memory: 120  # latest IR points kept per obstacle, range [5, 10000], read-only
     weight_scale: 0.1  # sensor-point distance at which a point weight halves (distance-weighted least squares) [m], range [0.001, 10.0], read-only

@@ -81,7 +81,7 @@ SPECS = (
     ParamSpec('obstacle_height', 0.1, 'marker height', 'm', 0.0, 10.0),
     ParamSpec('track_gap', 0.06, 'IR points closer than this belong to one obstacle', 'm',
               1e-3, 1.0, read_only=True),
-    ParamSpec('track_timeout', 10.0, 'an IR obstacle not seen for this long is forgotten', 's',
+    ParamSpec('track_timeout', 30.0, 'an IR obstacle not seen for this long is forgotten', 's',
               0.1, 3600.0, read_only=True),
     ParamSpec('track_min_points', 5, 'IR points needed before an obstacle is fitted (>= 5)', '',
               5, 1000, read_only=True),

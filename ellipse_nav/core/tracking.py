@@ -153,7 +153,12 @@ class ObstacleTracker:
     memory : int
         Points kept per track (the latest), >= min_points.
     timeout : float
-        Drop a track not seen for this long [s], > 0.
+        Drop a track not seen for this long [s], > 0. 30 s (10 s until
+        2026-12-21): a robot circling a group of obstacles for longer than
+        10 s forgot the far side's tracks and planned through them; with 30 s
+        the IR survey reached 82, 83 and 81 worlds of seeds 0-2 instead of
+        79, 78 and 78 (docs/experiments.md). Tracks are cleared by age only,
+        so an obstacle that moves away unseen leaves its track this long.
     min_points : int
         Points needed before a track is fitted and reported (>= 5, the WLS fit's minimum).
     weight_scale : float
@@ -176,7 +181,7 @@ class ObstacleTracker:
         a fit, which bounds its cost (>= min_points).
     """
 
-    def __init__(self, *, gap: float = 0.06, memory: int = 120, timeout: float = 10.0,
+    def __init__(self, *, gap: float = 0.06, memory: int = 120, timeout: float = 30.0,
                  min_points: int = 5, weight_scale: float = 0.1, min_spacing: float = 0.004,
                  min_axis: float = 0.01, max_axis: float = 2.0, extent_slack: float = 0.03,
                  refit_period: float = 0.5, fit_points: int = 120):
