@@ -154,10 +154,10 @@ class ObstacleTracker:
         Points kept per track (the latest), >= min_points.
     timeout : float
         Drop a track not seen for this long [s], > 0. 30 s (10 s until
-        2026-12-21): a robot circling a group of obstacles for longer than
-        10 s forgot the far side's tracks and planned through them; with 30 s
-        the IR survey reached 82, 83 and 81 worlds of seeds 0-2 instead of
-        79, 78 and 78 (docs/experiments.md). Tracks are cleared by age only,
+        2026-12-21): with 30 s the IR survey reached 82, 83 and 81 worlds of
+        seeds 0-2 instead of 79, 78 and 78 (docs/experiments.md); a robot
+        that circles a group of obstacles for longer than 10 s forgets the
+        tracks behind it, the likely cause (not checked run by run). Tracks are cleared by age only,
         so an obstacle that moves away unseen leaves its track this long.
     min_points : int
         Points needed before a track is fitted and reported (>= 5, the WLS fit's minimum).
