@@ -733,6 +733,10 @@ class _Run:
         self.passed = np.zeros(n_w, dtype=bool)   # worlds already handed to on_end
         self.live = np.arange(n_w)   # the worlds the method is stepped for (compacted)
         self.can_keep = callable(getattr(method, 'keep', None))
+        self.range_scan = None       # navigator.RangeScan, for a method that uses the ranges
+        if self.ir is not None and getattr(method, 'uses_ranges', False):
+            from ellipse_nav.core.navigator import RangeScan
+            self.range_scan = RangeScan
 
     def check(self, t: float, running: np.ndarray) -> np.ndarray:
         """Outcome checks at time ``t`` [s] for the running worlds; the new running mask (W,)."""
@@ -789,10 +793,9 @@ class _Run:
             perceived = np.concatenate([perceived, walls], axis=1)
             pvalid = np.concatenate([pvalid, np.ones(walls.shape[:2], bool)], axis=1)
         extra = {}
-        if self.ir is not None and getattr(self.method, 'uses_ranges', False):
-            from ellipse_nav.core.navigator import RangeScan
-            extra['ranges'] = RangeScan(self.ir.ranges[live], _ir.SENSOR_HEADINGS,
-                                        _ir.MOUNT_RADIUS)
+        if self.range_scan is not None:
+            extra['ranges'] = self.range_scan(self.ir.ranges[live], _ir.SENSOR_HEADINGS,
+                                                  _ir.MOUNT_RADIUS)
         return perceived, pvalid, extra
 
     def step(self, k: int, dt: float, running: np.ndarray, compact_below: float) -> np.ndarray:
