@@ -255,6 +255,19 @@ class Arena:
         return fan.t.min(axis=-1)[0]
 
 
+def _firmware_config(p: dict) -> k3.FirmwareConfig:
+    """The simulated firmware of parameters ``p``, with the units its version uses."""
+    legacy = k3.Units(p['mm_per_pulse_legacy'], p['speed_units_per_mm_s_legacy'])
+    modern = k3.Units(p['mm_per_pulse'], p['speed_units_per_mm_s'])
+    units = k3.units_for_firmware(p['firmware_version'], p['firmware_revision'],
+                                  legacy=legacy, modern=modern)
+    return k3.FirmwareConfig(
+        version=p['firmware_version'], revision=p['firmware_revision'], units=units,
+        max_speed=p['max_speed'], open_loop_max=p['open_loop_max'],
+        dead_band=p['dead_band'], time_constant=p['time_constant'],
+        strip_prefix=p['strip_width_prefix'])
+
+
 class FakeKheperaNode(Node):
     """Simulated Khepera III on a pty plus arena, camera and ground truth."""
 
@@ -266,15 +279,7 @@ class FakeKheperaNode(Node):
         # one generator per thread (numpy Generators are not thread-safe)
         self._rng, self._rng_serial = (np.random.default_rng(g) for g in
                                        np.random.SeedSequence(p['seed']).spawn(2))
-        legacy = k3.Units(p['mm_per_pulse_legacy'], p['speed_units_per_mm_s_legacy'])
-        modern = k3.Units(p['mm_per_pulse'], p['speed_units_per_mm_s'])
-        units = k3.units_for_firmware(p['firmware_version'], p['firmware_revision'],
-                                      legacy=legacy, modern=modern)
-        config = k3.FirmwareConfig(
-            version=p['firmware_version'], revision=p['firmware_revision'], units=units,
-            max_speed=p['max_speed'], open_loop_max=p['open_loop_max'],
-            dead_band=p['dead_band'], time_constant=p['time_constant'],
-            strip_prefix=p['strip_width_prefix'])
+        config = _firmware_config(p)
         self._calibration = core_ir.Calibration(p['ir_table_distances'], p['ir_table_readings'])
         self._headings = np.radians(np.asarray(p['ir_headings_deg'], dtype=float))
         if self._headings.shape != (9,):
@@ -294,13 +299,7 @@ class FakeKheperaNode(Node):
         # sim/pose samples for the camera's latency, which may be raised live to its top
         self._history = collections.deque(
             maxlen=int(p['sim_rate_hz'] * (_CAMERA_LATENCY_MAX + 0.2)) + 8)
-        self._pub_truth = self.create_publisher(PoseStamped, 'sim/pose', qos.SENSOR)
-        self._pub_truth_obs = self.create_publisher(MarkerArray, 'sim/obstacles',
-                                                    qos.LATCHED)
-        self._pub_cam = self.create_publisher(PoseStamped, 'camera/robot_pose',
-                                              qos.SENSOR)
-        self._pub_cam_obs = self.create_publisher(PoseArray, 'camera/obstacles',
-                                                  qos.SENSOR)
+        self._create_publishers()
         self._stop = threading.Event()
         self._fds: tuple[int, int] | None = None
         self._open_pty()
@@ -310,11 +309,22 @@ class FakeKheperaNode(Node):
         self.create_timer(1.0 / p['sim_rate_hz'], self._on_sim)
         self.create_timer(1.0 / p['camera_rate_hz'], self._on_camera)
         self._obstacle_tick = 0
+        units = config.units
         self.get_logger().info(
             f'fake Khepera III (firmware {config.version}.{config.revision}, '
             f'{units.mm_per_pulse} mm/pulse, {units.speed_per_mm_s} units per mm/s) on '
             f'{self._device} at {p["baud"]} baud, world "{world.name}" with '
             f'{world.n_obstacles} obstacles')
+
+    def _create_publishers(self) -> None:
+        """Ground truth (``sim/*``) and the overhead camera's detections (``camera/*``)."""
+        self._pub_truth = self.create_publisher(PoseStamped, 'sim/pose', qos.SENSOR)
+        self._pub_truth_obs = self.create_publisher(MarkerArray, 'sim/obstacles',
+                                                    qos.LATCHED)
+        self._pub_cam = self.create_publisher(PoseStamped, 'camera/robot_pose',
+                                              qos.SENSOR)
+        self._pub_cam_obs = self.create_publisher(PoseArray, 'camera/obstacles',
+                                                  qos.SENSOR)
 
     # ---------------------------------------------------------------- parameters
     def _on_set(self, params):
