@@ -790,11 +790,15 @@ def kept(out_dir: Path, methods: Iterable[str]) -> str:
             f'{out_dir}` reports on what is there')
 
 
+_OUTCOMES = ('reached', 'collision', 'left_arena', 'stuck', 'timeout', 'no_path')
+_REACHED_METRICS = (('ratio', 'path_ratio'), ('curvature', 'curvature_integral'),
+                    ('angacc', 'angular_acceleration_integral'), ('time', 'time'))
+
+
 def summarise(records: Iterable[dict], methods: Iterable[str]) -> dict:
     """Streaming summary: outcome counts, success rates, means of the metrics."""
     methods = list(methods)
-    outcomes = ('reached', 'collision', 'left_arena', 'stuck', 'timeout', 'no_path')
-    s = {m: {'all': dict.fromkeys(outcomes, 0), 'solvable': dict.fromkeys(outcomes, 0),
+    s = {m: {'all': dict.fromkeys(_OUTCOMES, 0), 'solvable': dict.fromkeys(_OUTCOMES, 0),
              'ratio': [], 'clearance': [], 'curvature': [], 'angacc': [], 'time': [],
              'compute': [], 'tight_fail': 0} for m in methods}
     n = {'worlds': 0, 'path': 0, 'no_path': 0, 'marginal': 0, 'moving': 0, 'tight': 0}
@@ -805,44 +809,50 @@ def summarise(records: Iterable[dict], methods: Iterable[str]) -> dict:
         tight = status == 'path' and rec['oracle']['margin_status'] != 'path'
         n['tight'] += tight
         for m in methods:
-            r = rec['methods'].get(m)
-            if r is None:
-                continue
-            agg = s[m]
-            agg['all'][r['outcome']] += 1
-            if status == 'path':
-                agg['solvable'][r['outcome']] += 1
-                agg['tight_fail'] += tight and r['outcome'] != 'reached'
-            if r['outcome'] == 'reached':
-                for key, field in (('ratio', 'path_ratio'), ('curvature', 'curvature_integral'),
-                                   ('angacc', 'angular_acceleration_integral'), ('time', 'time')):
-                    if r[field] is not None:
-                        agg[key].append(r[field])
-            if r['min_clearance'] is not None:
-                agg['clearance'].append(r['min_clearance'])
-            if r['compute_time_per_step'] is not None:
-                agg['compute'].append(r['compute_time_per_step'])
-    out = {'counts': n, 'methods': {}}
-    for m, agg in s.items():
-        total = sum(agg['all'].values())
-        solv = sum(agg['solvable'].values())
-        ratio = np.array(agg['ratio'])
-        out['methods'][m] = {
-            'outcomes_all': agg['all'], 'outcomes_solvable': agg['solvable'],
-            'success_all': agg['all']['reached'] / total if total else None,
-            'success_solvable': agg['solvable']['reached'] / solv if solv else None,
-            'collisions': agg['all']['collision'],
-            'failures_in_tight_worlds': agg['tight_fail'],
-            'path_ratio_mean': float(ratio.mean()) if ratio.size else None,
-            'path_ratio_median': float(np.median(ratio)) if ratio.size else None,
-            'path_ratio_p90': float(np.percentile(ratio, 90)) if ratio.size else None,
-            'min_clearance': float(np.min(agg['clearance'])) if agg['clearance'] else None,
-            'curvature_median': float(np.median(agg['curvature'])) if agg['curvature'] else None,
-            'angacc_median': float(np.median(agg['angacc'])) if agg['angacc'] else None,
-            'time_mean': float(np.mean(agg['time'])) if agg['time'] else None,
-            'compute_per_step_mean': float(np.mean(agg['compute'])) if agg['compute'] else None,
-        }
-    return out
+            if rec['methods'].get(m) is not None:
+                _count(s[m], rec['methods'][m], status, tight)
+    return {'counts': n, 'methods': {m: _method_summary(agg) for m, agg in s.items()}}
+
+
+def _count(agg: dict, r: dict, status: str, tight: bool) -> None:
+    """Add one method's result ``r`` in a world of oracle ``status`` to its tallies ``agg``."""
+    agg['all'][r['outcome']] += 1
+    if status == 'path':
+        agg['solvable'][r['outcome']] += 1
+        agg['tight_fail'] += tight and r['outcome'] != 'reached'
+    if r['outcome'] == 'reached':
+        for key, field in _REACHED_METRICS:
+            if r[field] is not None:
+                agg[key].append(r[field])
+    if r['min_clearance'] is not None:
+        agg['clearance'].append(r['min_clearance'])
+    if r['compute_time_per_step'] is not None:
+        agg['compute'].append(r['compute_time_per_step'])
+
+
+def _method_summary(agg: dict) -> dict:
+    """One method's rates and metric statistics from its tallies (None where nothing counts)."""
+    total = sum(agg['all'].values())
+    solv = sum(agg['solvable'].values())
+    ratio = np.array(agg['ratio'])
+
+    def stat(f, xs):
+        return float(f(xs)) if len(xs) else None
+    return {
+        'outcomes_all': agg['all'], 'outcomes_solvable': agg['solvable'],
+        'success_all': agg['all']['reached'] / total if total else None,
+        'success_solvable': agg['solvable']['reached'] / solv if solv else None,
+        'collisions': agg['all']['collision'],
+        'failures_in_tight_worlds': agg['tight_fail'],
+        'path_ratio_mean': stat(np.mean, ratio),
+        'path_ratio_median': stat(np.median, ratio),
+        'path_ratio_p90': stat(lambda x: np.percentile(x, 90), ratio),
+        'min_clearance': stat(np.min, agg['clearance']),
+        'curvature_median': stat(np.median, agg['curvature']),
+        'angacc_median': stat(np.median, agg['angacc']),
+        'time_mean': stat(np.mean, agg['time']),
+        'compute_per_step_mean': stat(np.mean, agg['compute']),
+    }
 
 
 def assemble(out_dir: Path, meta: dict) -> Path:
