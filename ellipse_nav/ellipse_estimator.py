@@ -7,7 +7,10 @@ points that a known obstacle already explains (within ``known_distance`` of
 a camera or map ellipse), and hands the rest to
 :class:`ellipse_nav.core.tracking.ObstacleTracker`: clusters, weighted
 least-squares ellipses (>= 5 points, weights falling with the robot-point
-distance), stable ids, forgotten after the tracker's timeout.
+distance), stable ids. Every sensor's ray goes to the tracker as free space
+too: the IR points it sees through (up to ``track_carve_range``) are erased,
+so an obstacle that moved away is forgotten once a sensor looks through its
+old place, and after the tracker's timeout otherwise.
 
 The tracker runs in a worker thread (a fit can take tens of milliseconds):
 the timer only gathers the new points for it and publishes the latest
@@ -87,14 +90,29 @@ SPECS = (
               5, 1000, read_only=True),
     ParamSpec('track_memory', 120, 'latest IR points kept per obstacle', '', 5, 10000,
               read_only=True),
+    ParamSpec('track_carve_range', 0.12, 'IR rays erase the stored IR points they see through, '
+              'up to this far (nothing seen: free up to ir_max_range); 0: IR obstacles are '
+              'forgotten by track_timeout only', 'm', 0.0, 1.0, read_only=True),
     ParamSpec('weight_scale', 0.1, 'sensor-point distance at which a point weight halves '
               '(distance-weighted least squares)', 'm', 1e-3, 10.0, read_only=True),
 )
 
 TRACKER_OPTIONS = {'track_gap': 'gap', 'track_timeout': 'timeout',
                    'track_min_points': 'min_points', 'track_memory': 'memory',
+                   'track_carve_range': 'carve_range',
                    'weight_scale': 'weight_scale'}
 """Estimator parameter -> ObstacleTracker keyword."""
+
+
+def _joined_rays(rays: list[tuple | None]) -> tuple[np.ndarray, ...] | None:
+    """Several steps' free rays ``(origins (R, 2), headings (R,), ranges (R,))`` as one.
+
+    None entries (no pose at that step) are skipped; None if all are.
+    """
+    rays = [r for r in rays if r is not None]
+    if not rays:
+        return None
+    return tuple(np.concatenate([r[i] for r in rays]) for i in range(3))
 
 
 class EllipseEstimatorNode(Node):
@@ -116,7 +134,7 @@ class EllipseEstimatorNode(Node):
             **{kw: values[name] for name, kw in TRACKER_OPTIONS.items()})
         self._t0 = time.monotonic()
         self._work = threading.Condition()
-        self._pending: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._pending: list[tuple] = []
         self._tracks: tuple[list[int], np.ndarray] = ([], np.zeros((0, 5)))
         self._running = True
         self._worker = threading.Thread(target=self._track_loop, name='ellipse_tracker',
@@ -166,17 +184,30 @@ class EllipseEstimatorNode(Node):
         self._camera, self._camera_ids = ellipses, [k[1] for k in keys]
         self._camera_time = time.monotonic()
 
-    def hit_points(self, now: float, values: dict) -> tuple[np.ndarray, np.ndarray]:
-        """World IR hit points and their sensor positions, shapes (M, 2), (M, 2)."""
+    def hit_points(self, now: float, values: dict
+                   ) -> tuple[np.ndarray, np.ndarray, tuple | None]:
+        """World IR hit points, their sensor positions and the free rays.
+
+        Returns
+        -------
+        (points, sensors, free) : tuple
+            Points and sensors, shapes (M, 2), (M, 2) [m]; ``free`` as
+            ``ObstacleTracker.update`` takes it: every sensor's position (S, 2)
+            [m], heading (S,) [rad] and free range (S,) [m]
+            (``RangeInputs.free``: capped at ``ir_max_range``, NaN where
+            stale or NaN); None without a current pose.
+        """
         if self._pose is None or now - self._pose_time > values['pose_timeout']:
-            return np.zeros((0, 2)), np.zeros((0, 2))
+            return np.zeros((0, 2)), np.zeros((0, 2)), None
         ranges = self._ir.fresh(now, values['range_timeout'])
         ranges = np.where(ranges <= values['ir_max_range'], ranges, np.inf)
         xy, heading = core_ir.sensor_poses(self._pose, values['ir_mount_radius'],
                                            self._ir.headings)
         points = core_ir.range_points(xy, heading, ranges)
         ok = np.isfinite(points[:, 0])
-        return points[ok], xy[ok]
+        free = (xy, heading,
+                self._ir.free(now, values['range_timeout'], values['ir_max_range']))
+        return points[ok], xy[ok], free
 
     def known(self, now: float, values: dict) -> tuple[np.ndarray, list[int], str]:
         """Camera ellipses (if fresh and enabled) and their ids."""
@@ -191,11 +222,11 @@ class EllipseEstimatorNode(Node):
         known = np.concatenate([self._map, self._walls, camera])
         ids_ir, ellipses_ir = [], np.zeros((0, 5))
         if values['use_ir']:
-            points, sensors = self.hit_points(now, values)
+            points, sensors, free = self.hit_points(now, values)
             far = unexplained(points, known, values['known_distance'])
             points, sensors = points[far], sensors[far]
             with self._work:
-                self._pending.append((now - self._t0, points, sensors))
+                self._pending.append((now - self._t0, points, sensors, free))
                 self._work.notify()
                 ids_ir, ellipses_ir = self._tracks
         stamp = self.get_clock().now().to_msg()
@@ -218,8 +249,9 @@ class EllipseEstimatorNode(Node):
             t = batch[-1][0]
             points = np.concatenate([b[1] for b in batch]).reshape(-1, 2)
             sensors = np.concatenate([b[2] for b in batch]).reshape(-1, 2)
+            free = _joined_rays([b[3] for b in batch])
             try:
-                ids, ellipses = self._tracker.update(t, points, sensors)
+                ids, ellipses = self._tracker.update(t, points, sensors, free)
             except ValueError as exc:
                 self.get_logger().error(f'tracker refused an update: {exc}',
                                         throttle_duration_sec=2.0)

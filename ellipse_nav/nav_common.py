@@ -213,6 +213,7 @@ class RangeInputs:
             raise ValueError(f'ir_headings_deg must be finite, got {list(headings_deg)}')
         self.ranges = np.full(len(self.names), math.inf)
         self.times = np.full(len(self.names), -math.inf)
+        self.informative = np.zeros(len(self.names), dtype=bool)   # not a NaN reading
 
     def subscribe(self, node: Node, qos_profile: QoSProfile) -> None:
         """Subscribe ``node`` to every ``ir/<name>``.
@@ -234,11 +235,23 @@ class RangeInputs:
     def set(self, index: int, msg: Range, now: float) -> None:
         """Store sensor ``index``'s reading, received at ``now`` [s, monotonic]."""
         self.ranges[index] = conversions.range_to_distance(msg)
+        self.informative[index] = not math.isnan(float(msg.range))
         self.times[index] = now
 
     def fresh(self, now: float, timeout: float) -> np.ndarray:
         """Ranges [m] of shape (S,), ``+inf`` where older than ``timeout`` [s] or never received."""
         return np.where(now - self.times <= timeout, self.ranges, math.inf)
+
+    def free(self, now: float, timeout: float, max_range: float) -> np.ndarray:
+        """How far along each sensor's axis nothing is [m], shape (S,).
+
+        The range capped at ``max_range`` (nothing seen is free that far);
+        NaN where the reading is older than ``timeout`` [s], never came, or
+        was NaN (no information), so that no stale or empty reading ever
+        counts as free space.
+        """
+        current = (now - self.times <= timeout) & self.informative
+        return np.where(current, np.minimum(self.ranges, max_range), math.nan)
 
 
 class NavInputs:

@@ -17,6 +17,7 @@ import rclpy
 import yaml
 from geometry_msgs.msg import PointStamped, PoseStamped, Twist
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.time import Time
 from sensor_msgs.msg import Range
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -150,6 +151,34 @@ def test_estimator_fits_an_ir_obstacle_and_merges_camera_and_map(tmp_path):
         assert by_key[('camera', CAMERA_ID_BASE)][:4] == pytest.approx(camera[0, :4])
         assert len({k[1] for k in keys}) == len(keys)     # ids unique across sources
         assert not any(k[0] == 'walls' for k in keys)      # walls only when asked
+    finally:
+        rig.close()
+
+
+def test_estimator_forgets_an_ir_obstacle_once_the_sensors_see_through_its_place():
+    # track_timeout is 30 s: only the free rays can clear the track within the test
+    rig = Rig(EllipseEstimatorNode)
+    try:
+        rig.listen(MarkerArray, 'obstacles', qos.LATCHED)
+        pubs = _ir_publishers(rig)
+        truth = np.array([[[1.5, 1.5, 0.15, 0.08, 0.4]]])
+        nothing = np.array([[[9.0, 9.0, 0.1, 0.1, 0.0]]])
+
+        def ir_tracks():
+            msg = rig.last('obstacles')
+            keys = conversions.marker_array_to_ellipses(msg)[1] if msg is not None else []
+            return [k for k in keys if k[0] == 'ir']
+
+        def drive_past(obstacles):
+            for i in range(60):
+                x = 1.2 + 0.6 * i / 60
+                _publish_scan(rig, pubs, np.array([x, 1.5 + 0.08 + 0.065 + 0.05, 0.0]),
+                              obstacles)
+                time.sleep(0.05)
+        drive_past(truth)
+        assert wait_until(lambda: len(ir_tracks()) == 1, 5.0)
+        drive_past(nothing)                                 # the obstacle was taken away
+        assert wait_until(lambda: ir_tracks() == [], 5.0), ir_tracks()
     finally:
         rig.close()
 
@@ -528,3 +557,21 @@ def test_an_ir_sensor_name_that_makes_no_topic_is_a_clear_error():
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_ir_free_space_comes_only_from_current_informative_readings():
+    from ellipse_nav.nav_common import RangeInputs
+    inputs = RangeInputs(['a', 'b', 'c', 'd', 'e'], [0.0] * 5)
+
+    def reading(r):
+        return conversions.make_range(r, 'ir', Time().to_msg(), min_range=0.005,
+                                      max_range=0.12, field_of_view=0.35)
+    inputs.set(0, reading(0.05), now=10.0)             # a hit at 5 cm
+    inputs.set(1, reading(float('inf')), now=10.0)     # nothing seen: free up to the cap
+    nan = reading(1.0)
+    nan.range = float('nan')                           # another driver's "no information"
+    inputs.set(2, nan, now=10.0)
+    inputs.set(3, reading(0.05), now=9.0)              # stale at 10 s with a 0.3 s timeout
+    free = inputs.free(10.0, 0.3, 0.12)                # sensor 'e' never reported
+    assert free[:2].tolist() == [0.05, 0.12]
+    assert np.isnan(free[2:]).all()

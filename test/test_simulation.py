@@ -386,6 +386,23 @@ def test_ir_sensors_see_the_sides_which_the_walls_explain(filtered):
     assert valid.any() != filtered          # unfiltered, the side became a tracked obstacle
 
 
+def test_ir_tracks_of_an_obstacle_that_left_clear_when_the_sensors_see_through_its_place():
+    # the tracker keeps a track 30 s; within 2 s only the free rays of the scans can clear it
+    perception = S._IRPerception(1, period=0.1, noise=0.0, max_tracks=16,
+                                 rng=np.random.default_rng(0), tracker_options={})
+    here = np.array([[[0.5, 0.16, 0.1, 0.05, 0.0]]])      # 5 cm left of the robot's disc
+    gone = np.array([[[5.0, 5.0, 0.1, 0.05, 0.0]]])
+    present, running = np.ones((1, 1), dtype=bool), np.ones(1, dtype=bool)
+    for k in range(20):
+        pose = np.array([[0.3 + 0.02 * k, 0.0, 0.0]])
+        _, valid = perception(0.1 * k, pose, here, present, running)
+    assert valid[0].sum() == 1
+    for k in range(20):
+        pose = np.array([[0.3 + 0.02 * k, 0.0, 0.0]])
+        _, valid = perception(2.0 + 0.1 * k, pose, gone, present, running)
+    assert not valid[0].any()
+
+
 def test_ir_sensors_do_not_see_the_sides_without_walls():
     from ellipse_nav.core import ir as _ir
     perception = S._IRPerception(1, period=0.1, noise=0.0, max_tracks=16,

@@ -9,17 +9,23 @@ CIRCLE = np.array([1.0, 0.25, 0.10, 0.10, 0.0])
 WALL = np.array([2.0, 0.20, 0.50, 0.03, 0.0])
 
 
-def _drive_past(tracker, obstacles, n=150, step=0.02, dt=0.1, seed=0, noise=0.05):
-    """A robot drives along y = 0 at 0.2 m/s past the obstacles; returns the id history."""
+def _drive_past(tracker, obstacles, n=150, step=0.02, dt=0.1, seed=0, noise=0.05, free=False,
+                start=0.2, t0=0.0):
+    """A robot drives along y = 0 at 0.2 m/s past the obstacles; returns the id history.
+
+    With ``free`` every scan's rays go to the tracker as free space too.
+    """
     rng = np.random.default_rng(seed)
     history = []
     for k in range(n):
-        pose = np.array([[0.2 + k * step, 0.0, 0.0]])
+        pose = np.array([[start + k * step, 0.0, 0.0]])
         sc = ir.scan(pose, obstacles[None], noise=noise, rng=rng)
         pts = ir.range_points(sc.sensor_xy, sc.sensor_heading, sc.ranges)[0]
         ok = np.isfinite(pts[:, 0])
-        ids, ell = tracker.update(k * dt, pts[ok], sc.sensor_xy[0][ok])
-        history.append((k * dt, ids.copy(), ell.copy()))
+        rays = (sc.sensor_xy[0], sc.sensor_heading[0], sc.ranges[0]) if free else None
+        t = t0 + k * dt
+        ids, ell = tracker.update(t, pts[ok], sc.sensor_xy[0][ok], rays)
+        history.append((t, ids.copy(), ell.copy()))
     return history
 
 
@@ -175,3 +181,98 @@ def test_unexplained_ignores_non_finite_inputs():
     # the NaN ellipse explains nothing; non-finite points are no obstacle evidence
     assert unexplained(points, known).tolist() == [True, False, False, False]
     assert unexplained(points, known[1:]).tolist() == [True, True, False, False]
+
+
+# -- free space: the rays a sensor sees through erase the points there -----------------------
+
+def test_free_rays_keep_a_static_obstacle_and_its_fit():
+    """Carving must not erode a real obstacle seen through 5 % reading noise."""
+    tracker = ObstacleTracker()
+    history = _drive_past(tracker, np.array([CIRCLE, WALL]), free=True)
+    _, ids, ell = history[-1]
+    assert len(ids) == 2
+    c, w = ell[_nearest(ell, CIRCLE)], ell[_nearest(ell, WALL)]
+    assert np.hypot(*(c[:2] - CIRCLE[:2])) < 0.05 and abs(c[2] - 0.1) < 0.05
+    assert np.hypot(*(w[:2] - WALL[:2])) < 0.06 and abs(w[2] - 0.5) < 0.08
+    seen = {int(ids[_nearest(e, CIRCLE)]) for _, ids, e in history
+            if len(ids) and np.hypot(*(e[_nearest(e, CIRCLE), :2] - CIRCLE[:2])) < 0.2}
+    assert len(seen) == 1                               # never dropped and restarted
+
+
+def _moved_away(free):
+    """Track a circle, take it away, drive back past its old place; tracks at the end."""
+    tracker = ObstacleTracker(timeout=30.0)
+    _drive_past(tracker, np.array([CIRCLE]), n=60, start=0.6, free=free)
+    assert len(tracker.tracks) == 1
+    gone = np.array([[9.0, 9.0, 0.1, 0.1, 0.0]])       # nowhere near: the old place is empty
+    _drive_past(tracker, gone, n=60, start=0.6, free=free, t0=6.0)
+    return tracker.update(12.0, np.zeros((0, 2)))
+
+
+def test_an_obstacle_that_moved_away_is_forgotten_when_seen_through():
+    ids, _ = _moved_away(free=True)
+    assert ids.size == 0
+    ids, _ = _moved_away(free=False)                   # without free rays: until the timeout
+    assert ids.size == 1
+
+
+def _track_of_points():
+    tr = ObstacleTracker(carve_range=0.2)
+    pts = np.stack([np.full(8, 0.15), np.linspace(-0.03, 0.03, 8)], 1)   # a face at x = 0.15
+    tr.update(0.0, pts, np.array([0.0, 0.0]))
+    assert len(tr.tracks) == 1 and len(tr.tracks[0].points) == 8
+    return tr
+
+
+def test_free_ray_limits():
+    origin, ahead = np.array([[0.0, 0.0]]), np.array([0.0])
+    tr = _track_of_points()                            # seen at t = 0; carve_after is 1 s
+    # a track seen within carve_after is in view: a ray through it erases nothing
+    tr.update(0.9, np.zeros((0, 2)), free=(origin, ahead, [np.inf]))
+    assert len(tr.tracks[0].points) == 8
+    # a hit just past the face is no evidence against it (carve_slack: range noise)
+    tr.update(1.1, np.zeros((0, 2)), free=(origin, ahead, [0.16]))
+    assert len(tr.tracks[0].points) == 8
+    # a ray pointing away from the face passes nothing
+    tr.update(1.15, np.zeros((0, 2)), free=(origin + [0.3, 0.0], ahead, [np.inf]))
+    assert len(tr.tracks[0].points) == 8
+    # a stale ray (NaN) and a ray that stops short clear nothing
+    tr.update(1.2, np.zeros((0, 2)), free=(origin, ahead, [np.nan]))
+    tr.update(1.3, np.zeros((0, 2)), free=(origin, ahead, [0.1]))
+    assert len(tr.tracks[0].points) == 8
+    # nothing seen is free up to carve_range only: 0.2 m reaches the face, 0.12 m does not
+    near = ObstacleTracker(carve_range=0.12)
+    near.tracks, near._next_id = tr.tracks, tr._next_id
+    near.update(1.4, np.zeros((0, 2)), free=(origin, ahead, [np.inf]))
+    assert len(near.tracks[0].points) == 8
+    tr.update(1.5, np.zeros((0, 2)), free=(origin, ahead, [np.inf]))
+    assert len(tr.tracks[0].points) == 6               # the two points within 1 cm of the axis
+    # rays through the rest leave fewer than min_points: the track goes
+    fan = np.deg2rad([-10.0, 10.0])
+    tr.update(1.6, np.zeros((0, 2)), free=(np.zeros((2, 2)), fan, [0.3, 0.3]))
+    assert tr.tracks == {}
+
+
+def test_free_rays_reach_as_far_as_the_simulated_sensors_see():
+    assert ObstacleTracker().carve_range == ir.DEFAULT_CALIBRATION.max_range
+
+
+def test_carving_off_and_bad_free_rays():
+    tr = ObstacleTracker(carve_range=0.0)
+    pts = np.stack([np.full(8, 0.15), np.linspace(-0.03, 0.03, 8)], 1)
+    tr.update(0.0, pts, np.array([0.0, 0.0]))
+    tr.update(2.0, np.zeros((0, 2)), free=([[0.0, 0.0]], [0.0], [np.inf]))
+    assert len(tr.tracks[0].points) == 8
+    with pytest.raises(TrackerError, match='carve'):
+        ObstacleTracker(carve_width=0.0)
+    with pytest.raises(TrackerError, match='carve'):
+        ObstacleTracker(carve_range=np.inf)
+    with pytest.raises(TrackerError, match='carve'):
+        ObstacleTracker(carve_after=-1.0)
+    tr = ObstacleTracker()
+    with pytest.raises(TrackerError, match='free'):
+        tr.update(0.0, np.zeros((0, 2)), free=([[0.0, 0.0]], [0.0, 1.0], [0.1]))
+    with pytest.raises(TrackerError, match='free'):
+        tr.update(0.0, np.zeros((0, 2)), free=np.zeros(3))
+    with pytest.raises(TrackerError, match='free'):            # refused with carving off too
+        ObstacleTracker(carve_range=0.0).update(0.0, np.zeros((0, 2)), free=np.zeros(3))

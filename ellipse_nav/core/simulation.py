@@ -478,7 +478,8 @@ class _IRPerception:
 
     With ``arena`` (W, 4) the sensors see the arena's sides too, and the
     points that ``walls`` (W, K, 5) explain (``tracking.unexplained``) do
-    not reach the tracker, as in ``ellipse_estimator``.
+    not reach the tracker, as in ``ellipse_estimator``. Every scan's rays
+    also go to the tracker as free space (``ObstacleTracker.update(free=...)``).
     """
 
     def __init__(self, n_worlds, *, period, noise, max_tracks, rng, tracker_options,
@@ -508,7 +509,8 @@ class _IRPerception:
             ok = np.isfinite(pts[i, :, 0])
             if self.walls is not None and ok.any():
                 ok[ok] = unexplained(pts[i][ok], self.walls[i])
-            _ids, ell = self.trackers[i].update(t, pts[i][ok], sc.sensor_xy[i][ok])
+            free = (sc.sensor_xy[i], sc.sensor_heading[i], sc.ranges[i])
+            _ids, ell = self.trackers[i].update(t, pts[i][ok], sc.sensor_xy[i][ok], free)
             m = min(len(ell), self.max_tracks)
             self.obstacles[i] = PAD_ELLIPSE
             self.valid[i] = False

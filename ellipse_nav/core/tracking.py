@@ -14,6 +14,17 @@ Adouane et al. 2011) once it holds ``min_points`` points. A fit that would
 put a sensor that saw the obstacle inside the obstacle is refused (the
 previous fit is kept). Tracks not seen for ``timeout`` seconds are dropped.
 
+Free space clears tracks too: an update may carry the rays along which the
+sensors saw nothing nearer than their range. A stored point that such a ray
+passes through (within ``carve_width`` of its axis, more than
+``carve_slack`` before its end, no farther than ``carve_range``) is erased
+if its track has not been seen for ``carve_after`` seconds, and a track
+left with fewer than ``min_points`` points is dropped. An obstacle that
+moved away is then forgotten as soon as a sensor looks through its old
+place, not only after ``timeout``; the tracks in view are left alone. A
+partly erased track is refitted at once; if that fit is refused, its
+previous ellipse stays until a fit is accepted or the track goes.
+
 Deterministic: the same inputs give the same ids and ellipses.
 """
 from __future__ import annotations
@@ -157,8 +168,9 @@ class ObstacleTracker:
         2026-12-21): with 30 s the IR survey reached 82, 83 and 81 worlds of
         seeds 0-2 instead of 79, 78 and 78 (docs/experiments.md); a robot
         that circles a group of obstacles for longer than 10 s forgets the
-        tracks behind it, the likely cause (not checked run by run). Tracks are cleared by age only,
-        so an obstacle that moves away unseen leaves its track this long.
+        tracks behind it, the likely cause (not checked run by run). Without
+        free rays (``update(..., free=...)``) tracks are cleared by age
+        only, so an obstacle that moves away unseen leaves its track this long.
     min_points : int
         Points needed before a track is fitted and reported (>= 5, the WLS fit's minimum).
     weight_scale : float
@@ -179,12 +191,30 @@ class ObstacleTracker:
     fit_points : int
         At most this many stored points (evenly spaced in memory order) enter
         a fit, which bounds its cost (>= min_points).
+    carve_range : float
+        Free rays clear stored points up to this distance from their sensor
+        [m], >= 0; 0 turns the clearing off. A ray that saw nothing counts
+        as free this far, so it must not exceed the range within which the
+        sensor reliably sees an obstacle. The default is the simulated
+        sensors' range (``ir.DEFAULT_CALIBRATION.max_range``);
+        ``ellipse_estimator`` passes its ``track_carve_range``.
+    carve_width : float
+        A point this close to a free ray's axis is on the ray [m], > 0.
+    carve_slack : float
+        Points within this of a free ray's end are kept (range noise) [m], >= 0.
+    carve_after : float
+        Only the points of tracks not seen for this long are erased [s],
+        >= 0: a track in view is being refreshed, and erasing its points
+        (the ones the cone's blur put off the surface) cost the IR survey
+        worlds (docs/experiments.md).
     """
 
     def __init__(self, *, gap: float = 0.06, memory: int = 120, timeout: float = 30.0,
                  min_points: int = 5, weight_scale: float = 0.1, min_spacing: float = 0.004,
                  min_axis: float = 0.01, max_axis: float = 2.0, extent_slack: float = 0.03,
-                 refit_period: float = 0.5, fit_points: int = 120):
+                 refit_period: float = 0.5, fit_points: int = 120, carve_range: float = 0.25,
+                 carve_width: float = 0.01, carve_slack: float = 0.02,
+                 carve_after: float = 1.0):
         if not (gap > 0 and timeout > 0 and weight_scale > 0 and min_spacing >= 0):
             raise TrackerError('gap, timeout and weight_scale must be > 0, min_spacing >= 0; got '
                                f'gap={gap}, timeout={timeout}, weight_scale={weight_scale}, '
@@ -213,6 +243,15 @@ class ObstacleTracker:
             raise TrackerError(
                 f'fit_points ({fit_points}) must be >= min_points ({self.min_points})')
         self.fit_points = int(fit_points)
+        if not (carve_range >= 0 and carve_width > 0 and carve_slack >= 0
+                and carve_after >= 0 and np.isfinite(carve_range)):
+            raise TrackerError('need a finite carve_range >= 0, carve_width > 0, '
+                               f'carve_slack >= 0 and carve_after >= 0, got {carve_range}, '
+                               f'{carve_width}, {carve_slack}, {carve_after}')
+        self.carve_range = float(carve_range)
+        self.carve_width = float(carve_width)
+        self.carve_slack = float(carve_slack)
+        self.carve_after = float(carve_after)
         self.tracks: dict[int, Track] = {}
         self._next_id = 0
         self._time = -np.inf
@@ -300,8 +339,61 @@ class ObstacleTracker:
         tr.residual = float(fit.residual)
         tr.fit_count += 1
 
+    # -- free space --------------------------------------------------------------------------
+    def _free_rays(self, free: tuple | None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``free`` checked, as origins (R, 2) [m], unit directions (R, 2) and the lengths (R,)
+        [m] within which points are erased; None when nothing is to be erased."""
+        if free is None:
+            return None
+        try:
+            origins, headings, ranges = free
+            origins = np.asarray(origins, dtype=float).reshape(-1, 2)
+            headings = np.asarray(headings, dtype=float).reshape(-1)
+            ranges = np.asarray(ranges, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise TrackerError('free must be (origins (R, 2), headings (R,), ranges (R,))'
+                               ) from None
+        if not (len(origins) == len(headings) == len(ranges)):
+            raise TrackerError(f'free: {len(origins)} origins, {len(headings)} headings and '
+                               f'{len(ranges)} ranges')
+        if self.carve_range <= 0.0:
+            return None
+        length = np.minimum(ranges, self.carve_range) - self.carve_slack  # NaN: no reading
+        ok = np.all(np.isfinite(origins), axis=1) & np.isfinite(headings) & (length > 0.0)
+        if not ok.any():
+            return None
+        units = np.stack([np.cos(headings[ok]), np.sin(headings[ok])], -1)
+        return origins[ok], units, length[ok]
+
+    def _carve(self, rays: tuple[np.ndarray, np.ndarray, np.ndarray], t: float) -> None:
+        """Erase the points of unseen tracks that the free rays pass through; drop thin tracks."""
+        origins, units, length = rays
+        reach = float(length.max()) + self.carve_width
+        for tid in sorted(self.tracks):
+            tr = self.tracks[tid]
+            if t - tr.last_seen < self.carve_after:
+                continue
+            pts = np.array(tr.points, dtype=float).reshape(-1, 4)
+            rel = pts[:, None, :2] - origins[None]                                # (M, R, 2)
+            if not np.any(np.abs(rel).max(axis=2) <= reach):
+                continue
+            along = rel[..., 0] * units[:, 0] + rel[..., 1] * units[:, 1]
+            across = np.abs(rel[..., 1] * units[:, 0] - rel[..., 0] * units[:, 1])
+            seen_through = ((along > 0.0) & (along < length) & (across < self.carve_width)).any(1)
+            if not seen_through.any():
+                continue
+            keep = pts[~seen_through]
+            if len(keep) < self.min_points:
+                del self.tracks[tid]
+                continue
+            tr.points = deque(map(tuple, keep.tolist()), maxlen=self.memory)
+            tr.dirty = True
+            tr.fit_time = -np.inf     # refit now on what is left
+
     # -- public ------------------------------------------------------------------------------
-    def update(self, t: float, points, sensors=None) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, t: float, points, sensors=None, free=None
+               ) -> tuple[np.ndarray, np.ndarray]:
         """Add the points measured at time ``t`` and return the current obstacles.
 
         Parameters
@@ -314,6 +406,14 @@ class ObstacleTracker:
             Position of the sensor (or robot) that measured each point [m],
             used for the distance weights and the fit sanity check. Default:
             the point itself (all weights 1, no check).
+        free : (origins, headings, ranges), optional
+            The rays of this update: sensor positions (R, 2) [m], headings
+            (R,) [rad] and measured ranges (R,) [m], ``+inf`` where nothing
+            was seen, NaN where there is no reading. Each is free space up to
+            its range (at most ``carve_range``); the stored points it passes
+            through, of tracks not seen for ``carve_after``, are erased
+            before the new points are added. Default:
+            none (tracks are cleared by ``timeout`` only).
 
         Returns
         -------
@@ -327,10 +427,27 @@ class ObstacleTracker:
         TrackerError
             If the shapes do not match or ``t`` goes backwards.
         """
+        rays = self._free_rays(free)
         t = float(t)
+        pts, sen = self._inputs(t, points, sensors)
+        self._time = t
+        for tid in [i for i, tr in self.tracks.items() if t - tr.last_seen > self.timeout]:
+            del self.tracks[tid]
+        if rays is not None:
+            self._carve(rays, t)
+        if len(pts):
+            self._associate(pts, sen, t)
+        for tr in self.tracks.values():
+            if tr.dirty and t - tr.fit_time >= self.refit_period:
+                self._fit(tr, t)
+        fitted = [tid for tid in sorted(self.tracks) if self.tracks[tid].ellipse is not None]
+        ellipses = np.array([self.tracks[i].ellipse for i in fitted], dtype=float).reshape(-1, 5)
+        return np.array(fitted, dtype=int), ellipses
+
+    def _inputs(self, t: float, points, sensors) -> tuple[np.ndarray, np.ndarray]:
+        """Checked finite points and their sensors, shapes (M, 2), (M, 2)."""
         if t < self._time:
             raise TrackerError(f'time went backwards: {t} < {self._time}')
-        self._time = t
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         if sensors is None:
             sen = pts.copy()
@@ -340,44 +457,35 @@ class ObstacleTracker:
             if sen.shape != pts.shape:
                 raise TrackerError(f'sensors must have shape (2,) or {pts.shape}, got {sen.shape}')
         ok = np.all(np.isfinite(pts), axis=1) & np.all(np.isfinite(sen), axis=1)
-        pts, sen = pts[ok], sen[ok]
+        return pts[ok], sen[ok]
 
-        for tid in [i for i, tr in self.tracks.items() if t - tr.last_seen > self.timeout]:
-            del self.tracks[tid]
-
-        if len(pts):
-            fresh = np.ones(len(pts), dtype=bool)
-            if self.tracks:
-                ids, d = self._distances(pts)
-                for i in range(len(pts)):
-                    close = [ids[j] for j in np.flatnonzero(d[i] <= self.gap)
-                             if ids[j] in self.tracks]
-                    if not close:
-                        continue
-                    fitted = [c for c in close if self.tracks[c].ellipse is not None]
-                    if len(fitted) >= 2:
-                        # established obstacles that touch (a corner, a U) stay apart:
-                        # the point joins the nearest, only unfitted fragments merge
-                        keep = min(fitted, key=lambda c: d[i, ids.index(c)])
-                        others = [c for c in close if c not in fitted]
-                    else:
-                        keep = min(close)
-                        others = [c for c in close if c != keep]
-                    for other in others:
-                        if other in self.tracks:
-                            self._merge(keep, other)
-                    self._add(self.tracks[keep], pts[i], sen[i], t)
-                    fresh[i] = False
-            labels = cluster_points(pts[fresh], self.gap)
-            new_pts, new_sen = pts[fresh], sen[fresh]
-            for k in range(labels.max() + 1 if labels.size else 0):
-                tr = self._new_track(t)
-                for i in np.flatnonzero(labels == k):
-                    self._add(tr, new_pts[i], new_sen[i], t)
-
-        for tr in self.tracks.values():
-            if tr.dirty and t - tr.fit_time >= self.refit_period:
-                self._fit(tr, t)
-        fitted = [tid for tid in sorted(self.tracks) if self.tracks[tid].ellipse is not None]
-        ellipses = np.array([self.tracks[i].ellipse for i in fitted], dtype=float).reshape(-1, 5)
-        return np.array(fitted, dtype=int), ellipses
+    def _associate(self, pts: np.ndarray, sen: np.ndarray, t: float) -> None:
+        """Points join (and may merge) the tracks near them; the rest start new tracks."""
+        fresh = np.ones(len(pts), dtype=bool)
+        if self.tracks:
+            ids, d = self._distances(pts)
+            for i in range(len(pts)):
+                close = [ids[j] for j in np.flatnonzero(d[i] <= self.gap)
+                         if ids[j] in self.tracks]
+                if not close:
+                    continue
+                fitted = [c for c in close if self.tracks[c].ellipse is not None]
+                if len(fitted) >= 2:
+                    # established obstacles that touch (a corner, a U) stay apart:
+                    # the point joins the nearest, only unfitted fragments merge
+                    keep = min(fitted, key=lambda c: d[i, ids.index(c)])
+                    others = [c for c in close if c not in fitted]
+                else:
+                    keep = min(close)
+                    others = [c for c in close if c != keep]
+                for other in others:
+                    if other in self.tracks:
+                        self._merge(keep, other)
+                self._add(self.tracks[keep], pts[i], sen[i], t)
+                fresh[i] = False
+        labels = cluster_points(pts[fresh], self.gap)
+        new_pts, new_sen = pts[fresh], sen[fresh]
+        for k in range(labels.max() + 1 if labels.size else 0):
+            tr = self._new_track(t)
+            for i in np.flatnonzero(labels == k):
+                self._add(tr, new_pts[i], new_sen[i], t)
