@@ -950,6 +950,47 @@ def _memory_rows(memory: NavMemory, rows: np.ndarray) -> NavMemory:
                         for f in fields(memory)})
 
 
+def _command(v: np.ndarray, w: np.ndarray, reached: np.ndarray, pose: np.ndarray,
+             obstacles: np.ndarray, sel: selection.Selection, gains: NavGains,
+             ranges: RangeScan | None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The chosen law's ``(v, w)`` (W,) saturated, through R9 and R11, zero once reached.
+
+    Returns
+    -------
+    (v_command, v, w) : tuple of numpy.ndarray, shape (W,)
+        The saturated speed before the guards [m/s], and the command [m/s], [rad/s].
+    """
+    v, w, _ = control.saturate(v, w, gains)
+    v_command = v
+    if gains.guard:
+        v, w = guard_command(pose, v, w, obstacles, sel.distance, gains)
+        if gains.range_guard and ranges is not None:
+            v = range_guard_command(v, ranges, gains)
+    return v_command, np.where(reached, 0.0, v), np.where(reached, 0.0, w)
+
+
+def _remember(memory: NavMemory, direction: np.ndarray, v_command: np.ndarray, v: np.ndarray,
+              in_avoidance: np.ndarray, chosen: np.ndarray, avoided: np.ndarray,
+              gains: NavGains, escape_dt: float | None) -> None:
+    """Store this step's direction, R10's holding state and the avoided obstacles in ``memory``.
+
+    ``escape_dt`` is the step period [s] when R10 runs, else None (its state is cleared).
+    """
+    if escape_dt is not None:
+        memory.direction[:], flipped = escape_direction(direction, v_command, v, in_avoidance,
+                                                        escape_dt, gains, memory)
+        memory.locked[:] = _hold_left(memory, chosen, in_avoidance, flipped, escape_dt, gains)
+    else:
+        memory.direction[:] = direction
+        memory.held[:] = 0.0
+        memory.locked[:] = 0.0
+    memory.active_xy[:] = np.where(in_avoidance[:, None], chosen[:, :2], np.nan)
+    memory.avoiding[:] = in_avoidance
+    memory.obstacle_xy[:] = np.where(in_avoidance[:, None], avoided[:, :2], np.nan)
+    memory.obstacle[:] = np.where(in_avoidance[:, None], avoided, np.nan)
+
+
 def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
                     valid: np.ndarray, gains: NavGains, memory: NavMemory,
                     cache: ObstacleCache | None = None,
@@ -1020,32 +1061,13 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
         valid)
 
     reached = np.hypot(*(pose[:, :2] - target_xy).T) <= gains.target_radius
-    v = np.where(avoiding, v_av, v_att)
-    w = np.where(avoiding, w_av, w_att)
-    v, w, _ = control.saturate(v, w, gains)
-    v_command = v
-    if gains.guard:
-        v, w = guard_command(pose, v, w, obstacles, sel.distance, gains)
-        if gains.range_guard and ranges is not None:
-            v = range_guard_command(v, ranges, gains)
-    v = np.where(reached, 0.0, v)
-    w = np.where(reached, 0.0, w)
+    v_command, v, w = _command(np.where(avoiding, v_av, v_att), np.where(avoiding, w_av, w_att),
+                               reached, pose, obstacles, sel, gains, ranges)
     mode = np.where(reached, MODE_REACHED, np.where(avoiding, MODE_AVOIDANCE, MODE_ATTRACTION))
-
     in_avoidance = avoiding & ~reached
     direction = np.where(in_avoidance, direction, limit_cycle.NO_DIRECTION).astype(np.int8)
-    if escape:
-        memory.direction[:], flipped = escape_direction(direction, v_command, v, in_avoidance,
-                                                        dt, gains, memory)
-        memory.locked[:] = _hold_left(memory, chosen, in_avoidance, flipped, dt, gains)
-    else:
-        memory.direction[:] = direction
-        memory.held[:] = 0.0
-        memory.locked[:] = 0.0
-    memory.active_xy[:] = np.where(in_avoidance[:, None], chosen[:, :2], np.nan)
-    memory.avoiding[:] = in_avoidance
-    memory.obstacle_xy[:] = np.where(in_avoidance[:, None], avoided[:, :2], np.nan)
-    memory.obstacle[:] = np.where(in_avoidance[:, None], avoided, np.nan)
+    _remember(memory, direction, v_command, v, in_avoidance, chosen, avoided, gains,
+              dt if escape else None)
     nan = np.full(pose.shape[0], np.nan)
     return NavOutput(
         v=v, w=w, mode=mode, active=np.where(reached, -1, sel.active), direction=direction,
