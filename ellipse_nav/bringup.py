@@ -204,6 +204,38 @@ class _Stop:
         return self.signum is not None
 
 
+DDS_TRANSPORTS = 'FASTDDS_BUILTIN_TRANSPORTS'
+"""Fast DDS's choice of built-in transports (Fast DDS 2.13 and later, so Jazzy's)."""
+
+
+def transport_environment(environ: dict) -> str | None:
+    """Make the graph talk over UDP only, unless the user chose Fast DDS's transports.
+
+    With Fast DDS's default transports (shared memory and UDP), a mission
+    run (README command 1) saw every process's ``publish`` block for 0.29 to
+    0.33 s at once, about 50 ms after the robot first moved, in 12 of 30
+    runs (pose 0.34 s old: the controller stops one step); with UDP only, in
+    0 of 8, and the pose -> cmd_vel latency no worse (docs/experiments.md).
+    Tools started from another shell keep the default transports and still
+    talk to the graph over UDP.
+
+    Parameters
+    ----------
+    environ : dict
+        The environment to adjust (``os.environ``; the children inherit it).
+
+    Returns
+    -------
+    str or None
+        A line for the log when the variable was set here, else None.
+    """
+    if DDS_TRANSPORTS in environ:
+        return None
+    environ[DDS_TRANSPORTS] = 'UDPv4'
+    return (f'{DDS_TRANSPORTS}=UDPv4 for this graph (shared memory stalled publishing; '
+            f'set {DDS_TRANSPORTS}, e.g. to DEFAULT, to choose yourself)')
+
+
 def run(argv: list[str] | None = None) -> int:
     """Run bringup; return the process exit code."""
     args = build_parser().parse_args(argv)
@@ -310,7 +342,10 @@ def supervise(sup: Supervisor, stop: _Stop, monitor: Any, args: argparse.Namespa
 
 
 def main(args: list[str] | None = None) -> None:
-    """Console entry point."""
+    """Console entry point: the graph's transports (:func:`transport_environment`), then run."""
+    note = transport_environment(os.environ)
+    if note:
+        print(f'[bringup] {note}', flush=True)
     sys.exit(run(args if args is not None else sys.argv[1:]))
 
 

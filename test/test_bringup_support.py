@@ -234,3 +234,12 @@ def test_every_parameter_bringup_sets_is_declared_by_its_node(mode):
     for spec in bringup.child_specs(args, world):
         declared = {s.name for s in importlib.import_module(f'ellipse_nav.{spec.name}').SPECS}
         assert set(spec.params) <= declared, (spec.name, set(spec.params) - declared)
+
+
+def test_the_graph_talks_over_udp_unless_the_user_chose_the_transports():
+    env = {'PATH': '/usr/bin'}
+    note = bringup.transport_environment(env)
+    assert env[bringup.DDS_TRANSPORTS] == 'UDPv4' and bringup.DDS_TRANSPORTS in note
+    mine = {bringup.DDS_TRANSPORTS: 'DEFAULT'}
+    assert bringup.transport_environment(mine) is None
+    assert mine == {bringup.DDS_TRANSPORTS: 'DEFAULT'}       # the user's choice stands
