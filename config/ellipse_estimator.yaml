@@ -22,5 +22,5 @@ ellipse_estimator:
     track_timeout: 30.0  # an IR obstacle not seen for this long is forgotten [s], range [0.1, 3600.0], read-only
     track_min_points: 5  # IR points needed before an obstacle is fitted (>= 5), range [5, 1000], read-only
     track_memory: 120  # latest IR points kept per obstacle, range [5, 10000], read-only
-    track_carve_range: 0.12  # IR rays erase the stored IR points they see through, up to this far (nothing seen: free up to ir_max_range); 0: IR obstacles are forgotten by track_timeout only [m], range [0.0, 1.0], read-only
+    track_carve_range: 0.12  # IR rays erase the stored points they see through (of IR obstacles not seen for 1 s), up to 2 cm short of their range or of this; nothing seen reads as ir_max_range; 0: IR obstacles are forgotten by track_timeout only [m], range [0.0, 1.0], read-only
     weight_scale: 0.1  # sensor-point distance at which a point weight halves (distance-weighted least squares) [m], range [0.001, 10.0], read-only

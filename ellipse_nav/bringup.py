@@ -37,7 +37,7 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, MutableMapping
 
 import numpy as np
 
@@ -208,20 +208,21 @@ DDS_TRANSPORTS = 'FASTDDS_BUILTIN_TRANSPORTS'
 """Fast DDS's choice of built-in transports (Fast DDS 2.13 and later, so Jazzy's)."""
 
 
-def transport_environment(environ: dict) -> str | None:
+def transport_environment(environ: MutableMapping[str, str]) -> str | None:
     """Make the graph talk over UDP only, unless the user chose Fast DDS's transports.
 
     With Fast DDS's default transports (shared memory and UDP), a mission
     run (README command 1) saw every process's ``publish`` block for 0.29 to
     0.33 s at once, about 50 ms after the robot first moved, in 12 of 30
-    runs (pose 0.34 s old: the controller stops one step); with UDP only, in
-    0 of 8, and the pose -> cmd_vel latency no worse (docs/experiments.md).
+    runs (a pose 0.3 s old in 7: the controller stops one step); with UDP
+    only, no stale pose in 18 runs (and no blocked ``publish`` in the 14
+    timed), and the pose -> cmd_vel latency no worse (docs/experiments.md).
     Tools started from another shell keep the default transports and still
     talk to the graph over UDP.
 
     Parameters
     ----------
-    environ : dict
+    environ : MutableMapping[str, str]
         The environment to adjust (``os.environ``; the children inherit it).
 
     Returns

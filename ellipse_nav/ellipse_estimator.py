@@ -8,9 +8,10 @@ a camera or map ellipse), and hands the rest to
 :class:`ellipse_nav.core.tracking.ObstacleTracker`: clusters, weighted
 least-squares ellipses (>= 5 points, weights falling with the robot-point
 distance), stable ids. Every sensor's ray goes to the tracker as free space
-too: the IR points it sees through (up to ``track_carve_range``) are erased,
-so an obstacle that moved away is forgotten once a sensor looks through its
-old place, and after the tracker's timeout otherwise.
+too: the IR points it sees through (up to ``track_carve_range``) of tracks
+not seen for the last second are erased, so an obstacle that moved away is
+forgotten once a sensor looks through its old place, and after the
+tracker's timeout otherwise.
 
 The tracker runs in a worker thread (a fit can take tens of milliseconds):
 the timer only gathers the new points for it and publishes the latest
@@ -90,9 +91,10 @@ SPECS = (
               5, 1000, read_only=True),
     ParamSpec('track_memory', 120, 'latest IR points kept per obstacle', '', 5, 10000,
               read_only=True),
-    ParamSpec('track_carve_range', 0.12, 'IR rays erase the stored IR points they see through, '
-              'up to this far (nothing seen: free up to ir_max_range); 0: IR obstacles are '
-              'forgotten by track_timeout only', 'm', 0.0, 1.0, read_only=True),
+    ParamSpec('track_carve_range', 0.12, 'IR rays erase the stored points they see through '
+              '(of IR obstacles not seen for 1 s), up to 2 cm short of their range or of '
+              'this; nothing seen reads as ir_max_range; 0: IR obstacles are forgotten by '
+              'track_timeout only', 'm', 0.0, 1.0, read_only=True),
     ParamSpec('weight_scale', 0.1, 'sensor-point distance at which a point weight halves '
               '(distance-weighted least squares)', 'm', 1e-3, 10.0, read_only=True),
 )
@@ -134,7 +136,7 @@ class EllipseEstimatorNode(Node):
             **{kw: values[name] for name, kw in TRACKER_OPTIONS.items()})
         self._t0 = time.monotonic()
         self._work = threading.Condition()
-        self._pending: list[tuple] = []
+        self._pending: list[tuple[float, np.ndarray, np.ndarray, tuple | None]] = []
         self._tracks: tuple[list[int], np.ndarray] = ([], np.zeros((0, 5)))
         self._running = True
         self._worker = threading.Thread(target=self._track_loop, name='ellipse_tracker',

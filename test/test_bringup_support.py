@@ -243,3 +243,19 @@ def test_the_graph_talks_over_udp_unless_the_user_chose_the_transports():
     mine = {bringup.DDS_TRANSPORTS: 'DEFAULT'}
     assert bringup.transport_environment(mine) is None
     assert mine == {bringup.DDS_TRANSPORTS: 'DEFAULT'}       # the user's choice stands
+
+
+@pytest.mark.parametrize('user_value', [None, 'DEFAULT'])
+def test_the_bringup_command_sets_the_transports_before_anything_else(user_value):
+    # main(), the console script's entry, not run(): the nodes inherit its environment
+    import subprocess
+    import sys
+    env = {k: v for k, v in os.environ.items() if k != bringup.DDS_TRANSPORTS}
+    if user_value is not None:
+        env[bringup.DDS_TRANSPORTS] = user_value
+    script = Path(sys.executable).parent / 'bringup'
+    out = subprocess.run([str(script), '--help'], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    said = f'{bringup.DDS_TRANSPORTS}=UDPv4 for this graph' in out.stdout
+    assert said == (user_value is None), out.stdout[:300]

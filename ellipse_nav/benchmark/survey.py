@@ -836,7 +836,8 @@ def _method_summary(agg: dict) -> dict:
     solv = sum(agg['solvable'].values())
     ratio = np.array(agg['ratio'])
 
-    def stat(f, xs):
+    def stat(f, xs) -> float | None:
+        """``f(xs)`` as a float, None for no values."""
         return float(f(xs)) if len(xs) else None
     return {
         'outcomes_all': agg['all'], 'outcomes_solvable': agg['solvable'],

@@ -392,7 +392,7 @@ class ObstacleTracker:
             tr.fit_time = -np.inf     # refit now on what is left
 
     # -- public ------------------------------------------------------------------------------
-    def update(self, t: float, points, sensors=None, free=None
+    def update(self, t: float, points, sensors=None, free: tuple | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
         """Add the points measured at time ``t`` and return the current obstacles.
 
@@ -445,7 +445,7 @@ class ObstacleTracker:
         return np.array(fitted, dtype=int), ellipses
 
     def _inputs(self, t: float, points, sensors) -> tuple[np.ndarray, np.ndarray]:
-        """Checked finite points and their sensors, shapes (M, 2), (M, 2)."""
+        """Checked finite points and their sensors [m], shapes (M, 2), (M, 2), at time ``t`` [s]."""
         if t < self._time:
             raise TrackerError(f'time went backwards: {t} < {self._time}')
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
