@@ -43,7 +43,9 @@ With ``--rules`` it prints instead, without ROS, the time of
 rule sets (defaults, R2 off, R5 off, both off, the paper's rules), every
 step computed and with the node's ``ObstacleCache``.
 
-Use a ROS_DOMAIN_ID nobody else uses (``--domain``).
+Use a ROS_DOMAIN_ID nobody else uses (``--domain``). The processes talk
+over the transports ``bringup`` gives its graph (UDP only unless
+``FASTDDS_BUILTIN_TRANSPORTS`` is set; :func:`ellipse_nav.bringup.transport_environment`).
 """
 from __future__ import annotations
 
@@ -589,6 +591,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f'benchmark_graph: ROS_DOMAIN_ID={args.domain}, {os.cpu_count()} CPUs, '
           f'{args.samples} samples per case', flush=True)
+    from ellipse_nav.bringup import DDS_TRANSPORTS, transport_environment
+    note = transport_environment(os.environ)     # the transports bringup gives its graph
+    print(f'benchmark_graph: {note or DDS_TRANSPORTS + "=" + os.environ[DDS_TRANSPORTS]}',
+          flush=True)
     with _discovery_on_this_host():
         return _graph(args)
 
