@@ -276,3 +276,28 @@ def test_carving_off_and_bad_free_rays():
         tr.update(0.0, np.zeros((0, 2)), free=np.zeros(3))
     with pytest.raises(TrackerError, match='free'):            # refused with carving off too
         ObstacleTracker(carve_range=0.0).update(0.0, np.zeros((0, 2)), free=np.zeros(3))
+
+
+def test_a_partly_erased_track_is_refitted_on_what_is_left_at_once():
+    # a 0.4 m face at x = 0.15, then rays through its upper half: the refit, at once though
+    # the track was fitted less than refit_period ago, covers the lower half only
+    tr = ObstacleTracker(carve_range=0.3, refit_period=5.0)
+    ys = np.linspace(-0.2, 0.2, 21)
+    face = np.stack([np.full(21, 0.15) + 0.002 * np.sin(7 * ys), ys], 1)
+    ids, ell = tr.update(0.0, face, np.array([0.0, 0.0]))
+    assert len(ids) == 1 and ell[0, 2] > 0.15
+    upper = np.arctan2(ys[ys > 0.01], 0.15)                 # one ray through each upper point
+    ids, ell = tr.update(1.2, np.zeros((0, 2)),
+                         free=(np.zeros((len(upper), 2)), upper, np.full(len(upper), np.inf)))
+    assert len(ids) == 1
+    kept = tr.tracks[int(ids[0])].xy()
+    assert np.all(kept[:, 1] <= 0.011)
+    assert ell[0, 1] + ell[0, 2] * abs(np.sin(ell[0, 4])) < 0.05   # its top below y = 0.05
+
+
+def test_a_refused_update_leaves_the_tracker_as_it_was():
+    tr = ObstacleTracker()
+    tr.update(1.0, np.zeros((0, 2)))
+    with pytest.raises(TrackerError, match='sensors'):
+        tr.update(5.0, np.zeros((3, 2)), np.zeros((2, 2)))
+    tr.update(2.0, np.zeros((0, 2)))                       # 2.0 < 5.0: accepted all the same
