@@ -369,15 +369,12 @@ class ObstacleTracker:
     def _carve(self, rays: tuple[np.ndarray, np.ndarray, np.ndarray], t: float) -> None:
         """Erase the points of unseen tracks that the free rays pass through; drop thin tracks."""
         origins, units, length = rays
-        reach = float(length.max()) + self.carve_width
         for tid in sorted(self.tracks):
             tr = self.tracks[tid]
             if t - tr.last_seen < self.carve_after:
                 continue
             pts = np.array(tr.points, dtype=float).reshape(-1, 4)
             rel = pts[:, None, :2] - origins[None]                                # (M, R, 2)
-            if not np.any(np.abs(rel).max(axis=2) <= reach):
-                continue
             along = rel[..., 0] * units[:, 0] + rel[..., 1] * units[:, 1]
             across = np.abs(rel[..., 1] * units[:, 0] - rel[..., 0] * units[:, 1])
             seen_through = ((along > 0.0) & (along < length) & (across < self.carve_width)).any(1)
