@@ -9,9 +9,15 @@ Prints, for each obstacle count,
 - ``step``: the controller node's own step (inputs -> navigator ->
   ``cmd_vel`` and telemetry published), measured in this process on a
   ``NavigationControllerNode`` with ``perf_counter``, one step every
-  control period (20 ms) as the node runs them; then ``back to back``: the
-  same steps without a pause, on a warm CPU, which on this machine take
-  12-50 % less (2026-12-20) and is not what the running node gets;
+  control period (20 ms) as the node runs them; then ``back to back``:
+  steps without a pause, on a warm CPU, which is not what the running node
+  gets. The two do not run the same steps: R12's clock is the steps'
+  intervals, so back to back it never finds the 2 s without progress that
+  starts a plan, while every 20 ms it follows one from the 100th step on,
+  and its sub-target 0.4 m ahead often leaves nothing in the way. A line
+  under each (``by kind``) splits the samples by what the step did
+  (avoidance or attraction, on an R12 plan or not): compare kinds, not
+  the two totals;
 - ``latency``: from publishing a ``pose`` here to receiving the ``cmd_vel``
   it causes from a ``navigation_controller`` running as its own process
   (ping-pong: one pose, wait for its command, next pose; both ends rclpy,
@@ -179,13 +185,18 @@ def _next_tick(tick: float, period: float, now: float) -> float:
     return tick
 
 
-def step_times(n_obstacles: int, samples: int, domain: int,
-               replan: bool = True, period: float | None = None) -> list[float]:
+def step_times(n_obstacles: int, samples: int, domain: int, replan: bool = True,
+               period: float | None = None) -> tuple[list[float], list[str]]:
     """Time of ``NavigationControllerNode.step`` with ``n_obstacles`` obstacles [s].
 
     ``period`` [s]: one step every ``period``, as the node's control loop
-    runs them; None: back to back (a warm CPU: on this machine such steps
-    take 12-50 % less than steps 20 ms apart, 2026-12-20).
+    runs them; None: back to back (a warm CPU, and R12 never plans: see
+    the module's docstring).
+
+    Returns
+    -------
+    (times, kinds) : tuple of list
+        Each step's time [s] and :func:`step_kind`, in step order.
     """
     import rclpy
     from ellipse_nav.navigation_controller import NavigationControllerNode
@@ -197,7 +208,7 @@ def step_times(n_obstacles: int, samples: int, domain: int,
         obstacles = random_obstacles(n_obstacles)
         node._inputs.obstacles = obstacles
         node._inputs.obstacle_keys = [('map', i) for i in range(len(obstacles))]
-        out = []
+        out, kinds = [], []
         tick = time.monotonic()
         for i in range(samples + 20):
             if period is not None:
@@ -210,10 +221,31 @@ def step_times(n_obstacles: int, samples: int, domain: int,
             t0 = time.perf_counter()
             node.step()
             out.append(time.perf_counter() - t0)
-        return out[20:]
+            kinds.append(step_kind(node))
+        return out[20:], kinds[20:]
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def step_kind(node) -> str:
+    """What the controller's last step did: ``'avoidance'`` or ``'attraction'``, and R12.
+
+    ``', on an R12 plan'`` is added when the step steered to a sub-target
+    of R12's path (the plan's carrot: the node's ``_replanner`` follows one).
+    """
+    mode = 'avoidance' if node._memory.avoiding[0] else 'attraction'
+    rp = node._replanner
+    return mode + (', on an R12 plan' if rp is not None and rp.following()[0] else '')
+
+
+def by_kind(times: list[float], kinds: list[str]) -> str:
+    """The p50 and the count of each kind's times: ``'kind p50 .. ms (n=..); ...'``."""
+    parts = []
+    for kind in sorted(set(kinds)):
+        s = np.asarray([t for t, k in zip(times, kinds) if k == kind]) * 1e3
+        parts.append(f'{kind} p50 {np.percentile(s, 50):.3f} ms (n={s.size})')
+    return '; '.join(parts) if parts else 'no samples'
 
 
 class _Client:
@@ -615,10 +647,13 @@ def _graph(args: argparse.Namespace) -> int:
     """Every measure but ``--rules``: in this process, then against real processes."""
     period = 1.0 / control_rate()
     for n in args.obstacles:
-        paced = step_times(n, args.samples, args.domain, not args.no_replan, period)
-        warm = step_times(n, args.samples, args.domain, not args.no_replan, None)
+        paced, paced_kinds = step_times(n, args.samples, args.domain, not args.no_replan,
+                                        period)
+        warm, warm_kinds = step_times(n, args.samples, args.domain, not args.no_replan, None)
         print(f'step     {n:4d} obstacles: {percentiles(paced)}; back to back '
               f'{percentiles(warm)}', flush=True)
+        print(f'  by kind, every {period * 1e3:.0f} ms: {by_kind(paced, paced_kinds)}; '
+              f'back to back: {by_kind(warm, warm_kinds)}', flush=True)
     for n in args.obstacles:
         print(f'plan     {n:4d} obstacles: {percentiles(plan_times(n))}', flush=True)
     for n in args.obstacles:

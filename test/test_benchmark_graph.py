@@ -85,6 +85,8 @@ def test_the_whole_benchmark_prints_every_measure(capsys):
         assert re.search(r'p50 [0-9.]+ ms', line), line
     step = next(ln for ln in out.splitlines() if ln.startswith('step'))
     assert re.search(r'back to back p50 [0-9.]+ ms', step), step
+    kinds = next(ln for ln in out.splitlines() if ln.startswith('  by kind, every 20 ms: '))
+    assert re.search(r'back to back: (avoidance|attraction)\S* p50 [0-9.]+ ms', kinds), kinds
     latency = next(ln for ln in out.splitlines() if ln.startswith('latency'))
     assert '(n=' in latency and re.search(r'lost \d+', latency), latency
     # the rates are the benchmark's to measure, not a test's to bound
@@ -100,8 +102,9 @@ def test_the_codec_times_cover_both_ways_both_codecs():
 
 def test_paced_steps_wait_for_their_period():
     start = time.monotonic()
-    times = benchmark_graph.step_times(3, 5, DOMAIN, replan=False, period=0.05)
-    assert len(times) == 5
+    times, kinds = benchmark_graph.step_times(3, 5, DOMAIN, replan=False, period=0.05)
+    assert len(times) == 5 and len(kinds) == 5
+    assert set(kinds) <= {'avoidance', 'attraction'}          # R12 off: never on a plan
     # 20 warm-up steps and 5 samples, the first at once and each next one 50 ms later
     assert time.monotonic() - start >= 24 * 0.05 * 0.99
 
@@ -113,3 +116,23 @@ def test_a_late_step_skips_the_ticks_it_missed_instead_of_catching_up():
     nxt = benchmark_graph._next_tick(1.0, period, 1.0 + 3.5 * period)
     assert abs(nxt - (1.0 + 4 * period)) < 1e-12
     assert nxt >= 1.0 + 3.5 * period
+
+
+def test_only_paced_steps_reach_r12_plans_and_the_kinds_say_so():
+    # R12's clock is the steps' intervals: 2 s without progress (the robot never moves)
+    # come after 100 steps 20 ms apart, never in 120 steps back to back
+    paced, paced_kinds = benchmark_graph.step_times(40, 120, DOMAIN, replan=True, period=0.02)
+    warm, warm_kinds = benchmark_graph.step_times(40, 120, DOMAIN, replan=True, period=None)
+    assert paced_kinds[0] == 'avoidance' and warm_kinds[0] == 'avoidance'
+    assert 'on an R12 plan' in paced_kinds[-1]
+    assert not any('R12' in k for k in warm_kinds)
+    line = benchmark_graph.by_kind(paced, paced_kinds)
+    for kind in set(paced_kinds):
+        n = paced_kinds.count(kind)
+        assert re.search(rf'{re.escape(kind)} p50 [0-9.]+ ms \(n={n}\)', line), line
+
+
+def test_by_kind_gives_each_kind_its_own_median():
+    line = benchmark_graph.by_kind([1e-3, 5e-3, 3e-3, 2e-3], ['b', 'a', 'b', 'a'])
+    assert line == 'a p50 3.500 ms (n=2); b p50 2.000 ms (n=2)'
+    assert benchmark_graph.by_kind([], []) == 'no samples'
