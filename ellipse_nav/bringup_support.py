@@ -113,15 +113,28 @@ class ChildSpec:
 
 
 def find_executable(name: str) -> str:
-    """Return the path of a console script: the venv's bin first, then PATH."""
-    local = Path(sys.executable).parent / name
-    if local.is_file() and os.access(local, os.X_OK):
-        return str(local)
-    for directory in os.environ.get('PATH', '').split(os.pathsep):
-        candidate = Path(directory) / name
+    """Return the path of one of the package's executables, a sibling of the running one.
+
+    Looked for next to the running script first (``sys.argv[0]``: a colcon
+    install's ``lib/ellipse_nav/``, where ``ros2 run`` starts bringup and
+    which is on no PATH, or a venv's ``bin/``), then next to the Python
+    interpreter (``python -m ellipse_nav.bringup`` in a venv), then on PATH.
+
+    Raises
+    ------
+    FileNotFoundError
+        If none of those holds an executable ``name``; the message lists where.
+    """
+    script = Path(os.path.abspath(sys.argv[0])) if sys.argv and sys.argv[0] else None
+    places = [script.parent] if script is not None and script.is_file() else []
+    places.append(Path(sys.executable).parent)
+    places += [Path(d) for d in os.environ.get('PATH', '').split(os.pathsep) if d]
+    for directory in places:
+        candidate = directory / name
         if candidate.is_file() and os.access(candidate, os.X_OK):
             return str(candidate)
-    raise FileNotFoundError(f'executable {name!r} not found next to {sys.executable} nor on PATH')
+    raise FileNotFoundError(f'executable {name!r} not found next to {places[0]}, next to '
+                            f'{sys.executable} nor on PATH')
 
 
 def write_line(out: TextIO, lock: threading.Lock, text: str) -> None:

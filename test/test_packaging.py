@@ -78,6 +78,24 @@ def test_ament_index_resolves_the_colcon_install(colcon_install):
     assert Path(out[1]) == colcon_install / 'share' / 'ellipse_nav'
 
 
+def test_bringup_in_the_colcon_install_starts_its_siblings(colcon_install, monkeypatch):
+    """``ros2 run ellipse_nav bringup``: the children are in lib/ellipse_nav, on no PATH.
+
+    As on a robot PC: the interpreter's directory holds none of the
+    package's executables and PATH does not include lib/ellipse_nav.
+    """
+    from ellipse_nav.bringup_support import find_executable
+    lib = colcon_install / 'lib' / 'ellipse_nav'
+    monkeypatch.setattr(sys, 'argv', [str(lib / 'bringup'), '--sim'])
+    monkeypatch.setattr(sys, 'executable', '/usr/bin/python3')
+    monkeypatch.setenv('PATH', '/usr/bin:/bin')
+    for name in EXECUTABLES:
+        assert find_executable(name) == str(lib / name)
+    monkeypatch.setattr(sys, 'argv', ['-c'])                   # no script: not found, and why
+    with pytest.raises(FileNotFoundError, match="'khepera_bridge' not found"):
+        find_executable('khepera_bridge')
+
+
 def test_plain_pip_install_layout(tmp_path):
     """A wheel installed by pip into a fresh venv: bin/<exe>, share/ellipse_nav/config.
 
