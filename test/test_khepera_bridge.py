@@ -213,21 +213,31 @@ def test_straight_0_1_m_s_for_2_s_gives_0_2_m(clean):
 
 def test_nan_inf_and_huge_cmd_vel_never_reach_the_port(clean):
     rig, fake, bridge, trace = clean
-    rig.send(0.05, 0.0)
-    time.sleep(0.3)
-    t_bad = time.time()
-    for bad in [(math.nan, 0.0), (0.0, math.inf), (1e12, 0.0), (0.0, -math.inf)]:
-        rig.send(*bad)
-        time.sleep(0.15)
-    rig.send(0.0, 0.0)
-    time.sleep(0.2)
-    rows = _trace(trace)
-    speeds = [_speeds(line) for _, line in rows if line.startswith('D')]
-    assert not any('nan' in line.lower() or 'inf' in line.lower() for _, line in rows)
-    assert all(abs(s) <= k3.MAX_SPEED_UNITS for pair in speeds for s in pair)
-    # once refused, the wheels are stopped: every D after the first bad command + 1 cycle is 0
-    later = [_speeds(line) for t, line in rows if line.startswith('D') and t > t_bad + 0.1]
-    assert later and all(pair == (0, 0) for pair in later)
+    # a cmd_timeout longer than the bad commands last: only the refusal can stop the wheels
+    assert _set_parameter(rig, 'cmd_timeout', 5.0).successful
+    try:
+        rig.send(0.05, 0.0)
+        time.sleep(0.3)
+        t_bad = time.time()
+        for bad in [(math.nan, 0.0), (0.0, math.inf), (1e12, 0.0), (0.0, -math.inf)]:
+            rig.send(*bad)
+            time.sleep(0.15)                      # pacing: the bad commands 150 ms apart
+        t_good = time.time()
+        rig.send(0.0, 0.0)
+        assert wait_until(lambda: any(t > t_good and line.startswith('D')
+                                      for t, line in _trace(trace)), 5.0)
+        rows = _trace(trace)
+        speeds = [_speeds(line) for _, line in rows if line.startswith('D')]
+        assert not any('nan' in line.lower() or 'inf' in line.lower() for _, line in rows)
+        assert all(abs(s) <= k3.MAX_SPEED_UNITS for pair in speeds for s in pair)
+    finally:
+        assert _set_parameter(rig, 'cmd_timeout', CMD_TIMEOUT).successful
+    # once refused, the wheels are stopped: a zero D came while only bad commands were
+    # sent (streamed at 20 Hz), and every D after it is zero
+    d_rows = [(t, _speeds(line)) for t, line in rows if line.startswith('D') and t > t_bad]
+    first_zero = next((t for t, pair in d_rows if pair == (0, 0)), None)
+    assert first_zero is not None and first_zero < t_good, (t_bad, t_good, d_rows)
+    assert all(pair == (0, 0) for t, pair in d_rows if t >= first_zero)
     assert 'refused cmd_vel' in bridge.log()
     assert rig.probe.wait_for(lambda: int(rig.diag_values()['refused_cmd_vel']) >= 4, 3.0)
 
@@ -344,7 +354,14 @@ def test_bridge_survives_garbage_drops_and_a_disconnect(faulty):
     print(f'faulty link, firmware 2.0: odom moved {moved:.4f} m, truth {true_moved:.4f} m')
     assert moved == pytest.approx(true_moved, rel=0.1) and true_moved > 0.03
     assert '0.047 mm/pulse' in bridge.log()
-    time.sleep(CMD_TIMEOUT + 0.5)
+
+    def d_rows():
+        return [(t, _speeds(line)) for t, line in _trace(trace) if line.startswith('D')]
+    # wait for the stop after the last command, then a few cycles past it (no fixed sleep)
+    assert wait_until(lambda: any(t > t_last and s == (0, 0) for t, s in d_rows()),
+                      CMD_TIMEOUT + 5.0), bridge.log()
+    first_zero = next(t for t, s in d_rows() if t > t_last and s == (0, 0))
+    assert wait_until(lambda: sum(t > first_zero for t, _ in d_rows()) >= 5, 5.0)
     assert bridge.alive and fake.alive
     stats = rig.diag_values()
     print('faulty link diagnostics:', {k: stats[k] for k in (
@@ -361,12 +378,10 @@ def test_bridge_survives_garbage_drops_and_a_disconnect(faulty):
     assert rows[gaps[0]][1] == 'D,l0,l0'
     assert any(_speeds(line) != (0, 0) for t, line in rows[gaps[0]:] if line.startswith('D'))
     # and the wheels are at zero within cmd_timeout of the last command
-    d_rows = [(t, _speeds(line)) for t, line in rows if line.startswith('D')]
-    first_zero = next(t for t, s in d_rows if t > t_last and s == (0, 0))
     print(f'faulty link: wheels commanded to 0 {first_zero - t_last:.3f} s after the last '
           f'cmd_vel (cmd_timeout {CMD_TIMEOUT} s)')
     assert first_zero - t_last <= CMD_TIMEOUT + SLACK
-    assert all(s == (0, 0) for t, s in d_rows if t > first_zero)
+    assert all(s == (0, 0) for t, s in d_rows() if t > first_zero)
 
 
 def _yaml_equals_specs(node_name, specs):
