@@ -79,11 +79,29 @@ def write_params_file(directory: Path, ns: str, node_name: str,
         The file written.
     """
     params = load_config(node_name)
-    params.update(overrides)
+    params.update({name: _like(params.get(name), value) for name, value in overrides.items()})
     path = Path(directory) / f'{node_name}.yaml'
     with open(path, 'w', encoding='utf-8') as stream:
         yaml.safe_dump({qualified_name(ns, node_name): {'ros__parameters': params}}, stream)
     return path
+
+
+def _like(default: Any, value: Any) -> Any:
+    """``value`` as a float where the config's ``default`` is one and ``value`` an int.
+
+    ``--param navigation_controller:goal_x=1`` reads as the integer 1, and a
+    node refuses an integer for a double parameter at start-up (rclpy's
+    InvalidParameterTypeException), so whole numbers given for double (or
+    double-array) parameters are written as doubles. Anything else is kept.
+    """
+    def is_int(x):
+        return isinstance(x, int) and not isinstance(x, bool)
+    if isinstance(default, float) and is_int(value):
+        return float(value)
+    if isinstance(default, list) and default and all(isinstance(x, float) for x in default) \
+            and isinstance(value, list):
+        return [float(x) if is_int(x) else x for x in value]
+    return value
 
 
 @dataclass

@@ -37,6 +37,24 @@ def test_namespaces(ns, fqn):
     assert normalise_ns(ns) == (fqn[:-2] or '/')
 
 
+def test_whole_numbers_for_double_parameters_are_written_as_doubles(tmp_path):
+    # `--param navigation_controller:goal_x=1` reads as an int, which the node would refuse
+    path = write_params_file(tmp_path, '', 'navigation_controller',
+                             {'goal_x': 1, 'mu': 2.5, 'ir_headings_deg': [0, 45.0, -90]})
+    params = yaml.safe_load(path.read_text())['/navigation_controller']['ros__parameters']
+    assert params['goal_x'] == 1.0 and isinstance(params['goal_x'], float)
+    assert params['ir_headings_deg'] == [0.0, 45.0, -90.0]
+    assert all(isinstance(x, float) for x in params['ir_headings_deg'])
+    path = write_params_file(tmp_path, '', 'khepera_bridge',
+                             {'baud': 57600, 'max_speed': 40000, 'ir_enabled': ['back']})
+    params = yaml.safe_load(path.read_text())['/khepera_bridge']['ros__parameters']
+    assert isinstance(params['baud'], int) and params['max_speed'] == 40000   # ints stay
+    assert params['ir_enabled'] == ['back']
+    path = write_params_file(tmp_path, '', 'navigation_controller', {'use_goal_parameters': True})
+    params = yaml.safe_load(path.read_text())['/navigation_controller']['ros__parameters']
+    assert params['use_goal_parameters'] is True                       # a bool is no int
+
+
 def test_overrides_parse_yaml_values():
     out = bringup.parse_overrides(['navigation_controller:mu=2.0',
                                    'fake_khepera:world_file=/tmp/a.yaml',
