@@ -188,6 +188,7 @@ class NavigationControllerNode(Node):
         if settings.goal != self._last_goal_params:
             self._inputs.goal_msg = None  # a new goal parameter is the latest command
             self._last_goal_params = settings.goal
+            self._memory.reset()          # the direction and R10's hold were the old goal's
             self._forget_plan()           # R12's path led to the old goal
             self._shown_target = None     # the selector drops its target on a new goal too
         self.get_logger().info('parameters changed: used from the next step on')

@@ -311,6 +311,19 @@ def _goal_parameter_wins(selector, msg) -> None:
     assert selector._inputs.goal(settings) == (2.0, settings.goal[1])
 
 
+def test_a_new_goal_parameter_forgets_the_direction_as_a_goal_message_does():
+    # a node of its own; its memory as that of a robot avoiding, held by R10
+    from ellipse_nav.core import limit_cycle
+    with _private(NavigationControllerNode) as controller:
+        memory = controller._memory
+        memory.direction[:], memory.avoiding[:], memory.held[:] = 1, True, 0.5
+        assert controller.set_parameters([Parameter('mu', value=2.5)])[0].successful
+        assert memory.direction[0] == 1 and memory.avoiding[0]      # no new goal: kept
+        assert controller.set_parameters([Parameter('goal_x', value=1.0)])[0].successful
+        assert memory.direction[0] == limit_cycle.NO_DIRECTION
+        assert not memory.avoiding[0] and memory.held[0] == 0.0
+
+
 def test_a_goal_is_its_position_whatever_its_orientation():
     # ROS 1's default quaternion is all zero (ros1_bridge): nothing reads a goal's heading
     from geometry_msgs.msg import PoseStamped
