@@ -285,9 +285,9 @@ class KheperaBridgeNode(Node):
             'last_error': stats.last_error,
             'wheel_diameter_m': self._p['wheel_diameter'],
         }
+        name = f'{self.get_fully_qualified_name()}: serial link'    # one per robot (--ns)
         self._diag_pub.publish(conversions.make_diagnostic_array(
-            [conversions.make_diagnostic_status(
-                f'{self.get_name()}: serial link', self._p['port'], level, message, values)],
+            [conversions.make_diagnostic_status(name, self._p['port'], level, message, values)],
             self.get_clock().now().to_msg()))
 
     def destroy_node(self):

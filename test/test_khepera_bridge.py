@@ -240,6 +240,8 @@ def test_nan_inf_and_huge_cmd_vel_never_reach_the_port(clean):
     assert all(pair == (0, 0) for t, pair in d_rows if t >= first_zero)
     assert 'refused cmd_vel' in bridge.log()
     assert rig.probe.wait_for(lambda: int(rig.diag_values()['refused_cmd_vel']) >= 4, 3.0)
+    # the status is named by the node's fully qualified name: one per robot with --ns
+    assert rig.diagnostics[-1].status[0].name == '/khepera_bridge: serial link'
 
 
 def test_no_cmd_vel_within_timeout_stops_the_wheels(clean):
