@@ -10,8 +10,10 @@ navigator runs on the same inputs) and publishes
   ``stopped`` (pose or obstacles missing or older than their timeout);
   published on every change and once a second;
 - ``nav/active_obstacle`` (Marker, latched): the closest constrained
-  obstacle's ellipse of influence (``ns`` ``influence``, ``id`` = the
-  obstacle's id), DELETE when there is none.
+  obstacle's ellipse of influence (``ns`` ``influence``, always ``id`` 0,
+  so each one replaces the last even for a reader that keeps one message;
+  ``text`` names the obstacle, e.g. ``ir 3``: the ``ns`` and ``id`` of its
+  marker on ``obstacles``), DELETE when there is none.
 
 Algorithm 1 looks at the segment from the robot to the point the
 controller steers to, ``nav/target`` (PointStamped, latched, from the
@@ -50,6 +52,10 @@ SPECS = tuple(s for s in GAIN_SPECS if s.name in SELECTOR_GAIN_NAMES) + GOAL_SPE
     ParamSpec('heartbeat_period', 1.0, 'nav/mode is re-published at least this often', 's',
               0.05, 60.0),
 )
+
+
+ACTIVE_MARKER_ID = 0
+"""``id`` of every ``nav/active_obstacle`` marker (the obstacle itself is in ``text``)."""
 
 
 class ActionSelectorNode(Node):
@@ -161,20 +167,18 @@ class ActionSelectorNode(Node):
         stamp = self.get_clock().now().to_msg()
         if active < 0:
             if self._active_key is not None:
-                _, marker_id = self._active_key
                 self._pub_active.publish(conversions.delete_marker(
-                    'influence', marker_id, settings.frame_id, stamp))
+                    'influence', ACTIVE_MARKER_ID, settings.frame_id, stamp))
                 self._active_key = None
             return
         key = self._inputs.obstacle_keys[active]
         influence = ell.inflate(self._inputs.obstacles[active], settings.gains.influence_growth)
         if key == self._active_key and np.allclose(influence, self._active_ellipse, atol=1e-3):
             return
-        if self._active_key is not None and self._active_key[1] != key[1]:
-            self._pub_active.publish(conversions.delete_marker(
-                'influence', self._active_key[1], settings.frame_id, stamp))
-        self._pub_active.publish(conversions.ellipse_to_marker(
-            influence, key[1], 'influence', settings.frame_id, stamp))
+        marker = conversions.ellipse_to_marker(influence, ACTIVE_MARKER_ID, 'influence',
+                                               settings.frame_id, stamp)
+        marker.text = f'{key[0]} {key[1]}'
+        self._pub_active.publish(marker)
         self._active_key, self._active_ellipse = key, influence
 
 

@@ -328,12 +328,16 @@ def test_selector_modes_and_active_obstacle():
         assert wait_until(lambda: goal_pub.get_subscription_count() > 0, 10.0)
         goal_pub.publish(conversions.array_to_pose_stamped([2.3, 0.3, 0.0], 'world', rig.stamp()))
         assert wait_until(lambda: _mode(rig) == 'attraction', 5.0)
-        # an obstacle across the line robot -> goal: avoidance, its ellipse of influence active
-        obstacles[0] = np.array([[1.3, 0.35, 0.2, 0.05, 1.5]])
+        # an obstacle across the line robot -> goal (map 1; map 0 is out of the way):
+        # avoidance, its ellipse of influence active
+        obstacles[0] = np.array([[0.3, 2.0, 0.1, 0.05, 0.0], [1.3, 0.35, 0.2, 0.05, 1.5]])
         assert wait_until(lambda: _mode(rig) == 'avoidance', 5.0)
         assert wait_until(lambda: rig.last('nav/active_obstacle') is not None
                           and rig.last('nav/active_obstacle').action == Marker.ADD, 5.0)
-        active = conversions.marker_to_ellipse(rig.last('nav/active_obstacle'))
+        marker = rig.last('nav/active_obstacle')
+        # always id 0 (each replaces the last), the obstacle named in text
+        assert (marker.ns, marker.id, marker.text) == ('influence', 0, 'map 1')
+        active = conversions.marker_to_ellipse(marker)
         config = yaml.safe_load(open(config_path('action_selector.yaml')))
         params = config['action_selector']['ros__parameters']
         growth = params['robot_radius'] + params['margin']   # R_R + Margin, shipped config
