@@ -42,7 +42,7 @@ from typing import Any, MutableMapping
 import numpy as np
 
 from ellipse_nav.bringup_support import (ChildDied, ChildSpec, StartupInterrupted, Supervisor,
-                                         describe_exit, normalise_ns)
+                                         describe_exit, load_config, normalise_ns)
 from ellipse_nav.resources import config_path
 
 EXIT_OK, EXIT_NODE_DIED, EXIT_USAGE, EXIT_COLLISION, EXIT_TIMEOUT, EXIT_INTERRUPTED = \
@@ -150,7 +150,45 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
         if 'goal_x' in mine or 'goal_y' in mine:     # a goal given as a parameter is used
             spec.params.pop('use_goal_parameters', None)
         spec.params.update(mine)
+        if world is not None and spec.name in WORLD_FITTED:
+            fit = world_fit({**load_config(spec.name), **spec.params})
+            spec.params.update({k: v for k, v in fit.items() if k not in mine})
     return specs
+
+
+WORLD_FITTED = ('action_selector', 'navigation_controller')
+"""Nodes whose bounded gains :func:`world_fit` lowers to a simulated world's radii."""
+
+
+def world_fit(values: dict[str, Any]) -> dict[str, float]:
+    """The bounded gains of ``values`` that a world's radii make invalid, lowered to fit.
+
+    A world file sets ``robot_radius`` and ``target_radius``; the config's
+    ``l1`` (at most R_T, eq 3), ``xi`` (below R_R + Margin) and R3's
+    ``handover_distance`` (at most R_R + Margin) may not fit a small target
+    or robot, and the node would refuse to start. They are lowered as
+    :meth:`NavGains.fitted <ellipse_nav.core.control.NavGains.fitted>` does for
+    ``simulate`` and ``benchmark`` on the same world; a value set with
+    ``--param`` is kept (and refused by the node if it does not fit).
+
+    Parameters
+    ----------
+    values : dict
+        A node's parameters (its config with bringup's values applied).
+
+    Returns
+    -------
+    dict
+        Only the gains that change, ``{name: value}`` [m].
+    """
+    try:
+        r_r, r_t, margin = (float(values[k]) for k in ('robot_radius', 'target_radius',
+                                                        'margin'))
+    except KeyError:
+        return {}
+    growth = r_r + margin
+    bounds = {'l1': r_t, 'xi': 0.5 * growth, 'handover_distance': growth}
+    return {k: b for k, b in bounds.items() if k in values and float(values[k]) > b}
 
 
 def _link_identity(path: str) -> tuple[int, int, int] | None:

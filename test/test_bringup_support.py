@@ -100,6 +100,31 @@ def test_sim_children_in_start_order_with_world_values():
     assert by['ellipse_estimator']['arena'] == [float(v) for v in world.arena]
 
 
+def test_gains_a_small_world_makes_invalid_are_lowered_to_fit_it(tmp_path):
+    # l1 <= R_T and handover_distance <= R_R + Margin: with the config's 0.04 and 0.115 the
+    # nodes would refuse to start on a 3 cm target and a 2 cm robot
+    from ellipse_nav.core.control import NavGains
+    from ellipse_nav.nav_common import GAIN_NAMES
+    from ellipse_nav.world_files import load_world
+    path = tmp_path / 'small.yaml'
+    path.write_text('name: small\narena: [0.0, 1.0, 0.0, 1.0]\n'
+                    'robot: {x: 0.2, y: 0.2, theta: 0.0, radius: 0.02}\n'
+                    'target: {x: 0.8, y: 0.8, radius: 0.03}\nobstacles: []\n')
+    args = bringup.build_parser().parse_args(['--sim', '--world', str(path)])
+    by = {s.name: s.params for s in bringup.child_specs(args, load_world(path))}
+    ctl, sel = by['navigation_controller'], by['action_selector']
+    assert ctl['l1'] == 0.03 and ctl['handover_distance'] == pytest.approx(0.10)
+    assert sel['handover_distance'] == ctl['handover_distance']        # both run Algorithm 1
+    assert 'xi' not in ctl                          # 0.01 fits: only what must change is set
+    values = {**bringup.load_config('navigation_controller'), **ctl}
+    NavGains(**{k: values[k] for k in GAIN_NAMES})  # the node's own check passes
+    # a value given with --param is the user's: kept (the node then says why it refuses it)
+    args = bringup.build_parser().parse_args(['--sim', '--world', str(path), '--param',
+                                              'navigation_controller:l1=0.035'])
+    by = {s.name: s.params for s in bringup.child_specs(args, load_world(path))}
+    assert by['navigation_controller']['l1'] == 0.035
+
+
 ON_PARAMS = ['--param', 'action_selector:goal_x=1.5', '--param', 'action_selector:goal_y=1.0',
              '--param', 'navigation_controller:goal_x=1.5',
              '--param', 'navigation_controller:goal_y=1.0']
