@@ -63,7 +63,7 @@ def fake(tmp_path_factory):
     port = None
     try:
         assert wait_until(lambda: os.path.islink(device), 20.0), proc.log()
-        port = serial.Serial(device, 115200, timeout=0.5)
+        port = serial.Serial(device, 115200, timeout=2.0)   # replies take ms: a bound only
         assert probe.wait_for(lambda: all(len(v) > 2 for v in got.values()), 20.0), proc.log()
         yield {'proc': proc, 'port': port, 'device': device, 'got': got, 'probe': probe}
     finally:
@@ -256,21 +256,22 @@ def test_obstacles_ground_truth_and_camera(fake):
 def test_disconnect_fault_removes_and_restores_the_port(tmp_path):
     device = str(tmp_path / 'k3')
     proc = NodeProcess(['fake_khepera', '--ros-args', '-p', f'device_path:={device}',
-                        '-p', 'disconnect_after:=1.0', '-p', 'disconnect_duration:=0.8'],
+                        '-p', 'disconnect_after:=3.0', '-p', 'disconnect_duration:=0.8'],
                        ros_env(DOMAIN), tmp_path)
     try:
         assert wait_until(lambda: os.path.islink(device), 20.0), proc.log()
         first = os.path.realpath(device)
-        with serial.Serial(device, 115200, timeout=0.3) as port:
+        # the first exchange well before disconnect_after (3 s from the node's start)
+        with serial.Serial(device, 115200, timeout=2.0) as port:
             port.write(b'B\n')
             assert port.readline() == b'b,3,0\r\n'
-            assert wait_until(lambda: not os.path.lexists(device), 5.0)
+            assert wait_until(lambda: not os.path.lexists(device), 10.0)
             with pytest.raises(serial.SerialException):
                 port.write(b'B\n')
                 port.readline()
                 port.read(1)
         assert wait_until(lambda: os.path.islink(device), 5.0)
-        with serial.Serial(device, 115200, timeout=0.3) as port:
+        with serial.Serial(device, 115200, timeout=2.0) as port:
             port.write(b'B\n')
             assert port.readline() == b'b,3,0\r\n'
         assert proc.alive

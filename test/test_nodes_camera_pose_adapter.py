@@ -201,14 +201,17 @@ def _drive(rig, start, velocity, duration, rate=30.0, jump_at=None, jump=None, o
 
 def test_detections_become_poses_and_a_jump_is_rejected_then_relocked(rig):
     _drive(rig, (0.5, 0.5), 0.1, 0.5)
-    assert wait_until(lambda: len(rig.poses_after(0)) > 5, 5.0)
-    assert rig.poses_after(0)[-1] == pytest.approx([0.5 + 0.1 * 14 / 30, 0.5, 0.0], abs=1e-6)
+    last = [0.5 + 0.1 * 14 / 30, 0.5, 0.0]           # the 15th detection's pose
+    assert wait_until(lambda: len(rig.poses_after(0)) > 5
+                      and np.allclose(rig.poses_after(0)[-1], last, atol=1e-6), 5.0), \
+        rig.poses_after(0)[-3:]
     t_jump = time.monotonic()
     # 0.5 m sideways in one frame: rejected for relock_time (0.5 s), then accepted
     _drive(rig, (0.55, 0.5), 0.1, 1.2, jump_at=0, jump=np.array([0.0, 0.5, 0.0]))
     with rig.lock:
         after = [(t - t_jump, p) for t, p in rig.poses if t > t_jump]
     jumped = [t for t, p in after if abs(p[1] - 1.0) < 1e-6]
+    assert jumped, 'the new track was never accepted'
     assert all(abs(p[1] - 0.5) < 1e-6 for t, p in after if t < jumped[0])
     assert jumped[0] >= 0.5 - 0.05, jumped[0]       # not before relock_time of disagreement
     assert abs(after[-1][1][1] - 1.0) < 1e-6        # re-locked on the new track

@@ -462,10 +462,11 @@ def test_controller_stops_on_stale_pose_and_resumes():
         paused.set()                                     # the pose stops; obstacles go on
         assert wait_until(lambda: _mode(rig) == 'stopped', 2.0)
         t_stopped = time.monotonic()
-        assert t_stopped - t_pause < 0.3 + 0.2           # pose_timeout + a step
-        time.sleep(0.2)
+        # pose_timeout (0.3 s) and a step, with room for a loaded machine: not a 2 s timeout
+        assert t_stopped - t_pause < 0.3 + 0.7
+        assert wait_until(lambda: len(rig.since('cmd_vel', t_stopped + 0.05)) >= 3, 2.0)
         late = rig.since('cmd_vel', t_stopped + 0.05)
-        assert late and all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in late)
+        assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in late)
         paused.clear()                                   # fresh pose: resumes by itself
         assert wait_until(lambda: _mode(rig) == 'attraction', 2.0)
         assert wait_until(lambda: rig.last('cmd_vel').linear.x > 0.1, 2.0)

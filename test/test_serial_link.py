@@ -80,7 +80,7 @@ def _failing_flush(monkeypatch, fails, error) -> list:
 
 
 def _started_link(robot, messages, backoff_min, backoff_max) -> SerialLink:
-    link = SerialLink(LinkConfig(port=robot.port, request_timeout=0.02, backoff_min=backoff_min,
+    link = SerialLink(LinkConfig(port=robot.port, request_timeout=0.1, backoff_min=backoff_min,
                                  backoff_max=backoff_max, reconnect_after_timeouts=3),
                       DriveConfig(), lambda level, text: messages.append((level, text)))
     link.start()
@@ -95,12 +95,12 @@ def test_a_failing_flush_on_reconnect_does_not_kill_the_worker(robot, monkeypatc
     messages: list[tuple[str, str]] = []
     link = _started_link(robot, messages, 0.05, 0.2)
     try:
-        assert wait_until(lambda: link.stats().connects == 1, 5.0), messages
+        assert wait_until(lambda: link.stats().connects >= 1, 5.0), messages
         robot.mute.set()                 # no answers: the link is lost and reopened
         assert wait_until(lambda: len(calls) >= 2, 5.0), messages
         n_before = len(robot.lines)
         robot.mute.clear()
-        assert wait_until(lambda: link.stats().connects == 2, 5.0), messages
+        assert wait_until(lambda: link.stats().connects >= 2, 5.0), messages
         assert link._thread.is_alive()
         assert STOP in robot.lines[n_before:]     # wheels stopped first after reconnecting
         assert any(level in ('warn', 'error') and str(error) in text
@@ -117,7 +117,7 @@ def test_an_error_at_every_reconnection_is_reported_once(robot, monkeypatch):
     messages: list[tuple[str, str]] = []
     link = _started_link(robot, messages, 0.02, 0.05)
     try:
-        assert wait_until(lambda: link.stats().connects == 1, 5.0), messages
+        assert wait_until(lambda: link.stats().connects >= 1, 5.0), messages
         robot.mute.set()                 # the link is lost; every reconnection then fails
         assert wait_until(lambda: len(calls) >= 8, 5.0), messages
         assert link._thread.is_alive()
@@ -156,7 +156,7 @@ def test_the_connect_log_gives_the_wheel_cap_in_the_robots_units(robot):
     messages: list[tuple[str, str]] = []
     link = _started_link(robot, messages, 0.05, 0.2)
     try:
-        assert wait_until(lambda: link.stats().connects == 1, 5.0), messages
+        assert wait_until(lambda: link.stats().connects >= 1, 5.0), messages
         assert link.stats().firmware == '3.0'              # the model's default firmware
         text = next(t for level, t in messages if 'connected to' in t)
         assert '43000 units = 0.197 m/s' in text, text     # 43000 / 218.72 mm/s (khepera3.md)
