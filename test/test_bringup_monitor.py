@@ -54,7 +54,7 @@ def test_a_disc_at_a_side_is_left_arena_not_a_collision(monitor):
 @pytest.mark.parametrize('xy', [(2.0 - 0.065, 0.5), (0.5, 1.0 - 0.066), (0.06, 0.5)])
 def test_every_side_counts(monitor, xy):
     _drive(monitor, [xy])
-    assert monitor.left_at is not None
+    assert monitor.left_at is not None and monitor.collided_at is None   # a side, no obstacle
 
 
 def test_a_disc_at_an_obstacle_is_a_collision(monitor):

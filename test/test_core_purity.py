@@ -1,5 +1,6 @@
 """ellipse_nav.core must import only numpy and the standard library."""
 import ast
+import subprocess
 import sys
 from pathlib import Path
 
@@ -56,3 +57,22 @@ def test_core_imports_ellipse_nav_only_from_core():
                     f'{path.name}:{node.lineno} imports {node.module} from outside core'
             if isinstance(node, ast.ImportFrom) and node.level == 2:
                 raise AssertionError(f'{path.name}:{node.lineno} relative import leaves core')
+
+
+def test_importing_all_of_core_loads_no_ros_module():
+    """What the import statements above cannot see (``import a.b``, imports at run time).
+
+    A fresh interpreter imports every core module; none of rclpy, a message
+    package or ``logging`` may then be loaded.
+    """
+    names = [f'ellipse_nav.core.{p.stem}' for p in _core_files() if p.stem != '__init__']
+    code = ('import importlib, sys\n'
+            f'for name in {names!r}:\n'
+            '    importlib.import_module(name)\n'
+            'print("\\n".join(sorted(sys.modules)))')
+    loaded = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=60, check=True).stdout.split()
+    assert set(names) <= set(loaded)
+    ros = [m for m in loaded if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py')
+           or m.split('.')[0].endswith('_msgs') or m.split('.')[0] == 'logging']
+    assert not ros, ros
