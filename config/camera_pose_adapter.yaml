@@ -20,6 +20,7 @@ camera_pose_adapter:
     dead_reckoning_timeout: 2.0  # longest dropout bridged by odometry; then the pose goes stale [s], range [0.0, 60.0]
     rate: 10.0  # rate of the stale-pose watchdog [Hz], range [1.0, 500.0], read-only
     frame_id: "world"  # frame of the published pose and obstacles, read-only
+    camera_frame: "camera"  # frame_id the camera detections must carry (the one the calibration is for); others are refused; empty: any
     obstacle_sizes: [0.0, 0.0]  # known obstacle semi-axes [A0, B0, A1, B1, ...] by detection index; A <= 0: unknown [m]
     default_obstacle_size: [0.1, 0.1]  # semi-axes [A, B] of an obstacle not in the table [m]
     obstacle_height: 0.1  # marker height of camera obstacles [m], range [0.0, 10.0]

@@ -92,6 +92,8 @@ SPECS = (
     ParamSpec('rate', 10.0, 'rate of the stale-pose watchdog', 'Hz', 1.0, 500.0,
               read_only=True),
     ParamSpec('frame_id', 'world', 'frame of the published pose and obstacles', read_only=True),
+    ParamSpec('camera_frame', 'camera', 'frame_id the camera detections must carry (the one '
+              'the calibration is for); others are refused; empty: any'),
     ParamSpec('obstacle_sizes', [0.0, 0.0], 'known obstacle semi-axes [A0, B0, A1, B1, ...] '
               'by detection index; A <= 0: unknown', 'm'),
     ParamSpec('default_obstacle_size', [0.1, 0.1], 'semi-axes [A, B] of an obstacle not in '
@@ -314,8 +316,19 @@ class CameraPoseAdapterNode(Node):
         return compose(self._fix, relative(self._fix_odom, odom))
 
     # ---------------------------------------------------------------- camera
+    def _in_camera_frame(self, frame_id: str, values: dict, what: str) -> bool:
+        """Is a detection in ``camera_frame`` (or is any frame taken)? Else say so, throttled."""
+        if not values['camera_frame'] or frame_id == values['camera_frame']:
+            return True
+        self.get_logger().error(f'{what} in frame {frame_id!r} ignored: the calibration is for '
+                                f'camera_frame {values["camera_frame"]!r} (set camera_frame, '
+                                f'or empty to take any)', throttle_duration_sec=2.0)
+        return False
+
     def _on_detection(self, msg: PoseStamped) -> None:
         values, calibration = self._live.current
+        if not self._in_camera_frame(msg.header.frame_id, values, 'robot detection'):
+            return
         now = time.monotonic()
         stamp = conversions.stamp_to_seconds(msg.header.stamp)
         if not self._timely(stamp, values):
@@ -420,7 +433,11 @@ class CameraPoseAdapterNode(Node):
         At most one publication per ``obstacles_period`` [s], and a message
         arriving inside the period is not lost: it waits for the period's end
         (replaced by any newer one meanwhile), so the latest detection wins.
+        A message in another frame than ``camera_frame`` is refused.
         """
+        if not self._in_camera_frame(msg.header.frame_id, self._live.current[0],
+                                     'obstacle detections'):
+            return
         self._obstacles_held = msg
         if not self._obstacles_timer.is_canceled():
             return   # a publication is due: it takes this newest message

@@ -18,6 +18,7 @@ from rclpy.duration import Duration
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from visualization_msgs.msg import MarkerArray
 
 from ellipse_nav import conversions, qos
@@ -231,6 +232,25 @@ def test_repeated_stamp_is_ignored_and_reported(rig):
     assert wait_until(lambda: len(rig.poses_after(t)) >= 1, 5.0)
     assert rig.poses_after(t) == [pytest.approx([1.01, 1.0, 0.0])]
     assert log.warned('not newer')   # the user is told
+
+
+def test_a_detection_in_another_frame_is_refused_unless_any_frame_is_taken(rig):
+    # the calibration maps camera_frame ('camera') to world: a pose in odom is not for it
+    log = _recorded(rig)
+    assert wait_until(lambda: rig.cam_obs.get_subscription_count() > 0, 5.0)
+    rig.cam.publish(conversions.array_to_pose_stamped([1.0, 1.0, 0.0], 'odom', rig.stamp()))
+    rig.cam_obs.publish(conversions.array_to_pose_array(np.array([[0.5, 0.5, 0.0]]), 'odom',
+                                                        rig.stamp()))
+    assert wait_until(lambda: sum(level == 'error' and "frame 'odom'" in m
+                                  for level, m in log.records) >= 2, 5.0), log.records
+    rig.detect([1.2, 1.0, 0.0])                       # then one in 'camera': taken
+    assert wait_until(lambda: len(rig.poses_after(0)) >= 1, 5.0)
+    assert rig.poses_after(0) == [pytest.approx([1.2, 1.0, 0.0])]
+    with rig.lock:
+        assert rig.obstacles == []
+    assert rig.adapter.set_parameters([Parameter('camera_frame', value='')])[0].successful
+    rig.cam.publish(conversions.array_to_pose_stamped([1.21, 1.0, 0.0], 'odom', rig.stamp()))
+    assert wait_until(lambda: len(rig.poses_after(0)) == 2, 5.0)   # empty: any frame
 
 
 def test_a_detection_stamped_in_the_future_is_refused_and_locks_nothing_out(rig):
