@@ -31,9 +31,9 @@ import time
 import tty
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 
@@ -47,7 +47,7 @@ from ellipse_nav.core import khepera as k3
 from ellipse_nav.core.world import World, world_from_dict
 from ellipse_nav.world_files import load_world
 from ellipse_nav.nav_common import run_node
-from ellipse_nav.params import ParamSpec, declare
+from ellipse_nav.params import LiveSettings, ParamSpec
 from ellipse_nav.serial_link import reduce_timer_slack
 
 DEFAULT_DEVICE = '/tmp/fake_khepera'
@@ -135,8 +135,10 @@ _EMPTY_WORLD = {'name': 'empty', 'arena': [-1.5, 1.5, -1.5, 1.5],
                 'target': {'x': 1.0, 'y': 1.0, 'radius': 0.05}, 'obstacles': []}
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Faults:
+    """Serial faults to inject: garbage and dropped-reply probabilities, extra latency [s]."""
+
     garbage: float
     drop: float
     extra_latency: float
@@ -268,14 +270,28 @@ def _firmware_config(p: dict) -> k3.FirmwareConfig:
         strip_prefix=p['strip_width_prefix'])
 
 
+@dataclass(frozen=True)
+class _FakeSettings:
+    """The fake's parameters as one frozen object, and the faults they ask for."""
+
+    values: MappingProxyType
+    faults: _Faults
+
+
+def _fake_settings(values: dict) -> _FakeSettings:
+    """:class:`_FakeSettings` of validated parameter ``values`` (``LiveSettings``' build)."""
+    return _FakeSettings(MappingProxyType(dict(values)),
+                         _Faults(values['garbage_probability'], values['drop_probability'],
+                                 values['extra_latency']))
+
+
 class FakeKheperaNode(Node):
     """Simulated Khepera III on a pty plus arena, camera and ground truth."""
 
-    def __init__(self):
-        super().__init__('fake_khepera')
-        p = declare(self, SPECS)
-        self._p = p
-        self.add_on_set_parameters_callback(self._on_set)
+    def __init__(self, **kwargs) -> None:
+        super().__init__('fake_khepera', **kwargs)
+        self._live = LiveSettings(self, SPECS, _fake_settings)
+        p = self._p
         # one generator per thread (numpy Generators are not thread-safe)
         self._rng, self._rng_serial = (np.random.default_rng(g) for g in
                                        np.random.SeedSequence(p['seed']).spawn(2))
@@ -291,8 +307,6 @@ class FakeKheperaNode(Node):
         self._model = k3.FirmwareModel(config, t0)
         self._model.handle(k3.encode_command('I', p['encoder_start'], p['encoder_start']), t0)
         self._arena = Arena(world, p['wheel_base'], t0, p['obstacles_wait_for_robot'])
-        self._faults = _Faults(p['garbage_probability'], p['drop_probability'],
-                               p['extra_latency'])
         self._device = self._device_path(p['device_path'])
         self._byte_time = 10.0 / p['baud']
         self._trace = open(p['trace_file'], 'a', buffering=1) if p['trace_file'] else None
@@ -327,18 +341,14 @@ class FakeKheperaNode(Node):
                                                   qos.SENSOR)
 
     # ---------------------------------------------------------------- parameters
-    def _on_set(self, params):
-        specs = {s.name: s for s in SPECS}
-        for param in params:
-            spec = specs.get(param.name)
-            reason = spec.check(param.value) if spec else None
-            if reason:
-                return SetParametersResult(successful=False, reason=reason)
-        for param in params:
-            self._p[param.name] = param.value
-        self._faults = _Faults(self._p['garbage_probability'], self._p['drop_probability'],
-                               self._p['extra_latency'])
-        return SetParametersResult(successful=True)
+    @property
+    def _p(self) -> MappingProxyType:
+        """The parameters in use (replaced whole once rclpy has taken a change)."""
+        return self._live.current.values
+
+    @property
+    def _faults(self) -> _Faults:
+        return self._live.current.faults
 
     def _device_path(self, path: str) -> str:
         ns = self.get_namespace().strip('/')

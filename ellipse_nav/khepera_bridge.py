@@ -139,8 +139,8 @@ def build_settings(p: dict) -> BridgeSettings:
 class KheperaBridgeNode(Node):
     """Serial bridge between ROS and a Khepera III (real or fake_khepera)."""
 
-    def __init__(self):
-        super().__init__('khepera_bridge')
+    def __init__(self, **kwargs) -> None:
+        super().__init__('khepera_bridge', **kwargs)
         self._live = LiveSettings(self, SPECS, build_settings, self._on_settings)
         p = {s.name: self.get_parameter(s.name).value for s in SPECS}
         ns = self.get_namespace().strip('/')

@@ -396,3 +396,35 @@ def test_the_ir_sensors_see_an_obstacle_at_the_nearest_ray_of_each_cone():
     d = arena.ray_distances(headings, 0.065, 0.35, 5, 0.25)
     front = [core_ir.SENSOR_NAMES.index(n) for n in ('front_left', 'front_right')]
     assert np.all(d[front] == 0.0) and np.all(d[[i for i in range(9) if i not in front]] > 0)
+
+
+def test_fault_parameters_change_live_and_a_refused_change_changes_nothing(tmp_path):
+    # in this process, on a context of its own: what a SetParameters call does to the fake
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from ellipse_nav.fake_khepera import FakeKheperaNode
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    device = str(tmp_path / 'k3')
+    node = FakeKheperaNode(context=ctx, parameter_overrides=[
+        Parameter('device_path', value=device)])
+    try:
+        assert os.path.islink(device)
+        assert node._faults.garbage == 0.0
+        ok = node.set_parameters([Parameter('garbage_probability', value=0.25),
+                                  Parameter('extra_latency', value=0.01)])
+        assert all(r.successful for r in ok)
+        assert (node._faults.garbage, node._faults.extra_latency) == (0.25, 0.01)
+        assert node._p['garbage_probability'] == 0.25
+        refused = node.set_parameters_atomically([Parameter('drop_probability', value=0.5),
+                                                  Parameter('garbage_probability', value=2.0)])
+        assert not refused.successful                     # 2.0 is no probability
+        assert (node._faults.garbage, node._faults.drop) == (0.25, 0.0)
+        assert node._p['drop_probability'] == 0.0        # nothing of the refused call taken
+        with pytest.raises(TypeError):
+            node._p['drop_probability'] = 0.5            # read-only: replaced whole only
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert not os.path.lexists(device)
