@@ -123,3 +123,31 @@ def test_plain_pip_install_layout(tmp_path):
     out = subprocess.run([str(venv / 'bin' / 'python'), '-c', code], cwd=tmp_path,
                          capture_output=True, text=True, timeout=60, check=True).stdout
     assert Path(out.strip()) == venv / 'share' / 'ellipse_nav'
+
+
+ROSDEP_KEYS = {'numpy': 'python3-numpy', 'serial': 'python3-serial', 'yaml': 'python3-yaml',
+               'matplotlib': 'python3-matplotlib'}
+"""Third-party modules the package imports, by their rosdep keys."""
+
+
+def _imported_top_level_modules():
+    for path in (ROOT / 'ellipse_nav').rglob('*.py'):
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Import):
+                yield from ((a.name.split('.')[0], path) for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                yield node.module.split('.')[0], path
+
+
+def test_package_xml_declares_every_package_the_code_imports():
+    # on a robot PC rosdep installs what package.xml names, and nothing else
+    import xml.etree.ElementTree as ET
+    declared = {e.text for e in ET.parse(ROOT / 'package.xml').getroot().iter('exec_depend')}
+    missing = {}
+    for module, path in _imported_top_level_modules():
+        if module in sys.stdlib_module_names or module == 'ellipse_nav':
+            continue
+        key = ROSDEP_KEYS.get(module, module)
+        if key not in declared:
+            missing.setdefault(key, path.relative_to(ROOT).as_posix())
+    assert not missing, f'imported but not in package.xml: {missing}'
