@@ -184,11 +184,16 @@ def world_fit(values: dict[str, Any]) -> dict[str, float]:
     try:
         r_r, r_t, margin = (float(values[k]) for k in ('robot_radius', 'target_radius',
                                                         'margin'))
-    except KeyError:
-        return {}
-    growth = r_r + margin
-    bounds = {'l1': r_t, 'xi': 0.5 * growth, 'handover_distance': growth}
-    return {k: b for k, b in bounds.items() if k in values and float(values[k]) > b}
+        current = {k: float(values[k]) for k in ('l1', 'xi', 'handover_distance')
+                   if k in values}
+    except (KeyError, TypeError, ValueError):
+        return {}                 # not numbers: the node refuses them, with its reason
+    bounds = {}
+    if r_t > 0.0:                 # else the node's refusal names target_radius
+        bounds['l1'] = r_t
+    if r_r > 0.0 and margin >= 0.0:                     # else it names them
+        bounds.update(xi=0.5 * (r_r + margin), handover_distance=r_r + margin)
+    return {k: b for k, b in bounds.items() if k in current and current[k] > b}
 
 
 def _link_identity(path: str) -> tuple[int, int, int] | None:

@@ -123,6 +123,14 @@ def test_gains_a_small_world_makes_invalid_are_lowered_to_fit_it(tmp_path):
                                               'navigation_controller:l1=0.035'])
     by = {s.name: s.params for s in bringup.child_specs(args, load_world(path))}
     assert by['navigation_controller']['l1'] == 0.035
+    # values that are no numbers, or out of range, are left for the node to refuse
+    for bad in ({'margin': None}, {'l1': [0.1]}, {'robot_radius': 'abc'},
+                {'target_radius': -0.01}):
+        values = {**bringup.load_config('navigation_controller'), **bad}
+        fit = bringup.world_fit(values)
+        assert 'l1' not in fit or fit['l1'] > 0.0, (bad, fit)
+    assert bringup.world_fit({'robot_radius': 0.02, 'target_radius': -0.01, 'margin': 0.08,
+                              'l1': 0.04}) == {}
 
 
 ON_PARAMS = ['--param', 'action_selector:goal_x=1.5', '--param', 'action_selector:goal_y=1.0',
