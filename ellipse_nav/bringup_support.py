@@ -113,7 +113,7 @@ class ChildSpec:
     name : str
         Node name, also the output prefix.
     executable : str
-        Console script (found next to the running Python, then on PATH).
+        One of the package's executables (:func:`find_executable`).
     params : dict
         Overrides of config/<name>.yaml.
     ready : callable, optional
@@ -144,15 +144,18 @@ def find_executable(name: str) -> str:
         If none of those holds an executable ``name``; the message lists where.
     """
     script = Path(os.path.abspath(sys.argv[0])) if sys.argv and sys.argv[0] else None
-    places = [script.parent] if script is not None and script.is_file() else []
+    places = []
+    if script is not None and script.is_file():
+        places += [script.parent, script.resolve().parent]    # a link to it: where it is
     places.append(Path(sys.executable).parent)
     places += [Path(d) for d in os.environ.get('PATH', '').split(os.pathsep) if d]
     for directory in places:
         candidate = directory / name
         if candidate.is_file() and os.access(candidate, os.X_OK):
             return str(candidate)
-    raise FileNotFoundError(f'executable {name!r} not found next to {places[0]}, next to '
-                            f'{sys.executable} nor on PATH')
+    where = f'next to {script}, ' if script is not None and script.is_file() else ''
+    raise FileNotFoundError(f'executable {name!r} not found {where}next to {sys.executable} '
+                            f'nor on PATH')
 
 
 def write_line(out: TextIO, lock: threading.Lock, text: str) -> None:

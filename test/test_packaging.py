@@ -78,11 +78,13 @@ def test_ament_index_resolves_the_colcon_install(colcon_install):
     assert Path(out[1]) == colcon_install / 'share' / 'ellipse_nav'
 
 
-def test_bringup_in_the_colcon_install_starts_its_siblings(colcon_install, monkeypatch):
+def test_bringup_in_the_colcon_install_finds_its_siblings(colcon_install, monkeypatch,
+                                                         tmp_path):
     """``ros2 run ellipse_nav bringup``: the children are in lib/ellipse_nav, on no PATH.
 
     As on a robot PC: the interpreter's directory holds none of the
-    package's executables and PATH does not include lib/ellipse_nav.
+    package's executables and PATH does not include lib/ellipse_nav. (This
+    checks the lookup; a whole mission from such an install was run by hand.)
     """
     from ellipse_nav.bringup_support import find_executable
     lib = colcon_install / 'lib' / 'ellipse_nav'
@@ -91,6 +93,10 @@ def test_bringup_in_the_colcon_install_starts_its_siblings(colcon_install, monke
     monkeypatch.setenv('PATH', '/usr/bin:/bin')
     for name in EXECUTABLES:
         assert find_executable(name) == str(lib / name)
+    link = tmp_path / 'bringup'                                 # e.g. ~/bin/bringup
+    link.symlink_to(lib / 'bringup')
+    monkeypatch.setattr(sys, 'argv', [str(link), '--sim'])
+    assert find_executable('khepera_bridge') == str(lib / 'khepera_bridge')
     monkeypatch.setattr(sys, 'argv', ['-c'])                   # no script: not found, and why
     with pytest.raises(FileNotFoundError, match="'khepera_bridge' not found"):
         find_executable('khepera_bridge')
