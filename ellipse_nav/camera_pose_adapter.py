@@ -316,18 +316,22 @@ class CameraPoseAdapterNode(Node):
         return compose(self._fix, relative(self._fix_odom, odom))
 
     # ---------------------------------------------------------------- camera
-    def _in_camera_frame(self, frame_id: str, values: dict, what: str) -> bool:
-        """Is a detection in ``camera_frame`` (or is any frame taken)? Else say so, throttled."""
-        if not values['camera_frame'] or frame_id == values['camera_frame']:
-            return True
-        self.get_logger().error(f'{what} in frame {frame_id!r} ignored: the calibration is for '
-                                f'camera_frame {values["camera_frame"]!r} (set camera_frame, '
-                                f'or empty to take any)', throttle_duration_sec=2.0)
-        return False
+    @staticmethod
+    def _in_camera_frame(frame_id: str, values: dict) -> bool:
+        """Is a detection in ``camera_frame`` (or is any frame taken)?"""
+        return not values['camera_frame'] or frame_id == values['camera_frame']
+
+    @staticmethod
+    def _wrong_frame(what: str, frame_id: str, values: dict) -> str:
+        """The error for a detection :meth:`_in_camera_frame` refuses."""
+        return (f'{what} in frame {frame_id!r} ignored: the calibration is for camera_frame '
+                f'{values["camera_frame"]!r} (set camera_frame, or empty to take any)')
 
     def _on_detection(self, msg: PoseStamped) -> None:
         values, calibration = self._live.current
-        if not self._in_camera_frame(msg.header.frame_id, values, 'robot detection'):
+        if not self._in_camera_frame(msg.header.frame_id, values):
+            self.get_logger().error(self._wrong_frame('robot detection', msg.header.frame_id,
+                                                      values), throttle_duration_sec=2.0)
             return
         now = time.monotonic()
         stamp = conversions.stamp_to_seconds(msg.header.stamp)
@@ -435,13 +439,15 @@ class CameraPoseAdapterNode(Node):
         (replaced by any newer one meanwhile), so the latest detection wins.
         A message in another frame than ``camera_frame`` is refused.
         """
-        if not self._in_camera_frame(msg.header.frame_id, self._live.current[0],
-                                     'obstacle detections'):
+        values = self._live.current[0]
+        if not self._in_camera_frame(msg.header.frame_id, values):     # its own throttle
+            self.get_logger().error(self._wrong_frame('obstacle detections',
+                                                      msg.header.frame_id, values),
+                                    throttle_duration_sec=2.0)
             return
         self._obstacles_held = msg
         if not self._obstacles_timer.is_canceled():
             return   # a publication is due: it takes this newest message
-        values, _ = self._live.current
         wait = self._obstacles_time + values['obstacles_period'] - time.monotonic()
         if wait <= 0.0:
             self._publish_obstacles()
