@@ -348,6 +348,7 @@ class FakeKheperaNode(Node):
 
     @property
     def _faults(self) -> _Faults:
+        """The serial faults in use (with :attr:`_p`, replaced whole on a change)."""
         return self._live.current.faults
 
     def _device_path(self, path: str) -> str:

@@ -60,10 +60,14 @@ def test_core_imports_ellipse_nav_only_from_core():
 
 
 def test_importing_all_of_core_loads_no_ros_module():
-    """What the import statements above cannot see (``import a.b``, imports at run time).
+    """What the checks of import statements above do not see.
 
-    A fresh interpreter imports every core module; none of rclpy, a message
-    package or ``logging`` may then be loaded.
+    They skip ``ellipse_nav`` imports (``import ellipse_nav.params`` would
+    bring rclpy in) and calls such as ``importlib.import_module``. A fresh
+    interpreter imports every core module; no ROS module (rclpy, messages,
+    rcl_interfaces, rosidl, rmw, ament) and no ``logging`` may then be
+    loaded. (Imports inside functions that no import runs are the AST
+    checks' to see.)
     """
     names = [f'ellipse_nav.core.{p.stem}' for p in _core_files() if p.stem != '__init__']
     code = ('import importlib, sys\n'
@@ -73,6 +77,7 @@ def test_importing_all_of_core_loads_no_ros_module():
     loaded = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             timeout=60, check=True).stdout.split()
     assert set(names) <= set(loaded)
-    ros = [m for m in loaded if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py')
-           or m.split('.')[0].endswith('_msgs') or m.split('.')[0] == 'logging']
+    ros = [m for m in loaded if m.split('.')[0] in ('rclpy', 'rcl_interfaces',
+                                                     'builtin_interfaces', 'logging')
+           or m.startswith(('rosidl', 'rmw', 'ament')) or m.split('.')[0].endswith('_msgs')]
     assert not ros, ros

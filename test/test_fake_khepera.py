@@ -19,6 +19,7 @@ from ellipse_nav.core import khepera as k3
 from helpers_ros import NodeProcess, Probe, ros_env, wait_until
 
 DOMAIN = 16
+DOMAIN_IN_PROCESS = 19      # the in-process fake: not the domain of the module's fake process
 BYTE_TIME = 10.0 / 115200
 WALL = (0.40, 0.0, 0.30, 0.05, math.pi / 2)        # 0.35 m ahead of the robot centre
 MOVER = (-0.8, 0.8, 0.10, 0.05, 0.0, 0.05, 0.0)    # ... + vx, vy
@@ -405,7 +406,7 @@ def test_fault_parameters_change_live_and_a_refused_change_changes_nothing(tmp_p
 
     from ellipse_nav.fake_khepera import FakeKheperaNode
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN)
+    rclpy.init(context=ctx, domain_id=DOMAIN_IN_PROCESS)
     device = str(tmp_path / 'k3')
     node = FakeKheperaNode(context=ctx, parameter_overrides=[
         Parameter('device_path', value=device)])

@@ -217,7 +217,7 @@ def test_nan_inf_and_huge_cmd_vel_never_reach_the_port(clean):
     assert _set_parameter(rig, 'cmd_timeout', 5.0).successful
     try:
         rig.send(0.05, 0.0)
-        time.sleep(0.3)
+        time.sleep(0.3)                           # pacing: moving before the bad commands
         t_bad = time.time()
         for bad in [(math.nan, 0.0), (0.0, math.inf), (1e12, 0.0), (0.0, -math.inf)]:
             rig.send(*bad)
@@ -226,17 +226,21 @@ def test_nan_inf_and_huge_cmd_vel_never_reach_the_port(clean):
         rig.send(0.0, 0.0)
         assert wait_until(lambda: any(t > t_good and line.startswith('D')
                                       for t, line in _trace(trace)), 5.0)
-        rows = _trace(trace)
-        speeds = [_speeds(line) for _, line in rows if line.startswith('D')]
-        assert not any('nan' in line.lower() or 'inf' in line.lower() for _, line in rows)
-        assert all(abs(s) <= k3.MAX_SPEED_UNITS for pair in speeds for s in pair)
     finally:
-        assert _set_parameter(rig, 'cmd_timeout', CMD_TIMEOUT).successful
-    # once refused, the wheels are stopped: a zero D came while only bad commands were
-    # sent (streamed at 20 Hz), and every D after it is zero
-    d_rows = [(t, _speeds(line)) for t, line in rows if line.startswith('D') and t > t_bad]
-    first_zero = next((t for t, pair in d_rows if pair == (0, 0)), None)
+        rig.send(0.0, 0.0)                        # whatever failed, no bad command streams on
+        restored = _set_parameter(rig, 'cmd_timeout', CMD_TIMEOUT).successful
+    assert restored, 'cmd_timeout not restored: the next tests would wait 5 s for a stop'
+    rows = _trace(trace)
+    speeds = [_speeds(line) for _, line in rows if line.startswith('D')]
+    assert not any('nan' in line.lower() or 'inf' in line.lower() for _, line in rows)
+    assert all(abs(s) <= k3.MAX_SPEED_UNITS for pair in speeds for s in pair)
+    # once refused, the wheels are stopped: the robot was moving when the bad commands
+    # began, a zero D came while only bad commands were sent (streamed at 20 Hz), and
+    # every D after it is zero
+    d_rows = [(t, _speeds(line)) for t, line in rows if line.startswith('D')]
+    first_zero = next((t for t, pair in d_rows if t > t_bad and pair == (0, 0)), None)
     assert first_zero is not None and first_zero < t_good, (t_bad, t_good, d_rows)
+    assert any(pair != (0, 0) for t, pair in d_rows if t_bad - 0.3 < t < first_zero), d_rows
     assert all(pair == (0, 0) for t, pair in d_rows if t >= first_zero)
     assert 'refused cmd_vel' in bridge.log()
     assert rig.probe.wait_for(lambda: int(rig.diag_values()['refused_cmd_vel']) >= 4, 3.0)

@@ -100,9 +100,11 @@ def test_a_failing_flush_on_reconnect_does_not_kill_the_worker(robot, monkeypatc
         assert wait_until(lambda: len(calls) >= 2, 5.0), messages
         n_before = len(robot.lines)
         robot.mute.clear()
-        assert wait_until(lambda: link.stats().connects >= 2, 5.0), messages
+        # a reconnection after the failed one stops the wheels first (waited for: an extra
+        # reconnection during a stall may already have made connects 2)
+        assert wait_until(lambda: link.stats().connects >= 2
+                          and STOP in robot.lines[n_before:], 5.0), messages
         assert link._thread.is_alive()
-        assert STOP in robot.lines[n_before:]     # wheels stopped first after reconnecting
         assert any(level in ('warn', 'error') and str(error) in text
                    for level, text in messages), messages       # said, not swallowed
     finally:
