@@ -473,7 +473,8 @@ class CameraPoseAdapterNode(Node):
             height=values['obstacle_height']))
 
 
-def calibrated(pose: Pose, calibration: Calibration) -> np.ndarray | None:
+def calibrated(pose: Pose, calibration: Calibration,
+               unset_is_identity: bool = False) -> np.ndarray | None:
     """World pose of a detection, or None where it is not finite.
 
     Parameters
@@ -481,6 +482,9 @@ def calibrated(pose: Pose, calibration: Calibration) -> np.ndarray | None:
     pose : geometry_msgs.msg.Pose
         A detection in the camera's frame (or pixels).
     calibration : Calibration
+    unset_is_identity : bool
+        An all-zero quaternion is heading 0 in the camera's frame
+        (:func:`ellipse_nav.conversions.pose_to_array`), not a refusal.
 
     Returns
     -------
@@ -490,23 +494,10 @@ def calibrated(pose: Pose, calibration: Calibration) -> np.ndarray | None:
         coordinate that overflows once scaled), which no message may carry.
     """
     try:
-        world = calibration.poses(conversions.pose_to_array(pose))
+        world = calibration.poses(conversions.pose_to_array(pose, unset_is_identity))
     except ValueError:
         return None
     return world if np.all(np.isfinite(world)) else None
-
-
-def _orientation_set(pose: Pose) -> Pose:
-    """``pose``, with an all-zero quaternion (no orientation given) as the identity.
-
-    A tracker that does not estimate an obstacle's heading may leave it unset
-    (ROS 1's default): the obstacle must still be seen, with yaw 0 in the
-    camera frame, rather than dropped.
-    """
-    q = pose.orientation
-    if q.x == 0.0 and q.y == 0.0 and q.z == 0.0 and q.w == 0.0:
-        pose = Pose(position=pose.position)          # orientation: identity
-    return pose
 
 
 def obstacle_rows(msg: PoseArray, values: dict, calibration: Calibration
@@ -534,7 +525,9 @@ def obstacle_rows(msg: PoseArray, values: dict, calibration: Calibration
     table = np.asarray(values['obstacle_sizes'], dtype=float).reshape(-1, 2)
     default = np.asarray(values['default_obstacle_size'], dtype=float)
     for i, pose in enumerate(msg.poses):
-        p = calibrated(_orientation_set(pose), calibration)
+        # a tracker that does not estimate an obstacle's heading may leave it unset (ROS
+        # 1's default): the obstacle must still be seen, with yaw 0 in the camera frame
+        p = calibrated(pose, calibration, unset_is_identity=True)
         if p is None:
             continue
         size = table[i] if i < len(table) and table[i, 0] > 0 and table[i, 1] > 0 \

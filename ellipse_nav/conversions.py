@@ -105,15 +105,25 @@ def _check_finite(values: Sequence[float], what: str) -> None:
 # Poses
 # --------------------------------------------------------------------------
 
-def pose_to_array(pose: Pose) -> np.ndarray:
+def pose_to_array(pose: Pose, unset_is_identity: bool = False) -> np.ndarray:
     """Return ``(x, y, theta)`` of a ``geometry_msgs/Pose``, shape (3,) [m, m, rad].
+
+    Parameters
+    ----------
+    pose : geometry_msgs.msg.Pose
+    unset_is_identity : bool
+        Take an all-zero quaternion (no orientation given, ROS 1's default)
+        as the identity, theta 0, instead of refusing it.
 
     Raises
     ------
     ValueError
-        If any component is not finite, or the quaternion is all zero.
+        If any component is not finite, or the quaternion is all zero (unless
+        ``unset_is_identity``).
     """
-    values = (pose.position.x, pose.position.y, quaternion_to_yaw(pose.orientation))
+    q = pose.orientation
+    unset = unset_is_identity and q.x == 0.0 and q.y == 0.0 and q.z == 0.0 and q.w == 0.0
+    values = (pose.position.x, pose.position.y, 0.0 if unset else quaternion_to_yaw(q))
     _check_finite(values, 'pose')
     return np.array(values, dtype=float)
 
@@ -308,6 +318,11 @@ def make_range(distance: float, frame_id: str, stamp: Time, *, min_range: float,
     return Range(header=header(frame_id, stamp), radiation_type=radiation_type,
                  field_of_view=float(field_of_view), min_range=float(min_range),
                  max_range=float(max_range), range=d)
+
+
+def range_informs(msg: Range) -> bool:
+    """Does a ``sensor_msgs/Range`` say anything? False for a NaN reading (REP-117)."""
+    return not math.isnan(float(msg.range))
 
 
 def range_to_distance(msg: Range) -> float:

@@ -235,7 +235,7 @@ class RangeInputs:
     def set(self, index: int, msg: Range, now: float) -> None:
         """Store sensor ``index``'s reading, received at ``now`` [s, monotonic]."""
         self.ranges[index] = conversions.range_to_distance(msg)
-        self.informative[index] = not math.isnan(float(msg.range))
+        self.informative[index] = conversions.range_informs(msg)
         self.times[index] = now
 
     def fresh(self, now: float, timeout: float) -> np.ndarray:

@@ -66,6 +66,21 @@ def test_a_quaternion_that_is_no_rotation_is_refused_by_pose_and_marker_alike():
         assert keys == [('camera', 3)] and ellipses[0] == pytest.approx([0, 0, 0.2, 0.1, 0])
 
 
+def test_an_unset_quaternion_is_heading_zero_only_when_asked():
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.orientation.w = 1.5, -2.0, 0.0   # all zero
+    assert list(conversions.pose_to_array(pose, unset_is_identity=True)) == [1.5, -2.0, 0.0]
+    with pytest.raises(ValueError, match='quaternion'):
+        conversions.pose_to_array(pose)
+    # a quaternion that is set is read as always; a broken one is still refused
+    pose.orientation = Quaternion(z=1.0, w=0.0)                              # yaw pi
+    assert abs(conversions.pose_to_array(pose, unset_is_identity=True)[2]) == \
+        pytest.approx(math.pi)
+    pose.orientation = Quaternion(z=math.nan, w=1.0)
+    with pytest.raises(ValueError):
+        conversions.pose_to_array(pose, unset_is_identity=True)
+
+
 # ------------------------------------------------------------------ Range -> distance
 
 def _distance(measured: float, min_range: float = 0.02, max_range: float = 0.1) -> float:
@@ -81,6 +96,11 @@ def test_ranges_outside_the_sensor_limits_follow_rep_117():
         (0.019, 0.02), (0.0, 0.02), (-0.05, 0.02), (-math.inf, 0.02),  # too close: at min
     ]
     assert [_distance(m) for m, _ in cases] == [e for _, e in cases]
+
+
+def test_only_a_nan_range_says_nothing():
+    assert [conversions.range_informs(Range(range=r)) for r in
+            (0.05, math.inf, -math.inf, 0.0, math.nan)] == [True, True, True, True, False]
 
 
 def test_ranges_with_unset_limits_are_hits_never_inside_the_sensor():
