@@ -43,6 +43,7 @@ import numpy as np
 
 from ellipse_nav.bringup_support import (ChildDied, ChildSpec, StartupInterrupted, Supervisor,
                                          describe_exit, load_config, normalise_ns)
+from ellipse_nav.core.control import fit_bounds
 from ellipse_nav.resources import config_path
 
 EXIT_OK, EXIT_NODE_DIED, EXIT_USAGE, EXIT_COLLISION, EXIT_TIMEOUT, EXIT_INTERRUPTED = \
@@ -164,11 +165,11 @@ def world_fit(values: dict[str, Any]) -> dict[str, float]:
     """The bounded gains of ``values`` that a world's radii make invalid, lowered to fit.
 
     A world file sets ``robot_radius`` and ``target_radius``; the config's
-    ``l1`` (at most R_T, eq 3), ``xi`` (below R_R + Margin) and R3's
-    ``handover_distance`` (at most R_R + Margin) may not fit a small target
-    or robot, and the node would refuse to start. They are lowered as
-    :meth:`NavGains.fitted <ellipse_nav.core.control.NavGains.fitted>` does for
-    ``simulate`` and ``benchmark`` on the same world; a value set with
+    ``l1``, ``xi`` and R3's ``handover_distance`` may not fit a small target
+    or robot, and the node would refuse to start. They are lowered to
+    :func:`~ellipse_nav.core.control.fit_bounds`, the bounds
+    ``NavGains.fitted`` applies for ``simulate`` and ``benchmark`` on the
+    same world; a value set with
     ``--param`` is kept (and refused by the node if it does not fit).
 
     Parameters
@@ -188,12 +189,8 @@ def world_fit(values: dict[str, Any]) -> dict[str, float]:
                    if k in values}
     except (KeyError, TypeError, ValueError):
         return {}                 # not numbers: the node refuses them, with its reason
-    bounds = {}
-    if r_t > 0.0:                 # else the node's refusal names target_radius
-        bounds['l1'] = r_t
-    if r_r > 0.0 and margin >= 0.0:                     # else it names them
-        bounds.update(xi=0.5 * (r_r + margin), handover_distance=r_r + margin)
-    return {k: b for k, b in bounds.items() if k in current and current[k] > b}
+    return {k: b for k, b in fit_bounds(r_r, r_t, margin).items()
+            if k in current and current[k] > b}
 
 
 def _link_identity(path: str) -> tuple[int, int, int] | None:

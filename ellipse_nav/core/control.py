@@ -256,12 +256,8 @@ class NavGains:
             If the values themselves are invalid.
         """
         d = cls()
-        growth, fit = float(margin) + float(robot_radius), {}
-        if float(target_radius) > 0.0:         # else the validation names target_radius
-            fit['l1'] = min(d.l1, float(target_radius))
-        if growth > 0.0 and float(margin) >= 0.0:       # else it names margin
-            fit['xi'] = min(d.xi, 0.5 * growth)
-            fit['handover_distance'] = min(d.handover_distance, growth)
+        fit = {k: min(getattr(d, k), b)
+               for k, b in fit_bounds(robot_radius, target_radius, margin).items()}
         return cls(**{**fit, **overrides, 'robot_radius': robot_radius,
                       'target_radius': target_radius, 'margin': margin})
 
@@ -269,6 +265,31 @@ class NavGains:
     def influence_growth(self) -> float:
         """``R_R + Margin``: how much the ellipse of influence adds to each semi-axis [m]."""
         return self.robot_radius + self.margin
+
+
+def fit_bounds(robot_radius: float, target_radius: float, margin: float) -> dict[str, float]:
+    """The largest ``l1``, ``xi`` and ``handover_distance`` a robot, target and margin allow.
+
+    ``l1 <= R_T`` (eq 3), ``xi <= (R_R + Margin) / 2`` and R3's
+    ``handover_distance <= R_R + Margin``. A bound whose inputs are themselves
+    invalid is left out, so that :class:`NavGains`' validation names the input.
+
+    Parameters
+    ----------
+    robot_radius, target_radius, margin : float
+        [m].
+
+    Returns
+    -------
+    dict
+        ``{name: upper bound}`` [m].
+    """
+    growth, bounds = float(margin) + float(robot_radius), {}
+    if float(target_radius) > 0.0:
+        bounds['l1'] = float(target_radius)
+    if growth > 0.0 and float(margin) >= 0.0:
+        bounds.update(xi=0.5 * growth, handover_distance=growth)
+    return bounds
 
 
 def controlled_point(pose: np.ndarray, l1: float) -> np.ndarray:
