@@ -47,6 +47,8 @@ class Bringup:
         self._log: Path | None = None
         self._stop_reading = threading.Event()
         cmd = [str(BRINGUP), '--sim', '--ns', ns, *extra]
+        self.tmpdir = tmp / f'{ns}.tmp'     # bringup's TMPDIR: a SIGKILL leaves its files here
+        self.tmpdir.mkdir()
         if terminal:
             self._master, slave = os.openpty()
             out = slave
@@ -54,7 +56,8 @@ class Bringup:
             self._master = None
             self._log = tmp / f'{ns}.log'
             out = open(self._log, 'wb')
-        self.proc = subprocess.Popen(cmd, env=ros_env(DOMAIN), stdout=out,
+        env = ros_env(DOMAIN, TMPDIR=str(self.tmpdir))
+        self.proc = subprocess.Popen(cmd, env=env, stdout=out,
                                      stderr=subprocess.STDOUT, start_new_session=True)
         if terminal:
             os.close(slave)
@@ -78,6 +81,10 @@ class Bringup:
         self._reader.join(2.0)
         os.close(self._master)
         self._master = None
+
+    def params_dirs(self) -> list[Path]:
+        """bringup's folders of parameter files (in its TMPDIR)."""
+        return list(self.tmpdir.glob('ellipse_nav_bringup_*'))
 
     def log(self) -> str:
         data = self._text if self._log is None else self._log.read_bytes()
@@ -172,6 +179,7 @@ def started(tmp_path, request):
     try:
         b.wait_log(rf'all {N_NODES} nodes started', 60.0)
         assert len(b.child_pids()) == N_NODES
+        assert len(b.params_dirs()) == 1
         yield b
     finally:
         b.close()
@@ -192,6 +200,7 @@ def test_sighup_from_a_vanished_terminal_is_a_clean_stop(started):
     os.kill(started.proc.pid, signal.SIGHUP)
     assert started.finish(10.0) == bringup.EXIT_OK
     assert _all_gone(pids, 2.0) == {}
+    assert started.params_dirs() == []                  # a clean stop removes its files
 
 
 def test_sighup_during_a_mission_ends_it_as_interrupted_without_a_terminal(tmp_path):
