@@ -9,15 +9,14 @@ Prints, for each obstacle count,
 - ``step``: the controller node's own step (inputs -> navigator ->
   ``cmd_vel`` and telemetry published), measured in this process on a
   ``NavigationControllerNode`` with ``perf_counter``, one step every
-  control period (20 ms) as the node runs them; then ``back to back``:
-  steps without a pause, on a warm CPU, which is not what the running node
-  gets. The two do not run the same steps: R12's clock is the steps'
-  intervals, so back to back it never finds the 2 s without progress that
-  starts a plan, while every 20 ms it follows one from the 100th step on,
-  and its sub-target 0.4 m ahead often leaves nothing in the way. A line
-  under each (``by kind``) splits the samples by what the step did
-  (avoidance or attraction, on an R12 plan or not): compare kinds, not
-  the two totals;
+  control period (20 ms) as the node runs them; then ``back to back``: the
+  same steps without a pause, on a warm CPU, which is not what the running
+  node gets. The step's clock advances one control period a step both ways
+  (R12's clock is the steps' intervals: the robot never moves, so it
+  follows a plan from about the 100th step on, with its sub-target 0.4 m
+  ahead often in attraction). A line under each (``by kind``) splits the
+  samples by what the step did (avoidance or attraction, on an R12 plan or
+  not);
 - ``latency``: from publishing a ``pose`` here to receiving the ``cmd_vel``
   it causes from a ``navigation_controller`` running as its own process
   (ping-pong: one pose, wait for its command, next pose; both ends rclpy,
@@ -44,6 +43,10 @@ Prints, for each obstacle count,
   controller: what rclpy and DDS cost on this machine before any
   computation, the part of ``latency`` no controller code can remove.
 
+With ``--pauses MS [MS ...]`` it prints instead the ``step`` lines for a
+sleep of each of those milliseconds before every step (the same steps each
+time): what idling between steps costs the next one on this machine.
+
 With ``--rules`` it prints instead, without ROS, the time of
 ``navigator.navigation_step`` alone for each obstacle count and several
 rule sets (defaults, R2 off, R5 off, both off, the paper's rules), every
@@ -56,6 +59,7 @@ over the transports ``bringup`` gives its graph (UDP only unless
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import contextlib
 import math
 import os
@@ -186,12 +190,18 @@ def _next_tick(tick: float, period: float, now: float) -> float:
 
 
 def step_times(n_obstacles: int, samples: int, domain: int, replan: bool = True,
-               period: float | None = None) -> tuple[list[float], list[str]]:
+               period: float = 0.02, pause: float | None = None
+               ) -> tuple[list[float], list[str]]:
     """Time of ``NavigationControllerNode.step`` with ``n_obstacles`` obstacles [s].
 
-    ``period`` [s]: one step every ``period``, as the node's control loop
-    runs them; None: back to back (a warm CPU, and R12 never plans: see
-    the module's docstring).
+    The step's clock advances by ``period`` [s] a step whatever the pause,
+    so every way runs the same steps (R12's clock and R10's are the steps'
+    intervals). ``pause`` None: one step every ``period`` of real time, as
+    the node's control loop runs them; else a sleep of ``pause`` [s] before
+    each step (0: back to back, on a warm CPU). Unpaced, each step comes
+    after R12's worker thread has made the grid it was asked for (untimed:
+    back to back the steps hold the GIL, so the thread takes a second or
+    more instead of the tens of milliseconds it takes between paced steps).
 
     Returns
     -------
@@ -209,23 +219,39 @@ def step_times(n_obstacles: int, samples: int, domain: int, replan: bool = True,
         node._inputs.obstacles = obstacles
         node._inputs.obstacle_keys = [('map', i) for i in range(len(obstacles))]
         out, kinds = [], []
-        tick = time.monotonic()
+        tick = clock = time.monotonic()
         for i in range(samples + 20):
-            if period is not None:
+            if pause is None:
                 time.sleep(max(0.0, tick - time.monotonic()))
                 tick = _next_tick(tick, period, time.monotonic())   # as rcl: at the call
-            now = time.monotonic()
+            else:
+                if node._job is not None:
+                    concurrent.futures.wait([node._job[0]])
+                if pause > 0.0:
+                    time.sleep(pause)
+            clock += period
             node._inputs.pose = START + [0.001 * (i % 50), 0.0, 0.0]
-            node._inputs.pose_time = now
-            node._inputs.obstacles_time = now
+            node._inputs.pose_time = clock
+            node._inputs.obstacles_time = clock
             t0 = time.perf_counter()
-            node.step()
+            node.step(clock)
             out.append(time.perf_counter() - t0)
             kinds.append(step_kind(node))
         return out[20:], kinds[20:]
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def print_pauses(obstacle_counts: list[int], samples: int, domain: int, replan: bool,
+                 pauses_ms: list[float]) -> None:
+    """Print the step after each pause [ms] (the same steps each time: :func:`step_times`)."""
+    for n in obstacle_counts:
+        for pause in pauses_ms:
+            times, kinds = step_times(n, samples, domain, replan, pause=pause * 1e-3)
+            print(f'step     {n:4d} obstacles, after a {pause:g} ms pause: '
+                  f'{percentiles(times)}', flush=True)
+            print(f'  by kind: {by_kind(times, kinds)}', flush=True)
 
 
 def step_kind(node) -> str:
@@ -604,6 +630,9 @@ def main(argv: list[str] | None = None) -> int:
                         'every replan_after seconds)')
     p.add_argument('--rules', action='store_true',
                    help='time navigation_step alone per rule set (no ROS graph)')
+    p.add_argument('--pauses', type=float, nargs='+', metavar='MS',
+                   help='time the step after a sleep of each of these [ms] instead '
+                        '(no ROS graph; 0: back to back)')
     p.add_argument('--echo', action='store_true', help=argparse.SUPPRESS)   # floor's node
     p.add_argument('--no-ir', action='store_true',
                    help='no ir/<name> stream during the latency and rate samples')
@@ -623,6 +652,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f'benchmark_graph: ROS_DOMAIN_ID={args.domain}, {os.cpu_count()} CPUs, '
           f'{args.samples} samples per case', flush=True)
+    if args.pauses is not None:
+        print_pauses(args.obstacles, args.samples, args.domain, not args.no_replan, args.pauses)
+        return 0
     from ellipse_nav.bringup import DDS_TRANSPORTS, transport_environment
     note = transport_environment(os.environ)     # the transports bringup gives its graph
     print(f'benchmark_graph: {note or DDS_TRANSPORTS + "=" + os.environ[DDS_TRANSPORTS]}',
@@ -649,7 +681,8 @@ def _graph(args: argparse.Namespace) -> int:
     for n in args.obstacles:
         paced, paced_kinds = step_times(n, args.samples, args.domain, not args.no_replan,
                                         period)
-        warm, warm_kinds = step_times(n, args.samples, args.domain, not args.no_replan, None)
+        warm, warm_kinds = step_times(n, args.samples, args.domain, not args.no_replan,
+                                      period, pause=0.0)
         print(f'step     {n:4d} obstacles: {percentiles(paced)}; back to back '
               f'{percentiles(warm)}', flush=True)
         print(f'  by kind, every {period * 1e3:.0f} ms: {by_kind(paced, paced_kinds)}; '

@@ -216,12 +216,20 @@ class NavigationControllerNode(Node):
             self._shown_target = None
 
     # ---------------------------------------------------------------- the step
-    def step(self) -> None:
-        """One control step: navigator on the latest inputs, or zero if stale."""
+    def step(self, now: float | None = None) -> None:
+        """One control step: navigator on the latest inputs, or zero if stale.
+
+        Parameters
+        ----------
+        now : float, optional
+            [s] the step's time on the ``time.monotonic`` clock the inputs
+            are stamped with; None (the timer and the pose callback): the
+            clock now. A benchmark passes a clock of its own.
+        """
         if not self.context.ok():
             return
         start = time.perf_counter()
-        now = time.monotonic()
+        now = time.monotonic() if now is None else now
         settings, orbit_period, (range_timeout, mount_radius), replan = self._live.current
         reason = self._inputs.stale_reason(settings, now)
         if reason is not None:
