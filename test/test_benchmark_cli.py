@@ -467,6 +467,25 @@ def test_an_interrupted_run_keeps_every_run_that_had_ended_and_says_so(tmp_path,
     assert 'Not measured: the run did not finish.' in text
 
 
+def test_a_survey_stopped_before_any_run_ended_says_there_is_nothing_to_report(
+        tmp_path, monkeypatch, capsys):
+    import ellipse_nav.benchmark.survey as S
+
+    def interrupted_at_once(*args, **kwargs):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(S, 'simulate', interrupted_at_once)
+    (tmp_path / 'wall.yaml').write_text(WALL_WORLD)
+    out = tmp_path / 'o'
+    rc = cli.main(['run', str(tmp_path / 'wall.yaml'), '--methods', 'elliptic', '--no-replan',
+                   '--out', str(out), '--no-progress'])
+    assert rc == 130
+    err = capsys.readouterr().err
+    assert 'no run had ended before the interrupt' in err and 'benchmark report' not in err
+    assert cli.main(['report', str(out), '--gallery', '0']) == 2     # refused, not a crash
+    assert 'holds no runs' in capsys.readouterr().err
+    assert not (out / 'report.md').exists()
+
+
 def test_the_runs_of_a_world_are_merged_in_world_order(tmp_path):
     lines = [{'meta': {'options': {}}},
              {'index': 1, 'world': 'b', 'methods': {'apf': {'outcome': 'stuck'}}},

@@ -29,7 +29,8 @@ def _default(value: object) -> str:
 
 def _row(spec: ParamSpec) -> str:
     rng = f'[{spec.low}, {spec.high}]' if spec.low is not None else ''
-    meaning = spec.description + (' (read-only)' if spec.read_only else '')
+    # a | in a Markdown table cell must be escaped, or it splits the cell
+    meaning = spec.description.replace('|', '\\|') + (' (read-only)' if spec.read_only else '')
     return f'| `{spec.name}` | `{_default(spec.default)}` | {spec.unit} | {rng} | {meaning} |'
 
 

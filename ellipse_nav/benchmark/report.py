@@ -405,7 +405,8 @@ def load_results(out_dir: Path) -> dict:
     ------
     ValueError
         If neither file is there, or ``results.jsonl`` has no meta line
-        (written before it had one): the message says what is missing.
+        (written before it had one) or no run: the message says what is
+        missing.
     """
     from ellipse_nav.benchmark.survey import iter_jsonl, read_meta, summarise
     path, jsonl = out_dir / 'results.json', out_dir / 'results.jsonl'
@@ -420,6 +421,9 @@ def load_results(out_dir: Path) -> dict:
                          'line: written before 2026-12-22); run the survey again')
     methods = meta['options']['methods']
     worlds = list(iter_jsonl(jsonl, methods))
+    if not worlds:
+        raise ValueError(f'{path} is missing and {jsonl} holds no runs (the survey stopped '
+                         'before its first run ended): nothing to report on yet')
     whole = sum(set(methods) <= set(w['methods']) for w in worlds)
     meta = {**meta, 'partial': {'worlds': len(worlds), 'whole_worlds': whole,
                                 'runs': sum(len(w['methods']) for w in worlds)}}

@@ -784,6 +784,9 @@ def kept(out_dir: Path, methods: Iterable[str]) -> str:
         worlds += 1
         runs += len(rec['methods'])
         whole += set(methods) <= set(rec['methods'])
+    if runs == 0:
+        return (f'no run had ended before the interrupt: {out_dir / "results.jsonl"} holds '
+                f'none and results.json was not written; there is nothing to report on')
     return (f'{out_dir / "results.jsonl"} keeps the {runs} runs received before the '
             f'interrupt, in {worlds} worlds ({whole} with all {len(methods)} methods), and {out_dir / "paths"} the '
             f'paths of those that failed; results.json was not written: `benchmark report '
