@@ -7,6 +7,8 @@ action_selector:
     target_radius: 0.05  # R_T, radius of the target circle [m], range [0.001, 10.0]
     handover: true  # R3: an obstacle closer than handover_distance competes in Algorithm 1 even if unconstrained (false: the paper)
     handover_distance: 0.115  # R3 distance, <= robot_radius + margin with handover on [m], range [0.001, 1.0]
+    guard_clearance: 0.03  # R9 smallest clearance of the robot disc to a perceived obstacle [m], range [0.001, 0.5]
+    close_target: true  # R14: with the target within robot_radius + margin of an obstacle, go straight to it once that way keeps guard_clearance + 1 cm from such obstacles (false: the paper; the orbit keeps the robot out of reach of such a target)
     use_goal_parameters: true  # take the target from goal_x/goal_y until a goal message arrives (false: wait for a goal on the goal topic)
     goal_x: 2.7  # target centre x in frame_id [m], range [-1000.0, 1000.0]
     goal_y: 2.7  # target centre y in frame_id [m], range [-1000.0, 1000.0]

@@ -33,6 +33,7 @@ navigation_controller:
     range_guard: true  # R11 (with guard): the R9 barrier on the raw ir/* ranges too (an obstacle the estimator misplaces or has not fitted still stops the robot)
     path_direction: true  # R13 (with replan): on an R12 plan, orbit the avoided obstacle in the sense that follows the plan (false: the sense chosen as without a plan)
     path_direction_hysteresis: 1.0  # R13: replace the sense in use only when the other leads closer to the plan by more than this (difference of the cosines of their angles to the plan's way; 2: never), range [0.0, 2.0]
+    close_target: true  # R14: with the target within robot_radius + margin of an obstacle, go straight to it once that way keeps guard_clearance + 1 cm from such obstacles (false: the paper; the orbit keeps the robot out of reach of such a target)
     replan: true  # R12: plan a grid path on the obstacles after a stall and move the target along it (false: the reactive rules alone)
     replan_after: 2.0  # R12: time without progress before a plan [s], range [0.5, 600.0]
     replan_progress: 0.02  # R12: gain towards the goal that counts as progress [m], range [0.0, 1.0]

@@ -1,7 +1,7 @@
 """action_selector: Algorithm 1 of the paper (hierarchical action selection).
 
 Subscribes ``pose``, ``obstacles`` and ``goal``; at ``rate`` it runs
-:func:`ellipse_nav.core.selection.select` (the same function the controller's
+:func:`ellipse_nav.core.navigator.algorithm_1` (the same function the controller's
 navigator runs on the same inputs) and publishes
 
 - ``nav/mode`` (String, latched): ``idle`` (no goal), ``attraction``,
@@ -21,7 +21,10 @@ controller steers to, ``nav/target`` (PointStamped, latched, from the
 else the goal. Until the controller has published one for the current goal
 (a new goal drops the last), that point is the goal itself; ``reached`` is
 always judged on the goal. With ``handover`` (R3, as in the controller) an
-obstacle closer than ``handover_distance`` is a candidate too.
+obstacle closer than ``handover_distance`` is a candidate too, and with
+``close_target`` (R14, as in the controller, with the same
+``guard_clearance``) the robot is attracted to a target near an obstacle
+once the straight way to it keeps that clearance.
 """
 from __future__ import annotations
 
@@ -35,15 +38,15 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ellipse as ell
-from ellipse_nav.core import selection
+from ellipse_nav.core import navigator
 from ellipse_nav.core.control import NavGains
 from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_NAMES, GAIN_SPECS, GOAL_SPECS,
                                     NavInputs, ReachedLatch, build_settings, run_node)
 from ellipse_nav.params import LiveSettings, ParamSpec
 
 SELECTOR_GAIN_NAMES = ('margin', 'robot_radius', 'target_radius', 'handover',
-                       'handover_distance')
-"""The only gains Algorithm 1 (with R3) needs; they must equal the controller's (bringup
+                       'handover_distance', 'close_target', 'guard_clearance')
+"""The only gains Algorithm 1 (with R3 and R14) needs; they must equal the controller's (bringup
 loads both from config/, and a live change must go to both)."""
 
 SPECS = tuple(s for s in GAIN_SPECS if s.name in SELECTOR_GAIN_NAMES) + GOAL_SPECS \
@@ -142,11 +145,9 @@ class ActionSelectorNode(Node):
         if self._reached.update(robot, inputs.goal(settings), settings):
             return 'reached', -1
         obstacles = inputs.obstacles
-        sel = selection.select(robot[None], target[None], obstacles[None],
-                               np.ones((1, len(obstacles)), dtype=bool),
-                               settings.gains.influence_growth,
-                               settings.gains.handover_distance if settings.gains.handover
-                               else None)
+        sel = navigator.algorithm_1(robot[None], target[None], obstacles[None],
+                                    np.ones((1, len(obstacles)), dtype=bool), settings.gains,
+                                    attracted=np.array([self._mode == 'attraction']))
         active = int(sel.active[0])
         return ('avoidance' if active >= 0 else 'attraction'), active
 

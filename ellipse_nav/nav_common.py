@@ -2,8 +2,8 @@
 
 Both nodes run the same core code on the same inputs (the controller calls
 :func:`ellipse_nav.core.navigator.navigation_step`, which runs Algorithm 1
-through :func:`ellipse_nav.core.selection.select`; the selector calls
-``select`` itself), so their modes agree. This module holds the parameter
+through :func:`ellipse_nav.core.navigator.algorithm_1`; the selector calls
+``algorithm_1`` itself), so their modes agree. This module holds the parameter
 specs they share (so both declare the same names, ranges and defaults),
 :class:`NavInputs`, the latest pose / obstacles / goal with their freshness,
 and the body IR sensors (:data:`IR_SPECS`, :class:`RangeInputs`) that the
@@ -103,8 +103,12 @@ GAIN_SPECS = (
               'sense in use only when the other leads closer to the plan by more than this '
               '(difference of the cosines of their angles to the plan\'s way; 2: never)', '',
               0.0, 2.0),
+    ParamSpec('close_target', _G.close_target, 'R14: with the target within robot_radius + '
+              'margin of an obstacle, go straight to it once that way keeps guard_clearance + '
+              '1 cm from such obstacles (false: the paper; the orbit keeps the robot out of '
+              'reach of such a target)'),
 )
-"""Every field of :class:`NavGains`, as ROS parameters (README: R1-R11 and R13 deviations)."""
+"""Every field of :class:`NavGains`, as ROS parameters (README: R1-R11, R13 and R14 deviations)."""
 
 IR_SPECS = (
     ParamSpec('ir_sensors', list(core_ir.SENSOR_NAMES), 'body IR sensors subscribed as '

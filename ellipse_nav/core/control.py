@@ -157,6 +157,17 @@ class NavGains:
         plan's way and the fitted outline shift from scan to scan, and
         without it R13 flipped the sense about 4 times as often as without
         R13 (docs/experiments.md).
+    close_target : bool
+        Deviation R14 (README): while the target is closer than ``R_R +
+        Margin`` to an obstacle, the robot is attracted to it as soon as the
+        straight way to 0.9 ``R_T`` of it keeps ``guard_clearance`` plus
+        ``selection.APPROACH_SLACK`` (1 cm) from such obstacles and misses
+        the others' ellipses of influence, and stays so while the way keeps
+        ``guard_clearance`` less 1 cm (``navigator.algorithm_1``). Without
+        it such an obstacle stays constrained (or an R3 candidate) and its
+        orbit keeps the robot out of reach of a target closer than about
+        ``R_R + Margin + xi - R_T`` to it (more at a flat side). False: the
+        paper (with R3).
     """
 
     mu: float = 3.0
@@ -190,6 +201,7 @@ class NavGains:
     range_guard: bool = True
     path_direction: bool = True
     path_direction_hysteresis: float = 1.0
+    close_target: bool = True
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -16,9 +16,11 @@ by the caller, e.g. the simulator, as obstacles):
   ``2 (R_R + Margin)`` to the avoided obstacle are enclosed with it.
 - R3 ``handover`` (selection.py): an obstacle closer than
   ``handover_distance`` is a candidate of Algorithm 1 even if unconstrained.
-  (The paper's rule already makes every obstacle whose ellipse of influence
-  holds the robot constrained, so R3 adds only the sliver between the grown
-  ellipse and the true ``R_R + Margin`` neighbourhood of flat obstacles.)
+  (The paper's rule makes an obstacle whose ellipse of influence holds the
+  robot constrained when the target is outside that ellipse; R3 adds the
+  sliver between the grown ellipse and the true ``R_R + Margin``
+  neighbourhood of flat obstacles, and the case of a robot and a target
+  both inside it, where the segment may run through the obstacle.)
 - R4 ``wall_direction``: round a wall (A > ``merge_max_axis``) the orbit
   always runs along the wall towards its middle: at a corner the robot turns
   away from it instead of following the orbit round the wall's end, out of
@@ -51,6 +53,14 @@ by the caller, e.g. the simulator, as obstacles):
   at the robot leads closer to the plan's way (:func:`path_direction`),
   except while R10 turns it round; R1's remembered sense and R4's wall
   sense, set before the plan, led it round the wrong side.
+- R14 ``close_target`` (:func:`algorithm_1`): while the target is closer
+  than ``R_R + Margin`` to an obstacle (which then keeps the robot on its
+  orbit, out of reach of the target), the robot is attracted to the target
+  as soon as the straight way to 0.9 ``R_T`` of it keeps R9's clearance
+  plus ``selection.APPROACH_SLACK`` from such obstacles and misses the
+  others' ellipses of influence; once attracted it stays so while that
+  way keeps R9's clearance less 1 cm (``selection.APPROACH_KEEP``: with
+  one threshold the perception noise made the mode chatter).
 
 Measured on survey worlds 0-99 (seed 0, 97 solvable) when each rule was
 added (mu = 1), reached / collision / left_arena / stuck: paper 33/65/1/1,
@@ -991,6 +1001,71 @@ def _remember(memory: NavMemory, direction: np.ndarray, v_command: np.ndarray, v
     memory.obstacle[:] = np.where(in_avoidance[:, None], avoided, np.nan)
 
 
+def algorithm_1(robot_xy: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
+                valid: np.ndarray, gains: NavGains,
+                attracted: np.ndarray | None = None) -> selection.Selection:
+    """Algorithm 1 with the gains' R3 and R14, as :func:`navigation_step` runs it.
+
+    Parameters
+    ----------
+    robot_xy, target_xy : array_like, shape (W, 2)
+        Axle centres and targets [m].
+    obstacles : array_like, shape (W, N, 5)
+        Perceived ellipses (true size, ``A >= B``).
+    valid : array_like of bool, shape (W, N)
+    gains : NavGains
+    attracted : array_like of bool, shape (W,), optional
+        R14's hysteresis: the robots attracted at the previous step keep
+        their final approach while it keeps R9's clearance plus
+        ``selection.APPROACH_KEEP`` (< 0); the others take it only with
+        ``selection.APPROACH_SLACK`` more. None: none was.
+
+    Returns
+    -------
+    selection.Selection
+    """
+    sel = selection.select(robot_xy, target_xy, obstacles, valid, gains.influence_growth,
+                           gains.handover_distance if gains.handover else None)
+    if not gains.close_target or not np.any(sel.active >= 0):
+        return sel
+    rows = np.flatnonzero(sel.active >= 0)
+    robot_xy = np.asarray(robot_xy, dtype=float)[rows]
+    target_xy = np.asarray(target_xy, dtype=float)[rows]
+    obstacles, valid = np.asarray(obstacles, dtype=float)[rows], np.asarray(valid, bool)[rows]
+    holds = selection.holds_target(obstacles, valid, target_xy, gains.influence_growth)
+    some = np.flatnonzero(holds.any(axis=1))
+    if some.size == 0:
+        return sel
+    kept = np.zeros(some.size, bool) if attracted is None else \
+        np.asarray(attracted, dtype=bool)[rows[some]]
+    free = _close_target(robot_xy[some], target_xy[some], obstacles[some], valid[some],
+                         holds[some], sel.constrained[rows[some]], sel.distance[rows[some]],
+                         gains, kept)
+    active = sel.active.copy()
+    active[rows[some[free]]] = -1
+    return selection.Selection(sel.constrained, sel.distance, active)
+
+
+def _close_target(robot_xy, target_xy, obstacles, valid, holds, constrained, d_ro, gains,
+                  kept):
+    """R14 for robots whose target an obstacle holds: may each go straight to it? Shape (W,).
+
+    The way must keep ``R_R + guard_clearance`` plus
+    ``selection.APPROACH_SLACK`` (``APPROACH_KEEP`` where ``kept``: already
+    on it) from the
+    obstacles that hold the target and miss the others' ellipses of
+    influence, and R3 must not hand over to one of the others.
+    """
+    clearance = gains.robot_radius + gains.guard_clearance \
+        + np.where(kept, selection.APPROACH_KEEP, selection.APPROACH_SLACK)
+    free = selection.final_approach(obstacles, valid, holds, robot_xy, target_xy,
+                                    gains.influence_growth, clearance, gains.target_radius)
+    if gains.handover:
+        other = valid & ~holds & ~constrained & (d_ro < gains.handover_distance)
+        free &= ~other.any(axis=1)
+    return free
+
+
 def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
                     valid: np.ndarray, gains: NavGains, memory: NavMemory,
                     cache: ObstacleCache | None = None,
@@ -1045,8 +1120,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
         raise ValueError('the obstacle cache was made for other obstacles or gains: '
                          'make a new ObstacleCache')
 
-    sel = selection.select(pose[:, :2], target_xy, obstacles, valid, gains.influence_growth,
-                           gains.handover_distance if gains.handover else None)
+    sel = algorithm_1(pose[:, :2], target_xy, obstacles, valid, gains,
+                      attracted=~memory.avoiding)
     escape = gains.escape and gains.guard and dt is not None      # R10 needs R9 and dt
     if escape and memory.locked.any():
         sel = keep_avoided(pose[:, :2], obstacles, valid, sel, gains, memory)

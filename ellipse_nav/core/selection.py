@@ -7,7 +7,21 @@ robot-to-obstacle distance ``D_RO``, Eberly 2008) is the one avoided;
 otherwise the robot is attracted to the target.
 
 Deviation R3 (``handover`` argument, ``NavGains.handover``): obstacles
-closer than a hand-over distance are candidates too. Speed (no change of
+closer than a hand-over distance are candidates too.
+
+Deviation R14 (``NavGains.close_target``, applied by
+``navigator.algorithm_1`` with :func:`holds_target` and
+:func:`final_approach`): a target closer than ``R_R + Margin`` to an
+obstacle keeps that obstacle constrained (or, with R3, a candidate), so the
+robot orbits it and never comes within ``R_T`` of a target closer than about
+``R_R + Margin + xi - R_T`` to it (more for a flat obstacle's side, where
+R5's orbit runs farther out). With R14 the robot is attracted once the
+straight way to ``APPROACH_REACH R_T`` short of the target keeps R9's
+clearance plus ``APPROACH_SLACK`` from the obstacles that hold the target
+and misses the ellipses of influence of the others; it stays attracted
+while the way keeps that clearance plus ``APPROACH_KEEP`` (< 0).
+
+Speed (no change of
 the result): ``D_RO`` is computed by Eberly only for the ``N_EXACT``
 candidates with the smallest :func:`lower_bound`; a row where a skipped
 candidate's bound is below the best exact distance is recomputed in full,
@@ -52,6 +66,22 @@ class Selection:
 
 N_EXACT = 8
 """Obstacles per robot given an exact Eberly distance in :func:`select`."""
+
+APPROACH_SLACK = 0.01
+"""R14: clearance [m] a final approach needs beyond ``R_R`` + R9's clearance to start."""
+
+APPROACH_KEEP = -0.01
+"""R14: clearance [m] beyond ``R_R`` + R9's clearance that keeps a final approach going.
+
+Below the start's by two standard deviations of the simulator's perception
+noise: with the same value for both, the perceived way's clearance crossed
+it from step to step and the mode chattered (docs/experiments.md, R14)."""
+
+APPROACH_REACH = 0.9
+"""R14: the final approach is tested to this fraction of ``R_T`` short of the target."""
+
+APPROACH_SAMPLES = 33
+"""R14: points along the final approach at which its clearance is measured."""
 
 
 def select(robot_xy: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
@@ -100,6 +130,89 @@ def select(robot_xy: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
     ranked = np.where(candidate, d_ro, np.inf)
     active = np.where(candidate.any(axis=-1), np.argmin(ranked, axis=-1), -1)
     return Selection(constrained, d_ro, active)
+
+
+def holds_target(obstacles: np.ndarray, valid: np.ndarray, target_xy: np.ndarray,
+                 clearance: float) -> np.ndarray:
+    """R14: which obstacles are closer than ``clearance`` to the target, shape (W, N).
+
+    Parameters
+    ----------
+    obstacles : array_like, shape (W, N, 5)
+        ``A >= B`` (the cheap bound that skips far pairs assumes it).
+    valid : array_like of bool, shape (W, N)
+    target_xy : array_like, shape (W, 2)
+        [m].
+    clearance : float
+        [m], e.g. ``R_R + Margin``: the target is then in the obstacle's
+        TRUE ``R_R + Margin`` neighbourhood (Eberly distance; only the pairs
+        whose :func:`lower_bound` comes that close are computed).
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (W, N)
+    """
+    valid = np.asarray(valid, dtype=bool)
+    target_xy = np.asarray(target_xy, dtype=float)
+    safe = np.where(valid[..., None], np.asarray(obstacles, dtype=float), _FAR_AWAY)
+    near = valid & (lower_bound(safe, target_xy[:, None, :]) < clearance)
+    out = np.zeros(valid.shape, dtype=bool)
+    i, j = np.nonzero(near)
+    if i.size:
+        out[i, j] = ellipse.distance_only(safe[i, j], target_xy[i]) < clearance
+    return out
+
+
+def final_approach(obstacles: np.ndarray, valid: np.ndarray, holds: np.ndarray,
+                   robot_xy: np.ndarray, target_xy: np.ndarray, growth: float,
+                   clearance: np.ndarray | float, target_radius: float) -> np.ndarray:
+    """R14: may the robot go straight to within ``R_T`` of its target? Shape (W,).
+
+    The segment runs from the robot to the point ``APPROACH_REACH R_T``
+    short of the target (a robot nearer than that is its own end). It
+    must keep a TRUE distance of ``clearance`` from each obstacle that
+    ``holds`` the target (Eberly distances at ``APPROACH_SAMPLES`` points
+    along it: a grown ellipse would overstate the room at a flat side) and
+    miss the others' ellipses of influence (grown by ``growth``).
+
+    Parameters
+    ----------
+    obstacles : array_like, shape (W, N, 5)
+    valid, holds : array_like of bool, shape (W, N)
+        Real rows; rows closer to the target than ``growth``
+        (:func:`holds_target`).
+    robot_xy, target_xy : array_like, shape (W, 2)
+        [m].
+    growth : float
+        ``R_R + Margin`` [m].
+    clearance : float or array_like, shape (W,)
+        The clearance kept from the obstacles that hold the target [m].
+    target_radius : float
+        ``R_T`` [m].
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (W,)
+    """
+    valid, holds = np.asarray(valid, dtype=bool), np.asarray(holds, dtype=bool)
+    robot_xy = np.asarray(robot_xy, dtype=float)
+    target_xy = np.asarray(target_xy, dtype=float)
+    safe = np.where(valid[..., None], np.asarray(obstacles, dtype=float), _FAR_AWAY)
+    off = robot_xy - target_xy
+    dist = norm2(off[:, 0], off[:, 1])
+    short = np.minimum(APPROACH_REACH * target_radius, dist) / np.maximum(dist, 1e-12)
+    end = target_xy + off * short[:, None]
+    others = valid & ~holds & ellipse.segment_hits_filled(
+        ellipse.inflate(safe, growth), robot_xy[:, None, :], end[:, None, :])
+    free = ~others.any(axis=1)
+    i, j = np.nonzero(holds & valid & free[:, None])
+    if i.size:
+        t = np.linspace(0.0, 1.0, APPROACH_SAMPLES)[None, :, None]
+        pts = robot_xy[i][:, None, :] + t * (end[i] - robot_xy[i])[:, None, :]
+        need = np.broadcast_to(np.asarray(clearance, dtype=float), free.shape)[i]
+        near = ellipse.distance_only(safe[i, j][:, None, :], pts).min(axis=1) < need
+        free[i[near]] = False
+    return free
 
 
 def _crossing(safe, valid, robot_xy, target_xy, growth):
