@@ -508,7 +508,8 @@ def distance(e: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Eberly (2008), vectorised with a fixed number of iterations. Robust for
     circles (``A == B``), points inside, on an axis, at the centre (the
     closest point is then an end of the minor axis, ``(0, +-B)`` in the
-    ellipse frame), far away, and for tiny or huge ellipses.
+    ellipse frame; for a circle, where every boundary point is as close,
+    ``(A, 0)``), far away, and for tiny or huge ellipses.
 
     Parameters
     ----------
