@@ -246,9 +246,10 @@ def step_times(n_obstacles: int, samples: int, domain: int, replan: bool = True,
 def print_pauses(obstacle_counts: list[int], samples: int, domain: int, replan: bool,
                  pauses_ms: list[float]) -> None:
     """Print the step after each pause [ms] (the same steps each time: :func:`step_times`)."""
+    period = 1.0 / control_rate()
     for n in obstacle_counts:
         for pause in pauses_ms:
-            times, kinds = step_times(n, samples, domain, replan, pause=pause * 1e-3)
+            times, kinds = step_times(n, samples, domain, replan, period, pause=pause * 1e-3)
             print(f'step     {n:4d} obstacles, after a {pause:g} ms pause: '
                   f'{percentiles(times)}', flush=True)
             print(f'  by kind: {by_kind(times, kinds)}', flush=True)
@@ -632,7 +633,7 @@ def main(argv: list[str] | None = None) -> int:
                    help='time navigation_step alone per rule set (no ROS graph)')
     p.add_argument('--pauses', type=float, nargs='+', metavar='MS',
                    help='time the step after a sleep of each of these [ms] instead '
-                        '(no ROS graph; 0: back to back)')
+                        '(in this process only; 0: back to back)')
     p.add_argument('--echo', action='store_true', help=argparse.SUPPRESS)   # floor's node
     p.add_argument('--no-ir', action='store_true',
                    help='no ir/<name> stream during the latency and rate samples')
@@ -652,14 +653,15 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f'benchmark_graph: ROS_DOMAIN_ID={args.domain}, {os.cpu_count()} CPUs, '
           f'{args.samples} samples per case', flush=True)
-    if args.pauses is not None:
-        print_pauses(args.obstacles, args.samples, args.domain, not args.no_replan, args.pauses)
-        return 0
     from ellipse_nav.bringup import DDS_TRANSPORTS, transport_environment
     note = transport_environment(os.environ)     # the transports bringup gives its graph
     print(f'benchmark_graph: {note or DDS_TRANSPORTS + "=" + os.environ[DDS_TRANSPORTS]}',
           flush=True)
     with _discovery_on_this_host():
+        if args.pauses is not None:
+            print_pauses(args.obstacles, args.samples, args.domain, not args.no_replan,
+                         args.pauses)
+            return 0
         return _graph(args)
 
 

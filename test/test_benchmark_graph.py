@@ -100,16 +100,19 @@ def test_the_codec_times_cover_both_ways_both_codecs():
     assert all(len(t) == 3 for t in times.values())
 
 
-def test_paced_steps_wait_for_their_period_and_back_to_back_steps_do_not():
+def test_paced_steps_wait_for_their_period():
     start = time.monotonic()
     times, kinds = benchmark_graph.step_times(3, 5, DOMAIN, replan=False, period=0.05)
     assert len(times) == 5 and len(kinds) == 5
     assert set(kinds) <= {'avoidance', 'attraction'}          # R12 off: never on a plan
     # 20 warm-up steps and 5 samples, the first at once and each next one 50 ms later
     assert time.monotonic() - start >= 24 * 0.05 * 0.99
-    start = time.monotonic()
-    benchmark_graph.step_times(3, 5, DOMAIN, replan=False, period=0.5, pause=0.0)
-    assert time.monotonic() - start < 24 * 0.5
+
+def test_back_to_back_steps_never_sleep(monkeypatch):
+    slept = []
+    monkeypatch.setattr(benchmark_graph.time, 'sleep', slept.append)
+    times, _ = benchmark_graph.step_times(3, 5, DOMAIN, replan=False, period=0.5, pause=0.0)
+    assert len(times) == 5 and slept == []
 
 
 def test_a_late_step_skips_the_ticks_it_missed_instead_of_catching_up():
@@ -131,8 +134,9 @@ def test_both_ways_run_the_same_steps_r12_plans_included():
     for kinds in (paced_kinds, warm_kinds):
         assert kinds[:70] == ['avoidance'] * 70        # no plan before 2 s of the step's clock
         first_plan.append(next(i for i, k in enumerate(kinds) if 'on an R12 plan' in k))
-    # paced, the grid comes from R12's thread a period or a few later (more under load)
-    assert 0 <= first_plan[0] - first_plan[1] <= 25, first_plan
+    # back to back a step waits for the grid it asked for; paced, the grid comes a period
+    # or more later (R12's thread), never sooner
+    assert first_plan[0] >= first_plan[1], first_plan
     line = benchmark_graph.by_kind(paced, paced_kinds)
     for kind in set(paced_kinds):
         n = paced_kinds.count(kind)

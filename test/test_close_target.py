@@ -110,15 +110,21 @@ def test_a_final_approach_under_way_goes_on_until_its_way_loses_1_cm_more():
 
 def test_navigation_step_keeps_the_final_approach_of_a_robot_attracted_at_its_last_step():
     circle = np.array([[[2.0, 1.5, 0.1, 0.1, 0.0]]])
-    robot = [2.17 + 0.15 * np.cos(1.1), 1.5 + 0.15 * np.sin(1.1), np.pi]
-    modes = []
-    for was_avoiding in (True, False):
-        memory = nav.NavMemory.empty(1)
-        memory.avoiding[:] = was_avoiding
-        out = nav.navigation_step(np.array([robot]), np.array([[2.17, 1.5]]), circle,
-                                  np.ones((1, 1), bool), G, memory)
-        modes.append(int(out.mode[0]))
-    assert modes == [nav.MODE_AVOIDANCE, nav.MODE_ATTRACTION]
+    robot = np.array([[2.17 + 0.15 * np.cos(1.1), 1.5 + 0.15 * np.sin(1.1), np.pi]])
+    target, valid = np.array([[2.17, 1.5]]), np.ones((1, 1), bool)
+    fresh = nav.NavMemory.empty(1)                 # a fresh memory was not attracted
+    assert nav.navigation_step(robot, target, circle, valid, G, fresh).mode[0] \
+        == nav.MODE_AVOIDANCE
+    assert not fresh.attracted[0]
+    on_it = nav.NavMemory.empty(1)
+    on_it.attracted[:] = True
+    assert nav.navigation_step(robot, target, circle, valid, G, on_it).mode[0] \
+        == nav.MODE_ATTRACTION
+    assert on_it.attracted[0]                      # the step in attraction is remembered
+    on_it.reset()                                  # a stop or a new goal forgets it
+    assert not on_it.attracted[0]
+    assert nav.navigation_step(robot, target, circle, valid, G, on_it).mode[0] \
+        == nav.MODE_AVOIDANCE
 
 
 def test_r14_changes_nothing_when_no_obstacle_holds_the_target():

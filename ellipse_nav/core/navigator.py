@@ -124,6 +124,9 @@ class NavMemory:
     locked : numpy.ndarray, shape (W,)
         Time left [s] during which R10 keeps the avoided obstacle whatever
         the distances (after a reversal, while the robot turns round).
+    attracted : numpy.ndarray of bool, shape (W,)
+        Whether the previous step navigated in attraction (not reached, not
+        a fresh or reset memory), for R14's hysteresis.
     """
 
     direction: np.ndarray
@@ -133,6 +136,7 @@ class NavMemory:
     active_xy: np.ndarray | None = None
     held: np.ndarray | None = None
     locked: np.ndarray | None = None
+    attracted: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = self.direction.shape[0]
@@ -144,6 +148,8 @@ class NavMemory:
             self.held = np.zeros(n)
         if self.locked is None:
             self.locked = np.zeros(n)
+        if self.attracted is None:
+            self.attracted = np.zeros(n, dtype=bool)
 
     @classmethod
     def empty(cls, n_robots: int) -> 'NavMemory':
@@ -162,6 +168,7 @@ class NavMemory:
         self.active_xy[mask] = np.nan
         self.held[mask] = 0.0
         self.locked[mask] = 0.0
+        self.attracted[mask] = False
 
 
 @dataclass(frozen=True)
@@ -981,11 +988,12 @@ def _command(v: np.ndarray, w: np.ndarray, reached: np.ndarray, pose: np.ndarray
 
 
 def _remember(memory: NavMemory, direction: np.ndarray, v_command: np.ndarray, v: np.ndarray,
-              in_avoidance: np.ndarray, chosen: np.ndarray, avoided: np.ndarray,
-              gains: NavGains, escape_dt: float | None) -> None:
+              in_avoidance: np.ndarray, in_attraction: np.ndarray, chosen: np.ndarray,
+              avoided: np.ndarray, gains: NavGains, escape_dt: float | None) -> None:
     """Store this step's direction, R10's holding state and the avoided obstacles in ``memory``.
 
-    ``escape_dt`` is the step period [s] when R10 runs, else None (its state is cleared).
+    ``escape_dt`` is the step period [s] when R10 runs, else None (its state
+    is cleared); ``in_attraction`` (W,) is kept for R14's hysteresis.
     """
     if escape_dt is not None:
         memory.direction[:], flipped = escape_direction(direction, v_command, v, in_avoidance,
@@ -997,6 +1005,7 @@ def _remember(memory: NavMemory, direction: np.ndarray, v_command: np.ndarray, v
         memory.locked[:] = 0.0
     memory.active_xy[:] = np.where(in_avoidance[:, None], chosen[:, :2], np.nan)
     memory.avoiding[:] = in_avoidance
+    memory.attracted[:] = in_attraction
     memory.obstacle_xy[:] = np.where(in_avoidance[:, None], avoided[:, :2], np.nan)
     memory.obstacle[:] = np.where(in_avoidance[:, None], avoided, np.nan)
 
@@ -1011,7 +1020,8 @@ def algorithm_1(robot_xy: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     robot_xy, target_xy : array_like, shape (W, 2)
         Axle centres and targets [m].
     obstacles : array_like, shape (W, N, 5)
-        Perceived ellipses (true size, ``A >= B``).
+        Perceived ellipses ``(h, k, A, B, omega)`` [m, m, m, m, rad] (true
+        size, ``A >= B``).
     valid : array_like of bool, shape (W, N)
     gains : NavGains
     attracted : array_like of bool, shape (W,), optional
@@ -1046,15 +1056,33 @@ def algorithm_1(robot_xy: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     return selection.Selection(sel.constrained, sel.distance, active)
 
 
-def _close_target(robot_xy, target_xy, obstacles, valid, holds, constrained, d_ro, gains,
-                  kept):
-    """R14 for robots whose target an obstacle holds: may each go straight to it? Shape (W,).
+def _close_target(robot_xy: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarray,
+                  valid: np.ndarray, holds: np.ndarray, constrained: np.ndarray,
+                  d_ro: np.ndarray, gains: NavGains, kept: np.ndarray) -> np.ndarray:
+    """R14 for robots whose target an obstacle holds: may each go straight to it?
 
     The way must keep ``R_R + guard_clearance`` plus
     ``selection.APPROACH_SLACK`` (``APPROACH_KEEP`` where ``kept``: already
-    on it) from the
-    obstacles that hold the target and miss the others' ellipses of
-    influence, and R3 must not hand over to one of the others.
+    on it) from the obstacles that hold the target and miss the others'
+    ellipses of influence, and R3 must not hand over to one of the others.
+
+    Parameters
+    ----------
+    robot_xy, target_xy : numpy.ndarray, shape (W, 2)
+        [m].
+    obstacles : numpy.ndarray, shape (W, N, 5)
+        ``(h, k, A, B, omega)`` [m, m, m, m, rad].
+    valid, holds, constrained : numpy.ndarray of bool, shape (W, N)
+        Real rows; those within ``R_R + Margin`` of the target; Algorithm 1's.
+    d_ro : numpy.ndarray, shape (W, N)
+        ``Selection.distance`` [m] (exact for the ranked candidates).
+    gains : NavGains
+    kept : numpy.ndarray of bool, shape (W,)
+        Robots attracted at the previous step.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (W,)
     """
     clearance = gains.robot_radius + gains.guard_clearance \
         + np.where(kept, selection.APPROACH_KEEP, selection.APPROACH_SLACK)
@@ -1121,7 +1149,7 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
                          'make a new ObstacleCache')
 
     sel = algorithm_1(pose[:, :2], target_xy, obstacles, valid, gains,
-                      attracted=~memory.avoiding)
+                      attracted=memory.attracted)
     escape = gains.escape and gains.guard and dt is not None      # R10 needs R9 and dt
     if escape and memory.locked.any():
         sel = keep_avoided(pose[:, :2], obstacles, valid, sel, gains, memory)
@@ -1141,8 +1169,8 @@ def navigation_step(pose: np.ndarray, target_xy: np.ndarray, obstacles: np.ndarr
     mode = np.where(reached, MODE_REACHED, np.where(avoiding, MODE_AVOIDANCE, MODE_ATTRACTION))
     in_avoidance = avoiding & ~reached
     direction = np.where(in_avoidance, direction, limit_cycle.NO_DIRECTION).astype(np.int8)
-    _remember(memory, direction, v_command, v, in_avoidance, chosen, avoided, gains,
-              dt if escape else None)
+    _remember(memory, direction, v_command, v, in_avoidance, ~avoiding & ~reached, chosen,
+              avoided, gains, dt if escape else None)
     nan = np.full(pose.shape[0], np.nan)
     return NavOutput(
         v=v, w=w, mode=mode, active=np.where(reached, -1, sel.active), direction=direction,
