@@ -17,7 +17,7 @@ camera_pose_adapter:
     use_odometry: true  # bring detections forward and bridge dropouts with odom
     odom_timeout: 0.5  # odometry older than this is not used [s], range [0.01, 10.0]
     odom_gap: 0.1  # odometry silent this long (keep it above the odometry period, at most odom_timeout): detections are published as they come [s], range [0.01, 10.0]
-    dead_reckoning_timeout: 2.0  # longest dropout bridged by odometry; then the pose goes stale [s], range [0.0, 60.0]
+    dead_reckoning_timeout: 2.0  # longest dropout bridged by odometry; then the pose goes stale (0: none, each detection goes out once, fused with odometry) [s], range [0.0, 60.0]
     rate: 10.0  # rate of the stale-pose watchdog [Hz], range [1.0, 500.0], read-only
     frame_id: "world"  # frame of the published pose and obstacles, read-only
     camera_frame: "camera"  # frame_id the camera detections must carry (the one the calibration is for); others are refused; empty: any

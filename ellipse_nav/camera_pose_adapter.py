@@ -8,7 +8,8 @@
 - A detection that moved faster than ``max_speed`` (or turned faster than
   ``max_yaw_rate``) since the last accepted one is rejected as a jump; if
   detections keep disagreeing for ``relock_time``, the adapter re-locks on
-  them (the old lock was the wrong one). Detections not newer than the last
+  them (the old lock was the wrong one). A change of the calibration
+  parameters drops the fix: the next detection sets the pose. Detections not newer than the last
   accepted one (a frozen tracker repeating its frame), older than
   ``max_detection_age``, stamped more than ``MAX_STAMP_LEAD`` ahead of this
   node's clock, or not finite once calibrated are ignored (throttled warning).
@@ -88,7 +89,8 @@ SPECS = (
               'period, at most odom_timeout): detections are published as they come', 's',
               0.01, 10.0),
     ParamSpec('dead_reckoning_timeout', 2.0, 'longest dropout bridged by odometry; then the '
-              'pose goes stale', 's', 0.0, 60.0),
+              'pose goes stale (0: none, each detection goes out once, fused with odometry)',
+              's', 0.0, 60.0),
     ParamSpec('rate', 10.0, 'rate of the stale-pose watchdog', 'Hz', 1.0, 500.0,
               read_only=True),
     ParamSpec('frame_id', 'world', 'frame of the published pose and obstacles', read_only=True),
@@ -174,17 +176,30 @@ def relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([xy[0], xy[1], float(wrap_angle(b[2] - a[2]))])
 
 
+CALIBRATION_NAMES = ('calibration', 'rigid_x', 'rigid_y', 'rigid_yaw', 'rigid_scale',
+                     'homography')
+"""The parameters the camera -> world mapping is made of."""
+
+
+def _calibration_key(values: dict) -> tuple:
+    """The calibration parameters' values, comparable."""
+    return tuple(tuple(values[n]) if n == 'homography' else values[n]
+                 for n in CALIBRATION_NAMES)
+
+
 class CameraPoseAdapterNode(Node):
     """Calibrated, jump-filtered, odometry-bridged robot pose."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('camera_pose_adapter', **kwargs)
-        self._live = LiveSettings(self, SPECS, self._build)
+        self._live = LiveSettings(self, SPECS, self._build, self._on_settings)
+        self._calibration_key = _calibration_key(self._live.current[0])
         self._fix: np.ndarray | None = None        # last accepted world pose
         self._fix_time = -math.inf                  # monotonic time of it
         self._fix_odom: np.ndarray | None = None    # odom pose at the fix
         self._fix_pending = False                   # no odometry of the fix's stamp yet
         self._fix_stamp = -math.inf                 # header stamp [s] of the fix
+        self._fix_unsent = False                    # no pose of the fix published yet
         self._reject_since: float | None = None
         self._odom = collections.deque(maxlen=200)  # (stamp [s], monotonic, pose)
         self._odom_vw: tuple[float, np.ndarray] | None = None
@@ -216,6 +231,21 @@ class CameraPoseAdapterNode(Node):
                              f'({values["odom_timeout"]} s)')
         return dict(values), Calibration(values)
 
+    def _on_settings(self, settings: tuple[dict, Calibration]) -> None:
+        """A new calibration drops the fix, made with the old one.
+
+        Kept, it made every newly calibrated detection a jump (rejected for
+        ``relock_time``) while odometry went on moving the old fix.
+        """
+        key = _calibration_key(settings[0])
+        if key == self._calibration_key:
+            return
+        self._calibration_key = key
+        self._fix, self._fix_time, self._fix_stamp = None, -math.inf, -math.inf
+        self._fix_odom, self._fix_pending, self._fix_unsent = None, False, False
+        self._reject_since = None
+        self.get_logger().info('calibration changed: the next detection sets the pose')
+
     # ---------------------------------------------------------------- odometry
     def _on_odom(self, msg: Odometry) -> None:
         """Store the odometry; with a camera fix, publish the fused pose now.
@@ -241,8 +271,11 @@ class CameraPoseAdapterNode(Node):
         if not values['use_odometry'] or self._fix is None:
             return
         silent = time.monotonic() - self._fix_time
-        if silent > values['dead_reckoning_timeout']:
-            self._report_stale(silent)
+        if silent > values['dead_reckoning_timeout'] and not self._fix_unsent:
+            # a fix not yet sent goes out even so: with a limit below the odometry's
+            # period, no pose at all went out while odometry flowed
+            if silent > values['camera_timeout']:
+                self._report_stale(silent)
             return
         if silent > values['camera_timeout'] and not self._bridging_logged:
             self.get_logger().warn(f'camera silent for {silent:.2f} s: dead-reckoning')
@@ -250,6 +283,7 @@ class CameraPoseAdapterNode(Node):
         predicted = self._predicted(values)
         if predicted is not None:
             self._publish(self._extrapolated(predicted), values)
+            self._fix_unsent = False
 
     def _extrapolated(self, pose: np.ndarray) -> np.ndarray:
         """``pose`` (at the latest odometry stamp) moved to now with the odometry twist."""
@@ -355,8 +389,10 @@ class CameraPoseAdapterNode(Node):
         if self._bridging_logged or self._stale_logged:
             self.get_logger().info('camera back')
         self._bridging_logged = self._stale_logged = False
+        self._fix_unsent = True
         if self._fix_odom is None or self._odom_silent(values):
             self._publish(pose, values)   # no odometry flowing: the detection itself
+            self._fix_unsent = False
         # odometry flowing: its next message publishes the fused pose
 
     def _timely(self, stamp: float, values: dict) -> bool:

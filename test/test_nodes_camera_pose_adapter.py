@@ -469,3 +469,48 @@ def test_an_obstacle_without_orientation_is_kept_at_yaw_zero():
     assert rows[0, 4] == pytest.approx(0.25)          # the camera frame's yaw, nothing more
     assert rows[1, 4] == pytest.approx(0.25 + 0.5 * np.pi)
 
+
+
+def _camera_and_odometry(rig, pose, duration, rate=25.0):
+    """Detections at ``rate`` and odometry at 50 Hz of a robot standing at ``pose``."""
+    end = time.monotonic() + duration
+    i = 0
+    while time.monotonic() < end:
+        rig.send_odom([0.0, 0.0, 0.0])
+        if i % round(50.0 / rate) == 0:
+            rig.detect(pose)
+        i += 1
+        time.sleep(0.02)
+
+
+def test_no_dead_reckoning_still_publishes_each_detection_fused():
+    """dead_reckoning_timeout 0 ("bridge nothing"): every fix is older than that by the next
+    odometry message, which alone publishes while odometry flows, so no pose went out."""
+    r = Rig(dead_reckoning_timeout=0.0)
+    try:
+        t0 = time.monotonic()
+        _camera_and_odometry(r, [0.4, 0.3, 0.0], 1.0)
+        poses = r.poses_after(t0)
+    finally:
+        r.close()
+    # 25 detections in 1 s; each goes out once (fused with the next odometry)
+    assert 15 <= len(poses) <= 30, len(poses)
+    assert np.allclose(poses[-1], [0.4, 0.3, 0.0], atol=1e-6)
+
+
+def test_a_new_calibration_takes_effect_on_the_next_detection(rig):
+    """rigid_x 0 -> 1: the next detection, mapped 1 m away, was a jump from the old fix and
+    was rejected for relock_time (0.5 s) while odometry moved the old fix on."""
+    assert rig.adapter.set_parameters([Parameter('relock_time', value=5.0)])[0].successful
+    _camera_and_odometry(rig, [0.4, 0.3, 0.0], 0.4)
+    assert wait_until(lambda: rig.poses_after(0)
+                      and np.allclose(rig.poses_after(0)[-1], [0.4, 0.3, 0.0], atol=1e-6), 5.0)
+    assert rig.adapter.set_parameters([Parameter('rigid_x', value=1.0)])[0].successful
+    t_change = time.monotonic()
+    _camera_and_odometry(rig, [0.4, 0.3, 0.0], 0.4)
+    after = rig.poses_after(t_change)
+    assert after, 'no pose after the change'
+    assert np.allclose(after[-1], [1.4, 0.3, 0.0], atol=1e-6), after[-1]
+    # a change of another parameter keeps the fix
+    assert rig.adapter.set_parameters([Parameter('max_speed', value=0.5)])[0].successful
+    assert rig.adapter._fix is not None
