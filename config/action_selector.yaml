@@ -3,6 +3,8 @@
 action_selector:
   ros__parameters:
     margin: 0.08  # Margin of the ellipse of influence (A_lc = A + R_R + Margin): perception, latency and motor-lag tolerance of the camera/odometry graph [m], range [0.0, 1.0]
+    xi: 0.01  # xi: orbit shrink/grow in the attractive/repulsive phase (Algorithm 2), must be < margin + robot_radius [m], range [0.0, 1.0]
+    l1: 0.04  # abscissa l1 of the controlled point P_t (eq 3), <= target_radius [m], range [0.0001, 1.0]
     robot_radius: 0.065  # R_R, radius of the robot enclosing circle [m], range [0.001, 1.0]
     target_radius: 0.05  # R_T, radius of the target circle [m], range [0.001, 10.0]
     handover: true  # R3: an obstacle closer than handover_distance competes in Algorithm 1 even if unconstrained (false: the paper)

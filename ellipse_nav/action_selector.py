@@ -45,9 +45,11 @@ from ellipse_nav.nav_common import (FRESHNESS_SPECS, GAIN_NAMES, GAIN_SPECS, GOA
 from ellipse_nav.params import LiveSettings, ParamSpec
 
 SELECTOR_GAIN_NAMES = ('margin', 'robot_radius', 'target_radius', 'handover',
-                       'handover_distance', 'close_target', 'guard_clearance')
-"""The only gains Algorithm 1 (with R3 and R14) needs; they must equal the controller's (bringup
-loads both from config/, and a live change must go to both)."""
+                       'handover_distance', 'close_target', 'guard_clearance', 'l1', 'xi')
+"""The gains Algorithm 1 (with R3 and R14) needs, and ``l1`` and ``xi``, which it does not use
+but which bound ``target_radius``, ``margin`` and ``robot_radius`` in the controller (without
+them the selector took values the controller refused). They must equal the controller's
+(bringup loads both from config/, and a live change must go to both)."""
 
 SPECS = tuple(s for s in GAIN_SPECS if s.name in SELECTOR_GAIN_NAMES) + GOAL_SPECS \
     + FRESHNESS_SPECS + (

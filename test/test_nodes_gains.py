@@ -291,6 +291,20 @@ def test_the_selector_refuses_the_r3_distances_the_controller_refuses(node, sele
         assert _gains(n) == before
 
 
+@pytest.mark.parametrize('params, reason', [
+    ([('target_radius', 0.03)], 'l1'),                                  # l1 = 0.04
+    ([('handover', False), ('margin', 0.0), ('robot_radius', 0.005)], 'xi'),   # xi = 0.01
+])
+def test_the_selector_refuses_the_radii_the_controller_refuses(node, selector, params, reason):
+    # the selector took both (it had no l1 and no xi): the two judged reached with different
+    # target radii, or ran Algorithm 1 with a margin the controller never took
+    for n in (node, selector):
+        before = _gains(n)
+        result = n.set_parameters_atomically([Parameter(k, value=v) for k, v in params])
+        assert not result.successful and reason in result.reason, n.get_name()
+        assert _gains(n) == before
+
+
 def test_the_selector_takes_a_new_goal_parameter_over_an_earlier_goal_message():
     # a node of its own: its first successful parameter change is this goal's
     from geometry_msgs.msg import PoseStamped
