@@ -44,7 +44,8 @@ from visualization_msgs.msg import MarkerArray
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ir as core_ir
 from ellipse_nav.core.navigator import arena_walls
-from ellipse_nav.core.tracking import KNOWN_DISTANCE, ObstacleTracker, unexplained
+from ellipse_nav.core.tracking import (FIT_POINTS, KNOWN_DISTANCE, ObstacleTracker,
+                                       unexplained)
 from ellipse_nav.nav_common import IR_SPECS, RangeInputs, run_node
 from ellipse_nav.params import LiveSettings, ParamSpec
 
@@ -106,6 +107,17 @@ TRACKER_OPTIONS = {'track_gap': 'gap', 'track_timeout': 'timeout',
 """Estimator parameter -> ObstacleTracker keyword."""
 
 
+def tracker_options(values: dict) -> dict:
+    """The ObstacleTracker keywords of the estimator's parameter ``values``.
+
+    A fit uses at most the tracker's default ``fit_points`` points, or
+    ``track_min_points`` if that is more (the tracker refuses fewer).
+    """
+    options = {kw: values[name] for name, kw in TRACKER_OPTIONS.items()}
+    options['fit_points'] = max(FIT_POINTS, int(values['track_min_points']))
+    return options
+
+
 def _joined_rays(rays: list[tuple | None]) -> tuple[np.ndarray, ...] | None:
     """Several steps' free rays ``(origins (R, 2), headings (R,), ranges (R,))`` as one.
 
@@ -132,8 +144,7 @@ class EllipseEstimatorNode(Node):
         self._camera_time = -math.inf
         self._map = self._load_map(values['map_file'])
         self._walls = arena_walls(values['arena']) if values['walls'] else np.zeros((0, 5))
-        self._tracker = ObstacleTracker(
-            **{kw: values[name] for name, kw in TRACKER_OPTIONS.items()})
+        self._tracker = ObstacleTracker(**tracker_options(values))
         self._t0 = time.monotonic()
         self._work = threading.Condition()
         self._pending: list[tuple[float, np.ndarray, np.ndarray, tuple | None]] = []
@@ -158,6 +169,9 @@ class EllipseEstimatorNode(Node):
                 or not (arena[0] < arena[1] and arena[2] < arena[3]):
             raise ValueError('arena must be four finite values xmin < xmax, ymin < ymax, '
                              f"got {list(values['arena'])}")
+        if values['track_memory'] < values['track_min_points']:
+            raise ValueError(f"track_memory ({values['track_memory']}) must be >= "
+                             f"track_min_points ({values['track_min_points']})")
         return dict(values)
 
     def _load_map(self, path: str) -> np.ndarray:

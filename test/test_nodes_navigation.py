@@ -183,6 +183,21 @@ def test_estimator_forgets_an_ir_obstacle_once_the_sensors_see_through_its_place
         rig.close()
 
 
+def test_estimator_tracker_takes_any_min_points_its_range_allows():
+    """track_min_points 200 (in its range) made the tracker refuse its own fit_points (120):
+    the node died at start with a reason naming no parameter of it."""
+    from ellipse_nav.core.tracking import ObstacleTracker
+    from ellipse_nav.ellipse_estimator import SPECS, tracker_options
+    values = {s.name: s.default for s in SPECS}
+    values.update(track_min_points=200, track_memory=500)
+    EllipseEstimatorNode._build(values)
+    tracker = ObstacleTracker(**tracker_options(values))
+    assert tracker.min_points == 200 and tracker.fit_points == 200
+    assert ObstacleTracker(**tracker_options({**values, 'track_min_points': 5})).fit_points == 120
+    with pytest.raises(ValueError, match=r'track_memory \(150\) must be >= track_min_points'):
+        EllipseEstimatorNode._build({**values, 'track_memory': 150})
+
+
 def test_estimator_publishes_the_arena_sides_as_walls_when_asked():
     arena = (0.5, 2.5, -1.0, 0.0)
     rig = Rig(EllipseEstimatorNode, {'walls': 'true', 'arena': '[0.5, 2.5, -1.0, 0.0]'})

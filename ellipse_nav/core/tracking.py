@@ -43,6 +43,9 @@ __all__ = ['TrackerError', 'Track', 'ObstacleTracker', 'cluster_points', 'unexpl
 KNOWN_DISTANCE = 0.06
 """[m] An IR point this close to a known obstacle (map, camera, wall) is explained by it."""
 
+FIT_POINTS = 120
+"""The default most stored points of a track that enter one fit."""
+
 
 class TrackerError(ValueError):
     """Invalid tracker settings or inputs."""
@@ -212,7 +215,8 @@ class ObstacleTracker:
     def __init__(self, *, gap: float = 0.06, memory: int = 120, timeout: float = 30.0,
                  min_points: int = 5, weight_scale: float = 0.1, min_spacing: float = 0.004,
                  min_axis: float = 0.01, max_axis: float = 2.0, extent_slack: float = 0.03,
-                 refit_period: float = 0.5, fit_points: int = 120, carve_range: float = 0.25,
+                 refit_period: float = 0.5, fit_points: int = FIT_POINTS,
+                 carve_range: float = 0.25,
                  carve_width: float = 0.01, carve_slack: float = 0.02,
                  carve_after: float = 1.0):
         if not (gap > 0 and timeout > 0 and weight_scale > 0 and min_spacing >= 0):
