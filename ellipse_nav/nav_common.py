@@ -375,7 +375,7 @@ def run_node(factory, args=None) -> None:
     ``try_shutdown``. rclpy's own signal handlers are not installed: they
     shut the context down inside the signal, so the node's last messages
     (the controller's zero ``cmd_vel``) could no longer be published. Here
-    SIGINT and SIGTERM raise KeyboardInterrupt in the main thread instead,
+    SIGINT, SIGTERM and SIGHUP raise KeyboardInterrupt in the main thread instead,
     the executor waits at most :data:`WAKE_PERIOD` so that it sees it, and
     ``destroy_node`` runs while the context is still up; a second signal
     during that ends the process at once. A node whose parameters or files
@@ -396,7 +396,7 @@ def run_node(factory, args=None) -> None:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, _interrupt) for s in _stop_signals()}
     node = None
     failed = False
     try:
@@ -422,10 +422,21 @@ def run_node(factory, args=None) -> None:
             sys.exit(1)
 
 
-def _interrupt(signum: int, _frame) -> None:
-    """SIGINT / SIGTERM: a KeyboardInterrupt now; the next of either ends the process."""
+def _stop_signals() -> tuple:
+    """SIGINT, SIGTERM and SIGHUP: each stops a node cleanly.
+
+    SIGHUP is what a node started by ``ros2 run`` in an ssh session gets when
+    the session drops; by default it ended the process at once, and the
+    bridge never sent its stop: the robot kept its last wheel speeds.
+    """
     import signal
-    for s in (signal.SIGINT, signal.SIGTERM):
+    return (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _interrupt(signum: int, _frame) -> None:
+    """A stop signal: a KeyboardInterrupt now; the next stop signal ends the process."""
+    import signal
+    for s in _stop_signals():
         signal.signal(s, signal.SIG_DFL)
     raise KeyboardInterrupt(signal.Signals(signum).name)
 

@@ -2,7 +2,8 @@
 
 Real processes: rclpy's own signal handlers would shut the context down
 inside the signal, before ``destroy_node`` could publish anything, so these
-tests send the signals a user (Ctrl-C) and ``bringup`` (SIGTERM) send.
+tests send the signals a user (Ctrl-C), ``bringup`` (SIGTERM) and a dropped ssh
+session (SIGHUP) send.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ def probe():
     p.close()
 
 
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_the_controller_sends_zero_when_stopped_by_a_signal(probe, tmp_path, sig):
     proc = NodeProcess(['navigation_controller', '--ros-args', '-p', 'replan:=false'], ENV,
                        tmp_path)

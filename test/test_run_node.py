@@ -51,12 +51,13 @@ def test_a_runtime_error_while_the_context_is_up_is_a_crash(fake_rclpy, monkeypa
 def test_after_the_first_signal_either_signal_ends_the_process():
     # a SIGINT after a SIGTERM (or the reverse) must not raise again inside the clean-up
     import signal
-    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
         with pytest.raises(KeyboardInterrupt, match='SIGTERM'):
             nav_common._interrupt(signal.SIGTERM, None)
         assert signal.getsignal(signal.SIGINT) == signal.SIG_DFL
         assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+        assert signal.getsignal(signal.SIGHUP) == signal.SIG_DFL
     finally:
         for s, handler in saved.items():
             signal.signal(s, handler)
