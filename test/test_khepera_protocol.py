@@ -6,6 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ellipse_nav.core import ir
 from ellipse_nav.core import khepera as k3
 
 # ----------------------------------------------------------------------------- encoding
@@ -41,7 +42,10 @@ def test_encode_refuses_unknown_letters_and_wrong_arity():
     (b'r,12,-7\n', 'r', (12, -7)),
     (b'd\r\n', 'd', ()),
     (b'b,3,0\r\n', 'b', (3, 0)),
+    (b'b,3,300\r\n', 'b', (3, 300)),      # kh3server prints 16-bit words: a revision > 255
     (b'n,1,2,3,4,5,6,7,8,9,10,4095,4294967295\r\n', 'n', tuple(range(1, 11)) + (4095, 2 ** 32 - 1)),
+    # unclamped 16-bit words from kh3server; one beyond 4095 lost all 11 readings
+    (b'n,4100,2,3,4,5,6,7,8,9,10,65535,7\r\n', 'n', (4100,) + tuple(range(2, 11)) + (65535, 7)),
     (b'$\r\n', '$', ()),
 ])
 def test_parse_valid_replies(line, letter, values):
@@ -52,7 +56,8 @@ def test_parse_valid_replies(line, letter, values):
 
 @pytest.mark.parametrize('line', [
     b'r,1\r\n', b'r,1,2,3\r\n', b'r,1,x\r\n', b'r,2147483648,0\r\n', b'n,' + b'1,' * 10 + b'1\r\n',
-    b'n,' + b'4096,' * 11 + b'0\r\n', b'q,1\r\n', b'\r\n', b'R,1,2\r\n', b'r,1,2 \r\n',
+    b'n,' + b'65536,' * 11 + b'0\r\n', b'n,' + b'-1,' * 11 + b'0\r\n', b'b,3,65536\r\n',
+    b'q,1\r\n', b'\r\n', b'R,1,2\r\n', b'r,1,2 \r\n',
     b'r,,2\r\n', b'r,+,2\r\n', b'\xffr,1,2\r\n', b'd,1\r\n', b'r,1' + b'0' * 200,
 ])
 def test_malformed_replies_raise_protocol_error_with_the_bytes(line):
@@ -284,3 +289,10 @@ def test_firmware_ir_reply_parses_back():
     assert reply.letter == 'n'
     assert reply.values[:11] == (0, 4095, 0, 653, 653, 1, 2, 3, 4, 5, 6)
     assert reply.values[11] == 250                  # ms since start / Z
+
+
+def test_an_ir_value_beyond_the_adc_reads_as_the_nearest_distance():
+    reply = k3.parse_reply(b'n,4100,0,3,4,5,6,7,8,9,10,11,7\r\n')
+    ranges = ir.reading_to_range(np.asarray(reply.values[:9]))
+    assert ranges[0] == ir.DEFAULT_CALIBRATION.distances[0]     # saturated, not lost
+    assert ranges[1] == np.inf                                   # nothing seen
