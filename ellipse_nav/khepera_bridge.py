@@ -42,6 +42,26 @@ from ellipse_nav.serial_link import (DriveConfig, LinkConfig, LinkStats, Sample,
 BODY_SENSORS = k3.IR_NAMES[:9]
 DEFAULT_PORT = '/tmp/fake_khepera'
 SWITCH_INTERVAL = 0.0005  # s, sys.setswitchinterval for the serial thread's latency
+SLOW_CYCLE = 0.8
+"""A link cycling below this fraction of ``rate_hz`` is reported (diagnostics WARN, a warning)."""
+SLOW_WARN_PERIOD = 30.0   # s, at most one slow-link warning this often
+
+
+def slow_link(stats: LinkStats, rate_hz: float) -> str | None:
+    """Why the connected link cycles below ``SLOW_CYCLE * rate_hz``, or None if it does not.
+
+    The cycle is three round trips (D, R, N) with one request in flight, since
+    K-Team's serial server drops input that waits while it replies: a
+    USB-serial adapter holding each reply for its default 16 ms latency
+    timer cuts 50 Hz to about 20 Hz, and every command waits that much
+    longer. Judged over the last 100 cycles only.
+    """
+    if stats.state != 'connected' or len(stats.cycle_stamps) < 100 \
+            or stats.cycle_rate >= SLOW_CYCLE * rate_hz:
+        return None
+    return (f'cycling at {stats.cycle_rate:.1f} Hz, below rate_hz {rate_hz:g}: serial round '
+            f'trip p50 {percentile_ms(stats.latencies, 50):.1f} ms (a USB-serial adapter? '
+            f'lower its latency timer, see docs/usage.md)')
 
 SPECS = (
     ParamSpec('port', DEFAULT_PORT, 'serial device of the robot; the default gets _<namespace> '
@@ -267,10 +287,15 @@ class KheperaBridgeNode(Node):
         errors = stats.timeouts + stats.protocol_errors + stats.rejected + stats.io_errors
         new_errors, self._errors_seen = errors - self._errors_seen, errors
         if stats.state == 'connected':
-            level, message = DiagnosticStatus.OK, 'connected'
+            parts = ['connected']
             if new_errors:
-                level, message = DiagnosticStatus.WARN, \
-                    f'connected, {new_errors} errors since the last report'
+                parts.append(f'{new_errors} errors since the last report')
+            slow = slow_link(stats, self._p['rate_hz'])
+            if slow:
+                parts.append(slow)
+                self.get_logger().warning(slow, throttle_duration_sec=SLOW_WARN_PERIOD)
+            level = DiagnosticStatus.WARN if len(parts) > 1 else DiagnosticStatus.OK
+            message = ', '.join(parts)
         else:
             level, message = DiagnosticStatus.ERROR, stats.state
         values = {

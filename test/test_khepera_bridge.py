@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry
 from rclpy.time import Time
@@ -406,3 +406,49 @@ def _yaml_equals_specs(node_name, specs):
 def test_config_file_equals_the_declared_defaults():
     from ellipse_nav import khepera_bridge
     _yaml_equals_specs('khepera_bridge', khepera_bridge.SPECS)
+
+
+DOMAIN_SLOW = 17
+
+
+def test_a_slow_serial_link_is_reported(tmp_path):
+    """Replies held 16 ms each (a USB-serial adapter's default latency timer): three round
+    trips a cycle cut 50 Hz to about 18 Hz, which nothing told the user."""
+    device = str(tmp_path / 'k3')
+    env = ros_env(DOMAIN_SLOW)
+    fake = NodeProcess(['fake_khepera', '--ros-args', '-p', f'device_path:={device}',
+                        '-p', 'reply_delay:=0.016'], env, tmp_path)
+    bridge = None
+    rig = Rig(DOMAIN_SLOW)
+    try:
+        assert wait_until(lambda: (tmp_path / 'k3').exists(), 15.0), fake.log()
+        bridge = NodeProcess(['khepera_bridge', '--ros-args', '-p', f'port:={device}',
+                              '-p', 'diagnostics_period:=0.5'], env, tmp_path)
+
+        def warned():
+            return rig.diagnostics \
+                and rig.diagnostics[-1].status[0].level == DiagnosticStatus.WARN \
+                and 'below rate_hz 50' in rig.diagnostics[-1].status[0].message
+        assert rig.probe.wait_for(warned, 30.0), bridge.log()
+        assert float(rig.diag_values()['cycle_rate_hz']) < 0.8 * 50.0
+        assert 'latency timer' in bridge.log()
+    finally:
+        rig.probe.close()
+        if bridge is not None:
+            bridge.stop()
+        fake.stop()
+
+
+def test_slow_link_judges_the_last_100_cycles_of_a_connected_link():
+    from ellipse_nav.khepera_bridge import slow_link
+    from ellipse_nav.serial_link import LinkStats
+    stamps = list(range(100))
+    assert slow_link(LinkStats(state='connected', cycle_rate=45.0, cycle_stamps=stamps), 50.0) \
+        is None
+    assert slow_link(LinkStats(state='connected', cycle_rate=18.0, cycle_stamps=stamps[:50]),
+                     50.0) is None                      # too few cycles yet
+    assert slow_link(LinkStats(state='reconnecting', cycle_rate=0.0, cycle_stamps=stamps),
+                     50.0) is None                      # its own ERROR says more
+    why = slow_link(LinkStats(state='connected', cycle_rate=18.0, cycle_stamps=stamps,
+                              latencies=[0.017] * 10), 50.0)
+    assert '18.0 Hz' in why and '17.0 ms' in why
