@@ -56,7 +56,8 @@ def test_parse_valid_replies(line, letter, values):
 
 @pytest.mark.parametrize('line', [
     b'r,1\r\n', b'r,1,2,3\r\n', b'r,1,x\r\n', b'r,2147483648,0\r\n', b'n,' + b'1,' * 10 + b'1\r\n',
-    b'n,' + b'65536,' * 11 + b'0\r\n', b'n,' + b'-1,' * 11 + b'0\r\n', b'b,3,65536\r\n',
+    b'n,' + b'65536,' * 11 + b'0\r\n', b'n,' + b'-32769,' * 11 + b'0\r\n', b'b,3,65536\r\n',
+    b'b,-1,0\r\n',
     b'q,1\r\n', b'\r\n', b'R,1,2\r\n', b'r,1,2 \r\n',
     b'r,,2\r\n', b'r,+,2\r\n', b'\xffr,1,2\r\n', b'd,1\r\n', b'r,1' + b'0' * 200,
 ])
@@ -292,7 +293,7 @@ def test_firmware_ir_reply_parses_back():
 
 
 def test_an_ir_value_beyond_the_adc_reads_as_the_nearest_distance():
-    reply = k3.parse_reply(b'n,4100,0,3,4,5,6,7,8,9,10,11,7\r\n')
+    reply = k3.parse_reply(b'n,4100,0,-5,4,5,6,7,8,9,10,11,7\r\n')
     ranges = ir.reading_to_range(np.asarray(reply.values[:9]))
     assert ranges[0] == ir.DEFAULT_CALIBRATION.distances[0]     # saturated, not lost
-    assert ranges[1] == np.inf                                   # nothing seen
+    assert ranges[1] == ranges[2] == np.inf                      # nothing seen

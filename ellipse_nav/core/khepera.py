@@ -31,6 +31,7 @@ from ellipse_nav.core import ir as _ir
 
 INT8 = (0, 255)
 UINT16 = (0, 65535)
+WORD = (-32768, 65535)   # a 16-bit word, printed signed or unsigned
 INT16 = (-32768, 32767)
 INT32 = (-2 ** 31, 2 ** 31 - 1)
 UINT32 = (0, 2 ** 32 - 1)
@@ -48,12 +49,14 @@ _PREFIX_RANGE = {'': INT8, 'd': INT16, 'l': INT32}
 
 _US_FIELDS = (INT8,) + (INT16, INT16, UINT32) * 5 + (INT16,)
 #: Reply letter -> range of each field. K-Team's serial server (kh3server) prints the
-#: firmware version and the IR values as 16-bit words, unclamped: an IR value beyond the
-#: 12-bit ADC (``ADC``) reads as saturated, and one out of range lost the whole reply.
+#: firmware version and the IR values as 16-bit words, unclamped (``%d`` of two bytes,
+#: which a signed ``char`` would make negative): an IR value beyond the 12-bit ADC
+#: (``ADC``) reads as saturated, a negative one as nothing seen; one out of the 12-bit
+#: range lost the whole reply.
 REPLY_FIELDS: dict[str, tuple[tuple[int, int], ...]] = {
     'b': (UINT16, UINT16), 'c': (), 'd': (), 'e': (INT32, INT32), 'g': _US_FIELDS,
-    'i': (), 'k': (), 'l': (), 'm': (), 'n': (UINT16,) * 11 + (UINT32,),
-    'o': (UINT16,) * 11 + (UINT32,), 'r': (INT32, INT32), 'v': (INT32,), 'z': (),
+    'i': (), 'k': (), 'l': (), 'm': (), 'n': (WORD,) * 11 + (UINT32,),
+    'o': (WORD,) * 11 + (UINT32,), 'r': (INT32, INT32), 'v': (INT32,), 'z': (),
 }
 ERROR_REPLY = b'$\r\n'
 MAX_LINE = 160  # bytes; longer than any reply (g is about 110)
