@@ -21,7 +21,8 @@
   stale and the controller stops the robot. Without odometry, or while it
   has been silent for ``odom_gap`` (a serial hiccup), the detection itself
   is published, so the pose never waits on a stalled odometry stream while
-  the camera sees the robot.
+  the camera sees the robot; it keeps the detection's stamp (the instant it
+  is of), where a fused pose is stamped now.
 - ``camera/obstacles`` (PoseArray; detection ``i`` = row ``i`` of the table
   ``obstacle_sizes`` = ``[A0, B0, A1, B1, ...]``, ``A <= 0`` or missing rows
   use ``default_obstacle_size``) -> ``obstacles/camera`` (MarkerArray of
@@ -391,7 +392,8 @@ class CameraPoseAdapterNode(Node):
         self._bridging_logged = self._stale_logged = False
         self._fix_unsent = True
         if self._fix_odom is None or self._odom_silent(values):
-            self._publish(pose, values)   # no odometry flowing: the detection itself
+            # no odometry flowing: the detection itself, of its own instant
+            self._publish(pose, values, msg.header.stamp if stamp > 0.0 else None)
             self._fix_unsent = False
         # odometry flowing: its next message publishes the fused pose
 
@@ -462,9 +464,10 @@ class CameraPoseAdapterNode(Node):
         if silent > values['dead_reckoning_timeout'] or self._odom_latest(values) is None:
             self._report_stale(silent)
 
-    def _publish(self, pose: np.ndarray, values: dict) -> None:
+    def _publish(self, pose: np.ndarray, values: dict, stamp=None) -> None:
+        """Publish ``pose`` stamped ``stamp`` (a ``builtin_interfaces/Time``; None: now)."""
         self._pub_pose.publish(conversions.array_to_pose_stamped(
-            pose, values['frame_id'], self.get_clock().now().to_msg()))
+            pose, values['frame_id'], self.get_clock().now().to_msg() if stamp is None else stamp))
 
     # ---------------------------------------------------------------- obstacles
     def _on_obstacles(self, msg: PoseArray) -> None:

@@ -514,3 +514,14 @@ def test_a_new_calibration_takes_effect_on_the_next_detection(rig):
     # a change of another parameter keeps the fix
     assert rig.adapter.set_parameters([Parameter('max_speed', value=0.5)])[0].successful
     assert rig.adapter._fix is not None
+
+
+def test_a_detection_published_as_it_is_keeps_its_own_stamp(rig):
+    """Without odometry the pose is the detection itself, of the instant it was taken: it was
+    stamped with the adapter's now, later than that by the camera's latency."""
+    stamp = rig.node.get_clock().now() - Duration(nanoseconds=200_000_000)   # 0.2 s ago
+    rig.cam.publish(conversions.array_to_pose_stamped([0.7, 0.2, 0.1], 'camera',
+                                                      stamp.to_msg()))
+    assert wait_until(lambda: len(rig.poses_after(0)) == 1, 5.0)
+    with rig.lock:
+        assert rig.stamps[-1] == pytest.approx(stamp.nanoseconds * 1e-9, abs=1e-9)
