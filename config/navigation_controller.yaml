@@ -26,7 +26,7 @@ navigation_controller:
     wall_side: false  # R8: round an obstacle jammed against a wall on the free side (measured worse; off)
     guard: true  # R9: speed barrier, close on no obstacle faster than guard_rate (clearance - guard_clearance)
     guard_clearance: 0.03  # R9 smallest clearance of the robot disc to a perceived obstacle [m], range [0.001, 0.5]
-    guard_rate: 2.0  # R9 barrier rate (larger: later braking) [1/s], range [0.01, 100.0]
+    guard_rate: 2.0  # R9 barrier rate (larger: later braking), <= control_rate and, with range_guard, <= 1 / range_timeout [1/s], range [0.01, 100.0]
     escape: true  # R10: reverse the orbit direction when the R9 barrier has held the robot for escape_time (false: never)
     escape_time: 1.0  # R10 holding time before the reversal, and how long the avoided obstacle is then kept [s], range [0.05, 60.0]
     escape_scale: 0.25  # R10: held when the barrier lets through less than this fraction of the commanded speed, range [0.01, 1.0]

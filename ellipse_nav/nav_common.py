@@ -85,8 +85,8 @@ GAIN_SPECS = (
               'guard_rate (clearance - guard_clearance)'),
     ParamSpec('guard_clearance', _G.guard_clearance, 'R9 smallest clearance of the robot disc '
               'to a perceived obstacle', 'm', 0.001, 0.5),
-    ParamSpec('guard_rate', _G.guard_rate, 'R9 barrier rate (larger: later braking)', '1/s',
-              0.01, 100.0),
+    ParamSpec('guard_rate', _G.guard_rate, 'R9 barrier rate (larger: later braking), <= '
+              'control_rate and, with range_guard, <= 1 / range_timeout', '1/s', 0.01, 100.0),
     ParamSpec('escape', _G.escape, 'R10: reverse the orbit direction when the R9 barrier '
               'has held the robot for escape_time (false: never)'),
     ParamSpec('escape_time', _G.escape_time, 'R10 holding time before the reversal, and how '
