@@ -38,6 +38,7 @@ import math
 import time
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -183,9 +184,21 @@ CALIBRATION_NAMES = ('calibration', 'rigid_x', 'rigid_y', 'rigid_yaw', 'rigid_sc
 
 
 def _calibration_key(values: dict) -> tuple:
-    """The calibration parameters' values, comparable."""
-    return tuple(tuple(values[n]) if n == 'homography' else values[n]
-                 for n in CALIBRATION_NAMES)
+    """The values of the calibration in use, comparable (the other model's do not count).
+
+    Parameters
+    ----------
+    values : dict
+        The adapter's parameter values.
+
+    Returns
+    -------
+    tuple
+        The model's name and its parameters.
+    """
+    if values['calibration'] == 'homography':
+        return ('homography', tuple(values['homography']))
+    return tuple(values[n] for n in CALIBRATION_NAMES[:-1])
 
 
 class CameraPoseAdapterNode(Node):
@@ -272,9 +285,11 @@ class CameraPoseAdapterNode(Node):
         if not values['use_odometry'] or self._fix is None:
             return
         silent = time.monotonic() - self._fix_time
-        if silent > values['dead_reckoning_timeout'] and not self._fix_unsent:
-            # a fix not yet sent goes out even so: with a limit below the odometry's
-            # period, no pose at all went out while odometry flowed
+        # a young fix not yet sent goes out even so: with a limit below the odometry's
+        # period, no pose at all went out while odometry flowed (one older than
+        # camera_timeout is a dropout's, which only dead_reckoning_timeout bridges)
+        young_unsent = self._fix_unsent and silent <= values['camera_timeout']
+        if silent > values['dead_reckoning_timeout'] and not young_unsent:
             if silent > values['camera_timeout']:
                 self._report_stale(silent)
             return
@@ -464,8 +479,8 @@ class CameraPoseAdapterNode(Node):
         if silent > values['dead_reckoning_timeout'] or self._odom_latest(values) is None:
             self._report_stale(silent)
 
-    def _publish(self, pose: np.ndarray, values: dict, stamp=None) -> None:
-        """Publish ``pose`` stamped ``stamp`` (a ``builtin_interfaces/Time``; None: now)."""
+    def _publish(self, pose: np.ndarray, values: dict, stamp: Time | None = None) -> None:
+        """Publish ``pose`` (shape (3,), [m, m, rad]) stamped ``stamp`` (None: now)."""
         self._pub_pose.publish(conversions.array_to_pose_stamped(
             pose, values['frame_id'], self.get_clock().now().to_msg() if stamp is None else stamp))
 

@@ -112,6 +112,16 @@ def tracker_options(values: dict) -> dict:
 
     A fit uses at most the tracker's default ``fit_points`` points, or
     ``track_min_points`` if that is more (the tracker refuses fewer).
+
+    Parameters
+    ----------
+    values : dict
+        The estimator's parameter values.
+
+    Returns
+    -------
+    dict
+        Keyword arguments of :class:`~ellipse_nav.core.tracking.ObstacleTracker`.
     """
     options = {kw: values[name] for name, kw in TRACKER_OPTIONS.items()}
     options['fit_points'] = max(FIT_POINTS, int(values['track_min_points']))

@@ -53,8 +53,21 @@ def slow_link(stats: LinkStats, rate_hz: float) -> str | None:
     The cycle is three round trips (D, R, N) with one request in flight, since
     K-Team's serial server drops input that waits while it replies: a
     USB-serial adapter holding each reply for its default 16 ms latency
-    timer cuts 50 Hz to about 20 Hz, and every command waits that much
-    longer. Judged over the last 100 cycles only.
+    timer cuts 50 Hz to about 18 Hz, and every command waits that much
+    longer.
+
+    Parameters
+    ----------
+    stats : LinkStats
+        A snapshot; its cycle stamps count from the last connection.
+    rate_hz : float
+        The cycle rate asked for [Hz].
+
+    Returns
+    -------
+    str or None
+        The warning, once the connection has run 100 cycles and their rate
+        is low; else None.
     """
     if stats.state != 'connected' or len(stats.cycle_stamps) < 100 \
             or stats.cycle_rate >= SLOW_CYCLE * rate_hz:

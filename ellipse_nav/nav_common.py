@@ -396,7 +396,9 @@ def run_node(factory, args=None) -> None:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, _interrupt) for s in _stop_signals()}
+    # a SIGHUP ignored by the caller (nohup) stays ignored
+    previous = {s: signal.signal(s, _interrupt) for s in _stop_signals()
+                if signal.getsignal(s) is not signal.SIG_IGN}
     node = None
     failed = False
     try:
@@ -434,9 +436,17 @@ def _stop_signals() -> tuple:
 
 
 def _interrupt(signum: int, _frame) -> None:
-    """A stop signal: a KeyboardInterrupt now; the next stop signal ends the process."""
+    """A stop signal: a KeyboardInterrupt now.
+
+    The next SIGINT or SIGTERM ends the process at once; further SIGHUPs are
+    ignored, since a dropped session sends several (the shell passes its own on
+    to its jobs, the kernel another to the foreground group) and one of them
+    must not cut the clean-up short.
+    """
     import signal
-    for s in _stop_signals():
+    if signal.getsignal(signal.SIGHUP) is _interrupt:
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_DFL)
     raise KeyboardInterrupt(signal.Signals(signum).name)
 

@@ -270,6 +270,9 @@ class SerialLink:
         with self._lock:
             self._stats.connects += 1
             self._stats.state = 'connected'
+            # the cycle rate is this connection's: counted across an outage it was low
+            self._cycle_times.clear()
+            self._cycle_durations.clear()
             self._stats.firmware = f'{version}.{revision}'
             n = self._stats.connects
         self._push(Sample('connected', time.monotonic(), (version, revision), self._units))

@@ -7,6 +7,7 @@ session (SIGHUP) send.
 """
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -46,6 +47,29 @@ def test_the_controller_sends_zero_when_stopped_by_a_signal(probe, tmp_path, sig
                           and np.all(feeder.commands_after(sent)[-1] == 0.0), 3.0), \
             (feeder.commands_after(sent), proc.log())
         assert rc == 0, proc.log()
+    finally:
+        proc.stop(signal.SIGKILL)
+
+
+def test_a_node_started_under_nohup_keeps_running_on_sighup(probe, tmp_path):
+    # nohup passes SIGHUP down ignored: a stop on SIGHUP must not undo that
+    saved = signal.signal(signal.SIGHUP, signal.SIG_IGN)      # the child inherits it
+    try:
+        proc = NodeProcess(['navigation_controller', '--ros-args', '-p', 'replan:=false'], ENV,
+                           tmp_path)
+    finally:
+        signal.signal(signal.SIGHUP, saved)
+    try:
+        feeder = CommandFeed(probe, START)
+        assert probe.wait_matched(feeder.cmd_sub, 15.0), proc.log()
+        t0 = time.monotonic()
+        assert wait_until(lambda: len(feeder.commands_after(t0)) >= 5, 10.0), proc.log()
+        os.killpg(proc.proc.pid, signal.SIGHUP)
+        sent = time.monotonic()
+        # still driving well after the hang-up: it was not stopped
+        assert wait_until(lambda: len(feeder.commands_after(sent)) >= 25, 10.0), proc.log()
+        assert proc.alive and feeder.commands_after(sent)[-1, 0] == pytest.approx(0.2, abs=1e-6)
+        assert proc.stop(signal.SIGINT) == 0, proc.log()
     finally:
         proc.stop(signal.SIGKILL)
 

@@ -470,7 +470,6 @@ def test_an_obstacle_without_orientation_is_kept_at_yaw_zero():
     assert rows[1, 4] == pytest.approx(0.25 + 0.5 * np.pi)
 
 
-
 def _camera_and_odometry(rig, pose, duration, rate=25.0):
     """Detections at ``rate`` and odometry at 50 Hz of a robot standing at ``pose``."""
     end = time.monotonic() + duration
@@ -523,5 +522,22 @@ def test_a_detection_published_as_it_is_keeps_its_own_stamp(rig):
     rig.cam.publish(conversions.array_to_pose_stamped([0.7, 0.2, 0.1], 'camera',
                                                       stamp.to_msg()))
     assert wait_until(lambda: len(rig.poses_after(0)) == 1, 5.0)
-    with rig.lock:
-        assert rig.stamps[-1] == pytest.approx(stamp.nanoseconds * 1e-9, abs=1e-9)
+    with rig.lock:     # float seconds near 1.8e9 resolve about 0.24 us
+        assert rig.stamps[-1] == pytest.approx(stamp.nanoseconds * 1e-9, abs=1e-6)
+
+
+def test_a_fix_left_unsent_when_odometry_stopped_is_not_published_seconds_later(rig):
+    """A detection deferred to the next odometry message, then no odometry for 3 s: the first
+    odometry after that published the old fix, past dead_reckoning_timeout (2 s)."""
+    for _ in range(10):
+        rig.send_odom([0.0, 0.0, 0.0])
+        time.sleep(0.02)
+    rig.detect([0.4, 0.3, 0.0])         # odometry was just flowing: deferred to the next one
+    assert wait_until(lambda: rig.adapter._fix is not None, 5.0)
+    time.sleep(3.0)                     # the silence under test
+    t = time.monotonic()
+    n = len(rig.adapter._odom)
+    rig.send_odom([0.0, 0.0, 0.0])
+    assert wait_until(lambda: len(rig.adapter._odom) > n, 5.0)    # the adapter has it
+    # its pose, if any, went out before the callback returned; give DDS 0.5 s to deliver it
+    assert not wait_until(lambda: rig.poses_after(t), 0.5), rig.poses_after(t)

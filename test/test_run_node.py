@@ -53,11 +53,13 @@ def test_after_the_first_signal_either_signal_ends_the_process():
     import signal
     saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
+        signal.signal(signal.SIGHUP, nav_common._interrupt)
         with pytest.raises(KeyboardInterrupt, match='SIGTERM'):
             nav_common._interrupt(signal.SIGTERM, None)
         assert signal.getsignal(signal.SIGINT) == signal.SIG_DFL
         assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
-        assert signal.getsignal(signal.SIGHUP) == signal.SIG_DFL
+        # a dropped session sends more than one SIGHUP: the next must not kill the clean-up
+        assert signal.getsignal(signal.SIGHUP) == signal.SIG_IGN
     finally:
         for s, handler in saved.items():
             signal.signal(s, handler)

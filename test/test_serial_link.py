@@ -164,3 +164,21 @@ def test_the_connect_log_gives_the_wheel_cap_in_the_robots_units(robot):
         assert '43000 units = 0.197 m/s' in text, text     # 43000 / 218.72 mm/s (khepera3.md)
     finally:
         link.stop()
+
+
+def test_the_cycle_rate_counts_from_the_last_connection(robot):
+    # counted across the outage, the rate after a reconnection read low: the bridge warned of
+    # a slow link for the next 2 s
+    messages: list[tuple[str, str]] = []
+    link = _started_link(robot, messages, 0.05, 0.2)
+    try:
+        assert wait_until(lambda: len(link.stats().cycle_stamps) >= 20, 5.0), messages
+        t_lost = time.monotonic()
+        robot.mute.set()
+        assert wait_until(lambda: link.stats().state != 'connected', 5.0), messages
+        robot.mute.clear()
+        assert wait_until(lambda: link.stats().connects >= 2
+                          and len(link.stats().cycle_stamps) >= 5, 5.0), messages
+        assert min(link.stats().cycle_stamps) > t_lost
+    finally:
+        link.stop()
