@@ -510,8 +510,10 @@ def test_a_new_calibration_takes_effect_on_the_next_detection(rig):
     after = rig.poses_after(t_change)
     assert after, 'no pose after the change'
     assert np.allclose(after[-1], [1.4, 0.3, 0.0], atol=1e-6), after[-1]
-    # a change of another parameter keeps the fix
+    # a change of another parameter, or of the model not in use, keeps the fix
     assert rig.adapter.set_parameters([Parameter('max_speed', value=0.5)])[0].successful
+    assert rig.adapter.set_parameters([Parameter(
+        'homography', value=[2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 1.0])])[0].successful
     assert rig.adapter._fix is not None
 
 
