@@ -71,6 +71,22 @@ def test_worlds_replay_to_the_same_outcomes(survey, tmp_path, capsys):
             assert line[m]['time'] == pytest.approx(original[line['world']]['methods'][m]['time'])
 
 
+def test_an_ir_survey_world_replays_alone_to_the_same_run(tmp_path, capsys):
+    # its IR noise was one stream per batch: a world replayed alone scanned other noise
+    out = tmp_path / 'ir'
+    assert cli.main(['survey', '--runs', '3', '--obstacles', '8', '--seed', '2', '--methods',
+                     'elliptic', '--perception', 'ir', '--sim-seed', '3', '--t-max', '8',
+                     '--out', str(out), '--gallery', '0', '--no-progress']) == 0
+    capsys.readouterr()
+    last = json.loads((out / 'results.json').read_text())['worlds'][-1]
+    assert cli.main(['run', str(out / last['file']), '--perception', 'ir', '--sim-seed', '3',
+                     '--t-max', '8', '--no-progress']) == 0
+    line = next(json.loads(x) for x in capsys.readouterr().out.splitlines()
+                if x.startswith('{'))
+    for field in ('outcome', 'time', 'path_length', 'min_clearance'):
+        assert line['elliptic'][field] == last['methods']['elliptic'][field], field
+
+
 def test_report_and_doc_are_written(survey):
     md = (survey / 'report.md').read_text()
     assert '| elliptic |' in md and '97 %' in md and 'simulated-s per wall-s' in md

@@ -58,6 +58,15 @@ def test_noise_is_zero_mean_and_needs_an_rng():
         ir.scan(pose[:1], obstacle[:1], noise=0.1)
     with pytest.raises(ValueError):
         ir.scan(pose[:1], obstacle[:1], noise=-0.1, rng=np.random.default_rng(0))
+    # given draws instead of an rng: these, scaled by the noise
+    normal = np.zeros((1, ir.N_SENSORS))
+    normal[0, FRONT[0]] = 1.0
+    given = ir.scan(pose[:1], obstacle[:1], noise=0.05, normal=normal)
+    clean = ir.range_to_reading(s.true_ranges[0, FRONT[0]])
+    assert given.readings[0, FRONT[0]] == pytest.approx(1.05 * clean)
+    assert given.readings[0, FRONT[1]] == pytest.approx(clean)      # a zero draw: no noise
+    with pytest.raises(ValueError, match='shape'):
+        ir.scan(pose[:1], obstacle[:1], noise=0.05, normal=np.zeros((1, 3)))
 
 
 def test_scan_is_vectorised_over_robots_and_respects_valid():

@@ -1,4 +1,6 @@
 """Batched simulator: the navigator on the shipped worlds, and the outcome logic itself."""
+import functools
+
 import numpy as np
 import pytest
 
@@ -355,14 +357,21 @@ def test_progress_callback_and_stacked_input():
     assert calls[0][1] == 1                    # at t = 2 s one world (left_arena at 1.5 s) has ended
 
 
-def test_a_world_perceives_the_same_noise_alone_as_in_a_batch():
-    """Replaying one survey world alone must reproduce its run in the batch."""
+@pytest.mark.parametrize('perception', ['ellipse', 'ir'])
+def test_a_world_perceives_the_same_noise_alone_as_in_a_batch(perception):
+    """Replaying one survey world alone must reproduce its run in the batch.
+
+    In IR mode the reading noise came from one stream per batch, so a survey
+    world replayed alone scanned other noise (another end in a reviewer's run).
+    """
     names = ('default', 'wall', 'u_trap')
     worlds = [load_world(config_path('worlds', f'{n}.yaml')) for n in names]
-    batch = S.simulate(worlds, S.EllipticMethod(), seed=4, record=True, t_max=6.0)
-    alone = S.simulate([worlds[1]], S.EllipticMethod(), seed=4, record=True, t_max=6.0)
+    run = functools.partial(S.simulate, method=S.EllipticMethod(), record=True, t_max=6.0,
+                            perception=perception)
+    batch = run(worlds, seed=4)
+    alone = run([worlds[1]], seed=4)
     np.testing.assert_array_equal(batch.trace.pose[:, 1], alone.trace.pose[:, 0])
-    other_seed = S.simulate([worlds[1]], S.EllipticMethod(), seed=5, record=True, t_max=6.0)
+    other_seed = run([worlds[1]], seed=5)
     assert not np.array_equal(other_seed.trace.pose[:, 0], alone.trace.pose[:, 0])
 
 
@@ -373,8 +382,8 @@ def test_ir_sensors_see_the_sides_which_the_walls_explain(filtered):
     from ellipse_nav.core import ir as _ir
     from ellipse_nav.core.navigator import arena_walls
     arena = np.array([[0.0, 3.0, -1.0, 1.0]])
-    perception = S._IRPerception(1, period=0.1, noise=0.0, max_tracks=16,
-                                 rng=np.random.default_rng(0), tracker_options={},
+    perception = S._IRPerception(['w'], period=0.1, noise=0.0, max_tracks=16,
+                                 seed=0, tracker_options={},
                                  arena=arena, walls=arena_walls(arena) if filtered else None)
     none, running = np.zeros((1, 0, 5)), np.ones(1, dtype=bool)
     right = _ir.SENSOR_NAMES.index('right_90')
@@ -388,8 +397,8 @@ def test_ir_sensors_see_the_sides_which_the_walls_explain(filtered):
 
 def test_ir_tracks_of_an_obstacle_that_left_clear_when_the_sensors_see_through_its_place():
     # the tracker keeps a track 30 s; within 2 s only the free rays of the scans can clear it
-    perception = S._IRPerception(1, period=0.1, noise=0.0, max_tracks=16,
-                                 rng=np.random.default_rng(0), tracker_options={})
+    perception = S._IRPerception(['w'], period=0.1, noise=0.0, max_tracks=16,
+                                 seed=0, tracker_options={})
     here = np.array([[[0.5, 0.16, 0.1, 0.05, 0.0]]])      # 5 cm left of the robot's disc
     gone = np.array([[[5.0, 5.0, 0.1, 0.05, 0.0]]])
     present, running = np.ones((1, 1), dtype=bool), np.ones(1, dtype=bool)
@@ -405,8 +414,8 @@ def test_ir_tracks_of_an_obstacle_that_left_clear_when_the_sensors_see_through_i
 
 def test_ir_sensors_do_not_see_the_sides_without_walls():
     from ellipse_nav.core import ir as _ir
-    perception = S._IRPerception(1, period=0.1, noise=0.0, max_tracks=16,
-                                 rng=np.random.default_rng(0), tracker_options={})
+    perception = S._IRPerception(['w'], period=0.1, noise=0.0, max_tracks=16,
+                                 seed=0, tracker_options={})
     pose = np.array([[0.3, -1.0 + 0.065 + 0.04, 0.0]])
     none = np.zeros((1, 0, 5))
     perception(0.0, pose, none, none[..., 0].astype(bool), np.ones(1, dtype=bool))

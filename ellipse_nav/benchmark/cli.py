@@ -61,8 +61,7 @@ def _add_run_options(p: argparse.ArgumentParser, default_methods: str) -> None:
                         'chunks are slow (default 1000)')
     p.add_argument('--jobs', type=_positive_int, default=1,
                    help='worker processes; each chunk is split over them (e.g. the number '
-                        'of cores); the same results, but in --perception ir, whose noise is '
-                        'drawn per batch: there --jobs and --chunk change the draws')
+                        'of cores); the same results with any number')
     p.add_argument('--t-max', type=float, default=200.0, help='time limit per run [s]')
     add_stuck_arguments(p)
     p.add_argument('--oracle-grid', type=float, default=0.02, help='oracle grid pitch [m]')

@@ -145,9 +145,9 @@ def plot_gallery(out_dir: Path, data: dict, method: str, n: int, path: Path) -> 
 
     Each run is drawn from the path the survey saved (its record's
     ``path_file``). Results written before paths were saved, or whose
-    ``paths/`` is gone, are replayed with recording instead; a replay can
-    differ from the survey run (IR mode: the noise is drawn per batch), so
-    each such panel shows both outcomes.
+    ``paths/`` is gone, are replayed with recording instead; a replay of
+    results from older code can differ from the survey run, so each such
+    panel shows both outcomes.
     """
     from ellipse_nav import plotting
     from ellipse_nav.world_files import load_world
@@ -717,8 +717,8 @@ def _how_lines(meta: dict) -> list[str]:
             f'{_stuck_text(opt)}), `timeout`; a failure in '
             'a world the oracle proves unsolvable is `no_path` (a collision stays a collision).',
             _oracle_text(opt['oracle_h']) + ' ' + _tight_text(meta),
-            '- All methods run on the same worlds, the same perception noise (ellipse mode: one '
-            'stream per world from the seed; IR mode: one per batch) and the same robot limits. The failure gallery draws each failed run '
+            '- All methods run on the same worlds, the same perception noise (one stream per '
+            'world from the seed and its name, in both modes) and the same robot limits. The failure gallery draws each failed run '
             'from the path the survey saved (`paths/`); where those are missing (older '
             'results) it replays the world, and the panel shows both outcomes.',
             '- Speed: wall time of the batched simulate() calls; robot-steps = control steps '

@@ -22,9 +22,9 @@ of simulation in chunks of 250 and 98 s in one (2 jobs, 2026-12-20).
 
 With ``jobs > 1`` each chunk is split into ``jobs`` contiguous batches run
 in worker processes (the oracle too); the runs are written as they end and
-read back in world order. In ellipse perception a world's result does not depend on its batch,
-so any ``chunk`` and ``jobs`` give the same results; the IR mode's noise is
-drawn per batch, so there they change the draws.
+read back in world order. A world's result does not depend on its batch
+(its perception noise, ellipse or IR, is a stream of its own from the seed
+and its name), so any ``chunk`` and ``jobs`` give the same results.
 """
 from __future__ import annotations
 

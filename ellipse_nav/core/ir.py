@@ -327,7 +327,7 @@ def cone_cast(pose, ellipses, valid=None, *, n_rays: int = 5, cone: float = CONE
 def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIBRATION,
          noise: float = 0.0, rng: np.random.Generator | None = None, n_rays: int = 5,
          cone: float = CONE_ANGLE, mount_radius: float = MOUNT_RADIUS,
-         headings=SENSOR_HEADINGS, box=None) -> IRScan:
+         headings=SENSOR_HEADINGS, box=None, normal: np.ndarray | None = None) -> IRScan:
     """Simulate the body IR sensors of W robots against true obstacles.
 
     The nearest of each cone's rays (:func:`cone_cast`) is the reflection
@@ -342,7 +342,10 @@ def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIB
         Relative standard deviation of the raw reading (multiplicative
         zero-mean Gaussian, e.g. 0.05 for 5 %); 0 for a noise-free scan.
     rng : numpy.random.Generator, optional
-        Required when ``noise > 0``.
+        Draws the noise; one of ``rng`` and ``normal`` is required when ``noise > 0``.
+    normal : numpy.ndarray, shape (W, n_sensors), optional
+        Standard normal draws to use instead of ``rng`` (e.g. one stream per
+        world, so that a world's noise does not depend on its batch).
 
     Returns
     -------
@@ -351,12 +354,13 @@ def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIB
     Raises
     ------
     ValueError
-        If ``noise`` is negative or ``noise > 0`` without ``rng``, or ``n_rays < 1``.
+        If ``noise`` is negative, ``noise > 0`` with neither ``rng`` nor
+        ``normal``, ``normal`` of another shape than the readings, or ``n_rays < 1``.
     """
     if noise < 0:
         raise ValueError(f'noise must be >= 0, got {noise}')
-    if noise > 0 and rng is None:
-        raise ValueError('noise > 0 needs an rng (numpy.random.Generator)')
+    if noise > 0 and rng is None and normal is None:
+        raise ValueError('noise > 0 needs an rng (numpy.random.Generator) or normal draws')
     fan = cone_cast(pose, ellipses, valid, n_rays=n_rays, cone=cone,
                     mount_radius=mount_radius, headings=headings, box=box)
     t, ray_heading, xy, heading = fan.t, fan.ray_heading, fan.sensor_xy, fan.sensor_heading
@@ -368,7 +372,12 @@ def scan(pose, ellipses, valid=None, *, calibration: Calibration = DEFAULT_CALIB
     hit = np.where(seen[..., None], hit, np.nan)
     reading = range_to_reading(np.where(seen, true_range, np.inf), calibration)
     if noise > 0:
-        reading = reading * (1.0 + noise * rng.standard_normal(reading.shape))
+        if normal is None:
+            normal = rng.standard_normal(reading.shape)
+        elif np.shape(normal) != reading.shape:
+            raise ValueError(f'normal must have the readings\' shape {reading.shape}, '
+                             f'got {np.shape(normal)}')
+        reading = reading * (1.0 + noise * normal)
         reading = np.where(seen, np.clip(reading, 0.0, None), 0.0)
     ranges = reading_to_range(reading, calibration)
     return IRScan(ranges=ranges, readings=reading, true_ranges=np.where(seen, true_range, np.inf),

@@ -391,19 +391,21 @@ class _WorldNoise:
 
     BLOCK = 32
 
-    def __init__(self, names, counts, n_max, seed):
+    def __init__(self, names, counts, n_max, seed, width=5, stream=()):
         base = np.random.SeedSequence(seed).entropy if seed is None else int(seed)
-        self._gens = [np.random.default_rng([base, zlib.crc32(str(n).encode())]) for n in names]
+        self._gens = [np.random.default_rng([base, zlib.crc32(str(n).encode()), *stream])
+                      for n in names]
         self._counts = np.asarray(counts, dtype=int)
-        self._buf = np.zeros((len(names), self.BLOCK, n_max, 5), dtype=np.float32)
+        self._width = width
+        self._buf = np.zeros((len(names), self.BLOCK, n_max, width), dtype=np.float32)
         self._filled = np.full(len(names), -1)       # block index held by each world
 
     def draw(self, k: int, live: np.ndarray) -> np.ndarray:
-        """Standard normal draws of step ``k`` for worlds ``live``, shape (L, n_max, 5)."""
+        """Standard normal draws ``k`` for worlds ``live``, shape (L, n_max, width)."""
         block = k // self.BLOCK
         for i in live[self._filled[live] != block]:
             n = self._counts[i]
-            self._buf[i, :, :n] = self._gens[i].standard_normal((self.BLOCK, n, 5),
+            self._buf[i, :, :n] = self._gens[i].standard_normal((self.BLOCK, n, self._width),
                                                                 dtype=np.float32)
             self._filled[i] = block
         return self._buf[live, k % self.BLOCK]
@@ -482,15 +484,21 @@ class _IRPerception:
     also go to the tracker as free space (``ObstacleTracker.update(free=...)``).
     """
 
-    def __init__(self, n_worlds, *, period, noise, max_tracks, rng, tracker_options,
+    def __init__(self, names, *, period, noise, max_tracks, seed, tracker_options,
                  arena=None, walls=None):
         from ellipse_nav.core.tracking import ObstacleTracker
+        n_worlds = len(names)
         self.trackers = [ObstacleTracker(**tracker_options) for _ in range(n_worlds)]
         self.arena, self.walls = arena, walls
         self.period = period
         self.noise = noise
         self.max_tracks = max_tracks
-        self.rng = rng
+        # one stream per world, as for the ellipse noise (its own: stream 1), so a world
+        # scans with the same noise alone as in any batch
+        self.world_noise = _WorldNoise(names, np.full(n_worlds, _ir.N_SENSORS), _ir.N_SENSORS,
+                                       seed, width=1, stream=(1,))
+        self.all_worlds = np.arange(n_worlds)
+        self.scans = 0
         self.next_time = 0.0
         self.obstacles = np.tile(PAD_ELLIPSE, (n_worlds, max_tracks, 1))
         self.valid = np.zeros((n_worlds, max_tracks), dtype=bool)
@@ -501,7 +509,9 @@ class _IRPerception:
             return self.obstacles, self.valid
         self.next_time = t + self.period
         from ellipse_nav.core.tracking import unexplained
-        sc = _ir.scan(pose, true_obstacles, true_valid, noise=self.noise, rng=self.rng,
+        normal = self.world_noise.draw(self.scans, self.all_worlds)[..., 0].astype(float)
+        self.scans += 1
+        sc = _ir.scan(pose, true_obstacles, true_valid, noise=self.noise, normal=normal,
                       box=self.arena)
         self.ranges = sc.ranges
         pts = _ir.range_points(sc.sensor_xy, sc.sensor_heading, sc.ranges)
@@ -714,7 +724,7 @@ class _Run:
             self.wall_rows = arena_walls(sw.arena)
         self.ir = None
         if ir is not None:
-            self.ir = _IRPerception(n_w, rng=np.random.default_rng(seed),
+            self.ir = _IRPerception(sw.names, seed=seed,
                                     arena=sw.arena if walls else None, walls=self.wall_rows,
                                     **ir)
         self.outcome = np.full(n_w, RUNNING)
