@@ -59,6 +59,21 @@ def test_apf_is_caught_in_the_u_trap_local_minimum():
     assert np.linalg.norm(f) < 0.2             # attraction alone would be 1.0 there
 
 
+def test_apf_steered_by_r12_leaves_the_u_trap_and_alone_runs_as_before():
+    # the survey gives every method R12's fallback, as the limit-cycle methods have it
+    from ellipse_nav.benchmark.baselines import WithReplan
+    from ellipse_nav.core.planner import ReplanOptions
+    run = dict(t_max=120.0, noise=(0.0, 0.0), stuck_time=10.0)
+    trapped = simulate([u_trap()], WithReplan(ApfMethod(), ReplanOptions(), R_R), **run)
+    assert trapped.outcome == ['reached'] and trapped.min_clearance[0] > 0.0
+    # where no robot stalls, no plan: the same run as the method's alone
+    free = [world([[1.5, 0.52, 0.3, 0.12, 0.3]])]
+    a = simulate(free, WithReplan(ApfMethod(), ReplanOptions(), R_R), t_max=60.0, seed=3)
+    b = simulate(free, ApfMethod(), t_max=60.0, seed=3)
+    assert a.outcome == b.outcome == ['reached']
+    np.testing.assert_array_equal(a.path_length, b.path_length)
+
+
 def test_dwa_holds_commands_between_replans_and_respects_the_window():
     m = DwaMethod()
     m.reset(1)

@@ -14,6 +14,10 @@ point-ellipse distance to the *perceived* ellipses, minus R_R.
   unicycle velocity and acceleration limits: sampled ``(v, w)`` arcs,
   admissible if collision-free and stoppable, scored by goal progress,
   clearance and speed (the nav2 DWB critics in spirit).
+- :class:`WithReplan`: either of them steered to R12's sub-targets, the grid
+  path the limit-cycle methods plan when a robot stalls (as a local planner
+  runs under a global one in nav2), so that every method has the same
+  fallback and the comparison is of the reactive layers.
 """
 from __future__ import annotations
 
@@ -302,3 +306,44 @@ class DwaMethod:
         return MethodOutput(v=self.v.copy(), w=self.w.copy(), mode=mode,
                             active=np.full(n, -1), v1=_lyapunov_v1(pose, target), v2=_nan(n),
                             direction=np.zeros(n, dtype=int))
+
+
+class WithReplan:
+    """A method steered to R12's sub-targets (:class:`~ellipse_nav.core.planner.Replanner`).
+
+    When the robot stalls (no progress for ``options.after`` seconds) a grid
+    path to the target is planned on the perceived obstacles and the target
+    the method sees moves along it, exactly as for the limit-cycle methods;
+    until then the method sees the true target and behaves as it does alone.
+
+    Parameters
+    ----------
+    method : ApfMethod or DwaMethod
+    options : planner.ReplanOptions
+    robot_radius : float
+        R_R [m].
+    """
+
+    def __init__(self, method, options, robot_radius: float):
+        self.method, self.options, self.robot_radius = method, options, float(robot_radius)
+        self.name = method.name
+        self.replanner = None
+
+    def reset(self, n_worlds: int) -> None:
+        """Forget the method's memory and every plan."""
+        from ellipse_nav.core import planner
+        self.method.reset(n_worlds)
+        self.replanner = planner.Replanner(n_worlds, self.options, self.robot_radius)
+
+    def keep(self, mask: np.ndarray) -> None:
+        """Forget the worlds where ``mask`` (W,) is False."""
+        self.method.keep(mask)
+        if self.replanner is not None:
+            self.replanner.keep(np.asarray(mask, dtype=bool))
+
+    def step(self, pose, target, obstacles, valid, dt) -> MethodOutput:
+        """The method's step towards this step's sub-target (the target without a plan)."""
+        if self.replanner is None or self.replanner.best.shape[0] != pose.shape[0]:
+            self.reset(pose.shape[0])
+        sub = self.replanner.sub_targets(pose, target, obstacles, valid, dt)
+        return self.method.step(pose, sub, obstacles, valid, dt)

@@ -46,7 +46,8 @@ from typing import Callable, Iterable, Iterator, Sequence, TextIO
 import numpy as np
 
 from ellipse_nav.benchmark import oracle as _oracle
-from ellipse_nav.benchmark.baselines import ApfMethod, ApfParams, DwaMethod, DwaParams
+from ellipse_nav.benchmark.baselines import (ApfMethod, ApfParams, DwaMethod, DwaParams,
+                                             WithReplan)
 from ellipse_nav.benchmark.worlds import chunks, digest
 from ellipse_nav.core import control
 from ellipse_nav.core.planner import ReplanOptions
@@ -66,7 +67,9 @@ def make_method(name: str, gains: control.NavGains | None = None, replan: bool =
     """Build a method by name (``elliptic``, ``circular``, ``apf``, ``dwa``).
 
     ``replan``: R12 (:mod:`ellipse_nav.core.planner`) with its default options
-    for the two limit-cycle methods; False gives them the reactive rules alone.
+    for every method (the baselines follow its sub-targets:
+    :class:`~ellipse_nav.benchmark.baselines.WithReplan`); False gives each
+    its reactive layer alone.
     ``robot``: ``(robot_radius, target_radius)`` [m] of the worlds, for
     default gains fitted to them (:func:`robot_gains`); ignored with ``gains``.
     """
@@ -76,10 +79,9 @@ def make_method(name: str, gains: control.NavGains | None = None, replan: bool =
         return EllipticMethod(gains, options)
     if name == 'circular':
         return CircularMethod(gains, options)
-    if name == 'apf':
-        return ApfMethod(gains)
-    if name == 'dwa':
-        return DwaMethod(gains)
+    if name in ('apf', 'dwa'):
+        method = ApfMethod(gains) if name == 'apf' else DwaMethod(gains)
+        return method if options is None else WithReplan(method, options, gains.robot_radius)
     raise ValueError(f'unknown method {name!r}; choose from {", ".join(METHODS)}')
 
 
@@ -88,8 +90,9 @@ def method_parameters(gains: control.NavGains | None = None, replan: bool = True
     gains = control.NavGains() if gains is None else gains
     g = dataclasses.asdict(gains)
     g['replan'] = dataclasses.asdict(ReplanOptions()) if replan else False
-    return {'elliptic': g, 'circular': g, 'apf': dataclasses.asdict(ApfParams()),
-            'dwa': dataclasses.asdict(DwaParams()), 'robot limits (all)':
+    apf, dwa = dataclasses.asdict(ApfParams()), dataclasses.asdict(DwaParams())
+    apf['replan'] = dwa['replan'] = g['replan']
+    return {'elliptic': g, 'circular': g, 'apf': apf, 'dwa': dwa, 'robot limits (all)':
             {k: g[k] for k in ('v_nominal', 'max_wheel_speed', 'wheel_base', 'robot_radius')}}
 
 
