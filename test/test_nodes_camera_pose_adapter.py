@@ -528,15 +528,23 @@ def test_a_detection_published_as_it_is_keeps_its_own_stamp(rig):
         assert rig.stamps[-1] == pytest.approx(stamp.nanoseconds * 1e-9, abs=1e-6)
 
 
-def test_a_fix_left_unsent_when_odometry_stopped_is_not_published_seconds_later(rig):
-    """A detection deferred to the next odometry message, then no odometry for 3 s: the first
-    odometry after that published the old fix, past dead_reckoning_timeout (2 s)."""
+def test_a_fix_left_unsent_when_odometry_stopped_is_not_published_seconds_later():
+    """A detection deferred to the next odometry message, then no odometry for 1 s: the first
+    odometry after that published the old fix, past dead_reckoning_timeout (0.5 s here)."""
+    rig = Rig(dead_reckoning_timeout=0.5)
+    try:
+        _unsent_fix_after_silence(rig)
+    finally:
+        rig.close()
+
+
+def _unsent_fix_after_silence(rig):
     for _ in range(10):
         rig.send_odom([0.0, 0.0, 0.0])
         time.sleep(0.02)
     rig.detect([0.4, 0.3, 0.0])         # odometry was just flowing: deferred to the next one
     assert wait_until(lambda: rig.adapter._fix is not None, 5.0)
-    time.sleep(3.0)                     # the silence under test
+    time.sleep(1.0)                     # the silence under test
     t = time.monotonic()
     n = len(rig.adapter._odom)
     rig.send_odom([0.0, 0.0, 0.0])
