@@ -8,9 +8,9 @@
 - A detection that moved faster than ``max_speed`` (or turned faster than
   ``max_yaw_rate``) since the last accepted one is rejected as a jump; if
   detections keep disagreeing for ``relock_time``, the adapter re-locks on
-  them (the old lock was the wrong one). A change of the calibration
-  parameters drops the fix: the next detection sets the pose. Detections not newer than the last
-  accepted one (a frozen tracker repeating its frame), older than
+  them (the old lock was the wrong one). A change of the calibration in use
+  drops the fix: the next detection sets the pose. Detections not newer than
+  the last accepted one (a frozen tracker repeating its frame), older than
   ``max_detection_age``, stamped more than ``MAX_STAMP_LEAD`` ahead of this
   node's clock, or not finite once calibrated are ignored (throttled warning).
 - With wheel odometry (``odom``), the pose is published on every odometry
@@ -178,9 +178,8 @@ def relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([xy[0], xy[1], float(wrap_angle(b[2] - a[2]))])
 
 
-CALIBRATION_NAMES = ('calibration', 'rigid_x', 'rigid_y', 'rigid_yaw', 'rigid_scale',
-                     'homography')
-"""The parameters the camera -> world mapping is made of."""
+RIGID_NAMES = ('rigid_x', 'rigid_y', 'rigid_yaw', 'rigid_scale')
+"""The parameters of the rigid camera -> world model."""
 
 
 def _calibration_key(values: dict) -> tuple:
@@ -198,7 +197,7 @@ def _calibration_key(values: dict) -> tuple:
     """
     if values['calibration'] == 'homography':
         return ('homography', tuple(values['homography']))
-    return tuple(values[n] for n in CALIBRATION_NAMES[:-1])
+    return (values['calibration'],) + tuple(values[n] for n in RIGID_NAMES)
 
 
 class CameraPoseAdapterNode(Node):

@@ -718,7 +718,8 @@ def _how_lines(meta: dict) -> list[str]:
             'a world the oracle proves unsolvable is `no_path` (a collision stays a collision).',
             _oracle_text(opt['oracle_h']) + ' ' + _tight_text(meta),
             '- All methods run on the same worlds, the same perception noise (one stream per '
-            'world from the seed and its name, in both modes) and the same robot limits. The failure gallery draws each failed run '
+            'world from the seed and its name, in both modes) and the same robot limits. '
+            'The failure gallery draws each failed run '
             'from the path the survey saved (`paths/`); where those are missing (older '
             'results) it replays the world, and the panel shows both outcomes.',
             '- Speed: wall time of the batched simulate() calls; robot-steps = control steps '
