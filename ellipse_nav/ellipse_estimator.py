@@ -44,8 +44,7 @@ from visualization_msgs.msg import MarkerArray
 from ellipse_nav import conversions, qos
 from ellipse_nav.core import ir as core_ir
 from ellipse_nav.core.navigator import arena_walls
-from ellipse_nav.core.tracking import (FIT_POINTS, KNOWN_DISTANCE, ObstacleTracker,
-                                       unexplained)
+from ellipse_nav.core.tracking import KNOWN_DISTANCE, ObstacleTracker, unexplained
 from ellipse_nav.nav_common import IR_SPECS, RangeInputs, run_node
 from ellipse_nav.params import LiveSettings, ParamSpec
 
@@ -110,9 +109,6 @@ TRACKER_OPTIONS = {'track_gap': 'gap', 'track_timeout': 'timeout',
 def tracker_options(values: dict) -> dict:
     """The ObstacleTracker keywords of the estimator's parameter ``values``.
 
-    A fit uses at most the tracker's default ``fit_points`` points, or
-    ``track_min_points`` if that is more (the tracker refuses fewer).
-
     Parameters
     ----------
     values : dict
@@ -123,9 +119,7 @@ def tracker_options(values: dict) -> dict:
     dict
         Keyword arguments of :class:`~ellipse_nav.core.tracking.ObstacleTracker`.
     """
-    options = {kw: values[name] for name, kw in TRACKER_OPTIONS.items()}
-    options['fit_points'] = max(FIT_POINTS, int(values['track_min_points']))
-    return options
+    return {kw: values[name] for name, kw in TRACKER_OPTIONS.items()}
 
 
 def _joined_rays(rays: list[tuple | None]) -> tuple[np.ndarray, ...] | None:

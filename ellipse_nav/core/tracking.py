@@ -191,9 +191,10 @@ class ObstacleTracker:
         the points.
     refit_period : float
         A track is refitted at most this often [s] (its first fit is immediate).
-    fit_points : int
+    fit_points : int, optional
         At most this many stored points (evenly spaced in memory order) enter
-        a fit, which bounds its cost (>= min_points).
+        a fit, which bounds its cost (>= min_points; default ``FIT_POINTS``,
+        or ``min_points`` if that is more).
     carve_range : float
         Free rays clear stored points up to this distance from their sensor
         [m], >= 0; 0 turns the clearing off. A ray that saw nothing counts
@@ -215,7 +216,7 @@ class ObstacleTracker:
     def __init__(self, *, gap: float = 0.06, memory: int = 120, timeout: float = 30.0,
                  min_points: int = 5, weight_scale: float = 0.1, min_spacing: float = 0.004,
                  min_axis: float = 0.01, max_axis: float = 2.0, extent_slack: float = 0.03,
-                 refit_period: float = 0.5, fit_points: int = FIT_POINTS,
+                 refit_period: float = 0.5, fit_points: int | None = None,
                  carve_range: float = 0.25,
                  carve_width: float = 0.01, carve_slack: float = 0.02,
                  carve_after: float = 1.0):
@@ -243,6 +244,8 @@ class ObstacleTracker:
                                f'{refit_period}')
         self.extent_slack = float(extent_slack)
         self.refit_period = float(refit_period)
+        if fit_points is None:         # the default, or min_points if that is more
+            fit_points = max(FIT_POINTS, self.min_points)
         if int(fit_points) < self.min_points:
             raise TrackerError(
                 f'fit_points ({fit_points}) must be >= min_points ({self.min_points})')
