@@ -569,7 +569,7 @@ def echo_main() -> int:
 
 
 def _spin_helper(name: str, setup) -> int:
-    """Run a helper node ``name``, made by ``setup(node)``, until SIGINT or its parent dies."""
+    """Run helper node ``name``, made by ``setup(node)``, until SIGINT/SIGTERM or parent death."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
     rclpy.init(args=[])
@@ -596,8 +596,12 @@ def _start(argv: list[str], domain: int) -> subprocess.Popen:
 
 
 def _stop(proc: subprocess.Popen) -> None:
-    """SIGINT, then SIGKILL after 5 s."""
-    os.killpg(proc.pid, signal.SIGINT)
+    """SIGTERM, then SIGKILL after 5 s.
+
+    Not SIGINT: a benchmark started in the background by a shell script gets
+    SIGINT ignored, its children inherit that, and they would never stop.
+    """
+    os.killpg(proc.pid, signal.SIGTERM)
     try:
         proc.wait(5.0)
     except subprocess.TimeoutExpired:
@@ -714,7 +718,7 @@ def _graph(args: argparse.Namespace) -> int:
                   f'of {len(gaps)}', flush=True)
         _stop(proc)
         if not _wait(lambda: client.pose_pub.get_subscription_count() == 0, 10.0):
-            print('navigation_controller still subscribed 10 s after SIGINT', file=sys.stderr)
+            print('navigation_controller still subscribed 10 s after SIGTERM', file=sys.stderr)
             return 1
         echo = floor(client, args.samples)
         if echo is None:

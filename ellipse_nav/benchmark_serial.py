@@ -150,7 +150,7 @@ def main(argv=None) -> int:
                 _plot(args.plot, [('rate_hz 1000', above),
                                   (f'rate_hz {args.default_rate:.0f}', default)], bound)
         finally:
-            os.killpg(fake.pid, signal.SIGINT)
+            os.killpg(fake.pid, signal.SIGTERM)   # SIGINT may be ignored (a background job)
             try:
                 fake.wait(5.0)
             except subprocess.TimeoutExpired:
