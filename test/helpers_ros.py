@@ -118,6 +118,71 @@ def wait_until(predicate: Callable[[], bool], timeout: float, period: float = 0.
         time.sleep(period)
 
 
+class Spinner:
+    """Spin ``executor`` in a daemon thread until ``context`` shuts down.
+
+    rclpy re-raises a callback's exception from ``spin_once``; in a thread it
+    would be lost (a node that crashed would look like one that ignored its
+    input). The spinner stops at the first one, as the node's process would,
+    and :meth:`join` raises it in the test.
+
+    Parameters
+    ----------
+    executor : rclpy.executors.Executor
+        With the nodes to spin already added.
+    context : rclpy.Context
+        The executor's context.
+    period : float
+        ``spin_once`` timeout [s].
+    """
+
+    def __init__(self, executor, context, period: float = 0.02) -> None:
+        self.error: BaseException | None = None
+        self._executor = executor
+        self._context = context
+        self._period = period
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while self._context.ok():
+            try:
+                self._executor.spin_once(timeout_sec=self._period)
+            except Exception as exc:  # noqa: BLE001 - kept for join()
+                if self._context.ok():
+                    self.error = exc
+                return
+
+    def join(self, timeout: float = 2.0) -> None:
+        """Wait for the thread (call after shutting the context down); raise a callback's error."""
+        self._thread.join(timeout)
+        if self.error is not None:
+            raise AssertionError(f'a callback raised in the spin thread: {self.error!r}') \
+                from self.error
+
+
+class LogRecorder:
+    """Stands in for a node's logger: keeps every ``(level, message)`` it is given.
+
+    Install with ``node.get_logger = lambda: recorder`` (the node's own code
+    looks the method up on each call).
+    """
+
+    def __init__(self) -> None:
+        self.records: list[tuple[str, str]] = []
+
+    def __getattr__(self, level):
+        return lambda message, **_: self.records.append((level, str(message)))
+
+    def logged(self, level: str, *words: str) -> bool:
+        """Has a message of ``level`` with all of ``words`` been logged?"""
+        return any(lv == level and all(w in m for w in words) for lv, m in list(self.records))
+
+    def warned(self, *words: str) -> bool:
+        """Has a warning with all of ``words`` been logged?"""
+        return self.logged('warn', *words)
+
+
 class Probe:
     """A test node in a private Context, spun in a daemon thread.
 
@@ -136,17 +201,7 @@ class Probe:
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - context shut down under us
-                if not self.context.ok():
-                    return
-                raise
+        self.spinner = Spinner(self.executor, self.context, 0.05)
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
         """Wait until ``predicate()`` is true (callbacks run in the spin thread)."""
@@ -159,9 +214,9 @@ class Probe:
         return wait_until(lambda: self.node.count_publishers(endpoint.topic_name) > 0, timeout)
 
     def close(self) -> None:
-        """Shut the context down and join the spin thread."""
+        """Shut the context down, join the spin thread; raise what a callback raised."""
         self.context.try_shutdown()
-        self._thread.join(2.0)
+        self.spinner.join()
 
 
 class CommandFeed:

@@ -24,7 +24,7 @@ from visualization_msgs.msg import MarkerArray
 from ellipse_nav import conversions, qos
 from ellipse_nav.camera_pose_adapter import (SPECS, Calibration, CameraPoseAdapterNode, compose,
                                              relative)
-from helpers_ros import ros_env, wait_until
+from helpers_ros import LogRecorder, Spinner, ros_env, wait_until
 
 DOMAIN = 46
 DEFAULTS = {s.name: s.default for s in SPECS}
@@ -104,18 +104,10 @@ class Rig:
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.adapter)
         self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
+        self.spinner = Spinner(self.executor, self.ctx)
         assert wait_until(lambda: self.cam.get_subscription_count() > 0
                           and self.odom.get_subscription_count() > 0
                           and self.pose_sub.get_publisher_count() > 0, 10.0)
-
-    def _spin(self):
-        while self.ctx.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.02)
-            except Exception:  # noqa: BLE001 - shut down under us
-                return
 
     def _on_pose(self, msg):
         with self.lock:
@@ -156,22 +148,7 @@ class Rig:
         self.adapter.destroy_node()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
-        self.thread.join(2.0)
-
-
-class LogRecorder:
-    """Stands in for the adapter's logger: keeps every ``(level, message)`` it is given."""
-
-    def __init__(self) -> None:
-        self.records: list[tuple[str, str]] = []
-
-    def __getattr__(self, level):
-        return lambda message, **_: self.records.append((level, str(message)))
-
-    def warned(self, *words: str) -> bool:
-        """Has a warning with all of ``words`` been logged?"""
-        return any(level == 'warn' and all(w in m for w in words)
-                   for level, m in list(self.records))
+        self.spinner.join()
 
 
 @pytest.fixture()

@@ -28,7 +28,7 @@ from ellipse_nav.resources import config_path
 from ellipse_nav.core import ellipse as ell
 from ellipse_nav.ellipse_estimator import (CAMERA_ID_BASE, MAP_ID_BASE, WALL_ID_BASE,
                                            EllipseEstimatorNode)
-from helpers_ros import ros_env, wait_until
+from helpers_ros import LogRecorder, Spinner, ros_env, wait_until
 
 DOMAIN = 47
 
@@ -49,15 +49,7 @@ class Rig:
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.dut)
         self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        while self.ctx.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.02)
-            except Exception:  # noqa: BLE001 - shut down under us
-                return
+        self.spinner = Spinner(self.executor, self.ctx)
 
     def listen(self, msg_type, topic, profile):
         self.got[topic] = []
@@ -83,7 +75,7 @@ class Rig:
         self.dut.destroy_node()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
-        self.thread.join(2.0)
+        self.spinner.join()
 
 
 # ------------------------------------------------------------------ estimator
@@ -317,6 +309,30 @@ def _feeder(rig, pose, obstacles, period=0.02, frame=('world',)):
     return stop, paused, thread
 
 
+def _decisions(rig) -> list:
+    """From now on, each selector step's ``(pose or None, mode)``, as it decided them."""
+    steps = []
+    decide = rig.dut.decide
+
+    def recorded(now):
+        result = decide(now)
+        pose = rig.dut._inputs.pose
+        steps.append((None if pose is None else pose.copy(), result[0]))
+        return result
+    rig.dut.decide = recorded            # _step looks it up on the instance each time
+    return steps
+
+
+def _modes_at(steps, x):
+    """The modes of the steps decided with the robot at ``x`` [m]."""
+    return [mode for pose, mode in list(steps) if pose is not None and abs(pose[0] - x) < 1e-9]
+
+
+def _modes_after(steps, n):
+    """The modes of the steps after the first ``n``."""
+    return [mode for _, mode in list(steps)[n:]]
+
+
 def _close(rig, stop, thread):
     """Stop a :func:`_feeder`, then the rig."""
     stop.set()
@@ -364,8 +380,10 @@ def test_selector_modes_and_active_obstacle():
         # within R_T = 0.05 of the goal: reached; 0.06 away (inside the 0.02 hysteresis): still
         pose[0] = np.array([2.3 - 0.04, 0.3, 0.0])
         assert wait_until(lambda: _mode(rig) == 'reached', 5.0)
+        steps = _decisions(rig)
         pose[0] = np.array([2.3 - 0.06, 0.3, 0.0])
-        time.sleep(0.3)
+        assert wait_until(lambda: len(_modes_at(steps, 2.3 - 0.06)) >= 5, 5.0)
+        assert set(_modes_at(steps, 2.3 - 0.06)) == {'reached'}
         assert _mode(rig) == 'reached'
         pose[0] = np.array([2.3 - 0.08, 0.3, 0.0])
         assert wait_until(lambda: _mode(rig) == 'attraction', 5.0)
@@ -394,12 +412,18 @@ def test_selector_steers_to_nav_target_until_a_new_goal_and_judges_reached_on_th
         # the same goal again: the controller's point was for the last goal, so the goal rules
         goal_pub.publish(goal)
         assert wait_until(lambda: _mode(rig) == 'avoidance', 5.0)
-        # a point in another frame, or not finite, is not taken
-        target_pub.publish(conversions.array_to_point_stamped([0.3, 1.5], 'odom', rig.stamp()))
-        target_pub.publish(conversions.array_to_point_stamped([np.nan, 1.5], 'world',
-                                                              rig.stamp()))
-        time.sleep(0.3)
-        assert _mode(rig) == 'avoidance'
+        # a point in another frame, or not finite, is not taken: one at a time (the topic
+        # keeps the last only), each seen by the selector, then a few of its steps
+        log = LogRecorder()
+        rig.dut.get_logger = lambda: log
+        steps = _decisions(rig)
+        for point, frame, level, words in (([0.3, 1.5], 'odom', 'error', ('"odom"',)),
+                                           ([np.nan, 1.5], 'world', 'warn', ('non-finite',))):
+            target_pub.publish(conversions.array_to_point_stamped(point, frame, rig.stamp()))
+            assert wait_until(lambda: log.logged(level, 'nav/target', *words), 5.0), log.records
+            n = len(steps)
+            assert wait_until(lambda: len(steps) >= n + 3, 5.0)
+            assert set(_modes_after(steps, n)) == {'avoidance'}, frame
         # reached is the goal's: steering elsewhere does not hide it
         target_pub.publish(conversions.array_to_point_stamped([0.3, 1.5], 'world', rig.stamp()))
         assert wait_until(lambda: _mode(rig) == 'attraction', 5.0)
