@@ -37,7 +37,7 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any, MutableMapping
+from typing import Any, MutableMapping, Sequence
 
 import numpy as np
 
@@ -155,6 +155,20 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
             fit = world_fit({**load_config(spec.name), **spec.params})
             spec.params.update({k: v for k, v in fit.items() if k not in mine})
     return specs
+
+
+def influence_growth(specs: Sequence[ChildSpec]) -> float | None:
+    """R_R + Margin [m] of the controller as started (its config, then bringup's values).
+
+    What the plots add to each semi-axis for the dashed ellipses of
+    influence; None if the values are not numbers (the node refuses them).
+    """
+    spec = next(s for s in specs if s.name == 'navigation_controller')
+    values = {**load_config(spec.name), **spec.params}
+    try:
+        return float(values['robot_radius']) + float(values['margin'])
+    except (KeyError, TypeError, ValueError):
+        return None
 
 
 WORLD_FITTED = ('action_selector', 'navigation_controller')
@@ -304,7 +318,8 @@ def run(argv: list[str] | None = None) -> int:
         if args.until_goal or args.record:
             from ellipse_nav.bringup_monitor import MissionMonitor
             monitor = MissionMonitor(args.ns, world, sim=args.sim,
-                                     goal=tuple(args.goal) if args.goal else None)
+                                     goal=tuple(args.goal) if args.goal else None,
+                                     influence=influence_growth(specs))
             monitor.start()
         code = start_all(sup, specs, stop, monitor, args)
         if code is None:

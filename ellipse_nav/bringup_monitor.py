@@ -215,10 +215,15 @@ class MissionMonitor:
         Use ``sim/pose`` / ``sim/obstacles`` as the truth.
     goal : (x, y) or None
         Target override; the world target otherwise.
+    influence : float or None
+        R_R + Margin of the controller [m], for the plots' ellipses of
+        influence (None: not drawn).
     """
 
-    def __init__(self, ns: str, world: Any, sim: bool, goal: tuple[float, float] | None) -> None:
+    def __init__(self, ns: str, world: Any, sim: bool, goal: tuple[float, float] | None,
+                 influence: float | None = None) -> None:
         self.world = world
+        self.influence = influence
         self.goal = np.asarray(goal if goal is not None else
                                (world.target if world is not None else (math.nan, math.nan)),
                                dtype=float)
@@ -335,5 +340,10 @@ class MissionMonitor:
         from ellipse_nav.bringup_plots import write_plots
         with self.node.lock:
             rows = list(self.node.rows)
-        for path in write_plots(directory, rows, self.world, self.goal, self.final_outcome):
+        if self.world is None:
+            print('[bringup] no plots on the real robot (they draw the simulated world); '
+                  'the CSV files hold the run', flush=True)
+            return
+        for path in write_plots(directory, rows, self.world, self.goal, self.final_outcome,
+                                influence=self.influence):
             print(f'[bringup] wrote {path}', flush=True)

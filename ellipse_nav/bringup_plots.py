@@ -75,8 +75,12 @@ def mission_time(rows: Sequence[tuple], t: np.ndarray, outcome: str) -> float:
 
 
 def write_plots(directory: Path, rows: Sequence[tuple], world: Any, goal: np.ndarray,
-                outcome: str = 'reached', influence: float | None = 0.125) -> list[Path]:
-    """Write ``trajectory.png`` and ``lyapunov.png``; return their paths."""
+                outcome: str = 'reached', influence: float | None = None) -> list[Path]:
+    """Write ``trajectory.png`` and ``lyapunov.png``; return their paths.
+
+    ``influence`` is R_R + Margin [m] of the run (dashed ellipses of
+    influence); None draws none.
+    """
     from ellipse_nav import plotting
     if not rows or world is None:
         return []

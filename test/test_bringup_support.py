@@ -310,3 +310,25 @@ def test_the_bringup_command_sets_the_transports_before_anything_else(user_value
     assert out.returncode == 0, out.stderr
     said = f'{bringup.DDS_TRANSPORTS}=UDPv4 for this graph' in out.stdout
     assert said == (user_value is None), out.stdout[:300]
+
+
+def test_the_plots_draw_the_ellipses_of_influence_the_controller_uses(tmp_path):
+    # R_R + Margin: the world's robot radius and the controller's margin, --param included
+    from ellipse_nav.resources import config_path
+    from ellipse_nav.world_files import load_world
+    path = tmp_path / 'small.yaml'
+    path.write_text('name: small\narena: [0.0, 1.0, 0.0, 1.0]\n'
+                    'robot: {x: 0.2, y: 0.2, theta: 0.0, radius: 0.02}\n'
+                    'target: {x: 0.8, y: 0.8, radius: 0.05}\nobstacles: []\n')
+    shipped = yaml.safe_load(open(config_path('navigation_controller.yaml')))
+    margin = shipped['navigation_controller']['ros__parameters']['margin']
+    args = bringup.build_parser().parse_args(['--sim', '--world', str(path)])
+    assert bringup.influence_growth(bringup.child_specs(args, load_world(path))) == \
+        pytest.approx(0.02 + margin)
+    args = bringup.build_parser().parse_args(['--sim', '--world', str(path), '--param',
+                                              'navigation_controller:margin=0.1'])
+    assert bringup.influence_growth(bringup.child_specs(args, load_world(path))) == \
+        pytest.approx(0.12)
+    args = bringup.build_parser().parse_args(['--sim', '--world', str(path), '--param',
+                                              'navigation_controller:margin=abc'])
+    assert bringup.influence_growth(bringup.child_specs(args, load_world(path))) is None
