@@ -79,7 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument('--sim', action='store_true', help='simulated robot (fake_khepera on a pty)')
     mode.add_argument('--robot', action='store_true', help='real robot on --port, real camera')
     p.add_argument('--world', type=Path, default=None,
-                   help='world file for --sim (default: config/worlds/default.yaml)')
+                   help='world file for --sim, or the name of a shipped one (default, wall, '
+                        'u_trap, moving; default: default)')
     p.add_argument('--port', default='/dev/ttyUSB0', help='serial port of the real robot')
     p.add_argument('--ns', default='', help='namespace of this robot, e.g. k3_1')
     p.add_argument('--goal', nargs=2, type=float, metavar=('X', 'Y'), default=None,
@@ -115,6 +116,8 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     robot: dict[str, Any] = {}
     if args.goal is not None:
         goal = {'goal_x': float(args.goal[0]), 'goal_y': float(args.goal[1])}
+        if world is not None:              # another centre, the world's radius
+            goal['target_radius'] = float(world.target_radius)
     elif world is not None:
         goal = {'goal_x': float(world.target[0]), 'goal_y': float(world.target[1]),
                 'target_radius': float(world.target_radius)}
@@ -146,6 +149,8 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     for node in overrides:
         if node not in names:
             raise ValueError(f'--param for unknown node {node!r} (nodes: {", ".join(sorted(names))})')
+        _check_names(node, overrides[node])
+    _share(overrides)
     for spec in specs:
         mine = overrides.get(spec.name, {})
         if 'goal_x' in mine or 'goal_y' in mine:     # a goal given as a parameter is used
@@ -155,6 +160,46 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
             fit = world_fit({**load_config(spec.name), **spec.params})
             spec.params.update({k: v for k, v in fit.items() if k not in mine})
     return specs
+
+
+RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+"""Parameters rclpy declares on every node (not in config/*.yaml)."""
+
+
+def _check_names(node: str, values: dict[str, Any]) -> None:
+    """Refuse a ``--param`` name ``node`` does not declare (its config lists them all).
+
+    rclpy ignores a value for an undeclared parameter without a word, so a
+    misspelt gain would run the mission on the default.
+    """
+    import difflib
+    known = load_config(node)
+    if not known:              # no config file: the node's defaults, names unknown here
+        return
+    for name in values:
+        if name not in known and name not in RCLPY_PARAMETERS:
+            lower = {k.lower(): k for k in known}
+            close = [lower[k] for k in difflib.get_close_matches(name.lower(), list(lower), n=3)]
+            hint = f'; did you mean {", ".join(close)}?' if close else ''
+            raise ValueError(f'--param {node}:{name}: {node} has no parameter {name!r}{hint} '
+                             f'(its parameters are in config/{node}.yaml)')
+
+
+def _share(overrides: dict[str, dict[str, Any]]) -> None:
+    """Give a value set for one of the two Algorithm 1 nodes to the other as well.
+
+    ``action_selector`` declares only what it must agree on with
+    ``navigation_controller`` (goal, radii, margin, R3/R14 settings): a goal
+    or margin given to one alone would split the graph (the controller
+    driving while the selector reports ``idle``). A name set for each node is
+    left as given.
+    """
+    pair = WORLD_FITTED
+    shared = set(load_config(pair[0])) & set(load_config(pair[1]))
+    for me, other in (pair, pair[::-1]):
+        for name, value in list(overrides.get(me, {}).items()):
+            if name in shared and name not in overrides.get(other, {}):
+                overrides.setdefault(other, {})[name] = value
 
 
 def influence_growth(specs: Sequence[ChildSpec]) -> float | None:
@@ -291,6 +336,32 @@ def transport_environment(environ: MutableMapping[str, str]) -> str | None:
             f'set {DDS_TRANSPORTS}, e.g. to DEFAULT, to choose yourself)')
 
 
+def world_path(given: Path | None) -> Path:
+    """The world file for ``--world``: a path, or the name of a shipped world.
+
+    ``--world wall`` (or ``wall.yaml``) is ``config/worlds/wall.yaml`` of the
+    installed package, from any working directory; a path that exists wins.
+
+    Raises
+    ------
+    FileNotFoundError
+        If neither exists; the message lists the shipped worlds.
+    """
+    if given is None:
+        return config_path('worlds', 'default.yaml').resolve()
+    if given.exists() or given.parent != Path('.'):
+        if not given.exists():
+            raise FileNotFoundError(f'--world {given}: no such file')
+        return given.resolve()
+    name = given.name if given.suffix == '.yaml' else f'{given.name}.yaml'
+    shipped = config_path('worlds', name)
+    if shipped.is_file():
+        return shipped.resolve()
+    names = sorted(p.stem for p in config_path('worlds', 'default.yaml').parent.glob('*.yaml'))
+    raise FileNotFoundError(f'--world {given}: no such file, and no shipped world of that '
+                            f'name (shipped: {", ".join(names)})')
+
+
 def run(argv: list[str] | None = None) -> int:
     """Run bringup; return the process exit code."""
     args = build_parser().parse_args(argv)
@@ -298,10 +369,11 @@ def run(argv: list[str] | None = None) -> int:
     try:
         if args.sim:
             from ellipse_nav.world_files import load_world
-            if args.world is None:
-                args.world = config_path('worlds', 'default.yaml')
-            args.world = args.world.resolve()
+            args.world = world_path(args.world)
             world = load_world(args.world)
+        elif args.world is not None:
+            raise ValueError('--world is for --sim: a real room is given to ellipse_estimator '
+                             '(walls, arena, static_map parameters)')
         elif args.until_goal and args.goal is None:
             raise ValueError('--robot --until-goal needs --goal X Y')
         specs = child_specs(args, world)

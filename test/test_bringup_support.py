@@ -72,6 +72,21 @@ def test_unknown_node_in_param_is_a_usage_error(capsys):
     assert 'no_such_node' in capsys.readouterr().err
 
 
+def test_a_misspelt_parameter_in_param_is_a_usage_error(capsys):
+    # rclpy would ignore it without a word, and the mission run on the default
+    code = bringup.run(['--sim', '--param', 'navigation_controller:Mu=2.0'])
+    assert code == bringup.EXIT_USAGE
+    err = capsys.readouterr().err
+    assert "no parameter 'Mu'" in err and 'did you mean mu' in err, err
+    # every name in the node's config is taken, and rclpy's own
+    args = bringup.build_parser().parse_args(
+        ['--sim', '--param', 'navigation_controller:mu=2.0',
+         '--param', 'navigation_controller:use_sim_time=false',
+         '--param', 'fake_khepera:trace_file=/tmp/t.log'])
+    by = {s.name: s.params for s in bringup.child_specs(args, None)}
+    assert by['navigation_controller']['mu'] == 2.0
+
+
 def test_bad_world_is_a_usage_error(tmp_path, capsys):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('name: x\narena: [0, 1, 0, 1]\n')
@@ -139,7 +154,8 @@ ON_PARAMS = ['--param', 'action_selector:goal_x=1.5', '--param', 'action_selecto
 
 
 @pytest.mark.parametrize('goal, waits', [([], True), (['--goal', '1.5', '1.0'], False),
-                                         (ON_PARAMS, False)])
+                                         (ON_PARAMS, False), (ON_PARAMS[:4], False),
+                                         (ON_PARAMS[4:], False)])
 def test_a_real_robot_without_a_goal_waits_for_one(goal, waits):
     # the config's goal is for the simulated default world: a real robot must not head there
     args = bringup.build_parser().parse_args(['--robot', '--port', '/dev/ttyUSB7'] + goal)
@@ -148,6 +164,19 @@ def test_a_real_robot_without_a_goal_waits_for_one(goal, waits):
         assert by[node].get('use_goal_parameters', True) is not waits
         if not waits:
             assert (by[node]['goal_x'], by[node]['goal_y']) == (1.5, 1.0)
+
+
+def test_a_value_both_algorithm_1_nodes_declare_goes_to_both_unless_each_has_its_own():
+    args = bringup.build_parser().parse_args(
+        ['--sim', '--param', 'navigation_controller:margin=0.1',
+         '--param', 'action_selector:target_radius=0.06',
+         '--param', 'navigation_controller:target_radius=0.07',
+         '--param', 'navigation_controller:mu=2.0'])
+    by = {s.name: s.params for s in bringup.child_specs(args, None)}
+    sel, ctl = by['action_selector'], by['navigation_controller']
+    assert sel['margin'] == ctl['margin'] == 0.1
+    assert (sel['target_radius'], ctl['target_radius']) == (0.06, 0.07)
+    assert 'mu' not in sel                    # the selector does not declare it
 
 
 def test_describe_exit():
@@ -332,3 +361,34 @@ def test_the_plots_draw_the_ellipses_of_influence_the_controller_uses(tmp_path):
     args = bringup.build_parser().parse_args(['--sim', '--world', str(path), '--param',
                                               'navigation_controller:margin=abc'])
     assert bringup.influence_growth(bringup.child_specs(args, load_world(path))) is None
+
+
+def test_world_names_a_shipped_world_from_any_directory(tmp_path, monkeypatch, capsys):
+    from ellipse_nav.resources import config_path
+    monkeypatch.chdir(tmp_path)                    # not the source tree
+    shipped = config_path('worlds', 'wall.yaml').resolve()
+    assert bringup.world_path(Path('wall')) == bringup.world_path(Path('wall.yaml')) == shipped
+    assert bringup.world_path(None) == config_path('worlds', 'default.yaml').resolve()
+    own = tmp_path / 'wall.yaml'                   # a file of that name here wins
+    own.write_text('x')
+    assert bringup.world_path(Path('wall.yaml')) == own.resolve()
+    with pytest.raises(FileNotFoundError, match='shipped: default, moving, u_trap, wall'):
+        bringup.world_path(Path('wal'))
+    with pytest.raises(FileNotFoundError, match='no such file'):
+        bringup.world_path(Path('sub/wall.yaml'))
+    assert bringup.run(['--robot', '--world', 'wall']) == bringup.EXIT_USAGE
+    assert '--world is for --sim' in capsys.readouterr().err
+
+
+def test_goal_on_a_world_keeps_the_world_s_target_radius(tmp_path):
+    from ellipse_nav.world_files import load_world
+    path = tmp_path / 'small.yaml'
+    path.write_text('name: small\narena: [0.0, 1.0, 0.0, 1.0]\n'
+                    'robot: {x: 0.2, y: 0.2, theta: 0.0, radius: 0.05}\n'
+                    'target: {x: 0.8, y: 0.8, radius: 0.07}\nobstacles: []\n')
+    args = bringup.build_parser().parse_args(['--sim', '--world', str(path),
+                                              '--goal', '0.5', '0.6'])
+    by = {s.name: s.params for s in bringup.child_specs(args, load_world(path))}
+    for node in ('action_selector', 'navigation_controller'):
+        assert (by[node]['goal_x'], by[node]['goal_y'], by[node]['target_radius']) == \
+            (0.5, 0.6, 0.07)
