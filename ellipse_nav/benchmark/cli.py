@@ -67,8 +67,8 @@ def _add_run_options(p: argparse.ArgumentParser, default_methods: str) -> None:
     p.add_argument('--oracle-grid', type=float, default=0.02, help='oracle grid pitch [m]')
     p.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
     p.add_argument('--no-replan', action='store_true',
-                   help='elliptic and circular without R12 (the grid plan after a stall): '
-                        'the reactive rules alone')
+                   help='every method without R12 (the grid plan after a stall): '
+                        'the reactive layers alone')
 
 
 def build_parser() -> argparse.ArgumentParser:
