@@ -198,8 +198,11 @@ class MonitorNode(Node):
             if min(x - xmin, xmax - x, y - ymin, ymax - y) - self.robot_radius \
                     < COLLISION_TOLERANCE:
                 self.left_at = t
+        # V2 is the avoidance controller's: published only while avoiding, NaN
+        # elsewhere (as simulate records it), not the last value held
+        v2 = self.v2 if self.mode == 'avoidance' else math.nan
         self.rows.append((t, *pose, *self.estimate, self.mode, *self.cmd,
-                          self.v1, self.v2, clearance))
+                          self.v1, v2, clearance))
 
 
 class MissionMonitor:

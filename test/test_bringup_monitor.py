@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import rclpy
 
-from ellipse_nav.bringup_monitor import (COLLISION_TOLERANCE, SAMPLE_EVERY, MissionMonitor,
-                                         MonitorNode, step_stats)
+from ellipse_nav.bringup_monitor import (COLLISION_TOLERANCE, CSV_FIELDS, SAMPLE_EVERY,
+                                         MissionMonitor, MonitorNode, step_stats)
 from ellipse_nav.core.world import world_from_dict
 from helpers_ros import ros_env
 
@@ -110,3 +110,16 @@ def test_step_times_past_the_cap_are_counted_not_kept(monitor, monkeypatch):
     for value in (0.001, 0.002, 0.003, 0.004):
         monitor._on_step(Float64(data=value))
     assert list(monitor.step_s) == [0.001, 0.002] and monitor.steps_dropped == 2
+
+
+def test_v2_is_recorded_while_avoiding_only(monitor):
+    # the controller publishes V2 in avoidance only: a held value must not draw a flat line
+    monitor.v1, monitor.v2 = 0.5, 0.1
+    for mode in ('avoidance', 'attraction', 'stopped', 'avoidance'):
+        monitor.mode = mode
+        _drive(monitor, [(0.3, 0.5)])
+    v2 = [row[CSV_FIELDS.index('v2')] for row in monitor.rows]
+    modes = [row[CSV_FIELDS.index('mode')] for row in monitor.rows]
+    assert modes == ['avoidance', 'attraction', 'stopped', 'avoidance']
+    assert v2[0] == v2[3] == 0.1 and np.isnan(v2[1]) and np.isnan(v2[2])
+    assert [row[CSV_FIELDS.index('v1')] for row in monitor.rows] == [0.5] * 4
