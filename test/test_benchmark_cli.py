@@ -5,9 +5,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ellipse_nav.benchmark import cli
+from ellipse_nav.core import ellipse as ell
 from ellipse_nav.benchmark.survey import FIELDS, iter_jsonl
 from ellipse_nav.world_files import load_world
 
@@ -56,6 +58,34 @@ def test_every_world_is_written_and_loads(survey):
     for f in files:
         w = load_world(f)
         assert w.obstacles.shape == (8, 5)
+
+
+def test_the_survey_s_world_flags_make_its_worlds_and_fit_its_robot(tmp_path, capsys):
+    # benchmark.md: every survey default is a flag, and the flags' defaults are the survey's
+    from ellipse_nav.benchmark.worlds import SurveyConfig
+    assert cli._survey_config(cli.build_parser().parse_args(['survey'])) == SurveyConfig()
+    out = tmp_path / 'small'
+    rc = cli.main(['survey', '--runs', '2', '--obstacles', '3', '--arena', '0', '2', '0', '1.5',
+                   '--start', '0.3', '0.4', '--target', '1.6', '1.1', '--target-radius', '0.06',
+                   '--robot-radius', '0.04', '--a-range', '0.1', '0.15', '--b-min', '0.08',
+                   '--keep-out', '0.1', '--methods', 'elliptic', '--t-max', '2', '--out',
+                   str(out), '--no-progress'])
+    assert rc == 0, capsys.readouterr().err
+    for f in sorted((out / 'worlds').glob('*.yaml')):
+        w = load_world(f)
+        assert list(w.arena) == [0.0, 2.0, 0.0, 1.5] and list(w.robot[:2]) == [0.3, 0.4]
+        assert list(w.target) == [1.6, 1.1] and (w.target_radius, w.robot_radius) == (0.06, 0.04)
+        assert np.all((w.obstacles[:, 2] >= 0.1) & (w.obstacles[:, 2] <= 0.15))
+        assert np.all((w.obstacles[:, 3] >= 0.08) & (w.obstacles[:, 3] <= w.obstacles[:, 2]))
+        for xy in (w.robot[:2], w.target):
+            assert np.all(ell.distance_only(w.obstacles, xy[None]) >= 0.04 + 0.1 - 1e-9)
+    meta = json.loads((out / 'results.json').read_text())['meta']
+    assert meta['options']['robot'] == [0.04, 0.06]           # the methods' gains fit it
+    assert meta['survey']['arena'] == [0.0, 2.0, 0.0, 1.5]
+    # a start outside the arena is refused with the reason, before anything runs
+    assert cli.main(['survey', '--runs', '1', '--start', '6', '0.5', '--out',
+                     str(tmp_path / 'bad'), '--no-progress']) == 2
+    assert 'start' in capsys.readouterr().err
 
 
 def test_worlds_replay_to_the_same_outcomes(survey, tmp_path, capsys):

@@ -84,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--doc', type=Path, default=None,
                    help='also write the Markdown report here (plots next to it)')
     s.add_argument('--gallery', type=int, default=8, help='failed runs shown per method')
+    _add_world_options(s)
     _add_run_options(s, 'elliptic,circular,apf,dwa')
     r = sub.add_parser('run', help='run world files; one JSON line per world')
     r.add_argument('files', nargs='*', type=Path, help='world files')
@@ -120,6 +121,35 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument('--seed', type=int, default=0, help='seed of the worlds')
     c.add_argument('--method', type=_methods, default=('elliptic',), help='one method')
     return parser
+
+
+def _add_world_options(p: argparse.ArgumentParser) -> None:
+    """The random worlds' flags (benchmark.md's survey defaults)."""
+    d = SurveyConfig()
+    p.add_argument('--arena', type=float, nargs=4, default=list(d.arena),
+                   metavar=('XMIN', 'XMAX', 'YMIN', 'YMAX'), help='arena [m] (default %(default)s)')
+    p.add_argument('--start', type=float, nargs=2, default=list(d.start_xy), metavar=('X', 'Y'),
+                   help='start [m], heading random (default %(default)s)')
+    p.add_argument('--target', type=float, nargs=2, default=list(d.target_xy),
+                   metavar=('X', 'Y'), help='target centre [m] (default %(default)s)')
+    p.add_argument('--target-radius', type=float, default=d.target_radius,
+                   help='R_T [m] (default %(default)s)')
+    p.add_argument('--robot-radius', type=float, default=d.robot_radius,
+                   help='R_R [m] (default %(default)s); the methods\' gains are fitted to it')
+    p.add_argument('--a-range', type=float, nargs=2, default=list(d.a_range),
+                   metavar=('A_MIN', 'A_MAX'), help='A ~ U[A_MIN, A_MAX] [m] (default %(default)s)')
+    p.add_argument('--b-min', type=float, default=d.b_min,
+                   help='B ~ U[B_MIN, A] [m] (default %(default)s)')
+    p.add_argument('--keep-out', type=float, default=d.margin,
+                   help='obstacles stay R_R + this from the start and the target [m] '
+                        '(default %(default)s)')
+
+
+def _survey_config(args) -> SurveyConfig:
+    return SurveyConfig(n_obstacles=args.obstacles, arena=tuple(args.arena),
+                        start_xy=tuple(args.start), target_xy=tuple(args.target),
+                        target_radius=args.target_radius, robot_radius=args.robot_radius,
+                        margin=args.keep_out, a_range=tuple(args.a_range), b_min=args.b_min)
 
 
 def _options(args) -> _survey.SurveyOptions:
@@ -182,8 +212,9 @@ def _print_summary(summary: dict, margin: float, out=None) -> None:
 def cmd_survey(args) -> int:
     """``benchmark survey``."""
     from ellipse_nav.benchmark import report
-    options = _options(args)
-    cfg = SurveyConfig(n_obstacles=args.obstacles)
+    cfg = _survey_config(args)
+    options = dataclasses.replace(_options(args), robot=_survey.robot_option(
+        cfg.robot_radius, cfg.target_radius))
     out = args.out
     world_dir = out / 'worlds'
     worlds = write_worlds(survey_worlds(args.runs, args.seed, cfg), world_dir,

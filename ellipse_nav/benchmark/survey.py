@@ -125,10 +125,15 @@ def world_robot(worlds: Sequence) -> tuple[float, float] | None:
         names = ', '.join(f'{w.name} ({w.robot_radius}, {w.target_radius})' for w in worlds[:6])
         raise ValueError(f'the worlds have different robot or target radii ({names}, ...): '
                          f'run each robot size on its own')
+    return robot_option(*robots.pop()) if robots else None
+
+
+def robot_option(robot_radius: float, target_radius: float) -> tuple[float, float] | None:
+    """``SurveyOptions.robot`` for one robot [m]: None for the defaults' own."""
     d = control.NavGains()
-    if not robots or robots == {(d.robot_radius, d.target_radius)}:
+    if (robot_radius, target_radius) == (d.robot_radius, d.target_radius):
         return None
-    return robots.pop()
+    return float(robot_radius), float(target_radius)
 
 
 @dataclasses.dataclass

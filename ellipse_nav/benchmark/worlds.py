@@ -58,10 +58,23 @@ class SurveyConfig:
     def __post_init__(self):
         if self.n_obstacles < 0:
             raise ValueError(f'n_obstacles must be >= 0, got {self.n_obstacles}')
+        numbers = (*self.arena, *self.start_xy, *self.target_xy, self.target_radius,
+                   self.robot_radius, self.margin, *self.a_range, self.b_min)
+        if not all(np.isfinite(numbers)):
+            raise ValueError(f'survey values must be finite, got {numbers}')
         lo, hi = self.a_range
         if not 0.0 < self.b_min <= lo <= hi:
             raise ValueError(f'need 0 < b_min <= A_min <= A_max, got b_min {self.b_min}, '
                              f'A range {self.a_range}')
+        if not (self.robot_radius > 0.0 and self.target_radius > 0.0 and self.margin >= 0.0):
+            raise ValueError(f'need robot and target radius > 0 and margin >= 0, got '
+                             f'{self.robot_radius}, {self.target_radius}, {self.margin}')
+        xmin, xmax, ymin, ymax = self.arena
+        r = self.robot_radius
+        for what, (x, y) in (('start', self.start_xy), ('target', self.target_xy)):
+            if not (xmin + r <= x <= xmax - r and ymin + r <= y <= ymax - r):
+                raise ValueError(f'the {what} {(x, y)} must be inside the arena '
+                                 f'{self.arena} by the robot radius {r}')
 
 
 def random_world(index: int, seed: int, config: SurveyConfig = SurveyConfig()) -> World:
