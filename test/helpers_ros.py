@@ -208,10 +208,13 @@ class Probe:
         return wait_until(predicate, timeout)
 
     def wait_matched(self, endpoint, timeout: float = 10.0) -> bool:
-        """Wait until a publisher has a subscriber, or a subscription a publisher."""
+        """Wait until a publisher has a matched subscriber, or a subscription a publisher.
+
+        Matched, not only discovered: an endpoint of incompatible QoS does not count.
+        """
         if hasattr(endpoint, 'get_subscription_count'):
             return wait_until(lambda: endpoint.get_subscription_count() > 0, timeout)
-        return wait_until(lambda: self.node.count_publishers(endpoint.topic_name) > 0, timeout)
+        return wait_until(lambda: endpoint.get_publisher_count() > 0, timeout)
 
     def close(self) -> None:
         """Shut the context down, join the spin thread; raise what a callback raised."""

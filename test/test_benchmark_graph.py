@@ -1,10 +1,20 @@
 """``benchmark_graph``: the navigator-only timing table (``--rules``, no ROS graph) and the floor."""
+import os
 import re
 import time
 
+import pytest
+
 from ellipse_nav import benchmark_graph
+from helpers_ros import ros_env
 
 DOMAIN = 50          # this module's ROS domain (the floor test's client and echo node)
+
+
+@pytest.fixture(scope='module', autouse=True)
+def _localhost():
+    """This host's graph only, for the in-process client and the processes it starts."""
+    os.environ.update({k: v for k, v in ros_env(DOMAIN).items() if k.startswith('ROS_')})
 
 
 def test_rules_prints_every_rule_set_computed_and_cached(capsys):

@@ -51,9 +51,10 @@ class Mission:
         self.truth: list[tuple[float, np.ndarray]] = []
         self.cmds: list[tuple[float, float, float]] = []
         self.modes: list[tuple[float, str]] = []
-        node.create_subscription(PoseStamped, f'/{ns}/sim/pose', self._on_truth, qos.SENSOR)
-        node.create_subscription(Twist, f'/{ns}/cmd_vel', self._on_cmd, qos.COMMAND)
-        node.create_subscription(String, f'/{ns}/nav/mode', self._on_mode, qos.LATCHED)
+        self.subscriptions = [
+            node.create_subscription(PoseStamped, f'/{ns}/sim/pose', self._on_truth, qos.SENSOR),
+            node.create_subscription(Twist, f'/{ns}/cmd_vel', self._on_cmd, qos.COMMAND),
+            node.create_subscription(String, f'/{ns}/nav/mode', self._on_mode, qos.LATCHED)]
         self.fake_params = node.create_client(SetParameters, f'/{ns}/fake_khepera/set_parameters')
 
     def _on_truth(self, msg):
@@ -80,7 +81,10 @@ class Mission:
             return float(np.hypot(*(self.truth[-1][1][:2] - self.truth[0][1][:2])))
 
     def wait_moving(self, distance: float = 0.2, timeout: float = 40.0) -> None:
+        """Wait until the robot has moved ``distance`` [m] with every probe topic matched."""
         assert wait_until(lambda: self.moved() > distance, timeout), self.log()[-3000:]
+        assert wait_until(lambda: all(s.get_publisher_count() > 0 for s in self.subscriptions),
+                          10.0), [s.topic_name for s in self.subscriptions]
 
     def set_fake(self, name: str, value) -> None:
         assert self.fake_params.wait_for_service(timeout_sec=10.0)
@@ -148,6 +152,7 @@ def test_camera_dropout_of_one_second_mid_run(tmp_path):
     try:
         m.wait_moving(0.3)
         t_drop = time.monotonic()
+        logged_before = len(m.log())
         m.set_fake('camera_dropout', 1.0)
         time.sleep(1.0)      # the fault lasts 1 s by design (not a wait for a result)
         m.set_fake('camera_dropout', 0.0)
@@ -159,8 +164,8 @@ def test_camera_dropout_of_one_second_mid_run(tmp_path):
         assert code == 0
         assert summary['min_clearance'] > 0.003, summary
         # during the dropout the robot either dead-reckoned (kept a fused pose) or stopped
-        assert 'dead-reckoning' in text or 'stopped' in [mode for t, mode in m.modes
-                                                          if t >= t_drop]
+        assert 'dead-reckoning' in text[logged_before:] or \
+            'stopped' in [mode for t, mode in m.modes if t >= t_drop]
     finally:
         m.close()
 

@@ -115,3 +115,25 @@ def test_default_gains_follow_the_paper_constraints():
     assert G.l1 <= G.target_radius
     assert G.xi < G.margin        # xi << Margin (Algorithm 2)
     assert G.influence_growth == pytest.approx(G.robot_radius + G.margin)
+
+
+def test_saturation_under_a_cap_of_its_own_keeps_the_curvature():
+    # v_cap below v_nominal (R8's slow approach uses one): |v| <= cap, curvature kept
+    v, w, scale = control.saturate(np.array([0.15, -0.15, 0.03]), np.array([0.3, 0.3, 0.1]), G,
+                                   v_cap=0.05)
+    np.testing.assert_allclose(np.abs(v), [0.05, 0.05, 0.03])
+    np.testing.assert_allclose(w, [0.1, 0.1, 0.1])
+    np.testing.assert_allclose(scale, [1 / 3, 1 / 3, 1.0])
+
+
+def test_attraction_is_zero_on_the_target_and_the_same_at_plus_and_minus_pi():
+    target = np.array([0.5, -0.2])
+    # the controlled point exactly on the target: no command
+    for th in (0.0, 1.0, np.pi, -np.pi):
+        pose = np.array([target[0] - G.l1 * np.cos(th), target[1] - G.l1 * np.sin(th), th])
+        v, w = control.attraction(pose, target, G)
+        assert abs(v) < 1e-15 and abs(w) < 1e-12
+    # heading +pi and -pi are one heading: one command
+    plus = control.attraction(np.array([1.0, 1.0, np.pi]), target, G)
+    minus = control.attraction(np.array([1.0, 1.0, -np.pi]), target, G)
+    np.testing.assert_allclose(plus, minus, atol=1e-12)

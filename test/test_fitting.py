@@ -305,10 +305,7 @@ def test_random_arcs_finite_bounded_and_prior_cost_bounded(a, ratio, w, span, n,
     true = np.array([1.0, 1.0, a, a * ratio, w])
     t = rng.uniform(0.0, span, n)
     pts = el.points_on(true, t) + rng.normal(0.0, SIGMA, (n, 2))
-    try:
-        fit = fit_ellipse(pts)
-    except FitError:
-        return
+    fit = fit_ellipse(pts)      # every such arc fits (none of 3000 drawn like these raised)
     assert np.isfinite(fit.params).all() and 0.005 <= fit.params[B] <= fit.params[A] <= 5.0
     # the thin prior trades at most THIN_PRIOR (B0 / s)^2 of the unregularised cost:
     # the second descent starts at the unregularised fit and never increases

@@ -91,3 +91,30 @@ def test_ray_box_exit_is_zero_on_or_outside_the_box():
     o = np.array([[2.0, 0.5], [0.5, -1.0], [1.0, 0.5], [0.0, 0.0]])
     d = np.array([[-1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])
     assert geometry.ray_box_exit(o, d, [0.0, 1.0, 0.0, 1.0]).tolist() == [0.0] * 4
+
+
+def test_rotation_matrix_rotates_counter_clockwise_and_batches():
+    angles = np.array([[0.0, np.pi / 2], [np.pi, -np.pi]])
+    r = geometry.rotation_matrix(angles)
+    assert r.shape == (2, 2, 2, 2)
+    # orthonormal, determinant 1
+    np.testing.assert_allclose(r @ np.swapaxes(r, -1, -2), np.broadcast_to(np.eye(2), r.shape),
+                               atol=1e-15)
+    np.testing.assert_allclose(np.linalg.det(r), 1.0)
+    np.testing.assert_allclose(r[0, 1] @ [1.0, 0.0], [0.0, 1.0], atol=1e-15)   # +x -> +y
+    np.testing.assert_allclose(r[1, 0], r[1, 1], atol=1e-15)                  # +pi == -pi
+    # the same rotation as rotate_vectors
+    v = np.array([0.3, -0.7])
+    for a in (0.0, 1.1, -2.9, np.pi):
+        np.testing.assert_allclose(geometry.rotation_matrix(a) @ v,
+                                   geometry.rotate_vectors(v, a), atol=1e-15)
+
+
+def test_norm2_equals_hypot_and_broadcasts():
+    rng = np.random.default_rng(7)
+    x, y = rng.normal(0.0, 10.0, (5, 1)), rng.normal(0.0, 10.0, (1, 4))
+    out = geometry.norm2(x, y)
+    assert out.shape == (5, 4)
+    np.testing.assert_allclose(out, np.hypot(x, y), rtol=1e-15)
+    assert geometry.norm2(0.0, 0.0) == 0.0
+    assert geometry.norm2(-3.0, 4.0) == 5.0

@@ -85,15 +85,27 @@ class Rig:
         node.create_subscription(Odometry, 'odom', self.odom.append, qos.SENSOR)
         node.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append,
                                  qos.TELEMETRY)
+        self.range_stamps: list[tuple[float, str]] = []   # (header stamp [s], sensor)
         for name in k3.IR_NAMES[:9]:
             node.create_subscription(Range, f'ir/{name}',
-                                     lambda m, n=name: self.ranges.__setitem__(n, m), qos.SENSOR)
+                                     lambda m, n=name: self._on_range(n, m), qos.SENSOR)
         self.command = None
+        self.published: list[float] = []           # wall time of each cmd_vel sent [s]
         node.create_timer(0.05, self._stream)
 
+    def _on_range(self, name, msg):
+        self.ranges[name] = msg
+        self.range_stamps.append((conversions.stamp_to_seconds(msg.header.stamp), name))
+
+    def sensors_after(self, t):
+        """The sensors of the ranges stamped after ``t`` [s, wall], each once per range."""
+        return [n for stamp, n in list(self.range_stamps) if stamp > t]
+
     def _stream(self):
-        if self.command is not None:
-            self.cmd_pub.publish(self.command)
+        command = self.command
+        if command is not None:
+            self.cmd_pub.publish(command)
+            self.published.append(time.time())
 
     def send(self, v, w):
         """Publish at once, then keep streaming at 20 Hz."""
@@ -101,6 +113,7 @@ class Rig:
         msg.linear.x, msg.angular.z = float(v), float(w)
         self.command = msg
         self.cmd_pub.publish(msg)
+        self.published.append(time.time())
 
     def silence(self):
         """Stop publishing cmd_vel; return the wall time of the last publish (upper bound)."""
@@ -250,18 +263,24 @@ def test_nan_inf_and_huge_cmd_vel_never_reach_the_port(clean):
 
 def test_no_cmd_vel_within_timeout_stops_the_wheels(clean):
     rig, fake, bridge, trace = clean
-    rig.send(0.05, 0.0)
-    time.sleep(0.5)
-    t_last = rig.silence()
 
     def d_rows():
         return [(t, _speeds(line)) for t, line in _trace(trace) if line.startswith('D')]
+    sent = time.time()
+    rig.send(0.05, 0.0)
+    # the command reached the wheels (else a stop "within the timeout" proves nothing)
+    assert wait_until(lambda: sum(t > sent and s != (0, 0) for t, s in d_rows()) >= 5,
+                      5.0), bridge.log()
+    t_last = rig.silence()
     # wait for the stop itself, then for a few cycles after it (no fixed sleep)
     assert wait_until(lambda: any(t > t_last and s == (0, 0) for t, s in d_rows()),
                       CMD_TIMEOUT + 5.0), bridge.log()
     first_zero = next(t for t, s in d_rows() if t > t_last and s == (0, 0))
+    last_sent = max(rig.published)
     print(f'cmd_timeout {CMD_TIMEOUT} s: wheels commanded to 0 after '
-          f'{first_zero - t_last:.3f} s of silence')
+          f'{first_zero - last_sent:.3f} s of silence')
+    # not before the timeout (the bridge judges by arrival, after the publish) nor long after
+    assert first_zero - last_sent >= CMD_TIMEOUT - 0.01
     assert first_zero - t_last <= CMD_TIMEOUT + SLACK
     assert wait_until(lambda: sum(t > first_zero for t, _ in d_rows()) >= 5, 5.0)
     assert all(s == (0, 0) for t, s in d_rows() if t > first_zero)
@@ -286,18 +305,18 @@ def test_live_parameters_validate_and_take_effect(clean):
     assert not _set_parameter(rig, 'cmd_timeout', -1.0).successful
     assert not _set_parameter(rig, 'port', '/dev/null').successful        # read-only
     assert _set_parameter(rig, 'ir_enabled', ['back']).successful
-    time.sleep(0.1)
-    rig.ranges.clear()
-    assert rig.probe.wait_for(lambda: 'back' in rig.ranges, 3.0)
-    time.sleep(0.2)
-    assert sorted(rig.ranges) == ['back']
+    t_set = time.time()        # the change is made: later stamps are the new sensor list's
+    assert rig.probe.wait_for(lambda: rig.sensors_after(t_set).count('back') >= 5, 3.0)
+    assert set(rig.sensors_after(t_set)) == {'back'}
     assert _set_parameter(rig, 'ir_enabled', list(k3.IR_NAMES[:9])).successful
 
 
 def test_sigterm_stops_the_wheels_before_the_port_closes(clean):
     rig, fake, bridge, trace = clean
+    sent = time.time()
     rig.send(0.05, 0.05)
-    time.sleep(0.4)
+    assert wait_until(lambda: sum(t > sent and line.startswith('D') and _speeds(line) != (0, 0)
+                                  for t, line in _trace(trace)) >= 3, 5.0), bridge.log()
     code = bridge.stop(signal.SIGTERM)
     rig.command = None
     rows = [line for _, line in _trace(trace) if line.startswith('D')]

@@ -101,13 +101,28 @@ def test_jacobian_matches_finite_differences(x, y, a, ratio, direction):
         np.testing.assert_allclose(jac[:, j], num, rtol=1e-5, atol=1e-5 * (1 + np.abs(num).max()))
 
 
-def test_heading_rate_matches_finite_difference_along_motion():
-    p = np.array([0.5, 0.1])
-    vel = np.array([0.05, 0.15])
+@pytest.mark.parametrize('p, vel, a, b, direction', [
+    ([0.5, 0.1], [0.05, 0.15], 0.4, 0.2, lc.CLOCKWISE),
+    ([0.5, 0.1], [0.05, 0.15], 0.4, 0.2, lc.COUNTER_CLOCKWISE),
+    ([0.2, -0.25], [-0.1, 0.05], 0.3, 0.3, lc.CLOCKWISE),            # a = b: a circle
+    ([0.0, 0.3], [-0.1, 0.02], 0.3, 0.3, lc.COUNTER_CLOCKWISE),     # heading +-pi, wrapping
+    ([0.45, 0.001], [0.0, 0.1], 0.4, 0.02, lc.CLOCKWISE),            # b / a = 0.05
+])
+def test_heading_rate_matches_finite_difference_along_motion(p, vel, a, b, direction):
+    p, vel = np.array(p), np.array(vel)
     dt = 1e-6
-    th0, rate = lc.heading_and_rate(p, vel, 0.4, 0.2, lc.CLOCKWISE, 1.0)
-    th1, _ = lc.heading_and_rate(p + vel * dt, vel, 0.4, 0.2, lc.CLOCKWISE, 1.0)
-    assert rate == pytest.approx(np.angle(np.exp(1j * (th1 - th0))) / dt, rel=1e-4)
+    th0, rate = lc.heading_and_rate(p, vel, a, b, direction, 1.0)
+    th1, _ = lc.heading_and_rate(p + vel * dt, vel, a, b, direction, 1.0)
+    assert -np.pi <= th0 <= np.pi
+    assert rate == pytest.approx(np.angle(np.exp(1j * (th1 - th0))) / dt, rel=1e-4, abs=1e-6)
+
+
+def test_heading_on_a_circle_is_the_tangent_of_its_direction():
+    # on the cycle (x^2/A^2 + y^2/B^2 = 1) the field is (+-y, -+x): tangent, either way round
+    for direction, expected in ((lc.CLOCKWISE, 0.0), (lc.COUNTER_CLOCKWISE, np.pi)):
+        theta, _ = lc.heading_and_rate(np.array([0.0, 0.3]), np.zeros(2), 0.3, 0.3,
+                                       direction, 1.0)
+        assert np.angle(np.exp(1j * (theta - expected))) == pytest.approx(0.0, abs=1e-12)
 
 
 def test_heading_rate_is_zero_at_the_centre_where_the_field_vanishes():

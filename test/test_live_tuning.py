@@ -53,6 +53,19 @@ class Harness(CommandFeed):
         return parameter_value_to_python(res.values[0])
 
 
+def _switched(commands: np.ndarray, is_new) -> np.ndarray:
+    """The commands from the first one ``is_new`` accepts on, checked to never switch back.
+
+    Commands computed before the change may still arrive after the service's
+    answer; once a new one has come, every later one must be new too.
+    """
+    new = np.array([bool(is_new(c)) for c in commands])
+    assert new.any(), commands[:5]
+    first = int(np.argmax(new))
+    assert new[first:].all(), commands[first:first + 10]
+    return commands[first:]
+
+
 @pytest.fixture(scope='module')
 def harness(tmp_path_factory):
     # the harness's robot never moves: R12 would plan after replan_after and move the
@@ -73,10 +86,10 @@ def test_valid_change_takes_effect_on_the_next_steps(harness):
     assert v == pytest.approx(0.2, abs=1e-6)   # capped at v_nominal far from the goal
     ok, reason, t = harness.set('v_nominal', 0.1)
     assert ok, reason
-    # A command computed before the answer may still be in flight: skip one period.
-    assert wait_until(lambda: len(harness.commands_after(t + 0.05)) >= 3, 5.0)
-    after = harness.commands_after(t + 0.05)
-    assert np.allclose(after[:, 0], 0.1, atol=1e-6), after[:5]
+    # within a few steps of the answer every command has the new speed
+    assert wait_until(lambda: len(harness.commands_after(t)) >= 10, 5.0)
+    after = harness.commands_after(t)
+    assert len(_switched(after, lambda c: abs(c[0] - 0.1) < 1e-6)) >= len(after) - 3, after
     assert harness.get('v_nominal') == pytest.approx(0.1)
     ok, reason, _ = harness.set('v_nominal', 0.2)
     assert ok, reason
@@ -88,9 +101,10 @@ def test_mu_changes_the_avoidance_command(harness):
     _, w_before = harness.settle()
     ok, reason, t = harness.set('mu', 0.5)     # far from the default 3
     assert ok, reason
-    assert wait_until(lambda: len(harness.commands_after(t + 0.05)) >= 3, 5.0)
-    w_after = harness.commands_after(t + 0.05)[:, 1]
-    assert np.all(np.abs(w_after - w_before) > 1e-3), (w_before, w_after)
+    assert wait_until(lambda: len(harness.commands_after(t)) >= 10, 5.0)
+    after = harness.commands_after(t)
+    changed = _switched(after, lambda c: abs(c[1] - w_before) > 1e-3)
+    assert len(changed) >= len(after) - 3, (w_before, after)
     ok, reason, _ = harness.set('mu', NavGains().mu)    # back to the default
     assert ok, reason
     harness.obstacles = np.zeros((0, 5))
@@ -115,8 +129,8 @@ def test_invalid_value_is_refused_and_changes_nothing(harness, name, value, why)
     assert not ok
     assert why in reason, reason
     assert harness.get(name) == before_value
-    assert wait_until(lambda: len(harness.commands_after(t + 0.05)) >= 3, 5.0)
-    after = harness.commands_after(t + 0.05)
+    assert wait_until(lambda: len(harness.commands_after(t)) >= 5, 5.0)
+    after = harness.commands_after(t)
     assert np.allclose(after, before_cmd, atol=1e-6), (before_cmd, after[:3])
 
 

@@ -447,16 +447,21 @@ def test_an_obstacle_without_orientation_is_kept_at_yaw_zero():
     assert rows[1, 4] == pytest.approx(0.25 + 0.5 * np.pi)
 
 
-def _camera_and_odometry(rig, pose, duration, rate=25.0):
-    """Detections at ``rate`` and odometry at 50 Hz of a robot standing at ``pose``."""
+def _camera_and_odometry(rig, pose, duration, rate=25.0) -> int:
+    """Detections at ``rate`` and odometry at 50 Hz of a robot standing at ``pose``.
+
+    Returns the number of detections sent (a loaded machine sends fewer).
+    """
     end = time.monotonic() + duration
-    i = 0
+    i = sent = 0
     while time.monotonic() < end:
         rig.send_odom([0.0, 0.0, 0.0])
         if i % round(50.0 / rate) == 0:
             rig.detect(pose)
+            sent += 1
         i += 1
         time.sleep(0.02)
+    return sent
 
 
 def test_no_dead_reckoning_still_publishes_each_detection_fused():
@@ -465,12 +470,14 @@ def test_no_dead_reckoning_still_publishes_each_detection_fused():
     r = Rig(dead_reckoning_timeout=0.0)
     try:
         t0 = time.monotonic()
-        _camera_and_odometry(r, [0.4, 0.3, 0.0], 1.0)
+        sent = _camera_and_odometry(r, [0.4, 0.3, 0.0], 1.0)
+        # each goes out once, fused with the next odometry (the last may have none after it)
+        assert sent >= 5 and wait_until(lambda: len(r.poses_after(t0)) >= sent - 1, 2.0), \
+            (sent, len(r.poses_after(t0)))
         poses = r.poses_after(t0)
     finally:
         r.close()
-    # 25 detections in 1 s; each goes out once (fused with the next odometry)
-    assert 15 <= len(poses) <= 30, len(poses)
+    assert len(poses) <= sent, (sent, len(poses))
     assert np.allclose(poses[-1], [0.4, 0.3, 0.0], atol=1e-6)
 
 
@@ -484,9 +491,9 @@ def test_a_new_calibration_takes_effect_on_the_next_detection(rig):
     assert rig.adapter.set_parameters([Parameter('rigid_x', value=1.0)])[0].successful
     t_change = time.monotonic()
     _camera_and_odometry(rig, [0.4, 0.3, 0.0], 0.4)
-    after = rig.poses_after(t_change)
-    assert after, 'no pose after the change'
-    assert np.allclose(after[-1], [1.4, 0.3, 0.0], atol=1e-6), after[-1]
+    assert wait_until(lambda: rig.poses_after(t_change) and np.allclose(
+        rig.poses_after(t_change)[-1], [1.4, 0.3, 0.0], atol=1e-6), 2.0), \
+        rig.poses_after(t_change)[-3:]
     # a change of another parameter, or of the model not in use, keeps the fix
     assert rig.adapter.set_parameters([Parameter('max_speed', value=0.5)])[0].successful
     assert rig.adapter.set_parameters([Parameter(

@@ -9,6 +9,7 @@ from rclpy.parameter import Parameter
 from ellipse_nav.core.control import GainsError, NavGains
 from ellipse_nav.nav_common import GAIN_SPECS
 from ellipse_nav.navigation_controller import NavigationControllerNode
+from helpers_ros import ros_env
 
 DOMAIN = 48
 
@@ -16,7 +17,7 @@ DOMAIN = 48
 @contextlib.contextmanager
 def _private(node_class):
     """A node of ``node_class`` in a context of its own on this module's domain."""
-    os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
+    os.environ.update({k: v for k, v in ros_env(DOMAIN).items() if k.startswith('ROS_')})
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=DOMAIN)
     n = node_class(context=ctx)
