@@ -2,7 +2,7 @@
 # Firmware >= 3.0 units by default. Defaults equal the code (test/test_fake_khepera.py checks it).
 fake_khepera:
   ros__parameters:
-    world_file: ""  # world file (benchmark.md format); empty: an empty 3 m arena with the robot at the origin, read-only
+    world_file: ""  # world file (benchmark.md format); empty: the default room without obstacles (arena [0, 3] x [0, 3] m, start (0.3, 0.3), target (2.7, 2.7), as the other nodes' defaults assume), read-only
     obstacles_wait_for_robot: true  # moving obstacles stay still until the robot first moves, so a mission meets them in the same place however long the graph took to start, read-only
     device_path: "/tmp/fake_khepera"  # symlink to the pty slave; the default gets _<namespace> appended in a namespace, read-only
     baud: 115200  # simulated line rate (10 bits a byte) [bit/s], range [1200, 4000000], read-only

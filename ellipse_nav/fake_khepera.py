@@ -55,8 +55,9 @@ SWITCH_INTERVAL = 0.0005  # s, sys.setswitchinterval for the serial thread's lat
 _CAMERA_LATENCY_MAX = 2.0  # s, the top of camera_latency's range (the history covers it)
 
 SPECS = (
-    ParamSpec('world_file', '', 'world file (benchmark.md format); empty: an empty 3 m arena '
-              'with the robot at the origin', read_only=True),
+    ParamSpec('world_file', '', 'world file (benchmark.md format); empty: the default room '
+              'without obstacles (arena [0, 3] x [0, 3] m, start (0.3, 0.3), target (2.7, 2.7), '
+              "as the other nodes' defaults assume)", read_only=True),
     ParamSpec('obstacles_wait_for_robot', True, 'moving obstacles stay still until the robot '
               'first moves, so a mission meets them in the same place however long the '
               'graph took to start', read_only=True),
@@ -130,9 +131,12 @@ SPECS = (
               read_only=True),
 )
 
-_EMPTY_WORLD = {'name': 'empty', 'arena': [-1.5, 1.5, -1.5, 1.5],
-                'robot': {'x': 0.0, 'y': 0.0, 'theta': 0.0, 'radius': 0.065},
-                'target': {'x': 1.0, 'y': 1.0, 'radius': 0.05}, 'obstacles': []}
+_EMPTY_WORLD = {'name': 'empty', 'arena': [0.0, 3.0, 0.0, 3.0],
+                'robot': {'x': 0.3, 'y': 0.3, 'theta': 0.785, 'radius': 0.065},
+                'target': {'x': 2.7, 'y': 2.7, 'radius': 0.05}, 'obstacles': []}
+"""The default room (config/worlds/default.yaml) without its obstacles: the estimator's
+``arena`` and the goal the selector and controller default to, so that nodes started
+one by one with ``ros2 run`` agree."""
 
 
 @dataclass(frozen=True)

@@ -392,3 +392,17 @@ def test_goal_on_a_world_keeps_the_world_s_target_radius(tmp_path):
     for node in ('action_selector', 'navigation_controller'):
         assert (by[node]['goal_x'], by[node]['goal_y'], by[node]['target_radius']) == \
             (0.5, 0.6, 0.07)
+
+
+def test_fake_khepera_s_empty_world_is_where_the_other_nodes_defaults_drive():
+    # nodes started one by one with ros2 run (no world file) must agree on the room and goal
+    from ellipse_nav import fake_khepera
+    from ellipse_nav.core.world import world_from_dict
+    empty = world_from_dict(fake_khepera._EMPTY_WORLD, 'empty')
+    assert list(empty.arena) == bringup.load_config('ellipse_estimator')['arena']
+    for node in ('action_selector', 'navigation_controller'):
+        cfg = bringup.load_config(node)
+        assert list(empty.target) == [cfg['goal_x'], cfg['goal_y']]
+        assert (empty.target_radius, empty.robot_radius) == (cfg['target_radius'],
+                                                            cfg['robot_radius'])
+    assert len(empty.obstacles) == 0
