@@ -47,6 +47,12 @@ SLOW_CYCLE = 0.8
 SLOW_WARN_PERIOD = 30.0   # s, at most one slow-link warning this often
 
 
+ADAPTER_TRIP_MS = 10.0
+"""A round trip [ms] this long or longer points at a USB-serial adapter's latency timer
+(16 ms by default); a shorter one in a slow cycle at a busy CPU (a simulated robot on a
+loaded machine answers in 4-8 ms)."""
+
+
 def slow_link(stats: LinkStats, rate_hz: float) -> str | None:
     """Why the connected link cycles below ``SLOW_CYCLE * rate_hz``, or None if it does not.
 
@@ -72,9 +78,13 @@ def slow_link(stats: LinkStats, rate_hz: float) -> str | None:
     if stats.state != 'connected' or len(stats.cycle_stamps) < 100 \
             or stats.cycle_rate >= SLOW_CYCLE * rate_hz:
         return None
-    return (f'cycling at {stats.cycle_rate:.1f} Hz, below rate_hz {rate_hz:g}: serial round '
-            f'trip p50 {percentile_ms(stats.latencies, 50):.1f} ms (a USB-serial adapter? '
-            f'lower its latency timer, see docs/usage.md)')
+    trip = percentile_ms(stats.latencies, 50)
+    head = (f'cycling at {stats.cycle_rate:.1f} Hz, below rate_hz {rate_hz:g}: serial round '
+            f'trip p50 {trip:.1f} ms')
+    if math.isfinite(trip) and trip < ADAPTER_TRIP_MS:
+        # a latency timer holds each reply 16 ms by default (1 ms at the lowest)
+        return head + ' (short for a latency timer: a busy CPU here or on the other end?)'
+    return head + ' (a USB-serial adapter? lower its latency timer, see docs/usage.md)'
 
 SPECS = (
     ParamSpec('port', DEFAULT_PORT, 'serial device of the robot; the default gets _<namespace> '

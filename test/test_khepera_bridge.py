@@ -470,4 +470,8 @@ def test_slow_link_judges_the_last_100_cycles_of_a_connected_link():
                      50.0) is None                      # its own ERROR says more
     why = slow_link(LinkStats(state='connected', cycle_rate=18.0, cycle_stamps=stamps,
                               latencies=[0.017] * 10), 50.0)
-    assert '18.0 Hz' in why and '17.0 ms' in why
+    assert '18.0 Hz' in why and '17.0 ms' in why and 'latency timer' in why
+    # fast round trips in a slow cycle: the host, not the link (simulation on a loaded machine)
+    why = slow_link(LinkStats(state='connected', cycle_rate=36.0, cycle_stamps=stamps,
+                              latencies=[0.004] * 10), 50.0)
+    assert '36.0 Hz' in why and 'busy CPU' in why and 'lower its latency timer' not in why
