@@ -91,9 +91,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--timeout', type=float, default=300.0, help='[s] limit for --until-goal')
     p.add_argument('--record', type=Path, default=None,
                    help='directory for trajectory/modes/Lyapunov CSV and plots')
+    p.add_argument('--params-file', action='append', default=[], type=Path, metavar='FILE',
+                   help='your own parameters, "<node>: ros__parameters: {...}" for any of the '
+                        'nodes, over the shipped config (repeatable; --param wins)')
     p.add_argument('--param', action='append', default=[], metavar='NODE:NAME=VALUE',
                    help='override one parameter, e.g. navigation_controller:mu=2.0 (repeatable)')
     return p
+
+
+def parse_params_files(paths: list[Path]) -> dict[str, dict[str, Any]]:
+    """Read ``--params-file`` files into ``{node: {name: value}}``, later files winning.
+
+    Each maps node names (``navigation_controller``, or ``/navigation_controller``)
+    to ``ros__parameters``, as config/<node>.yaml does; only the values given
+    change, the shipped config gives the rest.
+
+    Raises
+    ------
+    ValueError
+        If a file cannot be read or does not have that shape (the message names it).
+    """
+    import yaml
+    out: dict[str, dict[str, Any]] = {}
+    for path in paths:
+        try:
+            with open(path, encoding='utf-8') as stream:
+                data = yaml.safe_load(stream)
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f'--params-file {path}: {exc}') from None
+        if not isinstance(data, dict) or not data:
+            raise ValueError(f'--params-file {path}: expected "<node>: ros__parameters:" mappings')
+        for key, body in data.items():
+            params = body.get('ros__parameters') if isinstance(body, dict) else None
+            if not isinstance(params, dict):
+                raise ValueError(f'--params-file {path}: {key!r} needs a "ros__parameters:" '
+                                 f'mapping')
+            out.setdefault(str(key).strip('/'), {}).update(params)
+    return out
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
@@ -144,7 +178,9 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
         ChildSpec('action_selector', 'action_selector', {**goal, **robot}),
         ChildSpec('navigation_controller', 'navigation_controller', {**goal, **robot}),
     ]
-    overrides = parse_overrides(args.param)
+    overrides = parse_params_files(args.params_file)
+    for node, values in parse_overrides(args.param).items():
+        overrides.setdefault(node, {}).update(values)
     names = {s.name for s in specs}
     for node in overrides:
         if node not in names:

@@ -406,3 +406,29 @@ def test_fake_khepera_s_empty_world_is_where_the_other_nodes_defaults_drive():
         assert (empty.target_radius, empty.robot_radius) == (cfg['target_radius'],
                                                             cfg['robot_radius'])
     assert len(empty.obstacles) == 0
+
+
+def test_a_params_file_of_one_s_own_overlays_the_config_and_param_wins(tmp_path, capsys):
+    mine = tmp_path / 'room.yaml'
+    mine.write_text('ellipse_estimator:\n  ros__parameters:\n    walls: true\n'
+                    '    arena: [0.0, 4.0, 0.0, 3.0]\n'
+                    '/navigation_controller:\n  ros__parameters:\n    mu: 2.5\n    margin: 0.1\n')
+    args = bringup.build_parser().parse_args(
+        ['--robot', '--params-file', str(mine), '--param', 'navigation_controller:mu=1.5'])
+    by = {s.name: s.params for s in bringup.child_specs(args, None)}
+    assert by['ellipse_estimator']['walls'] is True
+    assert by['ellipse_estimator']['arena'] == [0.0, 4.0, 0.0, 3.0]
+    assert by['navigation_controller']['mu'] == 1.5                 # --param wins
+    assert by['navigation_controller']['margin'] == by['action_selector']['margin'] == 0.1
+    assert 'max_speed' not in by['khepera_bridge']                  # the rest: shipped config
+    # a misspelt name, an unknown node or a file of the wrong shape: refused, file named
+    for text, words in (('navigation_controller:\n  ros__parameters:\n    muu: 2.0\n', "'muu'"),
+                        ('no_node:\n  ros__parameters:\n    mu: 2.0\n', 'no_node'),
+                        ('navigation_controller:\n  mu: 2.0\n', 'ros__parameters'),
+                        ('- 1\n', 'mappings')):
+        mine.write_text(text)
+        assert bringup.run(['--robot', '--params-file', str(mine)]) == bringup.EXIT_USAGE
+        assert words in capsys.readouterr().err, text
+    assert bringup.run(['--robot', '--params-file', str(tmp_path / 'nope.yaml')]) == \
+        bringup.EXIT_USAGE
+    assert 'nope.yaml' in capsys.readouterr().err
