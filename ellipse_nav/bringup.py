@@ -413,6 +413,8 @@ def run(argv: list[str] | None = None) -> int:
         elif args.until_goal and args.goal is None:
             raise ValueError('--robot --until-goal needs --goal X Y')
         specs = child_specs(args, world)
+        if args.record:
+            args.record.mkdir(parents=True, exist_ok=True)    # a bad --record fails now
     except (ValueError, OSError) as exc:
         print(f'[bringup] error: {exc}', file=sys.stderr)
         return EXIT_USAGE
@@ -428,6 +430,8 @@ def run(argv: list[str] | None = None) -> int:
             monitor = MissionMonitor(args.ns, world, sim=args.sim,
                                      goal=tuple(args.goal) if args.goal else None,
                                      influence=influence_growth(specs))
+            if args.record:
+                monitor.record_to(args.record)    # streamed: a killed bringup keeps its record
             monitor.start()
         code = start_all(sup, specs, stop, monitor, args)
         if code is None:

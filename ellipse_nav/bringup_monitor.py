@@ -9,8 +9,9 @@ touching a true obstacle, Eberly distance, within :data:`COLLISION_TOLERANCE`)
 and ``left_arena`` (the disc touching a side of the world's arena, where
 ``fake_khepera`` holds it, as the benchmark's simulator names a run whose disc
 crosses one). It also collects ``nav/step_time``, the controller's own
-time per step, for the summary's ``step_ms``. With ``--record`` it writes
-``trajectory.csv``, ``modes.csv``, ``steps.csv`` and the plots.
+time per step, for the summary's ``step_ms``. With ``--record`` it streams
+``trajectory.csv``, ``modes.csv`` and ``steps.csv`` as the mission goes (new
+samples every second) and writes the plots at the end.
 """
 from __future__ import annotations
 
@@ -46,6 +47,42 @@ and a contact lasts (the fake holds the disc at the obstacle), so none is missed
 
 CSV_FIELDS = ('t', 'x', 'y', 'theta', 'est_x', 'est_y', 'est_theta', 'mode',
               'v_cmd', 'w_cmd', 'v1', 'v2', 'clearance')
+
+FLUSH_PERIOD = 1.0
+"""[s] how often ``--record`` appends the new samples to its CSV files: a bringup killed
+outright (SIGKILL, a power cut) loses at most this much of the record."""
+
+
+class CsvStream:
+    """One CSV file written as the mission goes: header at once, new rows on each append.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        Created (truncated) at once.
+    header : sequence of str
+        Column names.
+    """
+
+    def __init__(self, path: Path, header: Sequence[str]) -> None:
+        self.path = Path(path)
+        self._stream = open(self.path, 'w', newline='', encoding='utf-8')
+        self._writer = csv.writer(self._stream)
+        self._writer.writerow(header)
+        self._stream.flush()
+        self.written = 0
+
+    def write(self, rows: Sequence[Sequence[Any]]) -> None:
+        """Append ``rows`` and flush them to the file; ``written`` counts the rows so far."""
+        if len(rows):
+            self._writer.writerows(rows)
+            self._stream.flush()
+            self.written += len(rows)
+
+    def close(self) -> None:
+        """Close the file (appending nothing more)."""
+        self._stream.close()
+
 
 MAX_STEP_SAMPLES = 1_000_000
 """Step times kept (16 MB; 4 hours at the 65 Hz a step follows each pose and the timer);
@@ -100,6 +137,8 @@ class MonitorNode(Node):
         self.reached_at: float | None = None
         self.collided_at: float | None = None
         self.left_at: float | None = None
+        self.streams: dict[str, CsvStream] = {}
+        self.create_timer(FLUSH_PERIOD, self.flush)
         self.create_subscription(String, 'nav/mode', self._on_mode, qos.EVENTS)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd, qos.PROBE)
@@ -114,6 +153,30 @@ class MonitorNode(Node):
     def now(self) -> float:
         """Seconds since the monitor started [s]."""
         return time.monotonic() - self.t0
+
+    def record_to(self, directory: Path) -> None:
+        """From now on, stream the record into ``trajectory.csv``, ``modes.csv``, ``steps.csv``."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        self.streams = {'rows': CsvStream(directory / 'trajectory.csv', CSV_FIELDS),
+                        'modes': CsvStream(directory / 'modes.csv', ('t', 'mode')),
+                        'steps': CsvStream(directory / 'steps.csv', ('t', 'step_time'))}
+
+    def flush(self) -> None:
+        """Append what came since the last flush to the CSV files (none if not recording)."""
+        if not self.streams:
+            return
+        rows, modes, steps = self.streams['rows'], self.streams['modes'], self.streams['steps']
+        with self.lock:
+            rows.write(self.rows[rows.written:])
+            modes.write(self.modes_seen[modes.written:])
+            steps.write(list(zip(self.step_t[steps.written:], self.step_s[steps.written:])))
+
+    def close_record(self) -> None:
+        """Flush the rest and close the CSV files."""
+        self.flush()
+        for stream in self.streams.values():
+            stream.close()
 
     def _on_mode(self, msg: String) -> None:
         with self.lock:
@@ -314,25 +377,24 @@ class MissionMonitor:
             rclpy.try_shutdown(context=self.context)
         self._thread.join(2.0)
 
+    def record_to(self, directory: Path) -> None:
+        """Stream the record into ``directory`` from now on (every :data:`FLUSH_PERIOD`).
+
+        Call before :meth:`start`. Raises OSError if the files cannot be made.
+        """
+        self.node.record_to(directory)
+
     def record(self, directory: Path, log: Callable[[str], None]) -> None:
-        """Write ``trajectory.csv``, ``modes.csv``, ``steps.csv`` and the plots into ``directory``."""
+        """Finish ``trajectory.csv``, ``modes.csv``, ``steps.csv``; write the plots.
+
+        Call after :meth:`shutdown`. Without :meth:`record_to` before, the
+        files are written now, whole.
+        """
         directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
         n = self.node
-        with open(directory / 'trajectory.csv', 'w', newline='', encoding='utf-8') as stream:
-            writer = csv.writer(stream)
-            writer.writerow(CSV_FIELDS)
-            writer.writerows(n.rows)
-        with open(directory / 'modes.csv', 'w', newline='', encoding='utf-8') as stream:
-            writer = csv.writer(stream)
-            writer.writerow(('t', 'mode'))
-            writer.writerows(n.modes_seen)
-        with n.lock:
-            steps = list(zip(n.step_t, n.step_s))
-        with open(directory / 'steps.csv', 'w', newline='', encoding='utf-8') as stream:
-            writer = csv.writer(stream)
-            writer.writerow(('t', 'step_time'))
-            writer.writerows(steps)
+        if not n.streams:
+            n.record_to(directory)
+        n.close_record()
         log(f'recorded {len(n.rows)} samples in {directory / "trajectory.csv"}')
         try:
             self._plot(directory)

@@ -193,6 +193,32 @@ def test_sigkill_of_bringup_stops_every_node(started):
     assert _all_gone(pids, 10.0) == {}
 
 
+def test_a_record_is_streamed_so_a_killed_bringup_keeps_it(tmp_path):
+    # --record appends its samples every second: a SIGKILL (or a power cut) loses at most that
+    import csv
+    record = tmp_path / 'record'
+    b = Bringup(tmp_path, _ns('rec_kill'), '--record', str(record))
+    try:
+        b.wait_log(rf'all {N_NODES} nodes started', 60.0)
+        pids = b.child_pids()
+        trajectory = record / 'trajectory.csv'
+
+        def lines() -> int:
+            return len(trajectory.read_text().splitlines()) if trajectory.exists() else 0
+        assert wait_until(lambda: lines() > 50, 30.0), b.log()[-3000:]
+        os.kill(b.proc.pid, signal.SIGKILL)
+        assert b.finish(5.0) == -signal.SIGKILL
+        with open(trajectory, newline='', encoding='utf-8') as stream:
+            rows = list(csv.DictReader(stream))
+        assert len(rows) >= 50
+        times = [float(r['t']) for r in rows]
+        assert times == sorted(times) and all(float(r['x']) == float(r['x']) for r in rows)
+        assert (record / 'modes.csv').read_text().startswith('t,mode')
+        assert _all_gone(pids, 10.0) == {}
+    finally:
+        b.close()
+
+
 @pytest.mark.parametrize('started', [{'terminal': True}], indirect=True)
 def test_sighup_from_a_vanished_terminal_is_a_clean_stop(started):
     pids = started.child_pids()

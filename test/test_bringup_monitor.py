@@ -123,3 +123,24 @@ def test_v2_is_recorded_while_avoiding_only(monitor):
     assert modes == ['avoidance', 'attraction', 'stopped', 'avoidance']
     assert v2[0] == v2[3] == 0.1 and np.isnan(v2[1]) and np.isnan(v2[2])
     assert [row[CSV_FIELDS.index('v1')] for row in monitor.rows] == [0.5] * 4
+
+
+def test_the_record_is_appended_as_it_grows_and_finished_on_close(monitor, tmp_path):
+    import csv
+    from std_msgs.msg import Float64
+    monitor.record_to(tmp_path)
+    _drive(monitor, [(0.3, 0.5), (0.35, 0.5)])
+    monitor._on_step(Float64(data=0.002))
+    monitor.flush()
+    path = tmp_path / 'trajectory.csv'
+    assert len(path.read_text().splitlines()) == 1 + 2          # header and the two samples
+    _drive(monitor, [(0.4, 0.5)])
+    monitor._on_step(Float64(data=0.003))
+    monitor.flush()
+    monitor.flush()                                              # nothing new: nothing twice
+    monitor.close_record()
+    with open(path, newline='', encoding='utf-8') as stream:
+        rows = list(csv.DictReader(stream))
+    assert [float(r['x']) for r in rows] == [0.3, 0.35, 0.4]
+    with open(tmp_path / 'steps.csv', newline='', encoding='utf-8') as stream:
+        assert [float(r['step_time']) for r in csv.DictReader(stream)] == [0.002, 0.003]
