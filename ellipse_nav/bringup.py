@@ -12,8 +12,8 @@ The real robot on a serial port, the camera tracker running elsewhere::
 
 Two robots on one graph::
 
-    bringup --sim --ns k3_1 --world config/worlds/default.yaml &
-    bringup --sim --ns k3_2 --world config/worlds/wall.yaml &
+    bringup --sim --ns k3_1 --world default &
+    bringup --sim --ns k3_2 --world wall &
 
 Every child is ``<executable> --ros-args --params-file <config> [-r __ns:=NS]``
 in its own process group; its output is prefixed ``[name]``. When a child
@@ -106,6 +106,16 @@ def parse_params_files(paths: list[Path]) -> dict[str, dict[str, Any]]:
     to ``ros__parameters``, as config/<node>.yaml does; only the values given
     change, the shipped config gives the rest.
 
+    Parameters
+    ----------
+    paths : list of pathlib.Path
+        The files, in the order given.
+
+    Returns
+    -------
+    dict
+        ``{node: {name: value}}``.
+
     Raises
     ------
     ValueError
@@ -178,35 +188,76 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
         ChildSpec('action_selector', 'action_selector', {**goal, **robot}),
         ChildSpec('navigation_controller', 'navigation_controller', {**goal, **robot}),
     ]
-    overrides = parse_params_files(args.params_file)
-    for node, values in parse_overrides(args.param).items():
-        overrides.setdefault(node, {}).update(values)
+    _apply_user_values(specs, parse_params_files(args.params_file), parse_overrides(args.param),
+                       world)
+    return specs
+
+
+GOAL_NAMES = ('goal_x', 'goal_y')
+
+
+def _apply_user_values(specs: list[ChildSpec], files: dict[str, dict[str, Any]],
+                       cli: dict[str, dict[str, Any]], world: Any) -> None:
+    """Put the user's values into ``specs``: shipped config < files < bringup's < ``--param``.
+
+    bringup's own values (``--port``, ``--goal``, the world's with ``--sim``)
+    win over a params file, which is for the rest; ``--param`` wins over
+    both. Each source is checked (names the node declares, a goal given whole)
+    and shared between the two Algorithm 1 nodes on its own, so that a
+    ``--param`` for one of them also replaces a file's value for the other.
+    A value the user gave is never lowered by :func:`world_fit`.
+
+    Raises
+    ------
+    ValueError
+        Naming the source, the node and the parameter.
+    """
     names = {s.name for s in specs}
-    for node in overrides:
-        if node not in names:
-            raise ValueError(f'--param for unknown node {node!r} (nodes: {", ".join(sorted(names))})')
-        _check_names(node, overrides[node])
-    _share(overrides)
+    for source, given in (('--params-file', files), ('--param', cli)):
+        for node, values in given.items():
+            if node not in names:
+                raise ValueError(f'{source}: unknown node {node!r} (nodes: '
+                                 f'{", ".join(sorted(names))}; the bare node name, with '
+                                 f'--ns too)')
+            _check_names(source, node, values)
+        _share(given)
     for spec in specs:
-        mine = overrides.get(spec.name, {})
-        if 'goal_x' in mine or 'goal_y' in mine:     # a goal given as a parameter is used
+        from_file = {k: v for k, v in files.get(spec.name, {}).items() if k not in spec.params}
+        mine = {**from_file, **cli.get(spec.name, {})}
+        goal = [k for k in GOAL_NAMES if k in mine]
+        if len(goal) == 1:
+            raise ValueError(f'{spec.name}: {goal[0]} given without '
+                             f'{({*GOAL_NAMES} - {goal[0]}).pop()}: give the goal whole')
+        if goal:                                   # a goal given as parameters is used
             spec.params.pop('use_goal_parameters', None)
         spec.params.update(mine)
         if world is not None and spec.name in WORLD_FITTED:
             fit = world_fit({**load_config(spec.name), **spec.params})
             spec.params.update({k: v for k, v in fit.items() if k not in mine})
-    return specs
 
 
 RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 """Parameters rclpy declares on every node (not in config/*.yaml)."""
 
 
-def _check_names(node: str, values: dict[str, Any]) -> None:
-    """Refuse a ``--param`` name ``node`` does not declare (its config lists them all).
+def _check_names(source: str, node: str, values: dict[str, Any]) -> None:
+    """Refuse a name ``node`` does not declare (its config lists them all).
 
     rclpy ignores a value for an undeclared parameter without a word, so a
     misspelt gain would run the mission on the default.
+
+    Parameters
+    ----------
+    source : str
+        ``--param`` or ``--params-file``, for the message.
+    node : str
+    values : dict
+        ``{name: value}`` given for ``node``.
+
+    Raises
+    ------
+    ValueError
+        With the closest declared names.
     """
     import difflib
     known = load_config(node)
@@ -217,7 +268,7 @@ def _check_names(node: str, values: dict[str, Any]) -> None:
             lower = {k.lower(): k for k in known}
             close = [lower[k] for k in difflib.get_close_matches(name.lower(), list(lower), n=3)]
             hint = f'; did you mean {", ".join(close)}?' if close else ''
-            raise ValueError(f'--param {node}:{name}: {node} has no parameter {name!r}{hint} '
+            raise ValueError(f'{source} {node}:{name}: {node} has no parameter {name!r}{hint} '
                              f'(its parameters are in config/{node}.yaml)')
 
 
@@ -239,10 +290,18 @@ def _share(overrides: dict[str, dict[str, Any]]) -> None:
 
 
 def influence_growth(specs: Sequence[ChildSpec]) -> float | None:
-    """R_R + Margin [m] of the controller as started (its config, then bringup's values).
+    """R_R + Margin of the controller as started (its config, then bringup's values).
 
-    What the plots add to each semi-axis for the dashed ellipses of
-    influence; None if the values are not numbers (the node refuses them).
+    Parameters
+    ----------
+    specs : sequence of ChildSpec
+        From :func:`child_specs`.
+
+    Returns
+    -------
+    float or None
+        What the plots add to each semi-axis for the dashed ellipses of
+        influence [m]; None if the values are not numbers (the node refuses them).
     """
     spec = next(s for s in specs if s.name == 'navigation_controller')
     values = {**load_config(spec.name), **spec.params}
@@ -376,7 +435,18 @@ def world_path(given: Path | None) -> Path:
     """The world file for ``--world``: a path, or the name of a shipped world.
 
     ``--world wall`` (or ``wall.yaml``) is ``config/worlds/wall.yaml`` of the
-    installed package, from any working directory; a path that exists wins.
+    installed package, from any working directory; a file of that name in
+    the working directory wins.
+
+    Parameters
+    ----------
+    given : pathlib.Path or None
+        ``--world`` as given (None: the default room).
+
+    Returns
+    -------
+    pathlib.Path
+        The absolute path of the world file.
 
     Raises
     ------
@@ -385,10 +455,10 @@ def world_path(given: Path | None) -> Path:
     """
     if given is None:
         return config_path('worlds', 'default.yaml').resolve()
-    if given.exists() or given.parent != Path('.'):
-        if not given.exists():
-            raise FileNotFoundError(f'--world {given}: no such file')
+    if given.is_file():
         return given.resolve()
+    if given.parent != Path('.') or not given.name:
+        raise FileNotFoundError(f'--world {given}: no such file')
     name = given.name if given.suffix == '.yaml' else f'{given.name}.yaml'
     shipped = config_path('worlds', name)
     if shipped.is_file():

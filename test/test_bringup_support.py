@@ -422,8 +422,10 @@ def test_a_params_file_of_one_s_own_overlays_the_config_and_param_wins(tmp_path,
     assert by['navigation_controller']['margin'] == by['action_selector']['margin'] == 0.1
     assert 'max_speed' not in by['khepera_bridge']                  # the rest: shipped config
     # a misspelt name, an unknown node or a file of the wrong shape: refused, file named
-    for text, words in (('navigation_controller:\n  ros__parameters:\n    muu: 2.0\n', "'muu'"),
-                        ('no_node:\n  ros__parameters:\n    mu: 2.0\n', 'no_node'),
+    for text, words in (('navigation_controller:\n  ros__parameters:\n    muu: 2.0\n',
+                         "--params-file navigation_controller:muu"),
+                        ('no_node:\n  ros__parameters:\n    mu: 2.0\n',
+                         "--params-file: unknown node 'no_node'"),
                         ('navigation_controller:\n  mu: 2.0\n', 'ros__parameters'),
                         ('- 1\n', 'mappings')):
         mine.write_text(text)
@@ -432,3 +434,43 @@ def test_a_params_file_of_one_s_own_overlays_the_config_and_param_wins(tmp_path,
     assert bringup.run(['--robot', '--params-file', str(tmp_path / 'nope.yaml')]) == \
         bringup.EXIT_USAGE
     assert 'nope.yaml' in capsys.readouterr().err
+
+
+def test_bringup_s_own_options_win_over_a_params_file_and_param_wins_over_both(tmp_path):
+    mine = tmp_path / 'robot.yaml'
+    mine.write_text('khepera_bridge:\n  ros__parameters:\n    port: /dev/ttyUSB0\n'
+                    '    rate_hz: 40.0\n'
+                    'navigation_controller:\n  ros__parameters:\n    goal_x: 2.0\n    goal_y: 2.0\n'
+                    '    margin: 0.1\n')
+    args = bringup.build_parser().parse_args(
+        ['--robot', '--port', '/dev/ttyUSB1', '--goal', '1.0', '1.0', '--params-file', str(mine),
+         '--param', 'action_selector:margin=0.2'])
+    by = {s.name: s.params for s in bringup.child_specs(args, None)}
+    assert by['khepera_bridge']['port'] == '/dev/ttyUSB1'        # --port, not the file's
+    assert by['khepera_bridge']['rate_hz'] == 40.0                # the file's, nothing else set it
+    for node in ('action_selector', 'navigation_controller'):
+        assert (by[node]['goal_x'], by[node]['goal_y']) == (1.0, 1.0)   # --goal
+        assert by[node]['margin'] == 0.2        # --param for one node beats the file for both
+    # without --goal, the file's goal is the goal (the robot does not wait for one)
+    args = bringup.build_parser().parse_args(['--robot', '--params-file', str(mine)])
+    by = {s.name: s.params for s in bringup.child_specs(args, None)}
+    for node in ('action_selector', 'navigation_controller'):
+        assert (by[node]['goal_x'], by[node]['goal_y']) == (2.0, 2.0)
+        assert 'use_goal_parameters' not in by[node]
+
+
+def test_half_a_goal_is_refused(capsys):
+    # goal_x alone would send a real robot towards the simulated room's goal_y
+    assert bringup.run(['--robot', '--param', 'navigation_controller:goal_x=1.0']) == \
+        bringup.EXIT_USAGE
+    assert 'goal_x given without goal_y' in capsys.readouterr().err
+
+
+def test_a_directory_of_a_shipped_world_s_name_does_not_hide_it(tmp_path, monkeypatch):
+    from ellipse_nav.resources import config_path
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / 'wall').mkdir()
+    assert bringup.world_path(Path('wall')) == config_path('worlds', 'wall.yaml').resolve()
+    for bad in ('.', ''):
+        with pytest.raises(FileNotFoundError, match='no such file'):
+            bringup.world_path(Path(bad))
