@@ -82,6 +82,16 @@ def test_the_survey_s_world_flags_make_its_worlds_and_fit_its_robot(tmp_path, ca
     meta = json.loads((out / 'results.json').read_text())['meta']
     assert meta['options']['robot'] == [0.04, 0.06]           # the methods' gains fit it
     assert meta['survey']['arena'] == [0.0, 2.0, 0.0, 1.5]
+    # the report's command makes the same worlds again
+    report = (out / 'report.md').read_text()
+    for flag in ('--arena 0 2 0 1.5', '--start 0.3 0.4', '--target 1.6 1.1',
+                 '--target-radius 0.06', '--robot-radius 0.04', '--a-range 0.1 0.15',
+                 '--b-min 0.08', '--keep-out 0.1'):
+        assert flag in report, flag
+    # a keep-out that leaves no room is refused, not drawn forever
+    assert cli.main(['survey', '--runs', '1', '--obstacles', '3', '--keep-out', '20', '--out',
+                     str(tmp_path / 'full'), '--no-progress']) == 2
+    assert 'obstacles fit' in capsys.readouterr().err
     # a start outside the arena is refused with the reason, before anything runs
     assert cli.main(['survey', '--runs', '1', '--start', '6', '0.5', '--out',
                      str(tmp_path / 'bad'), '--no-progress']) == 2

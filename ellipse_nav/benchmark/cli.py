@@ -146,6 +146,7 @@ def _add_world_options(p: argparse.ArgumentParser) -> None:
 
 
 def _survey_config(args) -> SurveyConfig:
+    """The survey's worlds from the parsed flags (:func:`_add_world_options`)."""
     return SurveyConfig(n_obstacles=args.obstacles, arena=tuple(args.arena),
                         start_xy=tuple(args.start), target_xy=tuple(args.target),
                         target_radius=args.target_radius, robot_radius=args.robot_radius,

@@ -13,6 +13,7 @@ import numpy as np
 
 from ellipse_nav.benchmark.oracle import MAX_CELLS
 from ellipse_nav.benchmark.survey import METHODS, SurveyOptions
+from ellipse_nav.benchmark.worlds import SurveyConfig
 from ellipse_nav.core.control import NavGains
 from ellipse_nav.core.simulation import STUCK_TIME
 
@@ -321,6 +322,7 @@ def _regen_flags(meta: dict) -> str:
         flags.append(f'--obstacles {survey["n_obstacles"]}')
     if survey.get('seed', 0) != 0:
         flags.append(f'--seed {survey["seed"]}')
+    flags += _world_flags(survey)
     if opt['perception'] != 'ellipse':
         flags.append(f'--perception {opt["perception"]}')
     if tuple(opt['noise']) != tuple(d.noise):
@@ -338,6 +340,27 @@ def _regen_flags(meta: dict) -> str:
     if not opt.get('replan', False):
         flags.append('--no-replan')
     return ''.join(f' {f}' for f in flags)
+
+
+WORLD_FLAGS = (('arena', '--arena'), ('start_xy', '--start'), ('target_xy', '--target'),
+               ('target_radius', '--target-radius'), ('robot_radius', '--robot-radius'),
+               ('a_range', '--a-range'), ('b_min', '--b-min'), ('margin', '--keep-out'))
+"""``SurveyConfig`` fields and the ``benchmark survey`` flags that set them."""
+
+
+def _world_flags(survey: dict) -> list[str]:
+    """The world flags of a survey's ``meta['survey']`` that differ from ``SurveyConfig()``."""
+    default = SurveyConfig()
+    flags = []
+    for field, flag in WORLD_FLAGS:
+        if field not in survey:                  # results made before the flags: the defaults
+            continue
+        value, d = survey[field], getattr(default, field)
+        if np.ndim(d) == 0 and float(value) != d:
+            flags.append(f'{flag} {float(value):g}')
+        elif np.ndim(d) and [float(v) for v in value] != [float(v) for v in d]:
+            flags.append(f'{flag} ' + ' '.join(f'{float(v):g}' for v in value))
+    return flags
 
 
 def _stuck_roam(opt: dict) -> float:

@@ -129,7 +129,18 @@ def world_robot(worlds: Sequence) -> tuple[float, float] | None:
 
 
 def robot_option(robot_radius: float, target_radius: float) -> tuple[float, float] | None:
-    """``SurveyOptions.robot`` for one robot [m]: None for the defaults' own."""
+    """``SurveyOptions.robot`` for one robot.
+
+    Parameters
+    ----------
+    robot_radius, target_radius : float
+        R_R and R_T [m].
+
+    Returns
+    -------
+    tuple of float or None
+        ``(robot_radius, target_radius)``; None for the defaults' own robot.
+    """
     d = control.NavGains()
     if (robot_radius, target_radius) == (d.robot_radius, d.target_radius):
         return None

@@ -77,6 +77,11 @@ class SurveyConfig:
                                  f'{self.arena} by the robot radius {r}')
 
 
+MAX_DRAW_ROUNDS = 1000
+"""Rounds of candidate draws a world may take (the default survey needs 1-3): a keep-out
+or arena that leaves no room is an error, not a hang."""
+
+
 def random_world(index: int, seed: int, config: SurveyConfig = SurveyConfig()) -> World:
     """Draw world ``index`` of the survey seeded by ``seed``.
 
@@ -94,7 +99,9 @@ def random_world(index: int, seed: int, config: SurveyConfig = SurveyConfig()) -
     keep_out = np.array([config.start_xy, config.target_xy], dtype=float)
     clearance = config.robot_radius + config.margin
     rows: list = []
-    while len(rows) < config.n_obstacles:
+    for _ in range(MAX_DRAW_ROUNDS):
+        if len(rows) >= config.n_obstacles:
+            break
         m = 2 * (config.n_obstacles - len(rows)) + 4
         a = rng.uniform(*config.a_range, m)
         b = config.b_min + rng.uniform(0.0, 1.0, m) * (a - config.b_min)
@@ -102,6 +109,11 @@ def random_world(index: int, seed: int, config: SurveyConfig = SurveyConfig()) -
                          rng.uniform(-np.pi, np.pi, m)], -1)
         d = _ellipse.distance_only(cand[:, None, :], keep_out[None, :, :])
         rows.extend(cand[np.all(d >= clearance, axis=1)][: config.n_obstacles - len(rows)])
+    else:
+        if len(rows) < config.n_obstacles:
+            raise ValueError(f'only {len(rows)} of {config.n_obstacles} obstacles fit in the arena '
+                             f'{config.arena} outside the keep-out of R_R + {config.margin} m '
+                             f'round the start and the target ({MAX_DRAW_ROUNDS} rounds of draws)')
     obstacles = np.array(rows, dtype=float).reshape(-1, 5)
     return World(name=f'survey-s{seed}-{index:04d}', arena=np.array(config.arena, dtype=float),
                  robot=np.array([*config.start_xy, rng.uniform(-np.pi, np.pi)]),
