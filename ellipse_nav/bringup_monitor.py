@@ -183,6 +183,8 @@ class MonitorNode(Node):
             if msg.data != self.mode:
                 self.modes_seen.append((self.now(), msg.data))
             self.mode = msg.data
+            if msg.data != 'avoidance':
+                self.v2 = math.nan       # the next avoidance phase starts without the last V2
             if msg.data in ('attraction', 'avoidance') and self.moving_since is None:
                 self.moving_since = self.now()
             if msg.data == 'reached' and self.reached_at is None and self.moving_since is not None:

@@ -144,3 +144,15 @@ def test_the_record_is_appended_as_it_grows_and_finished_on_close(monitor, tmp_p
     assert [float(r['x']) for r in rows] == [0.3, 0.35, 0.4]
     with open(tmp_path / 'steps.csv', newline='', encoding='utf-8') as stream:
         assert [float(r['step_time']) for r in csv.DictReader(stream)] == [0.002, 0.003]
+
+
+def test_a_new_avoidance_phase_does_not_start_with_the_last_phase_s_v2(monitor):
+    from std_msgs.msg import Float64, String
+    monitor._on_mode(String(data='avoidance'))
+    monitor._on_v2(Float64(data=0.3))
+    _drive(monitor, [(0.3, 0.5)])
+    monitor._on_mode(String(data='attraction'))
+    monitor._on_mode(String(data='avoidance'))       # no V2 of this phase yet
+    _drive(monitor, [(0.3, 0.5)])
+    v2 = [row[CSV_FIELDS.index('v2')] for row in monitor.rows]
+    assert v2[0] == 0.3 and np.isnan(v2[1])
