@@ -141,24 +141,34 @@ class Spinner:
         self._executor = executor
         self._context = context
         self._period = period
+        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
-        while self._context.ok():
+        while self._context.ok() and not self._stop.is_set():
             try:
                 self._executor.spin_once(timeout_sec=self._period)
-            except Exception as exc:  # noqa: BLE001 - kept for join()
-                if self._context.ok():
+            except Exception as exc:  # noqa: BLE001 - kept for raise_error()
+                if self._context.ok() and not self._stop.is_set():
                     self.error = exc
                 return
 
-    def join(self, timeout: float = 2.0) -> None:
-        """Wait for the thread (call after shutting the context down); raise a callback's error."""
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop spinning and wait for the thread (before destroying the nodes)."""
+        self._stop.set()
         self._thread.join(timeout)
+
+    def raise_error(self) -> None:
+        """Raise what a callback raised, if one did."""
         if self.error is not None:
             raise AssertionError(f'a callback raised in the spin thread: {self.error!r}') \
                 from self.error
+
+    def join(self, timeout: float = 2.0) -> None:
+        """Wait for the thread (after shutting the context down); raise a callback's error."""
+        self._thread.join(timeout)
+        self.raise_error()
 
 
 class LogRecorder:
@@ -217,7 +227,10 @@ class Probe:
         return wait_until(lambda: endpoint.get_publisher_count() > 0, timeout)
 
     def close(self) -> None:
-        """Shut the context down, join the spin thread; raise what a callback raised."""
+        """Shut the context down, join the spin thread; raise what a callback raised.
+
+        It may raise: call it after the rest of a clean-up (or in a ``finally``).
+        """
         self.context.try_shutdown()
         self.spinner.join()
 

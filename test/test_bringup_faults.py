@@ -126,8 +126,8 @@ class Mission:
                 self.proc.wait(10.0)
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
-        self.probe.close()
         self._log.close()
+        self.probe.close()
 
 
 def _alive(pid: int) -> bool:

@@ -70,8 +70,8 @@ def fake(tmp_path_factory):
     finally:
         if port is not None:
             port.close()
-        probe.close()
         proc.stop()
+        probe.close()
     assert not os.path.lexists(device), 'the device link must go with the node'
 
 

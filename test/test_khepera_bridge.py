@@ -104,16 +104,16 @@ class Rig:
     def _stream(self):
         command = self.command
         if command is not None:
+            self.published.append(time.time())     # before: never later than the send
             self.cmd_pub.publish(command)
-            self.published.append(time.time())
 
     def send(self, v, w):
         """Publish at once, then keep streaming at 20 Hz."""
         msg = Twist()
         msg.linear.x, msg.angular.z = float(v), float(w)
         self.command = msg
-        self.cmd_pub.publish(msg)
         self.published.append(time.time())
+        self.cmd_pub.publish(msg)
 
     def silence(self):
         """Stop publishing cmd_vel; return the wall time of the last publish (upper bound)."""
@@ -160,9 +160,9 @@ def clean(tmp_path_factory):
             bridge.log() + fake.log()
         yield rig, fake, bridge, trace
     finally:
-        rig.probe.close()
         bridge.stop()
         fake.stop()
+        rig.probe.close()
 
 
 def test_obstacle_5cm_ahead_reads_on_the_front_sensors_and_inf_behind(clean):
@@ -350,10 +350,10 @@ def faulty(tmp_path_factory):
             bridge.log() + fake.log()
         yield rig, fake, bridge, trace
     finally:
-        rig.probe.close()
         bridge.stop()
         if fake is not None:
             fake.stop()
+        rig.probe.close()
 
 
 def test_bridge_survives_garbage_drops_and_a_disconnect(faulty):
@@ -450,12 +450,12 @@ def test_a_slow_serial_link_is_reported(tmp_path):
                 and 'below rate_hz 50' in rig.diagnostics[-1].status[0].message
         assert rig.probe.wait_for(warned, 30.0), bridge.log()
         assert float(rig.diag_values()['cycle_rate_hz']) < 0.8 * 50.0
-        assert 'latency timer' in bridge.log()
+        assert 'lower its latency timer' in bridge.log()
     finally:
-        rig.probe.close()
         if bridge is not None:
             bridge.stop()
         fake.stop()
+        rig.probe.close()
 
 
 def test_slow_link_judges_the_last_100_cycles_of_a_connected_link():
@@ -470,7 +470,7 @@ def test_slow_link_judges_the_last_100_cycles_of_a_connected_link():
                      50.0) is None                      # its own ERROR says more
     why = slow_link(LinkStats(state='connected', cycle_rate=18.0, cycle_stamps=stamps,
                               latencies=[0.017] * 10), 50.0)
-    assert '18.0 Hz' in why and '17.0 ms' in why and 'latency timer' in why
+    assert '18.0 Hz' in why and '17.0 ms' in why and 'lower its latency timer' in why
     # fast round trips in a slow cycle: the host, not the link (simulation on a loaded machine)
     why = slow_link(LinkStats(state='connected', cycle_rate=36.0, cycle_stamps=stamps,
                               latencies=[0.004] * 10), 50.0)

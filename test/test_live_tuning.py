@@ -76,8 +76,10 @@ def harness(tmp_path_factory):
     h = Harness(probe)
     assert probe.wait_matched(h.pose_pub, 15.0), proc.log()
     yield h
-    probe.close()
-    assert proc.stop() == 0, proc.log()
+    try:
+        assert proc.stop() == 0, proc.log()
+    finally:
+        probe.close()
 
 
 def test_valid_change_takes_effect_on_the_next_steps(harness):

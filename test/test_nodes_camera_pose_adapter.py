@@ -145,10 +145,11 @@ class Rig:
             return [p for tt, p in self.poses if tt > t]
 
     def close(self):
+        self.spinner.stop()               # no callback runs while the nodes go
         self.adapter.destroy_node()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
-        self.spinner.join()
+        self.spinner.raise_error()
 
 
 @pytest.fixture()

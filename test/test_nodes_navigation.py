@@ -72,10 +72,11 @@ class Rig:
         return self.node.get_clock().now().to_msg()
 
     def close(self):
+        self.spinner.stop()               # no callback runs while the nodes go
         self.dut.destroy_node()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
-        self.spinner.join()
+        self.spinner.raise_error()
 
 
 # ------------------------------------------------------------------ estimator
