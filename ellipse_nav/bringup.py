@@ -311,6 +311,27 @@ def influence_growth(specs: Sequence[ChildSpec]) -> float | None:
         return None
 
 
+def robot_radii(specs: Sequence[ChildSpec]) -> tuple[float, float]:
+    """R_R and R_T [m] of the controller as started, for a real robot's plot.
+
+    Parameters
+    ----------
+    specs : sequence of ChildSpec
+        From :func:`child_specs`.
+
+    Returns
+    -------
+    (float, float)
+        The defaults (0.065, 0.05) where the values are not numbers.
+    """
+    spec = next(s for s in specs if s.name == 'navigation_controller')
+    values = {**load_config(spec.name), **spec.params}
+    try:
+        return float(values['robot_radius']), float(values['target_radius'])
+    except (KeyError, TypeError, ValueError):
+        return 0.065, 0.05
+
+
 WORLD_FITTED = ('action_selector', 'navigation_controller')
 """Nodes whose bounded gains :func:`world_fit` lowers to a simulated world's radii."""
 
@@ -499,7 +520,8 @@ def run(argv: list[str] | None = None) -> int:
             from ellipse_nav.bringup_monitor import MissionMonitor
             monitor = MissionMonitor(args.ns, world, sim=args.sim,
                                      goal=tuple(args.goal) if args.goal else None,
-                                     influence=influence_growth(specs))
+                                     influence=influence_growth(specs),
+                                     robot=robot_radii(specs))
             if args.record:
                 monitor.record_to(args.record)    # streamed: a killed bringup keeps its record
             monitor.start()

@@ -145,10 +145,14 @@ class MonitorNode(Node):
         self.create_subscription(Float64, 'nav/lyapunov/attraction', self._on_v1, qos.PROBE)
         self.create_subscription(Float64, 'nav/lyapunov/avoidance', self._on_v2, qos.PROBE)
         self.create_subscription(Float64, 'nav/step_time', self._on_step, qos.RECORD)  # none lost
+        self.perceived_raw: bytes | None = None
         if sim:
             self.create_subscription(PoseStamped, 'sim/pose', self._on_truth, qos.SENSOR)
             self.create_subscription(MarkerArray, 'sim/obstacles', self._on_sim_obstacles,
                                      qos.LATCHED)
+        else:   # no truth on the robot: the plot draws what the estimator saw last
+            self.create_subscription(MarkerArray, 'obstacles', self._on_perceived, qos.LATCHED,
+                                     raw=True)
 
     def now(self) -> float:
         """Seconds since the monitor started [s]."""
@@ -225,6 +229,9 @@ class MonitorNode(Node):
             self.step_t.append(self.now())
             self.step_s.append(value)
 
+    def _on_perceived(self, raw: bytes) -> None:
+        self.perceived_raw = raw           # kept as bytes: read once, for the plot
+
     def _on_sim_obstacles(self, msg: MarkerArray) -> None:
         ellipses, _ = conversions.marker_array_to_ellipses(msg)
         with self.lock:
@@ -286,12 +293,16 @@ class MissionMonitor:
     influence : float or None
         R_R + Margin of the controller [m], for the plots' ellipses of
         influence (None: not drawn).
+    robot : (float, float)
+        R_R and R_T [m] for a real robot's plot (a world gives its own).
     """
 
     def __init__(self, ns: str, world: Any, sim: bool, goal: tuple[float, float] | None,
-                 influence: float | None = None) -> None:
+                 influence: float | None = None, robot: tuple[float, float] = (0.065, 0.05)
+                 ) -> None:
         self.world = world
         self.influence = influence
+        self.robot = robot
         self.goal = np.asarray(goal if goal is not None else
                                (world.target if world is not None else (math.nan, math.nan)),
                                dtype=float)
@@ -403,14 +414,23 @@ class MissionMonitor:
         except Exception as exc:  # noqa: BLE001 - a plot must not lose the CSV
             log(f'plots not written: {exc}')
 
+    def _perceived_world(self, rows: list) -> Any:
+        """The real robot's plot world: the estimated path and the obstacles perceived last."""
+        from ellipse_nav.bringup_plots import perceived_world
+        obstacles, keys = np.zeros((0, 5)), []
+        if self.node.perceived_raw is not None:
+            try:
+                obstacles, keys = conversions.raw_marker_array_to_ellipses(self.node.perceived_raw)
+            except Exception as exc:  # noqa: BLE001 - a plot without obstacles, said so
+                print(f'[bringup] the last obstacles message was not readable ({exc}): '
+                      'plotted without obstacles', flush=True)
+        return perceived_world(rows, obstacles, keys, self.goal, *self.robot)
+
     def _plot(self, directory: Path) -> None:
         from ellipse_nav.bringup_plots import write_plots
         with self.node.lock:
             rows = list(self.node.rows)
-        if self.world is None:
-            print('[bringup] no plots on the real robot (they draw the simulated world); '
-                  'the CSV files hold the run', flush=True)
-            return
-        for path in write_plots(directory, rows, self.world, self.goal, self.final_outcome,
+        world = self.world if self.world is not None else self._perceived_world(rows)
+        for path in write_plots(directory, rows, world, self.goal, self.final_outcome,
                                 influence=self.influence):
             print(f'[bringup] wrote {path}', flush=True)

@@ -74,6 +74,57 @@ def mission_time(rows: Sequence[tuple], t: np.ndarray, outcome: str) -> float:
     return float(t[end] - t[start])
 
 
+PLOT_BORDER = 0.3
+"""[m] room round the estimated path and the perceived obstacles in a real robot's plot."""
+
+
+def perceived_world(rows: Sequence[tuple], obstacles: np.ndarray, keys: Sequence[tuple],
+                    goal: np.ndarray, robot_radius: float, target_radius: float) -> Any:
+    """The world a real robot's run is drawn in: its estimated path, the obstacles it saw.
+
+    Parameters
+    ----------
+    rows : sequence of tuples
+        ``bringup_monitor.CSV_FIELDS`` rows; on the real robot ``x, y, theta``
+        are the estimated pose (there is no ground truth).
+    obstacles : numpy.ndarray, shape (M, 5)
+        The last obstacle set the estimator published [m, m, m, m, rad].
+    keys : sequence of (ns, id)
+        Their markers' keys; the ``walls`` (a room's sides, ellipses metres
+        long) are left out: the arena's sides show them.
+    goal : numpy.ndarray, shape (2,)
+        [m]; NaN if none was given.
+    robot_radius, target_radius : float
+        [m].
+
+    Returns
+    -------
+    ellipse_nav.core.world.World
+        Arena: the box round the path, the obstacles and the goal, plus
+        :data:`PLOT_BORDER`.
+    """
+    from ellipse_nav.core.world import World
+    obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 5)
+    keep = np.array([ns != 'walls' for ns, _ in keys], dtype=bool).reshape(-1)
+    obstacles = obstacles[keep] if len(keep) == len(obstacles) else obstacles
+    xy = np.array([(r[1], r[2]) for r in rows], dtype=float).reshape(-1, 2)
+    points = [xy[np.all(np.isfinite(xy), axis=1)],
+              obstacles[:, :2] - obstacles[:, 2:3], obstacles[:, :2] + obstacles[:, 2:3]]
+    goal = np.asarray(goal, dtype=float)
+    if np.all(np.isfinite(goal)):
+        points.append(goal[None])
+    box = np.concatenate(points) if sum(len(p) for p in points) else np.zeros((1, 2))
+    lo, hi = box.min(axis=0) - PLOT_BORDER, box.max(axis=0) + PLOT_BORDER
+    start = next((np.array(r[1:4], dtype=float) for r in rows
+                  if np.all(np.isfinite(r[1:4]))), np.array([*lo + PLOT_BORDER, 0.0]))
+    return World(name='robot (estimated path, obstacles perceived last)',
+                 arena=np.array([lo[0], hi[0], lo[1], hi[1]]), robot=start,
+                 robot_radius=float(robot_radius),
+                 target=goal if np.all(np.isfinite(goal)) else start[:2],
+                 target_radius=float(target_radius), obstacles=obstacles,
+                 velocities=np.zeros((len(obstacles), 2)))
+
+
 def write_plots(directory: Path, rows: Sequence[tuple], world: Any, goal: np.ndarray,
                 outcome: str = 'reached', influence: float | None = None) -> list[Path]:
     """Write ``trajectory.png`` and ``lyapunov.png``; return their paths.

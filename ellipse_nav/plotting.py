@@ -10,6 +10,7 @@
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Mapping
 
@@ -181,10 +182,11 @@ def plot_trajectory(world: World, result: SimResult, path, *, index: int = 0,
               fontsize=8, frameon=False)
     m = result.metrics(index)
     clear = m['min_clearance']
+    clear_text = (f'min clearance {clear * 100:.1f} cm' if clear is not None
+                  and math.isfinite(clear) else 'clearance not known (no ground truth)')
     ax.set_title(title or (
         f'{world.name}: {result.method} limit cycles, {result.perception} perception\n'
-        f'{m["outcome"]} at t = {m["time"]:.1f} s, path {m["path_length"]:.2f} m, '
-        f'min clearance {clear * 100 if clear is not None else float("nan"):.1f} cm'))
+        f'{m["outcome"]} at t = {m["time"]:.1f} s, path {m["path_length"]:.2f} m, {clear_text}'))
     return _save(fig, path)
 
 

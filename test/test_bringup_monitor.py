@@ -5,6 +5,8 @@ each test knows exactly where the true disc was.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import rclpy
@@ -156,3 +158,37 @@ def test_a_new_avoidance_phase_does_not_start_with_the_last_phase_s_v2(monitor):
     _drive(monitor, [(0.3, 0.5)])
     v2 = [row[CSV_FIELDS.index('v2')] for row in monitor.rows]
     assert v2[0] == 0.3 and np.isnan(v2[1])
+
+
+def test_a_real_robot_s_record_is_plotted_with_the_obstacles_it_perceived_last(monitor,
+                                                                               tmp_path):
+    # no world on the robot: the plot draws the estimated path and the last `obstacles`
+    from rclpy.serialization import serialize_message
+    from ellipse_nav import conversions
+    from ellipse_nav.bringup_plots import perceived_world
+    mission = MissionMonitor('', None, sim=False, goal=(1.5, 0.5), influence=0.145,
+                             robot=(0.065, 0.05))
+    mission.start()
+    try:
+        seen = np.array([[1.0, 0.6, 0.2, 0.05, 0.3], [1.0, -3.0, 4.0, 0.01, 0.0]])
+        from builtin_interfaces.msg import Time
+        msg = conversions.ellipses_to_marker_array(seen, [0, 1], 'ir', 'world', Time(),
+                                                   delete_first=False)
+        msg.markers[1].ns = 'walls'                     # a room's side: not drawn as one
+        mission.node.perceived_raw = bytes(serialize_message(msg))
+        mission.node.rows = [(0.1 * i, 0.2 + 0.1 * i, 0.3, 0.0, 0.2 + 0.1 * i, 0.3, 0.0,
+                              'attraction', 0.2, 0.0, 0.5, math.nan, math.nan)
+                             for i in range(12)]
+        world = mission._perceived_world(mission.node.rows)
+        np.testing.assert_allclose(world.obstacles, seen[:1])
+        assert world.arena[0] <= 0.2 - 0.3 and world.arena[1] >= 1.5 + 0.3   # path and goal
+        assert list(world.target) == [1.5, 0.5] and list(world.robot) == [0.2, 0.3, 0.0]
+        mission._plot(tmp_path)
+        for name in ('trajectory.png', 'lyapunov.png'):
+            assert (tmp_path / name).stat().st_size > 0
+        # nothing perceived, no goal: still a plot of the path
+        empty = perceived_world(mission.node.rows, np.zeros((0, 5)), [],
+                                np.array([np.nan, np.nan]), 0.065, 0.05)
+        assert empty.n_obstacles == 0 and empty.arena[1] > empty.arena[0]
+    finally:
+        mission.shutdown()
