@@ -289,8 +289,18 @@ def _share(overrides: dict[str, dict[str, Any]]) -> None:
                 overrides.setdefault(other, {})[name] = value
 
 
+def _controller_lengths(specs: Sequence[ChildSpec], *names: str) -> list[float] | None:
+    """The controller's ``names`` as started (config, then bringup's) [m]; None: not numbers."""
+    spec = next(s for s in specs if s.name == 'navigation_controller')
+    values = {**load_config(spec.name), **spec.params}
+    try:
+        return [float(values[n]) for n in names]
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
 def influence_growth(specs: Sequence[ChildSpec]) -> float | None:
-    """R_R + Margin of the controller as started (its config, then bringup's values).
+    """R_R + Margin of the controller as started, for the plots' ellipses of influence.
 
     Parameters
     ----------
@@ -300,19 +310,15 @@ def influence_growth(specs: Sequence[ChildSpec]) -> float | None:
     Returns
     -------
     float or None
-        What the plots add to each semi-axis for the dashed ellipses of
-        influence [m]; None if the values are not numbers (the node refuses them).
+        What the plots add to each semi-axis [m]; None if the values are not
+        numbers (the node refuses them).
     """
-    spec = next(s for s in specs if s.name == 'navigation_controller')
-    values = {**load_config(spec.name), **spec.params}
-    try:
-        return float(values['robot_radius']) + float(values['margin'])
-    except (KeyError, TypeError, ValueError):
-        return None
+    values = _controller_lengths(specs, 'robot_radius', 'margin')
+    return None if values is None else values[0] + values[1]
 
 
 def robot_radii(specs: Sequence[ChildSpec]) -> tuple[float, float]:
-    """R_R and R_T [m] of the controller as started, for a real robot's plot.
+    """R_R and R_T of the controller as started, for a real robot's plot.
 
     Parameters
     ----------
@@ -322,14 +328,10 @@ def robot_radii(specs: Sequence[ChildSpec]) -> tuple[float, float]:
     Returns
     -------
     (float, float)
-        The defaults (0.065, 0.05) where the values are not numbers.
+        [m]; the defaults (0.065, 0.05) where the values are not numbers.
     """
-    spec = next(s for s in specs if s.name == 'navigation_controller')
-    values = {**load_config(spec.name), **spec.params}
-    try:
-        return float(values['robot_radius']), float(values['target_radius'])
-    except (KeyError, TypeError, ValueError):
-        return 0.065, 0.05
+    values = _controller_lengths(specs, 'robot_radius', 'target_radius')
+    return (0.065, 0.05) if values is None else (values[0], values[1])
 
 
 WORLD_FITTED = ('action_selector', 'navigation_controller')
