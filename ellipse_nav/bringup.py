@@ -81,7 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--world', type=Path, default=None,
                    help='world file for --sim, or the name of a shipped one (default, wall, '
                         'u_trap, moving; default: default)')
-    p.add_argument('--port', default='/dev/ttyUSB0', help='serial port of the real robot')
+    p.add_argument('--port', default=None,
+                   help=f'serial port of the real robot (default: a params file\'s '
+                        f'khepera_bridge port, else {ROBOT_PORT})')
     p.add_argument('--ns', default='', help='namespace of this robot, e.g. k3_1')
     p.add_argument('--goal', nargs=2, type=float, metavar=('X', 'Y'), default=None,
                    help='target centre [m] (default: the world target with --sim; with '
@@ -154,8 +156,13 @@ def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
     return out
 
 
+ROBOT_PORT = '/dev/ttyUSB0'
+"""The real robot's port when neither ``--port`` nor a params file gives one."""
+
+
 def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     """Return the children in start order for the parsed arguments."""
+    files, cli = parse_params_files(args.params_file), parse_overrides(args.param)
     goal: dict[str, Any] = {}
     robot: dict[str, Any] = {}
     if args.goal is not None:
@@ -180,7 +187,7 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
                                ready_timeout=15.0))
         port = device
     else:
-        port = args.port
+        port = args.port or files.get('khepera_bridge', {}).get(BRIDGE_PORT_PARAM) or ROBOT_PORT
     specs += [
         ChildSpec('khepera_bridge', 'khepera_bridge', {BRIDGE_PORT_PARAM: port}),
         ChildSpec('camera_pose_adapter', 'camera_pose_adapter', camera_sizes(world)),
@@ -188,9 +195,31 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
         ChildSpec('action_selector', 'action_selector', {**goal, **robot}),
         ChildSpec('navigation_controller', 'navigation_controller', {**goal, **robot}),
     ]
-    _apply_user_values(specs, parse_params_files(args.params_file), parse_overrides(args.param),
-                       world)
+    _apply_user_values(specs, files, cli, world)
     return specs
+
+
+def mission_goal(specs: Sequence[ChildSpec]) -> tuple[float, float] | None:
+    """The goal the controller starts with ``(x, y)`` [m], or None if it waits for one.
+
+    Parameters
+    ----------
+    specs : sequence of ChildSpec
+        From :func:`child_specs` (``--goal``, the world's target, or a goal
+        given as parameters).
+
+    Returns
+    -------
+    (float, float) or None
+    """
+    spec = next(s for s in specs if s.name == 'navigation_controller')
+    values = {**load_config(spec.name), **spec.params}
+    if not values.get('use_goal_parameters', True):
+        return None
+    try:
+        return float(values['goal_x']), float(values['goal_y'])
+    except (KeyError, TypeError, ValueError):
+        return None
 
 
 GOAL_NAMES = ('goal_x', 'goal_y')
@@ -220,16 +249,18 @@ def _apply_user_values(specs: list[ChildSpec], files: dict[str, dict[str, Any]],
                                  f'{", ".join(sorted(names))}; the bare node name, with '
                                  f'--ns too)')
             _check_names(source, node, values)
+            half = [k for k in GOAL_NAMES if k in values]
+            if len(half) == 1:
+                raise ValueError(f'{source} {node}:{half[0]} without '
+                                 f'{({*GOAL_NAMES} - {half[0]}).pop()}: give the goal whole')
         _share(given)
     for spec in specs:
-        from_file = {k: v for k, v in files.get(spec.name, {}).items() if k not in spec.params}
+        # bringup's own values win over a file, but its "wait for a goal" is only a default
+        from_file = {k: v for k, v in files.get(spec.name, {}).items()
+                     if k not in spec.params or k == 'use_goal_parameters'}
         mine = {**from_file, **cli.get(spec.name, {})}
-        goal = [k for k in GOAL_NAMES if k in mine]
-        if len(goal) == 1:
-            raise ValueError(f'{spec.name}: {goal[0]} given without '
-                             f'{({*GOAL_NAMES} - {goal[0]}).pop()}: give the goal whole')
-        if goal:                                   # a goal given as parameters is used
-            spec.params.pop('use_goal_parameters', None)
+        if any(k in mine for k in GOAL_NAMES) and 'use_goal_parameters' not in mine:
+            spec.params.pop('use_goal_parameters', None)   # a goal given as parameters is used
         spec.params.update(mine)
         if world is not None and spec.name in WORLD_FITTED:
             fit = world_fit({**load_config(spec.name), **spec.params})
@@ -503,9 +534,10 @@ def run(argv: list[str] | None = None) -> int:
         elif args.world is not None:
             raise ValueError('--world is for --sim: a real room is given to ellipse_estimator '
                              '(walls, arena, static_map parameters)')
-        elif args.until_goal and args.goal is None:
-            raise ValueError('--robot --until-goal needs --goal X Y')
         specs = child_specs(args, world)
+        if args.robot and args.until_goal and mission_goal(specs) is None:
+            raise ValueError('--robot --until-goal needs a goal: --goal X Y (or goal_x and '
+                             'goal_y in a params file or --param)')
         if args.record:
             args.record.mkdir(parents=True, exist_ok=True)    # a bad --record fails now
     except (ValueError, OSError) as exc:
@@ -521,16 +553,21 @@ def run(argv: list[str] | None = None) -> int:
         if args.until_goal or args.record:
             from ellipse_nav.bringup_monitor import MissionMonitor
             monitor = MissionMonitor(args.ns, world, sim=args.sim,
-                                     goal=tuple(args.goal) if args.goal else None,
+                                     goal=mission_goal(specs),
                                      influence=influence_growth(specs),
                                      robot=robot_radii(specs))
             if args.record:
-                monitor.record_to(args.record)    # streamed: a killed bringup keeps its record
+                try:
+                    monitor.record_to(args.record)   # streamed: a killed bringup keeps its record
+                except OSError as exc:
+                    print(f'[bringup] error: --record {args.record}: {exc}', file=sys.stderr)
+                    args.record = None
+                    return EXIT_USAGE
             monitor.start()
         code = start_all(sup, specs, stop, monitor, args)
         if code is None:
             sup.log(f'all {len(specs)} nodes started in namespace {sup.ns}')
-            if args.robot and args.goal is None:
+            if args.robot and mission_goal(specs) is None:
                 sup.log(f'no --goal: the robot stands still until a goal arrives on '
                         f'{sup.ns.rstrip("/")}/goal (geometry_msgs/PoseStamped)')
             code = supervise(sup, stop, monitor, args)

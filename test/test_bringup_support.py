@@ -463,7 +463,7 @@ def test_half_a_goal_is_refused(capsys):
     # goal_x alone would send a real robot towards the simulated room's goal_y
     assert bringup.run(['--robot', '--param', 'navigation_controller:goal_x=1.0']) == \
         bringup.EXIT_USAGE
-    assert 'goal_x given without goal_y' in capsys.readouterr().err
+    assert '--param navigation_controller:goal_x without goal_y' in capsys.readouterr().err
 
 
 def test_a_directory_of_a_shipped_world_s_name_does_not_hide_it(tmp_path, monkeypatch):
@@ -474,3 +474,28 @@ def test_a_directory_of_a_shipped_world_s_name_does_not_hide_it(tmp_path, monkey
     for bad in ('.', ''):
         with pytest.raises(FileNotFoundError, match='no such file'):
             bringup.world_path(Path(bad))
+
+
+def test_a_params_file_gives_the_port_and_the_goal_and_may_keep_the_robot_waiting(tmp_path):
+    from ellipse_nav.bringup import ROBOT_PORT, mission_goal
+    mine = tmp_path / 'robot.yaml'
+    mine.write_text('khepera_bridge:\n  ros__parameters:\n    port: /dev/ttyACM0\n'
+                    'navigation_controller:\n  ros__parameters:\n    goal_x: 1.5\n'
+                    '    goal_y: 0.5\n')
+    args = bringup.build_parser().parse_args(['--robot', '--params-file', str(mine)])
+    specs = bringup.child_specs(args, None)
+    by = {s.name: s.params for s in specs}
+    assert by['khepera_bridge']['port'] == '/dev/ttyACM0'          # no --port: the file's
+    assert mission_goal(specs) == (1.5, 0.5)                        # the monitor judges it
+    args = bringup.build_parser().parse_args(['--robot'])
+    specs = bringup.child_specs(args, None)
+    assert {s.name: s.params for s in specs}['khepera_bridge']['port'] == ROBOT_PORT
+    assert mission_goal(specs) is None
+    # a file that keeps the robot waiting for a goal message, goal parameters or not
+    mine.write_text('navigation_controller:\n  ros__parameters:\n    goal_x: 1.5\n'
+                    '    goal_y: 0.5\n    use_goal_parameters: false\n')
+    args = bringup.build_parser().parse_args(['--robot', '--params-file', str(mine)])
+    specs = bringup.child_specs(args, None)
+    assert mission_goal(specs) is None
+    for node in ('action_selector', 'navigation_controller'):
+        assert {s.name: s.params for s in specs}[node]['use_goal_parameters'] is False
