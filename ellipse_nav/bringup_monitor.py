@@ -16,8 +16,10 @@ samples every second) and writes the plots at the end.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
+import os
 import sys
 import threading
 import time
@@ -49,12 +51,23 @@ CSV_FIELDS = ('t', 'x', 'y', 'theta', 'est_x', 'est_y', 'est_theta', 'mode',
               'v_cmd', 'w_cmd', 'v1', 'v2', 'clearance')
 
 FLUSH_PERIOD = 1.0
-"""[s] how often ``--record`` appends the new samples to its CSV files: a bringup killed
-outright (SIGKILL, a power cut) loses at most this much of the record."""
+"""[s] how often ``--record`` appends the new samples to its CSV files (and syncs them to
+the disk): a bringup killed outright, or a power cut, loses at most about this much."""
+
+RECORD_FILES = {'rows': ('trajectory.csv', CSV_FIELDS), 'modes': ('modes.csv', ('t', 'mode')),
+                'steps': ('steps.csv', ('t', 'step_time'))}
+"""The record's files: key, file name, header."""
+
+
+def csv_text(rows: Sequence[Sequence[Any]]) -> str:
+    """``rows`` as CSV text (one string, so a file gets it in one write)."""
+    out = io.StringIO()
+    csv.writer(out).writerows(rows)
+    return out.getvalue()
 
 
 class CsvStream:
-    """One CSV file written as the mission goes: header at once, new rows on each append.
+    """One CSV file written as the mission goes: header at once, new rows on each write.
 
     Parameters
     ----------
@@ -66,22 +79,40 @@ class CsvStream:
 
     def __init__(self, path: Path, header: Sequence[str]) -> None:
         self.path = Path(path)
-        self._stream = open(self.path, 'w', newline='', encoding='utf-8')
-        self._writer = csv.writer(self._stream)
-        self._writer.writerow(header)
-        self._stream.flush()
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         self.written = 0
+        self._put(csv_text([header]))
+
+    def _put(self, text: str) -> None:
+        data = text.encode('utf-8')
+        while data:                     # a regular file takes it in one go; a short write, loop
+            data = data[os.write(self._fd, data):]
 
     def write(self, rows: Sequence[Sequence[Any]]) -> None:
-        """Append ``rows`` and flush them to the file; ``written`` counts the rows so far."""
+        """Append ``rows`` and sync them to the disk; ``written`` counts the rows so far.
+
+        Raises OSError (disk full, ...); ``written`` then counts only what was
+        written before.
+        """
         if len(rows):
-            self._writer.writerows(rows)
-            self._stream.flush()
+            self._put(csv_text(rows))
+            os.fsync(self._fd)
             self.written += len(rows)
 
     def close(self) -> None:
-        """Close the file (appending nothing more)."""
-        self._stream.close()
+        """Close the file (writing nothing more)."""
+        os.close(self._fd)
+
+
+def write_whole(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+    """Write a CSV file whole, through a temporary file renamed over ``path``."""
+    path = Path(path)
+    tmp = path.with_name(path.name + '.tmp')
+    with open(tmp, 'w', newline='', encoding='utf-8') as stream:
+        stream.write(csv_text([header, *rows]))
+        stream.flush()
+        os.fsync(stream.fileno())
+    os.replace(tmp, path)
 
 
 MAX_STEP_SAMPLES = 1_000_000
@@ -138,6 +169,7 @@ class MonitorNode(Node):
         self.collided_at: float | None = None
         self.left_at: float | None = None
         self.streams: dict[str, CsvStream] = {}
+        self.stream_error: OSError | None = None
         self.create_timer(FLUSH_PERIOD, self.flush)
         self.create_subscription(String, 'nav/mode', self._on_mode, qos.EVENTS)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
@@ -159,28 +191,69 @@ class MonitorNode(Node):
         return time.monotonic() - self.t0
 
     def record_to(self, directory: Path) -> None:
-        """From now on, stream the record into ``trajectory.csv``, ``modes.csv``, ``steps.csv``."""
+        """From now on, stream the record into ``trajectory.csv``, ``modes.csv``, ``steps.csv``.
+
+        Raises OSError if the directory or the files cannot be made.
+        """
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        self.streams = {'rows': CsvStream(directory / 'trajectory.csv', CSV_FIELDS),
-                        'modes': CsvStream(directory / 'modes.csv', ('t', 'mode')),
-                        'steps': CsvStream(directory / 'steps.csv', ('t', 'step_time'))}
+        streams = {}
+        try:
+            for key, (name, header) in RECORD_FILES.items():
+                streams[key] = CsvStream(directory / name, header)
+        except OSError:
+            for stream in streams.values():
+                stream.close()
+            raise
+        self.streams = streams
+
+    def _record_tables(self, since: dict[str, int] | None = None) -> dict[str, list]:
+        """The record's rows by file key, from row ``since[key]`` on (all without ``since``)."""
+        since = since or {}
+        with self.lock:
+            first = {k: since.get(k, 0) for k in RECORD_FILES}
+            return {'rows': self.rows[first['rows']:],
+                    'modes': self.modes_seen[first['modes']:],
+                    'steps': list(zip(self.step_t[first['steps']:],
+                                      self.step_s[first['steps']:]))}
 
     def flush(self) -> None:
-        """Append what came since the last flush to the CSV files (none if not recording)."""
-        if not self.streams:
-            return
-        rows, modes, steps = self.streams['rows'], self.streams['modes'], self.streams['steps']
-        with self.lock:
-            rows.write(self.rows[rows.written:])
-            modes.write(self.modes_seen[modes.written:])
-            steps.write(list(zip(self.step_t[steps.written:], self.step_s[steps.written:])))
+        """Append what came since the last flush to the CSV files (none if not recording).
 
-    def close_record(self) -> None:
-        """Flush the rest and close the CSV files."""
-        self.flush()
+        A write that fails (disk full, ...) ends the streaming with one error
+        in the log; the mission goes on, and :meth:`close_record` writes the
+        files whole from memory.
+        """
+        if not self.streams or self.stream_error is not None:
+            return
+        # copied under the lock, written outside it: a slow disk holds up no callback
+        new = self._record_tables({k: s.written for k, s in self.streams.items()})
+        try:
+            for key, stream in self.streams.items():
+                stream.write(new[key])
+        except OSError as exc:
+            self.stream_error = exc
+            self.get_logger().error(f'--record: writing {exc.filename or "the record"} failed '
+                                    f'({exc}); the record is kept in memory and written '
+                                    f'at the end')
+
+    def close_record(self, directory: Path) -> None:
+        """Write the files whole (temporary file, renamed) and close the streams.
+
+        Whole, not appended: a stream that failed, or a directory removed
+        during the run, still ends with the full record. Raises OSError.
+        """
         for stream in self.streams.values():
-            stream.close()
+            try:
+                stream.close()
+            except OSError:
+                pass              # the file is written again whole below
+        self.streams = {}
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        tables = self._record_tables()
+        for key, (name, header) in RECORD_FILES.items():
+            write_whole(directory / name, header, tables[key])
 
     def _on_mode(self, msg: String) -> None:
         with self.lock:
@@ -214,7 +287,9 @@ class MonitorNode(Node):
         self.v1 = float(msg.data)
 
     def _on_v2(self, msg: Float64) -> None:
-        self.v2 = float(msg.data)
+        with self.lock:
+            if self.mode == 'avoidance':   # a late V2 of the last phase must not open the next
+                self.v2 = float(msg.data)
 
     def _on_step(self, msg: Float64) -> None:
         value = float(msg.data)
@@ -388,7 +463,8 @@ class MissionMonitor:
             self.node.destroy_node()
         finally:
             rclpy.try_shutdown(context=self.context)
-        self._thread.join(2.0)
+        if self._thread.is_alive():
+            self._thread.join(2.0)
 
     def record_to(self, directory: Path) -> None:
         """Stream the record into ``directory`` from now on (every :data:`FLUSH_PERIOD`).
@@ -398,16 +474,18 @@ class MissionMonitor:
         self.node.record_to(directory)
 
     def record(self, directory: Path, log: Callable[[str], None]) -> None:
-        """Finish ``trajectory.csv``, ``modes.csv``, ``steps.csv``; write the plots.
+        """Write ``trajectory.csv``, ``modes.csv``, ``steps.csv`` whole, then the plots.
 
-        Call after :meth:`shutdown`. Without :meth:`record_to` before, the
-        files are written now, whole.
+        Call after :meth:`shutdown`. A failure is logged, never raised: the
+        mission's exit code stands.
         """
         directory = Path(directory)
         n = self.node
-        if not n.streams:
-            n.record_to(directory)
-        n.close_record()
+        try:
+            n.close_record(directory)
+        except OSError as exc:
+            log(f'record not written: {exc}')
+            return
         log(f'recorded {len(n.rows)} samples in {directory / "trajectory.csv"}')
         try:
             self._plot(directory)
@@ -430,6 +508,9 @@ class MissionMonitor:
         from ellipse_nav.bringup_plots import write_plots
         with self.node.lock:
             rows = list(self.node.rows)
+        if not rows:
+            print('[bringup] no plots: no pose was recorded', flush=True)
+            return
         world = self.world if self.world is not None else self._perceived_world(rows)
         for path in write_plots(directory, rows, world, self.goal, self.final_outcome,
                                 influence=self.influence):

@@ -91,7 +91,7 @@ def perceived_world(rows: Sequence[tuple], obstacles: np.ndarray, keys: Sequence
         The last obstacle set the estimator published [m, m, m, m, rad].
     keys : sequence of (ns, id)
         Their markers' keys; the ``walls`` (a room's sides, ellipses metres
-        long) are left out: the arena's sides show them.
+        long that would fill the plot) are left out.
     goal : numpy.ndarray, shape (2,)
         [m]; NaN if none was given.
     robot_radius, target_radius : float
@@ -101,7 +101,7 @@ def perceived_world(rows: Sequence[tuple], obstacles: np.ndarray, keys: Sequence
     -------
     ellipse_nav.core.world.World
         Arena: the box round the path, the obstacles and the goal, plus
-        :data:`PLOT_BORDER`.
+        :data:`PLOT_BORDER` (the plot's frame, not the room's walls).
     """
     from ellipse_nav.core.world import World
     obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 5)

@@ -182,8 +182,10 @@ def plot_trajectory(world: World, result: SimResult, path, *, index: int = 0,
               fontsize=8, frameon=False)
     m = result.metrics(index)
     clear = m['min_clearance']
-    clear_text = (f'min clearance {clear * 100:.1f} cm' if clear is not None
-                  and math.isfinite(clear) else 'clearance not known (no ground truth)')
+    if clear is not None and math.isfinite(clear):
+        clear_text = f'min clearance {clear * 100:.1f} cm'
+    else:        # no obstacle at all, or no ground truth to measure it by (the real robot)
+        clear_text = 'no obstacles' if world.n_obstacles == 0 else 'clearance not measured'
     ax.set_title(title or (
         f'{world.name}: {result.method} limit cycles, {result.perception} perception\n'
         f'{m["outcome"]} at t = {m["time"]:.1f} s, path {m["path_length"]:.2f} m, {clear_text}'))

@@ -140,7 +140,7 @@ def test_the_record_is_appended_as_it_grows_and_finished_on_close(monitor, tmp_p
     monitor._on_step(Float64(data=0.003))
     monitor.flush()
     monitor.flush()                                              # nothing new: nothing twice
-    monitor.close_record()
+    monitor.close_record(tmp_path)
     with open(path, newline='', encoding='utf-8') as stream:
         rows = list(csv.DictReader(stream))
     assert [float(r['x']) for r in rows] == [0.3, 0.35, 0.4]
@@ -192,3 +192,44 @@ def test_a_real_robot_s_record_is_plotted_with_the_obstacles_it_perceived_last(m
         assert empty.n_obstacles == 0 and empty.arena[1] > empty.arena[0]
     finally:
         mission.shutdown()
+
+
+def test_a_failing_disk_or_a_removed_directory_does_not_lose_or_double_the_record(monitor,
+                                                                                   tmp_path):
+    import csv
+    import os
+    import shutil
+    record = tmp_path / 'record'
+    monitor.record_to(record)
+    _drive(monitor, [(0.3, 0.5), (0.35, 0.5)])
+    monitor.flush()
+    os.close(monitor.streams['rows']._fd)                 # the next write fails (EBADF)
+    monitor.streams['rows']._fd = os.open(os.devnull, os.O_RDONLY)
+    _drive(monitor, [(0.4, 0.5)])
+    monitor.flush()                                       # logged, not raised; streaming ends
+    assert monitor.stream_error is not None
+    shutil.rmtree(record)                                 # and the directory goes too
+    _drive(monitor, [(0.45, 0.5)])
+    monitor.flush()
+    monitor.close_record(record)                          # written whole from memory
+    with open(record / 'trajectory.csv', newline='', encoding='utf-8') as stream:
+        assert [float(r['x']) for r in csv.DictReader(stream)] == [0.3, 0.35, 0.4, 0.45]
+    assert not list(record.glob('*.tmp'))
+
+
+def test_a_v2_arriving_after_the_avoidance_phase_is_not_kept(monitor):
+    from std_msgs.msg import Float64, String
+    monitor._on_mode(String(data='avoidance'))
+    monitor._on_v2(Float64(data=0.3))
+    monitor._on_mode(String(data='attraction'))
+    monitor._on_v2(Float64(data=0.4))                     # the last phase's, late
+    monitor._on_mode(String(data='avoidance'))
+    _drive(monitor, [(0.3, 0.5)])
+    assert np.isnan(monitor.rows[-1][CSV_FIELDS.index('v2')])
+
+
+def test_a_record_directory_whose_files_cannot_be_made_is_a_usage_error(tmp_path, capsys):
+    from ellipse_nav import bringup
+    (tmp_path / 'trajectory.csv').mkdir()                 # in the way of the file
+    assert bringup.run(['--sim', '--record', str(tmp_path)]) == bringup.EXIT_USAGE
+    assert '--record' in capsys.readouterr().err
