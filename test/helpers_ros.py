@@ -150,7 +150,7 @@ class Spinner:
             try:
                 self._executor.spin_once(timeout_sec=self._period)
             except Exception as exc:  # noqa: BLE001 - kept for raise_error()
-                if self._context.ok() and not self._stop.is_set():
+                if self._context.ok():      # not a shutdown under it: a callback's own error
                     self.error = exc
                 return
 
@@ -158,6 +158,7 @@ class Spinner:
         """Stop spinning and wait for the thread (before destroying the nodes)."""
         self._stop.set()
         self._thread.join(timeout)
+        assert not self._thread.is_alive(), f'the spin thread did not stop in {timeout} s'
 
     def raise_error(self) -> None:
         """Raise what a callback raised, if one did."""

@@ -357,10 +357,16 @@ def _world_flags(survey: dict) -> list[str]:
             continue
         value, d = survey[field], getattr(default, field)
         if np.ndim(d) == 0 and float(value) != d:
-            flags.append(f'{flag} {float(value):g}')
+            flags.append(f'{flag} {_exact(value)}')
         elif np.ndim(d) and [float(v) for v in value] != [float(v) for v in d]:
-            flags.append(f'{flag} ' + ' '.join(f'{float(v):g}' for v in value))
+            flags.append(f'{flag} ' + ' '.join(_exact(v) for v in value))
     return flags
+
+
+def _exact(value: float) -> str:
+    """``value`` in the fewest digits that read back as the same float (``2`` for 2.0)."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith('.0') else text
 
 
 def _stuck_roam(opt: dict) -> float:
