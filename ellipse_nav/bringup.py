@@ -166,12 +166,13 @@ def child_specs(args: argparse.Namespace, world: Any) -> list[ChildSpec]:
     goal: dict[str, Any] = {}
     robot: dict[str, Any] = {}
     if args.goal is not None:
-        goal = {'goal_x': float(args.goal[0]), 'goal_y': float(args.goal[1])}
+        goal = {'goal_x': float(args.goal[0]), 'goal_y': float(args.goal[1]),
+                'use_goal_parameters': True}
         if world is not None:              # another centre, the world's radius
             goal['target_radius'] = float(world.target_radius)
     elif world is not None:
         goal = {'goal_x': float(world.target[0]), 'goal_y': float(world.target[1]),
-                'target_radius': float(world.target_radius)}
+                'target_radius': float(world.target_radius), 'use_goal_parameters': True}
     else:                    # a real robot, no goal given: it waits for one on `goal`
         goal = {'use_goal_parameters': False}
     if world is not None:
@@ -256,12 +257,23 @@ def _apply_user_values(specs: list[ChildSpec], files: dict[str, dict[str, Any]],
         _share(given)
     for spec in specs:
         # bringup's own values win over a file, but its "wait for a goal" is only a default
+        waits = spec.params.get('use_goal_parameters') is False
         from_file = {k: v for k, v in files.get(spec.name, {}).items()
-                     if k not in spec.params or k == 'use_goal_parameters'}
-        mine = {**from_file, **cli.get(spec.name, {})}
-        if any(k in mine for k in GOAL_NAMES) and 'use_goal_parameters' not in mine:
-            spec.params.pop('use_goal_parameters', None)   # a goal given as parameters is used
+                     if k not in spec.params or (k == 'use_goal_parameters' and waits)}
+        own = cli.get(spec.name, {})
+        mine = {**from_file, **own}
+        given_goal = any(k in mine for k in GOAL_NAMES)
         spec.params.update(mine)
+        # a goal given as parameters is used, unless the same source says to wait for one
+        if any(k in own for k in GOAL_NAMES) and 'use_goal_parameters' not in own:
+            spec.params['use_goal_parameters'] = True
+        elif any(k in from_file for k in GOAL_NAMES) and 'use_goal_parameters' not in mine:
+            spec.params['use_goal_parameters'] = True
+        if waits and spec.name in WORLD_FITTED and spec.params.get('use_goal_parameters') \
+                and not given_goal:
+            raise ValueError(f'{spec.name}: use_goal_parameters true without goal_x and goal_y '
+                             f'would send the real robot to the shipped config\'s goal: give '
+                             f'them (or --goal X Y)')
         if world is not None and spec.name in WORLD_FITTED:
             fit = world_fit({**load_config(spec.name), **spec.params})
             spec.params.update({k: v for k, v in fit.items() if k not in mine})

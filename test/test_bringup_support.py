@@ -456,7 +456,7 @@ def test_bringup_s_own_options_win_over_a_params_file_and_param_wins_over_both(t
     by = {s.name: s.params for s in bringup.child_specs(args, None)}
     for node in ('action_selector', 'navigation_controller'):
         assert (by[node]['goal_x'], by[node]['goal_y']) == (2.0, 2.0)
-        assert 'use_goal_parameters' not in by[node]
+        assert by[node]['use_goal_parameters'] is True
 
 
 def test_half_a_goal_is_refused(capsys):
@@ -499,3 +499,18 @@ def test_a_params_file_gives_the_port_and_the_goal_and_may_keep_the_robot_waitin
     assert mission_goal(specs) is None
     for node in ('action_selector', 'navigation_controller'):
         assert {s.name: s.params for s in specs}[node]['use_goal_parameters'] is False
+
+
+def test_a_file_that_waits_does_not_undo_a_goal_given_and_cannot_send_the_robot_nowhere(
+        tmp_path, capsys):
+    from ellipse_nav.bringup import mission_goal
+    wait = tmp_path / 'wait.yaml'
+    wait.write_text('navigation_controller:\n  ros__parameters:\n    use_goal_parameters: false\n')
+    for goal in (['--goal', '1', '2'], ['--param', 'navigation_controller:goal_x=1',
+                                        '--param', 'navigation_controller:goal_y=2']):
+        args = bringup.build_parser().parse_args(['--robot', '--params-file', str(wait), *goal])
+        assert mission_goal(bringup.child_specs(args, None)) == (1.0, 2.0), goal
+    go = tmp_path / 'go.yaml'          # "use the goal parameters", but none given: refused
+    go.write_text('navigation_controller:\n  ros__parameters:\n    use_goal_parameters: true\n')
+    assert bringup.run(['--robot', '--params-file', str(go)]) == bringup.EXIT_USAGE
+    assert "shipped config's goal" in capsys.readouterr().err
