@@ -51,8 +51,9 @@ CSV_FIELDS = ('t', 'x', 'y', 'theta', 'est_x', 'est_y', 'est_theta', 'mode',
               'v_cmd', 'w_cmd', 'v1', 'v2', 'clearance')
 
 FLUSH_PERIOD = 1.0
-"""[s] how often ``--record`` appends the new samples to its CSV files (and syncs them to
-the disk): a bringup killed outright, or a power cut, loses at most about this much."""
+"""[s] how often ``--record`` appends the new samples to its CSV files: a bringup killed
+outright loses at most about this much (a power cut also what the system had not yet
+written to the disk; the monitor's thread does not wait for the disk)."""
 
 RECORD_FILES = {'rows': ('trajectory.csv', CSV_FIELDS), 'modes': ('modes.csv', ('t', 'mode')),
                 'steps': ('steps.csv', ('t', 'step_time'))}
@@ -89,15 +90,22 @@ class CsvStream:
             data = data[os.write(self._fd, data):]
 
     def write(self, rows: Sequence[Sequence[Any]]) -> None:
-        """Append ``rows`` and sync them to the disk; ``written`` counts the rows so far.
+        """Append ``rows`` (one write); ``written`` counts the rows so far.
 
         Raises OSError (disk full, ...); ``written`` then counts only what was
         written before.
         """
         if len(rows):
             self._put(csv_text(rows))
-            os.fsync(self._fd)
             self.written += len(rows)
+
+    def intact(self) -> bool:
+        """Is the file still at ``path`` (not removed or replaced since it was opened)?"""
+        try:
+            mine, there = os.fstat(self._fd), os.stat(self.path)
+        except OSError:
+            return False
+        return mine.st_nlink > 0 and (mine.st_dev, mine.st_ino) == (there.st_dev, there.st_ino)
 
     def close(self) -> None:
         """Close the file (writing nothing more)."""
@@ -105,14 +113,23 @@ class CsvStream:
 
 
 def write_whole(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-    """Write a CSV file whole, through a temporary file renamed over ``path``."""
+    """Write a CSV file whole, through a temporary file of its own renamed over ``path``.
+
+    Raises OSError; the temporary file is removed then.
+    """
+    import tempfile
     path = Path(path)
-    tmp = path.with_name(path.name + '.tmp')
-    with open(tmp, 'w', newline='', encoding='utf-8') as stream:
-        stream.write(csv_text([header, *rows]))
-        stream.flush()
-        os.fsync(stream.fileno())
-    os.replace(tmp, path)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + '.', suffix='.tmp', dir=path.parent)
+    try:
+        with open(fd, 'w', newline='', encoding='utf-8') as stream:
+            stream.write(csv_text([header, *rows]))
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 MAX_STEP_SAMPLES = 1_000_000
@@ -170,6 +187,7 @@ class MonitorNode(Node):
         self.left_at: float | None = None
         self.streams: dict[str, CsvStream] = {}
         self.stream_error: OSError | None = None
+        self.record_lock = threading.Lock()
         self.create_timer(FLUSH_PERIOD, self.flush)
         self.create_subscription(String, 'nav/mode', self._on_mode, qos.EVENTS)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.SENSOR)
@@ -226,34 +244,54 @@ class MonitorNode(Node):
         """
         if not self.streams or self.stream_error is not None:
             return
-        # copied under the lock, written outside it: a slow disk holds up no callback
-        new = self._record_tables({k: s.written for k, s in self.streams.items()})
-        try:
+        with self.record_lock:          # close_record (main thread) waits for a write
+            # copied under the lock, written outside it: a callback never waits for the file
+            new = self._record_tables({k: s.written for k, s in self.streams.items()})
             for key, stream in self.streams.items():
-                stream.write(new[key])
-        except OSError as exc:
-            self.stream_error = exc
-            self.get_logger().error(f'--record: writing {exc.filename or "the record"} failed '
-                                    f'({exc}); the record is kept in memory and written '
-                                    f'at the end')
+                try:
+                    stream.write(new[key])
+                except OSError as exc:
+                    self.stream_error = exc
+                    self.get_logger().error(f'--record: writing {stream.path} failed ({exc}); '
+                                            f'the record is kept in memory and written at '
+                                            f'the end')
+                    return
 
     def close_record(self, directory: Path) -> None:
-        """Write the files whole (temporary file, renamed) and close the streams.
+        """Finish the files: append the rest, or write them whole; close the streams.
 
-        Whole, not appended: a stream that failed, or a directory removed
-        during the run, still ends with the full record. Raises OSError.
+        Streams that never failed, on files still in place, get the rest
+        appended. Otherwise (a failed write, a file or directory removed
+        during the run, no streaming at all) each file is written whole from
+        memory through a temporary file. Raises the first OSError, after
+        trying every file.
         """
-        for stream in self.streams.values():
+        with self.record_lock:
+            streams, self.streams = self.streams, {}
+        healthy = bool(streams) and self.stream_error is None \
+            and all(s.intact() for s in streams.values())
+        if healthy:
+            self.streams = streams
+            self.flush()
+            self.streams = {}
+            healthy = self.stream_error is None
+        for stream in streams.values():
             try:
                 stream.close()
             except OSError:
-                pass              # the file is written again whole below
-        self.streams = {}
+                pass
+        if healthy:
+            return
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        tables = self._record_tables()
+        tables, errors = self._record_tables(), []
         for key, (name, header) in RECORD_FILES.items():
-            write_whole(directory / name, header, tables[key])
+            try:
+                write_whole(directory / name, header, tables[key])
+            except OSError as exc:
+                errors.append(exc)
+        if errors:
+            raise errors[0]
 
     def _on_mode(self, msg: String) -> None:
         with self.lock:
@@ -513,5 +551,5 @@ class MissionMonitor:
             return
         world = self.world if self.world is not None else self._perceived_world(rows)
         for path in write_plots(directory, rows, world, self.goal, self.final_outcome,
-                                influence=self.influence):
+                                influence=self.influence, truth=self.world is not None):
             print(f'[bringup] wrote {path}', flush=True)

@@ -126,19 +126,26 @@ def perceived_world(rows: Sequence[tuple], obstacles: np.ndarray, keys: Sequence
 
 
 def write_plots(directory: Path, rows: Sequence[tuple], world: Any, goal: np.ndarray,
-                outcome: str = 'reached', influence: float | None = None) -> list[Path]:
+                outcome: str = 'reached', influence: float | None = None,
+                truth: bool = True) -> list[Path]:
     """Write ``trajectory.png`` and ``lyapunov.png``; return their paths.
 
     ``influence`` is R_R + Margin [m] of the run (dashed ellipses of
-    influence); None draws none.
+    influence); None draws none. ``truth`` False (the real robot): the rows
+    hold the estimated pose, and the title says so.
     """
     from ellipse_nav import plotting
     if not rows or world is None:
         return []
     result = rows_to_result(rows, world, outcome)
     directory = Path(directory)
+    title = None
+    if not truth:
+        m = result.metrics(0)
+        title = (f'{world.name}\n{m["outcome"]} at t = {m["time"]:.1f} s, estimated path '
+                 f'{m["path_length"]:.2f} m, clearance not measured (no ground truth)')
     return [
         plotting.plot_trajectory(world, result, directory / 'trajectory.png',
-                                 influence=influence),
+                                 influence=influence, title=title),
         plotting.plot_lyapunov(result, directory / 'lyapunov.png'),
     ]

@@ -161,7 +161,8 @@ def test_a_new_avoidance_phase_does_not_start_with_the_last_phase_s_v2(monitor):
 
 
 def test_a_real_robot_s_record_is_plotted_with_the_obstacles_it_perceived_last(monitor,
-                                                                               tmp_path):
+                                                                               tmp_path,
+                                                                               monkeypatch):
     # no world on the robot: the plot draws the estimated path and the last `obstacles`
     from rclpy.serialization import serialize_message
     from ellipse_nav import conversions
@@ -183,7 +184,16 @@ def test_a_real_robot_s_record_is_plotted_with_the_obstacles_it_perceived_last(m
         np.testing.assert_allclose(world.obstacles, seen[:1])
         assert world.arena[0] <= 0.2 - 0.3 and world.arena[1] >= 1.5 + 0.3   # path and goal
         assert list(world.target) == [1.5, 0.5] and list(world.robot) == [0.2, 0.3, 0.0]
+        from ellipse_nav import plotting
+        titles = []
+        real = plotting.plot_trajectory
+
+        def keep_title(*a, **kw):
+            titles.append(kw.get('title'))
+            return real(*a, **kw)
+        monkeypatch.setattr(plotting, 'plot_trajectory', keep_title)
         mission._plot(tmp_path)
+        assert 'no ground truth' in titles[0] and 'estimated path' in titles[0]
         for name in ('trajectory.png', 'lyapunov.png'):
             assert (tmp_path / name).stat().st_size > 0
         # nothing perceived, no goal: still a plot of the path
@@ -233,3 +243,17 @@ def test_a_record_directory_whose_files_cannot_be_made_is_a_usage_error(tmp_path
     (tmp_path / 'trajectory.csv').mkdir()                 # in the way of the file
     assert bringup.run(['--sim', '--record', str(tmp_path)]) == bringup.EXIT_USAGE
     assert '--record' in capsys.readouterr().err
+
+
+def test_a_record_file_removed_during_the_run_is_written_again_whole(monitor, tmp_path):
+    import csv
+    monitor.record_to(tmp_path)
+    _drive(monitor, [(0.3, 0.5)])
+    monitor.flush()
+    (tmp_path / 'trajectory.csv').unlink()          # someone tidied up: no write error follows
+    _drive(monitor, [(0.35, 0.5)])
+    monitor.flush()
+    assert monitor.stream_error is None
+    monitor.close_record(tmp_path)
+    with open(tmp_path / 'trajectory.csv', newline='', encoding='utf-8') as stream:
+        assert [float(r['x']) for r in csv.DictReader(stream)] == [0.3, 0.35]
