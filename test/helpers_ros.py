@@ -158,7 +158,10 @@ class Spinner:
         """Stop spinning and wait for the thread (before destroying the nodes)."""
         self._stop.set()
         self._thread.join(timeout)
-        assert not self._thread.is_alive(), f'the spin thread did not stop in {timeout} s'
+        if self._thread.is_alive():       # a callback that blocks: take its context away
+            self._context.try_shutdown()
+            self._thread.join(timeout)
+            assert not self._thread.is_alive(), f'the spin thread did not stop in {2 * timeout} s'
 
     def raise_error(self) -> None:
         """Raise what a callback raised, if one did."""
