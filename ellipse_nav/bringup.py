@@ -213,8 +213,7 @@ def mission_goal(specs: Sequence[ChildSpec]) -> tuple[float, float] | None:
     -------
     (float, float) or None
     """
-    spec = next(s for s in specs if s.name == 'navigation_controller')
-    values = {**load_config(spec.name), **spec.params}
+    values = _controller_values(specs)
     if not values.get('use_goal_parameters', True):
         return None
     try:
@@ -332,10 +331,15 @@ def _share(overrides: dict[str, dict[str, Any]]) -> None:
                 overrides.setdefault(other, {})[name] = value
 
 
-def _controller_lengths(specs: Sequence[ChildSpec], *names: str) -> list[float] | None:
-    """The controller's ``names`` as started (config, then bringup's) [m]; None: not numbers."""
+def _controller_values(specs: Sequence[ChildSpec]) -> dict[str, Any]:
+    """The parameters ``navigation_controller`` starts with: its config, then bringup's."""
     spec = next(s for s in specs if s.name == 'navigation_controller')
-    values = {**load_config(spec.name), **spec.params}
+    return {**load_config(spec.name), **spec.params}
+
+
+def _controller_lengths(specs: Sequence[ChildSpec], *names: str) -> list[float] | None:
+    """The controller's ``names`` as started [m]; None if they are not numbers."""
+    values = _controller_values(specs)
     try:
         return [float(values[n]) for n in names]
     except (KeyError, TypeError, ValueError):

@@ -252,9 +252,9 @@ class MonitorNode(Node):
                     stream.write(new[key])
                 except OSError as exc:
                     self.stream_error = exc
-                    self.get_logger().error(f'--record: writing {stream.path} failed ({exc}); '
-                                            f'the record is kept in memory and written at '
-                                            f'the end')
+                    print(f'[bringup] --record: writing {stream.path} failed ({exc}); the '
+                          f'record is kept in memory and written at the end', file=sys.stderr,
+                          flush=True)     # also from the final flush, after the node is gone
                     return
 
     def close_record(self, directory: Path) -> None:
